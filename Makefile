@@ -1,0 +1,37 @@
+# make demo / make test: both create .venv when missing, install slc with its test
+# extras, make sure a libLLVM that Mitsuba's llvm backend can use is present, then run.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+
+.PHONY: demo test setup llvm clean bench
+
+setup: $(STAMP) llvm
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+# LLVM 15 crashes Mitsuba's renderer on AVX-512 CPUs (DESIGN.md section 2); Dr.Jit picks
+# the newest libLLVM it finds, so installing Debian's libllvm19 is enough.
+llvm:
+	@ls /usr/lib/*/libLLVM-19*.so* /usr/lib/*/libLLVM.so.19* >/dev/null 2>&1 || ls /usr/lib/llvm-19/lib/libLLVM*.so* >/dev/null 2>&1 || \
+	  { echo "installing libllvm19 (Mitsuba's llvm backend needs LLVM >= 16 here)"; \
+	    SUDO=$$(command -v sudo >/dev/null && [ "$$(id -u)" != 0 ] && echo sudo); \
+	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libllvm19 >/dev/null; }
+
+demo: setup
+	$(BIN)/slc render room-5k --spp 16 --res 320x240 --out out/demo.exr --json out/demo.json
+	$(BIN)/slc render building-5k --spp 8 --res 320x180 --sampler power --out out/building-5k.exr --json out/building-5k.json
+
+test: setup
+	$(BIN)/python -m pytest tests
+
+bench: setup
+	$(BIN)/python benchmarks/throughput.py --out benchmarks/results/throughput.json
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,67 @@
+"""Argument types shared by every command: each rejects bad values with one clear message."""
+import argparse
+import math
+import os
+
+
+def positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    return v
+
+
+def positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return v
+
+
+def nonnegative_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return v
+
+
+def resolution(text):
+    """'WxH' -> (W, H), both positive."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x360, got {text!r}")
+    w, h = int(parts[0]), int(parts[1])
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
+    return w, h
+
+
+def available_memory():
+    """Bytes of memory this process may still use (MemAvailable; a large default elsewhere)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 8 << 30
+
+
+def check_resolution(width, height, bytes_per_pixel, what="render"):
+    """Refuse a resolution whose buffers cannot fit in memory, before allocating anything."""
+    from slc.errors import InputError
+    need = width * height * bytes_per_pixel
+    have = int(os.environ.get("SLC_MEMORY_LIMIT", 0)) or available_memory()  # env: for tests
+    if need > have:
+        raise InputError(f"resolution {width}x{height} needs about {need / 2**30:.1f} GiB for this "
+                         f"{what} but only {have / 2**30:.1f} GiB is available")

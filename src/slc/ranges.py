@@ -1,0 +1,77 @@
+"""Random light ranges: the mathematics of stochastic light culling (paper section 3).
+
+Fall-off f(l) = 1/l^2. A light with maximum intensity I is evaluated at distance l with the
+survival probability p(l) = min(f(l)/alpha, 1); inside the threshold range r_t = f^-1(alpha) =
+1/sqrt(alpha) it is always evaluated. Drawing one xi ~ U[0,1) per light per pass gives the random
+range r = r_t / sqrt(1 - xi): the light survives at x iff l < r, which happens with probability
+exactly p(l). Dividing the survivor's contribution by p(l) keeps the estimate unbiased.
+
+The functions work on numpy arrays and on Dr.Jit arrays alike (they use only arithmetic and
+``minimum``/``maximum`` from the module of their argument).
+"""
+import math
+
+import numpy as np
+
+from slc.backend import dr
+
+#: Largest error one light may add, in display units (the paper's epsilon_max).
+DEFAULT_TOLERANCE = 0.0005
+
+
+def _lib(x):
+    return np if isinstance(x, (np.ndarray, float, int, np.floating)) else dr
+
+
+def alpha_from_tolerance(intensity, tolerance=DEFAULT_TOLERANCE, exposure=1.0):
+    """alpha_i = 2*pi*eps / (E * I_i), so that r_t^2 = E * I_i / (2*pi*eps).
+
+    Beyond its threshold range a light's fall-off 1/l^2 is, in expectation, replaced by alpha:
+    a survivor adds I*alpha after the 1/p weight. Tying alpha to the exposed intensity E*I keeps
+    that extra (noisy) contribution near eps in display units for a diffuse receiver, whatever
+    the light's power. The talk's code uses one global alpha with r_t^2 = lum(L)/(pi*alpha); the
+    two agree up to the constant. Zero-intensity lights get alpha = inf (range 0: never used).
+    """
+    if not (tolerance > 0 and math.isfinite(tolerance)):
+        raise ValueError(f"tolerance must be a positive finite number, got {tolerance}")
+    if not (exposure > 0 and math.isfinite(exposure)):
+        raise ValueError(f"exposure must be a positive finite number, got {exposure}")
+    intensity = np.asarray(intensity, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        return 2.0 * math.pi * tolerance / (exposure * intensity)
+
+
+def threshold_range(alpha):
+    """r_t = f^-1(alpha) = 1/sqrt(alpha): inside it the survival probability is 1."""
+    return 1.0 / _lib(alpha).sqrt(alpha)
+
+
+def random_range(r_t, xi):
+    """r = r_t / sqrt(1 - xi), xi ~ U[0,1): the range drawn by Russian roulette (``radius2``)."""
+    return r_t / _lib(xi).sqrt(1.0 - xi)
+
+
+def draw_xi(num_lights, seed, pass_index):
+    """One uniform xi per light for one pass, shared by every shading point of that pass.
+
+    Seeded by (seed, pass) so that a pass can be replayed exactly, and new every pass so that
+    passes average to the exact sum ("unbiased coherent sampling").
+    """
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index)])
+    return rng.random(num_lights, dtype=np.float32)
+
+
+def survival_probability(dist, r_t):
+    """p(d) = min(r_t^2 / d^2, 1) (``computeRrPdf``). d = 0 gives 1."""
+    lib = _lib(dist)
+    d2 = dist * dist
+    return lib.minimum(1.0, (r_t * r_t) / lib.maximum(d2, 1e-30))
+
+
+def sphere_distance(x_to_center, bound_radius):
+    """d = max(|x - c| - R, 0): distance from x to a light's conservative bounding sphere.
+
+    An area light is a union of point lights; every one of them lies within R of the centre c,
+    so using d for all of them is conservative (p is never smaller than any point's own p).
+    """
+    return _lib(x_to_center).maximum(x_to_center - bound_radius, 0.0)

@@ -1,0 +1,52 @@
+"""Scenes: built-in names and files (Mitsuba XML, OBJ+MTL, glTF 2.0), loaded as ``mi.Scene``.
+
+``load(arg, res)`` is the one entry point the commands use: ``arg`` is a built-in name (see
+``BUILTINS``) or a path. ``res`` (W, H) overrides the film size; None keeps the scene's own.
+"""
+import difflib
+import os
+from dataclasses import dataclass
+from typing import Callable
+
+from slc.backend import mi
+from slc.errors import InputError
+from slc.scenes import builtin
+
+
+@dataclass(frozen=True)
+class Builtin:
+    description: str
+    factory: Callable  # factory(res=(W, H)) -> Mitsuba scene dict
+    default_res: tuple
+
+
+BUILTINS = {
+    "building-5k": Builtin("6x4-room building interior, ~5,000 ceiling triangle lights",
+                           lambda res: builtin.building(5000, res), (640, 360)),
+    "building-59k": Builtin("the same building, ~59,000 ceiling triangle lights",
+                            lambda res: builtin.building(59000, res), (640, 360)),
+    "room-5k": Builtin("compact 2 m room, ~5,000 lights covering its ceiling (culling helps least)",
+                       lambda res: builtin.room(5000, res), (320, 320)),
+    "tiny": Builtin("1 m box with 48 ceiling lights, for tests", lambda res: builtin.tiny(res), (32, 32)),
+}
+
+
+def is_builtin(arg):
+    return arg in BUILTINS
+
+
+def unknown_scene_message(arg):
+    close = difflib.get_close_matches(arg, list(BUILTINS), n=3, cutoff=0.4)
+    hint = f"; did you mean {', '.join(close)}?" if close else f"; built-in scenes: {', '.join(BUILTINS)}"
+    return f"no such scene file or built-in scene: {arg!r}{hint}"
+
+
+def load(arg, res=None):
+    """Built-in name or file path -> mi.Scene, with the film resized to ``res`` when given."""
+    if arg in BUILTINS:
+        b = BUILTINS[arg]
+        return mi.load_dict(b.factory(res or b.default_res))
+    if not os.path.exists(arg):
+        raise InputError(unknown_scene_message(arg))
+    from slc.scenes import files
+    return files.load_file(arg, res)

@@ -1,0 +1,82 @@
+"""Numpy mesh builders for the built-in scenes, and the bridge to in-memory ``mi.Mesh`` shapes."""
+import numpy as np
+
+from slc.backend import mi
+
+# Unit cube [0,1]^3: 8 corners and 12 outward-facing triangles.
+_CUBE_V = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], np.float64)
+_CUBE_F = np.array([
+    [0, 1, 3], [0, 3, 2],  # x = 0
+    [4, 6, 7], [4, 7, 5],  # x = 1
+    [0, 4, 5], [0, 5, 1],  # y = 0
+    [2, 3, 7], [2, 7, 6],  # y = 1
+    [0, 2, 6], [0, 6, 4],  # z = 0
+    [1, 5, 7], [1, 7, 3],  # z = 1
+], np.int64)
+
+
+def boxes(lo, hi):
+    """Axis-aligned boxes from corner arrays (n,3) -> one triangle soup (V, F)."""
+    lo, hi = np.atleast_2d(lo).astype(np.float64), np.atleast_2d(hi).astype(np.float64)
+    V = lo[:, None, :] + _CUBE_V[None] * (hi - lo)[:, None, :]
+    F = _CUBE_F[None] + 8 * np.arange(len(lo))[:, None, None]
+    return V.reshape(-1, 3), F.reshape(-1, 3)
+
+
+def merge(*meshes):
+    """Concatenate (V, F) pairs."""
+    Vs, Fs, off = [], [], 0
+    for V, F in meshes:
+        Vs.append(V)
+        Fs.append(F + off)
+        off += len(V)
+    return np.concatenate(Vs), np.concatenate(Fs)
+
+
+def ceiling_triangles(centers, sizes, rng, y_down=True):
+    """Small equilateral triangles in horizontal planes, facing -y (down) so they light the floor."""
+    n = len(centers)
+    ang = rng.uniform(0, 2 * np.pi, n)[:, None] + np.array([0.0, 2.0, 4.0]) * np.pi / 3
+    r = sizes[:, None] / np.sqrt(3.0)  # circumradius of an equilateral triangle of side `size`
+    V = np.stack([centers[:, 0:1] + r * np.cos(ang),
+                  np.repeat(centers[:, 1:2], 3, 1),
+                  centers[:, 2:3] + r * np.sin(ang)], 2).reshape(-1, 3)
+    F = np.arange(3 * n).reshape(n, 3)
+    P = V[F]
+    ny = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])[:, 1]
+    flip = (ny > 0) if y_down else (ny < 0)
+    F[flip] = F[flip][:, ::-1]
+    return V, F
+
+
+def mesh(name, V, F, bsdf, emitter=None):
+    """An in-memory Mitsuba mesh (no file on disk) with the given BSDF and optional emitter dict."""
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(bsdf)
+    if emitter is not None:
+        props["emitter"] = mi.load_dict(emitter)
+    m = mi.Mesh(name, len(V), len(F), props=props)
+    p = mi.traverse(m)
+    p["vertex_positions"] = mi.Float(np.ascontiguousarray(V, np.float32).ravel())
+    p["faces"] = mi.UInt32(np.ascontiguousarray(F, np.uint32).ravel())
+    p.update()
+    return m
+
+
+def diffuse(rgb):
+    return {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(map(float, rgb))}}
+
+
+def area_emitter(rgb):
+    return {"type": "area", "radiance": {"type": "rgb", "value": list(map(float, rgb))}}
+
+
+def camera(origin, target, fov, res, up=(0, 1, 0)):
+    w, h = res
+    return {
+        "type": "perspective", "fov": float(fov), "fov_axis": "x",
+        "to_world": mi.ScalarTransform4f().look_at(origin=list(origin), target=list(target), up=list(up)),
+        "film": {"type": "hdrfilm", "width": int(w), "height": int(h),
+                 "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+        "sampler": {"type": "independent", "sample_count": 1},
+    }
