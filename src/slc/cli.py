@@ -1,0 +1,116 @@
+"""The ``slc`` command: scenes, render, compare, vpl. Bad input -> one line on stderr, exit 2."""
+import argparse
+import logging
+import os
+import sys
+
+from slc import args as A
+from slc.errors import InputError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error as one line (``slc: error: ...``) with exit code 2."""
+
+    def error(self, message):
+        sys.stderr.write(f"slc: error: {message} (see {self.prog} --help)\n")
+        sys.exit(2)
+
+
+_HELP = argparse.ArgumentDefaultsHelpFormatter
+
+
+def _add_render_options(p):
+    """Options shared by render and compare (one place, so both read them the same way)."""
+    from slc.samplers import SAMPLERS
+    p.add_argument("scene", help="built-in scene name (see `slc scenes`) or a Mitsuba XML, OBJ or glTF file")
+    p.add_argument("--res", type=A.resolution, default=None,
+                   help="image size WIDTHxHEIGHT (default: the scene's own)")
+    p.add_argument("--max-depth", type=A.positive_int, default=5,
+                   help="maximum path length in vertices (1: emitters only, 2: direct light)")
+    p.add_argument("--rr-depth", type=A.positive_int, default=5, help="path depth where Russian roulette starts")
+    p.add_argument("--k", type=A.positive_int, default=None,
+                   help="slc: most lights kept per shading point by the reservoir (default: the sampler's)")
+    p.add_argument("--tolerance", type=A.positive_float, default=None,
+                   help="slc: largest error one light may add, epsilon_max (default: the sampler's)")
+    p.add_argument("--exposure", type=A.positive_float, default=1.0,
+                   help="camera exposure E: scales the PNG and, for slc, the light ranges")
+    p.add_argument("--seed", type=A.nonnegative_int, default=0, help="random seed (passes and light ranges)")
+    p.add_argument("--spp-per-pass", type=A.positive_int, default=1, help="samples per pixel in one pass")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return SAMPLERS
+
+
+def _build_parser():
+    from slc.samplers import SAMPLERS
+    ap = _Parser(prog="slc", description="Stochastic light culling (Tokuyoshi & Harada 2016) on Mitsuba 3.")
+    ap.add_argument("-v", "--verbose", action="store_true", help="log what is done (light counts, files)")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sub.add_parser("scenes", help="list the built-in scenes and their light counts", formatter_class=_HELP)
+
+    p = sub.add_parser("render", help="progressive path tracing of one scene with one light sampler",
+                       formatter_class=_HELP)
+    _add_render_options(p)
+    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="power", help="light sampler for next-event estimation")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--spp", type=A.positive_int, default=None, help="samples per pixel (default 16 when --time is not given)")
+    g.add_argument("--time", type=A.positive_float, default=None, help="render for this many seconds instead of --spp")
+    p.add_argument("--out", default=None, help="output EXR (a tonemapped PNG is written beside it); default out/SCENE-SAMPLER.exr")
+    p.add_argument("--json", default=None, help="statistics JSON; default: the --out path with .json")
+
+    p = sub.add_parser("compare", help="equal-time comparison of light samplers against a reference",
+                       formatter_class=_HELP)
+    _add_render_options(p)
+    p.add_argument("--samplers", default="uniform,power", help="comma-separated samplers to compare")
+    p.add_argument("--time", type=A.positive_float, default=10.0, help="seconds of rendering per sampler")
+    p.add_argument("--reference", default=None,
+                   help="reference EXR; when missing it is rendered with --reference-sampler for --reference-spp")
+    p.add_argument("--reference-sampler", choices=sorted(SAMPLERS), default="power", help="sampler for a rendered reference")
+    p.add_argument("--reference-spp", type=A.positive_int, default=1024, help="samples per pixel of a rendered reference")
+    p.add_argument("--out", default="out/compare", help="output directory")
+
+    try:
+        from slc.vpl import command as vpl_command
+    except ImportError:
+        vpl_command = None
+    if vpl_command is not None:
+        p = sub.add_parser("vpl", help="real-time VPL global illumination with stochastic light culling",
+                           formatter_class=_HELP)
+        vpl_command.add_arguments(p)
+    return ap
+
+
+def cmd_scenes(args):
+    from slc import scenes
+    from slc.lights import LightSet
+    for name, b in scenes.BUILTINS.items():
+        n = LightSet(scenes.load(name, (8, 8))).num_lights
+        print(f"{name:14s} {n:7d} lights  {b.description}")
+
+
+def main(argv=None):
+    ap = _build_parser()
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="slc: %(message)s")
+    try:
+        if args.command == "scenes":
+            return cmd_scenes(args)
+        if args.command == "render":
+            from slc.commands import render
+            return render.run(args)
+        if args.command == "compare":
+            from slc.commands import compare
+            return compare.run(args)
+        if args.command == "vpl":
+            from slc.vpl import command as vpl_command
+            return vpl_command.run(args)
+    except InputError as e:
+        sys.stderr.write(f"slc: {e}\n")
+        sys.exit(2)
+    except KeyboardInterrupt:
+        sys.stderr.write("slc: interrupted\n")
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

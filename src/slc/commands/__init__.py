@@ -1,0 +1,1 @@
+"""Implementations of the CLI commands (argument parsing lives in ``slc.cli``)."""

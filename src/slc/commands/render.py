@@ -1,0 +1,98 @@
+"""``slc render``: load a scene, build a light sampler and ``slc_path``, render passes, write files."""
+import os
+
+import numpy as np
+
+from slc import args as A
+from slc import integrators  # noqa: F401 - registers slc_path
+from slc import io, render, samplers, scenes
+from slc.backend import mi
+from slc.errors import InputError
+from slc.lights import LightSet
+
+#: Rough memory per sample of a wavefront pass (ray, interaction, sampler state) plus buffers.
+BYTES_PER_SAMPLE = 600
+BYTES_PER_PIXEL = 3 * 8 + 4 * 4
+
+
+def sampler_options(args):
+    """The light-sampler options the user gave (unset ones keep each sampler's default)."""
+    opts = {"k": args.k, "tolerance": args.tolerance, "exposure": args.exposure}
+    return {k: v for k, v in opts.items() if v is not None}
+
+
+class Job:
+    """A scene with its lights, ready to render with any sampler (lights are extracted once)."""
+
+    def __init__(self, args):
+        self.args = args
+        self.scene = scenes.load(args.scene, args.res)
+        w, h = self.size
+        A.check_resolution(w, h, BYTES_PER_PIXEL + BYTES_PER_SAMPLE * args.spp_per_pass)
+        self.lights = LightSet(self.scene)
+        if self.lights.num_lights == 0 and not self.lights.infinite:
+            raise InputError("the scene has no usable light")
+
+    @property
+    def size(self):
+        return tuple(int(v) for v in self.scene.sensors()[0].film().crop_size())
+
+    def integrator(self, sampler_name):
+        try:
+            ls = samplers.make(sampler_name, self.lights, **sampler_options(self.args))
+        except ValueError as e:
+            raise InputError(str(e)) from None
+        integ = mi.load_dict({"type": "slc_path", "max_depth": self.args.max_depth,
+                              "rr_depth": self.args.rr_depth, "light_sampler": sampler_name})
+        integ.prepare(self.scene, light_sampler=ls, lights=self.lights)
+        return integ
+
+    def render(self, sampler_name, spp=None, seconds=None, progress=True, **kw):
+        integ = self.integrator(sampler_name)
+        acc = render.render(self.scene, integ, spp=spp, seconds=seconds, seed=self.args.seed,
+                            spp_per_pass=self.args.spp_per_pass, progress=progress, **kw)
+        return acc, integ
+
+    def stats(self, sampler_name, acc, integ):
+        w, h = self.size
+        mean = acc.mean().reshape(-1, acc.mean().shape[-1]).mean(axis=0)
+        return {
+            "scene": self.args.scene, "sampler": sampler_name, "spp": acc.spp, "passes": acc.passes,
+            "seconds": acc.seconds, "width": w, "height": h, "lights": self.lights.num_lights,
+            "mean_rgb": [float(v) for v in mean[:3]],
+            "light_set": self.lights.summary(),
+            "max_depth": self.args.max_depth, "seed": self.args.seed, "exposure": self.args.exposure,
+            "sampler_options": sampler_options(self.args), "sampler_stats": integ.light_sampler.stats(),
+            "nonfinite_samples": acc.nonfinite,
+            "kernels_compiled_first_pass": acc.kernels_compiled[0] if acc.kernels_compiled else 0,
+            "kernels_compiled_later_passes": int(sum(acc.kernels_compiled[1:])),
+            "interrupted_by": acc.interrupted, "variant": mi.variant(),
+        }
+
+
+def write_image(path, img, exposure):
+    """EXR at ``path`` and a tonemapped PNG beside it."""
+    io.write_exr(path, img)
+    io.write_png(os.path.splitext(path)[0] + ".png", img, exposure)
+
+
+def run(args):
+    if args.spp is None and args.time is None:
+        args.spp = 16
+    stem = os.path.splitext(os.path.basename(args.scene))[0]
+    out = args.out or os.path.join("out", f"{stem}-{args.sampler}.exr")
+    if not out.lower().endswith(".exr"):
+        raise InputError(f"--out must name an .exr file, got {out!r}")
+    json_path = args.json or os.path.splitext(out)[0] + ".json"
+    io.ensure_writable_dir(out)
+    io.ensure_writable_dir(json_path)
+    job = Job(args)
+    acc, integ = job.render(args.sampler, spp=args.spp, seconds=args.time, progress=not args.quiet)
+    if acc.passes == 0:
+        raise InputError("interrupted before the first pass finished: nothing written")
+    write_image(out, acc.mean(), args.exposure)
+    stats = job.stats(args.sampler, acc, integ)
+    stats.update({"image": out, "png": os.path.splitext(out)[0] + ".png"})
+    io.write_json(json_path, stats)
+    print(f"{out}: {acc.spp} spp in {acc.seconds:.1f} s, mean {np.round(stats['mean_rgb'], 4).tolist()}"
+          + (f" (stopped by {acc.interrupted})" if acc.interrupted else ""))

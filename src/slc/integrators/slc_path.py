@@ -1,0 +1,162 @@
+"""``slc_path``: a unidirectional path tracer whose next-event estimation is a pluggable light sampler.
+
+At every path vertex x with BSDF f and throughput beta, the estimate adds
+
+    beta * sum_j weight_j * w_L * f(x, y_j) L(y_j) G / q(y_j)                (next-event estimation)
+    beta * w_B * L(hit)          for BSDF-sampled rays that hit a light     (implicit connection)
+
+with y_j drawn on the chosen light j with density q (uniform area on triangles, Mitsuba's own
+``sample_direction`` for other emitters), the sampler's weights (see ``samplers.base``) and the
+power heuristic w_L = (m q)^2 / ((m q)^2 + p_f^2), w_B = 1 - w_L, where m = m_i(x) is the
+sampler's deterministic selection mass and p_f the BSDF density (both per solid angle). Infinite
+lights are estimated separately with one Mitsuba emitter sample per vertex, MIS-weighted the same
+way. Paths end at ``max_depth`` vertices or by Russian roulette after ``rr_depth``.
+
+Parameters: ``max_depth`` (5), ``rr_depth`` (5), ``light_sampler`` ('power'); every other
+parameter is passed to the light sampler (for example ``k``, ``tolerance``, ``exposure``).
+"""
+from slc.backend import dr, mi
+from slc.lights import EMITTER, LightSet
+from slc import samplers
+
+_OWN = ("max_depth", "rr_depth", "light_sampler")
+
+
+def power_heuristic(a, b):
+    a2, b2 = dr.square(a), dr.square(b)
+    return dr.select(a2 > 0, a2 / (a2 + b2), 0.0)
+
+
+class SlcPathIntegrator(mi.SamplingIntegrator):
+    def __init__(self, props=mi.Properties()):
+        super().__init__(props)
+        self.max_depth = int(props.get("max_depth", 5))
+        self.rr_depth = int(props.get("rr_depth", 5))
+        self.sampler_name = props.get("light_sampler", "power")
+        self.sampler_options = {k: props[k] for k in props.keys() if k not in _OWN}
+        self.lights = self.light_sampler = self._scene = None
+
+    # -- set-up -------------------------------------------------------------------------------
+    def prepare(self, scene, light_sampler=None, lights=None):
+        """Extract the scene's lights and build (or adopt) the light sampler."""
+        self.lights = lights or LightSet(scene)
+        self.light_sampler = light_sampler or samplers.make(self.sampler_name, self.lights,
+                                                            **self.sampler_options)
+        self._scene = scene
+
+    def begin_pass(self, seed, pass_index):
+        self.light_sampler.begin_pass(seed, pass_index)
+
+    # -- light connections ----------------------------------------------------------------------
+    def _connect(self, scene, si, bsdf, choice, u, active):
+        """One explicit connection to light ``choice.index``: its MIS-weighted contribution."""
+        L, j = self.lights, choice.index
+        act = active & choice.active
+        # Triangle: uniform area sample, converted to solid angle.
+        su = dr.sqrt(u.x)
+        y = (dr.gather(mi.Point3f, L.p0, j, act) * (1.0 - su)
+             + dr.gather(mi.Point3f, L.p1, j, act) * (su * (1.0 - u.y))
+             + dr.gather(mi.Point3f, L.p2, j, act) * (su * u.y))
+        dv = y - si.p
+        dist2 = dr.squared_norm(dv)
+        wdir = dv * dr.rsqrt(dist2)
+        cos_l = -dr.dot(dr.gather(mi.Vector3f, L.normal, j, act), wdir)
+        q = dist2 / (cos_l * dr.gather(mi.Float, L.area, j, act))
+        Le_over_q = dr.gather(mi.Color3f, L.radiance, j, act) / q
+        ok = act & (cos_l > 0)
+        target, delta = y, mi.Bool(False)
+        if L.has_emitter_lights:
+            is_em = act & (dr.gather(mi.UInt32, L.kind, j, act) == EMITTER)
+            em = dr.gather(mi.EmitterPtr, scene.emitters_dr(), dr.gather(mi.UInt32, L.emitter, j, is_em), is_em)
+            ds, w = em.sample_direction(si, u, is_em)
+            wdir, q, Le_over_q = dr.select(is_em, ds.d, wdir), dr.select(is_em, ds.pdf, q), dr.select(is_em, w, Le_over_q)
+            target, delta = dr.select(is_em, ds.p, y), is_em & ds.delta
+            ok = dr.select(is_em, ds.pdf > 0, ok)
+        ok &= ~scene.ray_test(si.spawn_ray_to(target), ok)
+        f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(wdir), ok)
+        w_mis = dr.select(delta, 1.0, power_heuristic(choice.mass * q, pf))
+        return dr.select(ok, f * Le_over_q * (choice.weight * w_mis), 0.0)
+
+    def _environment_nee(self, scene, si, bsdf, sampler, active):
+        env = scene.environment()
+        ds, w = env.sample_direction(si, sampler.next_2d(active), active)
+        ok = active & (ds.pdf > 0)
+        ok &= ~scene.ray_test(si.spawn_ray_to(ds.p), ok)
+        f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(ds.d), ok)
+        return dr.select(ok, f * w * power_heuristic(ds.pdf, pf), 0.0)
+
+    def _nee(self, scene, sampler, si, bsdf, active):
+        result = mi.Spectrum(0.0)
+        if self.lights.num_lights:
+            for choice in self.light_sampler.sample(si.p, si.sh_frame.n, sampler, active):
+                result += self._connect(scene, si, bsdf, choice, sampler.next_2d(active), active)
+        if scene.environment() is not None:
+            result += self._environment_nee(scene, si, bsdf, sampler, active)
+        return result
+
+    def _hit_light(self, scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta, first, active):
+        """Radiance of an emitter hit by the ray, MIS-weighted against explicit connections."""
+        L = self.lights
+        em = si.emitter(scene, active)
+        hit = active & (em != None)  # noqa: E711 - Dr.Jit pointer comparison
+        Le = em.eval(si, hit)
+        surface = hit & si.is_valid()
+        q = mi.Float(0.0)
+        m = mi.Float(0.0)
+        if L.num_lights:
+            j = L.hit_index(si, em, surface)
+            cos_l = -dr.dot(si.n, ray.d)
+            tri = surface & (dr.gather(mi.UInt32, L.kind, j, surface) != EMITTER)
+            # Triangle lights use the stored radiance and the geometric side, exactly as _connect.
+            Le = dr.select(tri, dr.select(cos_l > 0, dr.gather(mi.Color3f, L.radiance, j, tri), 0.0), Le)
+            q = dr.select(tri, dr.square(si.t) / (dr.abs(cos_l) * dr.gather(mi.Float, L.area, j, tri)), q)
+            if L.has_emitter_lights:
+                ds = mi.DirectionSample3f(scene, si, prev_si)
+                q = dr.select(surface & ~tri, em.pdf_direction(prev_si, ds, surface & ~tri), q)
+            m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface), 0.0)
+        if scene.environment() is not None:
+            miss = hit & ~si.is_valid()
+            ds = mi.DirectionSample3f(scene, si, prev_si)
+            q = dr.select(miss, scene.environment().pdf_direction(prev_si, ds, miss), q)
+            m = dr.select(miss, 1.0, m)
+        w = dr.select(first | prev_delta, 1.0, power_heuristic(prev_pdf, m * q))
+        return dr.select(hit, Le * w, 0.0)
+
+    # -- the path -------------------------------------------------------------------------------
+    @dr.syntax
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        if self._scene is not scene:
+            self.prepare(scene)
+        ctx = mi.BSDFContext()
+        ray = mi.Ray3f(ray)
+        active = mi.Bool(active)
+        result, beta = mi.Spectrum(0.0), mi.Spectrum(1.0)
+        depth = mi.UInt32(0)
+        prev_si = dr.zeros(mi.Interaction3f)
+        prev_n = mi.Normal3f(0.0, 0.0, 1.0)
+        prev_pdf, prev_delta = mi.Float(1.0), mi.Bool(True)
+        while dr.hint(active, max_iterations=self.max_depth, label="slc_path"):
+            si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=(depth == 0), active=active)
+            result += beta * self._hit_light(scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta,
+                                             depth == 0, active)
+            active_next = active & si.is_valid() & (depth + 1 < self.max_depth)
+            bsdf = si.bsdf(ray)
+            smooth = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+            result += beta * self._nee(scene, sampler, si, bsdf, smooth)
+            bs, bw = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
+            beta *= bw
+            prev_si, prev_n = mi.Interaction3f(si), si.sh_frame.n
+            prev_pdf = bs.pdf
+            prev_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            ray = si.spawn_ray(si.to_world(bs.wo))
+            depth += 1
+            # Russian roulette: survive with q = min(max(beta) * eta^2, 0.95) after rr_depth.
+            rr_q = dr.minimum(dr.max(beta) * dr.square(bs.eta), 0.95)
+            use_rr = depth >= self.rr_depth
+            survive = ~use_rr | (sampler.next_1d() < rr_q)
+            beta = dr.select(use_rr, beta / rr_q, beta)
+            active = active_next & survive & (bs.pdf > 0) & (dr.max(beta) > 0)
+        return result, depth != 0, []
+
+
+mi.register_integrator("slc_path", lambda props: SlcPathIntegrator(props))

@@ -1,0 +1,186 @@
+"""LightSet: every light of a Mitsuba scene as one structure of arrays.
+
+Each emissive mesh triangle is one light (the paper's "area light"; a rectangle is a mesh of two); every other finite emitter
+(area emitters on disk / sphere shapes, point and spot lights) is one light too, and
+is sampled through Mitsuba's own emitter methods. Environment and constant emitters are kept apart
+as ``infinite`` lights (outside any light tree, as in pbrt-v4).
+
+Per light: centre c and bounding radius R (the conservative sphere of DESIGN section 3), normal,
+area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
+normal) and power. Numpy copies (``np_*``) serve one-time CPU work such as building trees;
+Dr.Jit copies serve kernels.
+"""
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from slc.backend import dr, mi
+from slc.errors import InputError
+
+log = logging.getLogger("slc")
+
+TRIANGLE, EMITTER = 0, 1   # light kinds
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+def luminance(rgb):
+    return np.asarray(rgb, np.float64) @ LUMA
+
+
+def _rgb(params, key, what):
+    if key not in params:
+        raise InputError(f"{what}: only constant (rgb) emission is supported, not a texture")
+    v = np.array(params[key], np.float64).reshape(-1)
+    v = np.broadcast_to(v, (3,)) if v.size == 1 else v[:3]
+    if not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise InputError(f"{what}: emission must be finite and non-negative, got {v.tolist()}")
+    return v
+
+
+@dataclass
+class _Part:
+    """Lights contributed by one emitter, before concatenation."""
+    p0: np.ndarray
+    p1: np.ndarray
+    p2: np.ndarray
+    radiance: np.ndarray   # (n, 3): radiance (area) or intensity (point, spot)
+    intensity: np.ndarray  # (n,) max intensity I
+    power: np.ndarray      # (n,) luminance power
+    kind: int
+    emitter: int           # index in scene.emitters()
+    center: np.ndarray     # (n, 3) centre of the conservative bounding sphere
+    radius: np.ndarray     # (n,) its radius R
+
+
+def _triangles(emitter, shape, index, name):
+    V = np.array(shape.vertex_positions_buffer(), np.float64).reshape(-1, 3)
+    F = np.array(shape.faces_buffer(), np.int64).reshape(-1, 3)
+    if not np.all(np.isfinite(V)):
+        raise InputError(f"NaN or Inf vertex coordinates in emissive mesh {name!r}")
+    L = _rgb(mi.traverse(emitter), "radiance.value", f"emitter of {name!r}")
+    P = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    keep = area > 1e-12 * max(1.0, float(np.max(np.abs(V))) ** 2)
+    if not np.all(keep):
+        log.info("dropped %d zero-area emissive triangles of %r", int(np.sum(~keep)), name)
+    c = P.mean(axis=1)
+    R = np.linalg.norm(P - c[:, None], axis=2).max(axis=1) * (1 + 1e-6)
+    part = _Part(P[:, 0], P[:, 1], P[:, 2], np.tile(L, (len(F), 1)), luminance(L) * area,
+                 math.pi * luminance(L) * area, TRIANGLE, index, c, R)
+    return part, keep
+
+
+def _single(emitter, index, name):
+    """A non-mesh emitter: one light with a bounding sphere."""
+    params = mi.traverse(emitter)
+    shape = emitter.get_shape()
+    if shape is not None:  # area emitter on a rectangle / disk / sphere
+        L = _rgb(params, "radiance.value", f"emitter of {name!r}")
+        bb = shape.bbox()
+        lo, hi = np.array(bb.min, np.float64).ravel(), np.array(bb.max, np.float64).ravel()
+        area = float(np.array(shape.surface_area()).ravel()[0])
+        if not (area > 0):
+            raise InputError(f"emitter of {name!r} has zero area")
+        c, R = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))
+        I, power = luminance(L) * area, math.pi * luminance(L) * area
+    else:                  # point or spot light
+        L = _rgb(params, "intensity.value", f"light {name!r}")
+        c = np.array(emitter.world_transform().translation(), np.float64).ravel() \
+            if "position" not in params else np.array(params["position"], np.float64).ravel()
+        R, I = 0.0, luminance(L)
+        cutoff = float(np.array(params["cutoff_angle"]).ravel()[0]) if "cutoff_angle" in params else 180.0
+        power = 2 * math.pi * (1 - math.cos(math.radians(cutoff))) * I
+    if not np.all(np.isfinite(c)):
+        raise InputError(f"NaN or Inf position for light {name!r}")
+    one = c[None]
+    return _Part(one, one, one, L[None], np.array([I]), np.array([power]), EMITTER, index, one, np.array([R]))
+
+
+class LightSet:
+    """All finite lights of a scene, in a fixed order (mesh triangles keep their face order)."""
+
+    def __init__(self, scene):
+        parts, self.infinite = [], []
+        self.scene = scene
+        emitters = scene.emitters()
+        ids = np.array(dr.reinterpret_array(mi.UInt32, scene.emitters_dr()), np.int64)
+        # Registry id of an emitter -> (first light, is mesh): maps a ray hit to its light index.
+        first = np.zeros(int(ids.max(initial=0)) + 1, np.uint32)
+        is_mesh = np.zeros_like(first, dtype=bool)
+        # emitter.get_shape() is a plain Shape; the scene's list has the Mesh with its buffers.
+        meshes = {sh.emitter().ptr: sh for sh in scene.shapes() if sh.emitter() is not None and sh.is_mesh()}
+        keep_mask, count = [], 0
+        for i, em in enumerate(emitters):
+            name = em.id() or f"emitter {i}"
+            if em.is_environment():
+                self.infinite.append(i)
+                continue
+            shape = meshes.get(em.ptr)
+            if shape is not None:
+                part, keep = _triangles(em, shape, i, shape.id() or name)
+                is_mesh[ids[i]] = True
+            else:
+                part, keep = _single(em, i, name), np.ones(1, bool)
+            first[ids[i]] = count
+            count += len(keep)
+            parts.append(part)
+            keep_mask.append(keep)
+        if not parts and not self.infinite:
+            raise InputError("the scene has no emitters")
+        self.num_dropped = int(sum(np.sum(~k) for k in keep_mask))
+        if parts and count == self.num_dropped and not self.infinite:
+            raise InputError("every emissive triangle has zero area: the scene has no usable light")
+        self._build(parts, keep_mask, first, is_mesh)
+
+    def _build(self, parts, keep_mask, first, is_mesh):
+        def cat(field, width=3):
+            return np.concatenate([getattr(p, field) for p in parts]) if parts else np.zeros((0, 3) if width == 3 else 0)
+        keep = np.concatenate(keep_mask) if parts else np.zeros(0, bool)
+        p0, p1, p2 = cat("p0"), cat("p1"), cat("p2")
+        kind = np.concatenate([np.full(len(p.p0), p.kind) for p in parts]) if parts else np.zeros(0, int)
+        center, radius = cat("center"), cat("radius", 1)
+        nrm = np.cross(p1 - p0, p2 - p0)
+        area2 = np.linalg.norm(nrm, axis=1)
+        nrm = nrm / np.maximum(area2, 1e-30)[:, None]
+        self.np_kind = kind.astype(np.uint32)
+        self.np_p0, self.np_p1, self.np_p2 = p0, p1, p2
+        self.np_center, self.np_radius = center, radius
+        self.np_normal = nrm
+        self.np_area = np.where(kind == TRIANGLE, 0.5 * area2, 0.0)
+        self.np_radiance = cat("radiance")
+        self.np_intensity = np.where(keep, cat("intensity", 1), 0.0)
+        self.np_power = np.where(keep, cat("power", 1), 0.0)
+        self.np_emitter = np.concatenate([np.full(len(p.p0), p.emitter) for p in parts]).astype(np.uint32) \
+            if parts else np.zeros(0, np.uint32)
+        self.num_lights = len(kind)
+        self.has_emitter_lights = bool(np.any(kind == EMITTER))
+        f = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
+        v = lambda a, T=mi.Point3f: T(f(a[:, 0]), f(a[:, 1]), f(a[:, 2]))
+        self.p0, self.p1, self.p2 = v(p0), v(p1), v(p2)
+        self.center, self.radius = v(center), f(radius)
+        self.normal = v(nrm, mi.Vector3f)
+        self.area = f(self.np_area)
+        self.radiance = v(self.np_radiance, mi.Color3f)
+        self.intensity, self.power = f(self.np_intensity), f(self.np_power)
+        self.kind, self.emitter = mi.UInt32(self.np_kind), mi.UInt32(self.np_emitter)
+        self._first, self._is_mesh = mi.UInt32(first), mi.Bool(is_mesh)
+        dr.eval(self.p0, self.p1, self.p2, self.center, self.radius, self.normal, self.area,
+                self.radiance, self.intensity, self.power, self.kind, self.emitter, self._first, self._is_mesh)
+
+    def __len__(self):
+        return self.num_lights
+
+    def hit_index(self, si, emitter, active):
+        """Light index of a ray hit on ``emitter``: the mesh's first light + primitive index."""
+        eid = dr.reinterpret_array(mi.UInt32, emitter)
+        first = dr.gather(mi.UInt32, self._first, eid, active)
+        mesh = dr.gather(mi.Bool, self._is_mesh, eid, active)
+        return first + dr.select(mesh, si.prim_index, 0)
+
+    def summary(self):
+        kinds = np.bincount(self.np_kind, minlength=2) if self.num_lights else np.zeros(2, int)
+        return {"lights": int(self.num_lights), "triangle_lights": int(kinds[TRIANGLE]),
+                "emitter_lights": int(kinds[EMITTER]), "infinite_lights": len(self.infinite),
+                "dropped_zero_area": self.num_dropped}

@@ -1,0 +1,15 @@
+"""Light samplers, by name. Each lives in its own module and implements ``base.LightSampler``."""
+from slc.samplers.base import LightChoice, LightSampler  # noqa: F401
+from slc.samplers.power import PowerSampler
+from slc.samplers.uniform import UniformSampler
+
+SAMPLERS = {
+    "uniform": UniformSampler,
+    "power": PowerSampler,
+}
+
+
+def make(name, lights, **options):
+    """Build sampler ``name`` for a LightSet, passing it the options it declares in ``OPTIONS``."""
+    cls = SAMPLERS[name]
+    return cls(lights, **{k: v for k, v in options.items() if k in cls.OPTIONS})

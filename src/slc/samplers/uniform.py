@@ -1,0 +1,15 @@
+"""Uniform light selection: every light with probability 1/N (the talk's "uniform sampling")."""
+from slc.backend import dr, mi
+from slc.samplers.base import LightChoice, LightSampler
+
+
+class UniformSampler(LightSampler):
+    name = "uniform"
+
+    def sample(self, x, n, sampler, active):
+        N = self.lights.num_lights
+        idx = dr.minimum(mi.UInt32(sampler.next_1d(active) * N), N - 1)
+        return [LightChoice(idx, dr.select(active, mi.Float(N), 0.0), mi.Float(1.0 / N), active)]
+
+    def mass(self, x, n, index, active):
+        return mi.Float(1.0 / self.lights.num_lights)
