@@ -1,0 +1,210 @@
+"""Scene files -> ``mi.Scene``: Mitsuba XML as Mitsuba reads it; OBJ+MTL and glTF 2.0 via trimesh.
+
+OBJ and glTF carry no renderer settings, so their materials become a diffuse BSDF plus, when they
+emit, an area emitter, one in-memory mesh per material, seen by a default camera unless the glTF
+has one. Every problem with a file surfaces as one ``InputError`` line naming it, never a traceback.
+"""
+import io
+import math
+import os
+import re
+
+import numpy as np
+import pygltflib
+import trimesh
+
+from slc.backend import mi
+from slc.errors import InputError
+from slc.scenes.geometry import area_emitter, camera, diffuse, merge, mesh
+
+DEFAULT_RES = (512, 384)
+DEFAULT_FOV = 60.0  # degrees, x axis
+GREY = 0.5          # reflectance of surfaces whose file gives no colour
+_VIEW_DIR = np.array([0.6, 0.5, 1.4]) / np.linalg.norm([0.6, 0.5, 1.4])  # from above, front, right
+
+
+def load_file(path, res=None):
+    """Load a scene file; ``res`` (W, H) overrides the film size, None keeps the file's own.
+
+    The file is read here first so that a missing or unreadable one reads the same in every format.
+    """
+    loader = _LOADERS.get(os.path.splitext(path)[1].lower())
+    if loader is None:
+        raise InputError(f"{path}: unknown scene file type; expected .xml, .obj, .gltf or .glb")
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read file ({e.strerror})") from None
+    return loader(path, data, res)
+
+
+def _first_line(e):
+    """A library's message, shortened to its first line without Mitsuba's ``[file.cpp:N]`` tag."""
+    lines = str(e).strip().splitlines() or [type(e).__name__]
+    return re.sub(r"^\[[\w.]+:\d+\]\s*", "", lines[0])
+
+
+# --- Mitsuba XML -----------------------------------------------------------------------------------
+
+def _load_xml(path, data, res):
+    try:
+        scene = mi.load_file(path)
+    except Exception as e:  # noqa: BLE001 - Mitsuba raises RuntimeError for every parse/plugin error
+        raise InputError(f"{path}: {_first_line(e)}") from None
+    if not scene.shapes():
+        raise InputError(f"{path}: no geometry")
+    for m in (s for s in scene.shapes() if isinstance(s, mi.Mesh)):
+        _check_finite(path, np.array(mi.traverse(m)["vertex_positions"]))
+    if not scene.sensors():
+        return _with_default_camera(scene, res)
+    if res is not None:
+        for sensor in scene.sensors():
+            params = mi.traverse(sensor)
+            params["film.size"] = list(map(int, res))  # the film resizes its crop window with it
+            params.update()
+    return scene
+
+
+def _with_default_camera(scene, res):
+    """A sensor can't be added to a loaded scene: rebuild it from its own objects plus a camera."""
+    bbox = scene.bbox()
+    parts = {"type": "scene", "sensor": _default_camera(np.array(bbox.min), np.array(bbox.max), res)}
+    parts.update({f"shape_{i}": s for i, s in enumerate(scene.shapes())})
+    # Area emitters travel with their shapes; environment, point and spot emitters stand alone.
+    parts.update({f"emitter_{i}": e for i, e in enumerate(scene.emitters()) if e.get_shape() is None})
+    if scene.integrator() is not None:
+        parts["integrator"] = scene.integrator()
+    return mi.load_dict(parts)
+
+
+# --- OBJ + MTL and glTF: trimesh geometry, our materials ----------------------------------------
+
+def _load_obj(path, data, res):
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text OBJ file") from None
+    # trimesh silently drops a material library it can't find; the lights would vanish with it.
+    lib = re.search(r"^\s*mtllib\s+(.+?)\s*$", text, re.M)
+    if lib and not os.path.isfile(os.path.join(os.path.dirname(path), lib.group(1))):
+        raise InputError(f"{path}: material library {lib.group(1)!r} not found")
+    tm = _trimesh_load(path, io.StringIO(text), "obj")
+
+    def material(geom):
+        mat = getattr(geom.visual, "material", None)
+        if mat is None:  # no MTL, or a `usemtl` name the MTL doesn't define
+            return "default", (GREY,) * 3, (0.0,) * 3
+        kw = mat.kwargs  # trimesh parses Kd into floats but leaves unknown keys such as Ke as strings
+        return mat.name, _rgb(path, mat.name, "Kd", kw.get("kd", GREY)), _rgb(path, mat.name, "Ke", kw.get("ke", 0.0))
+
+    return _build(path, tm, material, res)
+
+
+def _load_gltf(path, data, res):
+    ext = os.path.splitext(path)[1].lower()
+    try:
+        doc = (pygltflib.GLTF2.load_from_bytes(data) if ext == ".glb"
+               else pygltflib.GLTF2.from_json(data.decode("utf-8"), infer_missing=True))
+        if doc is None:
+            raise ValueError("no JSON chunk")
+    except Exception as e:  # noqa: BLE001 - json, struct, unicode and dataclass errors alike
+        raise InputError(f"{path}: malformed glTF ({_first_line(e)})") from None
+    materials = [_gltf_material(path, i, m) for i, m in enumerate(doc.materials)]
+    # trimesh drops KHR_materials_emissive_strength and rounds baseColorFactor to 8 bits, and keeps
+    # no material index, only the name: name each material by its index to find it again.
+    for i, m in enumerate(doc.materials):
+        m.name = str(i)
+    data = b"".join(doc.save_to_bytes()) if ext == ".glb" else doc.gltf_to_json().encode()
+    tm = _trimesh_load(path, io.BytesIO(data), ext[1:])
+
+    def material(geom):
+        mat = getattr(geom.visual, "material", None)
+        if mat is None:  # a primitive without a material
+            return "default", (GREY,) * 3, (0.0,) * 3
+        return materials[int(mat.name)]
+
+    return _build(path, tm, material, res, _gltf_camera(doc, tm, res or DEFAULT_RES))
+
+
+def _gltf_material(path, i, m):
+    name = m.name or f"material {i}"
+    pbr = m.pbrMetallicRoughness
+    base = pbr.baseColorFactor if pbr and pbr.baseColorFactor is not None else [1.0, 1.0, 1.0, 1.0]
+    strength = (m.extensions or {}).get("KHR_materials_emissive_strength", {}).get("emissiveStrength", 1.0)
+    emission = np.multiply(_rgb(path, name, "emissiveFactor", m.emissiveFactor or 0.0),
+                           _rgb(path, name, "emissiveStrength", strength))
+    return f"{i}_{name}", _rgb(path, name, "baseColorFactor", base[:3]), tuple(emission.tolist())
+
+
+def _gltf_camera(doc, tm, res):
+    """The file's perspective camera, when trimesh found one and placed it right: trimesh gives a
+    camera node its own transform only, which is its world transform just for root nodes."""
+    roots = doc.scenes[doc.scene or 0].nodes if doc.scenes else []
+    if not tm.has_camera or any(n.camera is not None and i not in roots for i, n in enumerate(doc.nodes)):
+        return None
+    T = np.asarray(tm.camera_transform)
+    fov_x = 2 * math.degrees(math.atan(math.tan(math.radians(tm.camera.fov[1]) / 2) * res[0] / res[1]))
+    origin = T[:3, 3]  # glTF cameras look down -z with +y up
+    return camera(origin, origin - T[:3, 2], fov_x, res, up=T[:3, 1])
+
+
+def _trimesh_load(path, stream, file_type):
+    try:
+        return trimesh.load(stream, file_type=file_type, force="scene", process=False,
+                            resolver=trimesh.resolvers.FilePathResolver(path))
+    except Exception as e:  # noqa: BLE001 - trimesh raises anything from IndexError to KeyError
+        raise InputError(f"{path}: malformed {file_type.upper()} file ({_first_line(e)})") from None
+
+
+def _build(path, tm, material, res, sensor=None):
+    """World-space triangles grouped by material -> one mesh each (face order kept) -> mi.Scene."""
+    groups = {}
+    for geom in tm.dump():  # copies with node transforms applied (winding flipped for mirrors)
+        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+            continue  # points and lines can't be rendered
+        key, kd, ke = material(geom)
+        groups.setdefault(key, (kd, ke, []))[2].append((np.asarray(geom.vertices), np.asarray(geom.faces)))
+    if not groups:
+        raise InputError(f"{path}: no geometry (no triangle faces)")
+    parts = {"type": "scene"}
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for i, (key, (kd, ke, pieces)) in enumerate(groups.items()):
+        V, F = merge(*pieces)
+        _check_finite(path, V)
+        lo, hi = np.minimum(lo, V.min(0)), np.maximum(hi, V.max(0))
+        name = f"mesh_{i}"
+        parts[name] = mesh(name, V, F, diffuse(kd), area_emitter(ke) if max(ke) > 0 else None)
+    parts["sensor"] = sensor or _default_camera(lo, hi, res)
+    return mi.load_dict(parts)
+
+
+def _rgb(path, material, what, value):
+    """An MTL/glTF colour (one or three numbers, maybe strings) -> 3 floats, or one clear error."""
+    try:
+        v = np.atleast_1d(np.asarray(value, dtype=np.float64))
+    except (TypeError, ValueError):
+        raise InputError(f"{path}: material {material!r}: {what} is not a number: {value!r}") from None
+    if len(v) not in (1, 3):
+        raise InputError(f"{path}: material {material!r}: {what} needs 1 or 3 numbers, got {len(v)}")
+    if not np.all(np.isfinite(v) & (v >= 0)):
+        raise InputError(f"{path}: material {material!r}: negative, NaN or Inf {what} {v.tolist()}")
+    return tuple(float(x) for x in np.broadcast_to(v, 3))
+
+
+def _check_finite(path, V):
+    if not np.all(np.isfinite(V)):
+        raise InputError(f"NaN or Inf vertex coordinates in {path}")
+
+
+def _default_camera(lo, hi, res):
+    """Look at the bbox centre along a fixed diagonal, from just far enough to fit its sphere."""
+    w, h = res or DEFAULT_RES
+    radius = 0.5 * (np.linalg.norm(hi - lo) or 1.0)  # a point-sized bbox still gets a valid view
+    half_x = math.radians(DEFAULT_FOV) / 2
+    half = min(half_x, math.atan(math.tan(half_x) * h / w))  # the narrower of the two fields
+    centre = 0.5 * (lo + hi)
+    return camera(centre + _VIEW_DIR * radius / math.sin(half), centre, DEFAULT_FOV, (w, h))
+
+
+_LOADERS = {".xml": _load_xml, ".obj": _load_obj, ".gltf": _load_gltf, ".glb": _load_gltf}
