@@ -1,0 +1,70 @@
+"""8 x 8 interleaved sampling [Wald02] with the G-buffer reordered into sub-images [Segovia06].
+
+Pixel (x, y) belongs to phase s = (y mod 8) * 8 + (x mod 8) and shades only VPL subset s (times
+64). Shading pixels in phase order, each phase a contiguous sub-image at (x // 8, y // 8), makes
+neighbouring SIMD lanes use the same lights (the GPU motivation is the same: no divergence), and
+lets light culling work on tiles of a sub-image, whose pixels all share one light subset.
+``size=1`` switches interleaving off: one sub-image, the whole image, every light.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from slc.backend import dr, mi
+
+
+@dataclass
+class Interleave:
+    size: int                 # 8 (or 1: off)
+    width: int
+    height: int
+    order: mi.UInt32          # reordered position -> pixel index (row-major)
+    inverse: mi.UInt32        # pixel index -> reordered position
+    phase: np.ndarray         # per reordered position: its sub-image (= VPL subset)
+    sub_x: np.ndarray         # per reordered position: x // size
+    sub_y: np.ndarray         # per reordered position: y // size
+
+    @property
+    def phases(self):
+        return self.size * self.size
+
+    @property
+    def sub_width(self):
+        return -(-self.width // self.size)
+
+    @property
+    def sub_height(self):
+        return -(-self.height // self.size)
+
+
+def make(width, height, size=8):
+    """The permutation that groups pixels by phase, then row and column within the sub-image."""
+    y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)
+    phase = (y % size) * size + (x % size)
+    order = np.lexsort((x // size, y // size, phase))
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    return Interleave(size, width, height, mi.UInt32(order.astype(np.uint32)), mi.UInt32(inverse.astype(np.uint32)),
+                      phase[order], (x // size)[order], (y // size)[order])
+
+
+def reorder(value, il):
+    """Image order -> sub-image order (the G-buffer 'load')."""
+    return dr.gather(type(value), value, il.order)
+
+
+def reorder_back(value, il):
+    """Sub-image order -> image order (the lighting buffer 'store')."""
+    return dr.gather(type(value), value, il.inverse)
+
+
+def light_subsets(texel, il):
+    """Split lights into the 64 subsets by their RSM texel's phase (a stratified 1/64 of the RSM).
+
+    Returns (order, start, count): subset s is lights order[start[s] : start[s] + count[s]].
+    """
+    phase = (texel[:, 1] % il.size) * il.size + (texel[:, 0] % il.size)
+    order = np.argsort(phase, kind="stable")
+    count = np.bincount(phase, minlength=il.phases)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    return order, start.astype(np.uint32), count.astype(np.uint32)

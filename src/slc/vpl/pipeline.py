@@ -1,0 +1,215 @@
+"""One frame of real-time VPL global illumination with stochastic light culling.
+
+RSM -> VPLs -> G-buffer + direct light -> ranges (new xi every frame) -> reorder into 8 x 8
+sub-images -> per-bin light lists (tiled / clustered / brute force) -> shading with the survival
+test and the 1/p weight -> reorder back -> geometry-aware denoise -> direct + albedo x indirect.
+Every stage ends with ``dr.eval`` + ``dr.sync_thread`` so its time in ``timings_ms`` is its own.
+"""
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slc import ranges
+from slc.backend import dr, mi
+from slc.vpl import denoise, gbuffer, interleave, rsm, shade, tiles
+
+METHODS = ("slc", "none", "clamp")
+CULLING = ("tiled", "clustered", "brute")
+#: Pixel x light pairs used to choose the clamped range (enough for a stable mean count).
+CALIBRATION_PAIRS = 1 << 22
+
+
+@dataclass
+class Settings:
+    vpls: int = 16384
+    method: str = "slc"
+    culling: str = "tiled"
+    interleave: bool = True
+    tile: int = 16
+    cluster_tile: int = 32
+    slices: int = 16
+    tolerance: float = ranges.DEFAULT_TOLERANCE
+    exposure: float = 1.0
+    seed: int = 0
+    vpl_shadows: bool = False
+    min_distance: float = None    # None: MIN_DISTANCE_FRACTION of the scene's bounding-box diagonal
+    clamp_scale: float = None     # None: matched to slc's expected lights per pixel
+    denoise: bool = True
+    resample: bool = False
+
+
+MIN_DISTANCE_FRACTION = 0.01
+
+
+@dataclass
+class Frame:
+    raw: np.ndarray             # indirect light before filtering (H, W, 3), no albedo
+    filtered: np.ndarray        # indirect light after filtering
+    final: np.ndarray           # direct + albedo x filtered indirect
+    timings_ms: dict
+    lights_per_pixel: float     # survivors shaded per covered pixel
+    list_per_pixel: float       # list entries visited per covered pixel
+    vpls: int
+    clamp_scale: float = None
+    extra: dict = field(default_factory=dict)
+
+
+class _Clock:
+    def __init__(self):
+        self.ms, self._t = {}, time.perf_counter()
+
+    def lap(self, name):
+        dr.sync_thread()
+        t = time.perf_counter()
+        self.ms[name] = self.ms.get(name, 0.0) + 1e3 * (t - self._t)
+        self._t = t
+
+
+def _image(value, w, h):
+    return np.asarray(value, np.float32).T.reshape(h, w, -1)
+
+
+def threshold_ranges(vpls, settings):
+    """r_t,i from the tolerance and the exposure (DESIGN section 3), numpy float32."""
+    alpha = ranges.alpha_from_tolerance(vpls.max_intensity, settings.tolerance, settings.exposure)
+    return ranges.threshold_range(alpha).astype(np.float32)
+
+
+def light_ranges(method, r_t, xi=None, clamp_scale=None):
+    """(test radius, threshold range of the 1/p weight) per VPL for ``method``."""
+    inf = np.full(len(r_t), np.inf, np.float32)
+    if method == "none":
+        return inf, inf
+    if method == "clamp":
+        return (clamp_scale * r_t).astype(np.float32), inf
+    return ranges.random_range(r_t, xi).astype(np.float32), r_t
+
+
+def calibrate_clamp(vpls, r_t, gb, il, start, count, order, rng):
+    """Clamped range = c * r_t with c chosen so that its mean lights per pixel equals slc's
+    expected count E[sum_i p_i(x)] (same shading work, so the same time), on sampled pixels."""
+    covered = np.nonzero(np.asarray(gb.mask))[0]
+    pos = np.asarray(gb.position, np.float32).T
+    nrm = np.asarray(gb.normal, np.float32).T
+    per = int(np.max(count))
+    m = max(16, min(len(covered), CALIBRATION_PAIRS // max(per, 1)))
+    pix = rng.choice(covered, size=min(m, len(covered)), replace=False)
+    y, x = np.divmod(pix, gb.width)
+    sub = (y % il.size) * il.size + (x % il.size)
+    j = np.arange(per)[None, :]
+    valid = j < count[sub][:, None]
+    li = order[np.minimum(start[sub][:, None] + j, len(order) - 1)]
+    d = vpls.position[li] - pos[pix][:, None, :]
+    d2 = np.einsum("mlk,mlk->ml", d, d)
+    facing = (np.einsum("mlk,mlk->ml", vpls.normal[li], d) < 0) & (np.einsum("mk,mlk->ml", nrm[pix], d) > 0)
+    ratio2 = np.where(valid & facing, d2 / np.maximum(r_t[li] ** 2, 1e-30), np.inf)
+    expected = np.minimum(1.0, 1.0 / np.maximum(ratio2, 1e-30)).sum()
+    flat = np.sort(ratio2.ravel())
+    k = min(max(int(round(expected)), 1), len(flat))  # expected <= number of finite ratios
+    return float(np.sqrt(flat[k - 1]))
+
+
+class Renderer:
+    """Holds what does not change between frames (scene, interleave permutation, tiles)."""
+
+    def __init__(self, scene, settings):
+        self.scene, self.s = scene, settings
+        self.spot = rsm.Spot.from_scene(scene)
+        self.rsm_res = rsm.rsm_resolution(settings.vpls)
+        film = scene.sensors()[0].film().crop_size()
+        self.width, self.height = int(film[0]), int(film[1])
+        self.il = interleave.make(self.width, self.height, 8 if settings.interleave else 1)
+        self.tile_bins = tiles.tiles(self.il, settings.tile)
+        self.rng = np.random.default_rng(settings.seed)
+        self._clamp_scale = settings.clamp_scale
+
+    def min_distance(self, gb):
+        return self.s.min_distance if self.s.min_distance is not None else MIN_DISTANCE_FRACTION * gb.scale
+
+    def vpls(self, spot):
+        v = rsm.render_rsm(self.scene, spot, self.rsm_res)
+        if self.s.resample:
+            from slc.vpl import resample
+            v = resample.resample(self.scene, spot, self.rsm_res, self.s.vpls, self.rng)
+        return v
+
+    def frame(self, spot=None, index=0, method=None):
+        s, il = self.s, self.il
+        method = method or s.method
+        spot = spot or self.spot
+        clamp_scale = self.clamp_scale(spot) if method == "clamp" else None
+        clock = _Clock()
+        v = self.vpls(spot)
+        clock.lap("rsm")
+        gb = gbuffer.render_gbuffer(self.scene)
+        clock.lap("gbuffer")
+        direct = gbuffer.direct_light(self.scene, gb, spot)
+        clock.lap("direct")
+
+        pos, nrm, mask, depth = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask, gb.depth))
+        dr.eval(pos, nrm, mask, depth)
+        clock.lap("reorder")
+        order, start, count = interleave.light_subsets(v.texel, il)
+        rng, r_t = light_ranges(method, threshold_ranges(v, s), ranges.draw_xi(len(v), s.seed, index), clamp_scale)
+        lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], r_t[order])
+        if s.culling == "clustered":
+            bins = tiles.clusters(il, depth, mask, s.cluster_tile, s.slices)
+        else:
+            bins = self.tile_bins
+        if method == "none" or s.culling == "brute":
+            lists = tiles.every_light(bins, start, count)
+        else:
+            lists = tiles.cull(tiles.bounds(bins, pos, mask), lights, start, count)
+        clock.lap("culling")
+        acc, n, visited = shade.shade(pos, nrm, mask, bins.pixel_bin, lists, lights, float(il.phases),
+                                      self.min_distance(gb), self.scene if s.vpl_shadows else None, gb.scale)
+        clock.lap("shading")
+        raw = interleave.reorder_back(acc, il)
+        dr.eval(raw)
+        clock.lap("reorder")
+        filtered = denoise.denoise(raw, gb) if s.denoise else raw
+        clock.lap("denoise")
+        final = direct + gb.albedo * filtered
+        dr.eval(final)
+        clock.lap("compose")
+        clock.ms["total"] = sum(clock.ms.values())
+        covered = max(int(dr.count(gb.mask)[0]), 1)
+        w, h = self.width, self.height
+        return Frame(_image(raw, w, h), _image(filtered, w, h), _image(final, w, h), clock.ms,
+                     float(dr.sum(n)[0]) / covered, float(dr.sum(visited)[0]) / covered, len(v), clamp_scale)
+
+    def clamp_scale(self, spot):
+        """The clamped-range scale: given, or calibrated once (on the first frame's VPLs).
+
+        A one-off choice of the baseline's parameter, so it is not part of the frame time."""
+        if self._clamp_scale is None:
+            v, gb = self.vpls(spot), gbuffer.render_gbuffer(self.scene)
+            order, start, count = interleave.light_subsets(v.texel, self.il)
+            self._clamp_scale = calibrate_clamp(v, threshold_ranges(v, self.s), gb, self.il, start, count, order,
+                                                self.rng)
+        return self._clamp_scale
+
+    def exact(self, spot=None):
+        """The exact VPL sum: every VPL at every pixel, no culling, no interleaving, no denoising.
+
+        Returns (indirect, final) images; the reference of every method's RMSE."""
+        spot = spot or self.spot
+        v = self.vpls(spot)
+        gb = gbuffer.render_gbuffer(self.scene)
+        direct = gbuffer.direct_light(self.scene, gb, spot)
+        inf = np.full(len(v), np.inf, np.float32)
+        lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, inf, inf)
+        one = tiles.Bins(dr.zeros(mi.UInt32, gb.width * gb.height), mi.UInt32([0]), 1)
+        lists = tiles.every_light(one, np.array([0], np.uint32), np.array([len(v)], np.uint32))
+        acc, _, _ = shade.shade(gb.position, gb.normal, gb.mask, one.pixel_bin, lists, lights, 1.0,
+                                self.min_distance(gb), self.scene if self.s.vpl_shadows else None, gb.scale)
+        final = direct + gb.albedo * acc
+        return _image(acc, gb.width, gb.height), _image(final, gb.width, gb.height)
+
+
+def rmse(image, reference, exposure=1.0):
+    """RMSE of the exposed linear images over all pixels and channels."""
+    d = (np.asarray(image, np.float64) - np.asarray(reference, np.float64)) * exposure
+    return float(math.sqrt(np.mean(d * d)))

@@ -1,0 +1,128 @@
+"""Virtual point lights from a reflective shadow map (RSM) of the primary spot light [Dachsbacher05].
+
+The RSM is an R x R perspective image seen from the spot light whose frustum just contains the
+cone. Each texel whose ray hits a lit surface becomes one VPL at the hit point with the surface
+normal and the flux the texel reflects: Phi = I(w) * dOmega * albedo, where I(w) is the spot's
+intensity (with its cone fall-off) and dOmega the texel's solid angle. A diffuse reflector emits
+that flux with a cosine lobe, I_vpl(w) = Phi / pi * max(cos, 0), so its maximum intensity, used for
+the random range, is lum(Phi) / pi. Texels that miss, or lie outside the cone, carry no flux and
+are dropped (so N is R^2 minus those); each VPL keeps its texel coordinates, which assign it to
+an interleaved-sampling subset (a regular sub-grid of the RSM: every subset covers the whole cone).
+"""
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from slc.backend import dr, mi
+from slc.errors import InputError
+
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+@dataclass(frozen=True)
+class Spot:
+    """A Mitsuba ``spot`` emitter: pose, cone and intensity (what the RSM and direct light need)."""
+    position: np.ndarray    # (3,)
+    frame: np.ndarray       # (3, 3): rows are the light's x, y and z (forward) axes in world space
+    cutoff: float           # radians: no light beyond
+    beam_width: float       # radians: full intensity inside, linear fall-off in angle to the cutoff
+    intensity: np.ndarray   # (3,) RGB radiant intensity on the axis, W/sr
+
+    @staticmethod
+    def from_scene(scene):
+        """The scene's spot emitter (the first one when several): an InputError when it has none."""
+        spots = [e for e in scene.emitters() if e.class_name() == "SpotLight"]
+        if not spots:
+            kinds = sorted({e.class_name() for e in scene.emitters()}) or ["none"]
+            raise InputError("the VPL renderer needs a spot light as its primary light, but the scene has "
+                             f"no 'spot' emitter (emitters: {', '.join(kinds)})")
+        p = mi.traverse(spots[0])
+        if "texture.value" not in p:
+            raise InputError("textured spot lights are not supported by the VPL renderer")
+        m = np.array(p["to_world"].matrix, np.float64).reshape(4, 4)
+        axes = m[:3, :3].T
+        frame = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+        cutoff = math.radians(float(p["cutoff_angle"][0]))
+        beam = min(math.radians(float(p["beam_width"][0])), cutoff)
+        intensity = np.array(p["intensity.value"], np.float64).reshape(-1)[:3] * float(p["texture.value"][0])
+        return Spot(m[:3, 3].copy(), frame, cutoff, beam, intensity)
+
+    def swept(self, angle):
+        """The light turned by ``angle`` radians about its own up axis (the animation's motion)."""
+        c, s = math.cos(angle), math.sin(angle)
+        x, y, z = self.frame
+        return replace(self, frame=np.stack([c * x - s * z, y, s * x + c * z]))
+
+    def falloff(self, cos_theta):
+        """Mitsuba's spot profile: 1 inside the beam, linear in angle to 0 at the cutoff (Dr.Jit)."""
+        ramp = (self.cutoff - dr.acos(dr.clip(cos_theta, -1.0, 1.0))) / max(self.cutoff - self.beam_width, 1e-9)
+        inner = dr.select(cos_theta >= math.cos(self.beam_width), 1.0, ramp)
+        return dr.select(cos_theta > math.cos(self.cutoff), inner, 0.0)
+
+    def radiance_to(self, p):
+        """Intensity toward points ``p`` (mi.Point3f) divided by distance^2, and the unit direction."""
+        o = mi.Point3f(*map(float, self.position))
+        d = p - o
+        dist2 = dr.squared_norm(d)
+        w = d * dr.rsqrt(dist2)
+        fwd = mi.Vector3f(*map(float, self.frame[2]))
+        return mi.Color3f(*map(float, self.intensity)) * self.falloff(dr.dot(w, fwd)) / dist2, w, dr.sqrt(dist2)
+
+
+@dataclass
+class VPLs:
+    """Structure of arrays (numpy), one row per VPL."""
+    position: np.ndarray   # (N, 3) float32
+    normal: np.ndarray     # (N, 3) float32, facing the spot light
+    flux: np.ndarray       # (N, 3) float32, W
+    texel: np.ndarray      # (N, 2) int: RSM texel (tx, ty)
+    rsm_res: int
+
+    def __len__(self):
+        return len(self.flux)
+
+    @property
+    def max_intensity(self):
+        """max_w I(w) = lum(Phi) / pi for the cosine lobe: the I_i of the tolerance (DESIGN section 3)."""
+        return (self.flux @ LUMINANCE) / math.pi
+
+    def subset(self, rows):
+        return VPLs(self.position[rows], self.normal[rows], self.flux[rows], self.texel[rows], self.rsm_res)
+
+
+def rsm_resolution(num_vpls):
+    """N VPLs -> the square RSM side R with R^2 = N (1,024 -> 32, ..., 65,536 -> 256)."""
+    r = int(round(math.sqrt(num_vpls)))
+    if r * r != num_vpls or r < 8:
+        raise InputError(f"--vpls must be a square number of at least 64 (the RSM is R x R), got {num_vpls}")
+    return r
+
+
+def render_rsm(scene, spot, res):
+    """Cast one ray per RSM texel from the spot light and turn each lit hit into a VPL."""
+    t = math.tan(spot.cutoff)
+    idx = dr.arange(mi.UInt32, res * res)
+    tx, ty = idx % res, idx // res
+    u = (2.0 * (mi.Float(tx) + 0.5) / res - 1.0) * t
+    v = (2.0 * (mi.Float(ty) + 0.5) / res - 1.0) * t
+    texel = 2.0 * t / res
+    solid_angle = texel * texel / dr.power(1.0 + u * u + v * v, 1.5)
+    F = spot.frame
+    d = dr.normalize(mi.Vector3f(*map(float, F[0])) * u + mi.Vector3f(*map(float, F[1])) * v
+                     + mi.Vector3f(*map(float, F[2])))
+    ray = mi.Ray3f(mi.Point3f(*map(float, spot.position)), d)
+    si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
+    valid = si.is_valid()
+    n = si.sh_frame.n
+    n = dr.select(dr.dot(n, d) > 0, -n, n)
+    albedo = si.bsdf().eval_diffuse_reflectance(si, valid)
+    intensity = mi.Color3f(*map(float, spot.intensity)) * spot.falloff(dr.dot(d, mi.Vector3f(*map(float, F[2]))))
+    flux = dr.select(valid, intensity * solid_angle * albedo, 0.0)
+    dr.eval(si.p, n, flux)
+    flux_np = np.array(flux, np.float32).T
+    keep = np.nonzero(flux_np @ LUMINANCE > 0)[0]
+    pos = np.array(si.p, np.float32).T[keep]
+    nrm = np.array(n, np.float32).T[keep]
+    return VPLs(np.ascontiguousarray(pos), np.ascontiguousarray(nrm), np.ascontiguousarray(flux_np[keep]),
+                np.stack([keep % res, keep // res], 1), res)

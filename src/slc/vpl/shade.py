@@ -1,0 +1,84 @@
+"""Deferred VPL shading: each pixel loops over its bin's light list (the paper's shading stage).
+
+One kernel serves all three methods through two per-light arrays, so they differ only in data:
+
+* ``slc``:   range = random range r_i, r_t = threshold range: test l < r_i, weight 1 / p_i(l)
+* ``clamp``: range = fixed range,      r_t = inf:             test l < range, weight 1 (biased)
+* ``none``:  range = inf,              r_t = inf:             every light of the subset, weight 1
+
+A VPL at y with normal n_y and flux Phi lights a diffuse point x (normal n_x) with irradiance/pi
+    Phi/pi * max(cos_y, 0) * max(cos_x, 0) / max(l^2, l_min^2) / pi,
+the indirect term; the pixel's final colour multiplies it by its albedo. l_min (the usual VPL
+clamp of the 1/l^2 singularity near corners) is the same for every method and for the exact sum.
+"""
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from slc.backend import dr, mi
+from slc.ranges import survival_probability
+from slc.vpl.gbuffer import RAY_EPSILON
+
+
+@dataclass
+class LightArrays:
+    """VPLs in subset order on the device, with this frame's ranges."""
+    position: mi.Point3f
+    normal: mi.Vector3f
+    flux: mi.Color3f
+    range: mi.Float        # survival test radius
+    r_t: mi.Float          # threshold range of the 1/p weight (inf: no reweighting)
+
+    @staticmethod
+    def from_numpy(position, normal, flux, rng, r_t):
+        la = LightArrays(mi.Point3f(*np.asarray(position, np.float32).T), mi.Vector3f(*np.asarray(normal, np.float32).T),
+                         mi.Color3f(*np.asarray(flux, np.float32).T), mi.Float(np.asarray(rng, np.float32)),
+                         mi.Float(np.asarray(r_t, np.float32)))
+        dr.eval(la.position, la.normal, la.flux, la.range, la.r_t)
+        return la
+
+
+def survives(x, nx, light_pos, light_normal, light_range):
+    """The per-pixel survival test: inside the light's range, and light and pixel face each other.
+
+    Shared by shading and the culling tests, so that "same survivors" is the same arithmetic.
+    Returns (survives, unit direction x -> light, distance, distance^2).
+    """
+    d = light_pos - x
+    d2 = dr.squared_norm(d)
+    dist = dr.sqrt(d2)
+    w = d / dist
+    hit = (d2 < light_range * light_range) & (dr.dot(light_normal, d) < 0.0) & (dr.dot(nx, d) > 0.0)
+    return hit, w, dist, d2
+
+
+def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance, scene=None, scale=1.0):
+    """Indirect light (without the receiver's albedo) and the number of lights each pixel shaded.
+
+    ``weight`` scales the sum (64 for 8 x 8 interleaving). ``scene`` given: trace a shadow ray
+    per survivor (VPL visibility); otherwise VPLs are unoccluded, as in the talk's real-time demo.
+    """
+    offset = dr.gather(mi.UInt32, lists.offset, pixel_bin)
+    count = dr.select(mask, dr.gather(mi.UInt32, lists.count, pixel_bin), 0)
+    lmin2 = min_distance * min_distance
+    eps = RAY_EPSILON * scale
+
+    def body(k, acc, n):
+        i = dr.gather(mi.UInt32, lists.index, offset + k)
+        lp = dr.gather(mi.Point3f, lights.position, i)
+        ln = dr.gather(mi.Vector3f, lights.normal, i)
+        hit, w, dist, d2 = survives(position, normal, lp, ln, dr.gather(mi.Float, lights.range, i))
+        if scene is not None:
+            ray = mi.Ray3f(position + normal * eps, w)
+            ray.maxt = dist * (1.0 - 1e-3) - eps
+            hit &= ~scene.ray_test(ray, hit)
+        p = survival_probability(dist, dr.gather(mi.Float, lights.r_t, i))
+        g = dr.dot(normal, w) * -dr.dot(ln, w) / (dr.maximum(d2, lmin2) * p * (math.pi * math.pi))
+        flux = dr.gather(mi.Color3f, lights.flux, i, hit)
+        return k + 1, acc + dr.select(hit, flux * g, 0.0), n + dr.select(hit, 1, 0)
+
+    _, acc, n = dr.while_loop((mi.UInt32(0), mi.Color3f(0.0), mi.UInt32(0)), lambda k, acc, n: k < count, body)
+    acc = acc * weight
+    dr.eval(acc, n)
+    return acc, n, count
