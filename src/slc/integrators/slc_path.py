@@ -88,8 +88,9 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
     def _nee(self, scene, sampler, si, bsdf, active):
         result = mi.Spectrum(0.0)
         if self.lights.num_lights:
-            for choice in self.light_sampler.sample(si.p, si.sh_frame.n, sampler, active):
-                result += self._connect(scene, si, bsdf, choice, sampler.next_2d(active), active)
+            result += self.light_sampler.estimate(
+                si.p, si.sh_frame.n, sampler, active,
+                lambda choice, u: self._connect(scene, si, bsdf, choice, u, active))
         if scene.environment() is not None:
             result += self._environment_nee(scene, si, bsdf, sampler, active)
         return result

@@ -1,11 +1,15 @@
 """Light samplers, by name. Each lives in its own module and implements ``base.LightSampler``."""
 from slc.samplers.base import LightChoice, LightSampler  # noqa: F401
+from slc.samplers.exhaustive import ExhaustiveSampler
 from slc.samplers.power import PowerSampler
+from slc.samplers.slc import SLCSampler
 from slc.samplers.uniform import UniformSampler
 
 SAMPLERS = {
     "uniform": UniformSampler,
     "power": PowerSampler,
+    "slc": SLCSampler,
+    "exhaustive": ExhaustiveSampler,
 }
 
 

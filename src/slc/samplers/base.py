@@ -42,6 +42,16 @@ class LightSampler:
         """-> list of ``slots`` LightChoice for shading points x with normals n."""
         raise NotImplementedError
 
+    def estimate(self, x, n, sampler, active, connect):
+        """Next-event estimate: the sum of ``connect(choice, u2)`` over the sampled choices.
+
+        Samplers that connect to a number of lights not known in advance override this.
+        """
+        total = mi.Spectrum(0.0)
+        for choice in self.sample(x, n, sampler, active):
+            total += connect(choice, sampler.next_2d(active))
+        return total
+
     def mass(self, x, n, index, active):
         """Deterministic m_i(x) of light ``index`` at x, for the MIS weight of BSDF-sampled hits."""
         raise NotImplementedError

@@ -1,0 +1,161 @@
+"""Bounding-sphere tree over the lights' random spheres (the talk's "BOUNDING SPHERE TREE").
+
+Light i's sphere in a pass has centre c_i and radius R_i + r_i (bounding radius plus random
+range). The shading points of a path tracer are not on screen, so culling is a tree query: find
+every light whose sphere contains x. The ranges change every pass, so the topology is built once
+(on the CPU, from the centres alone) and the node spheres are refit every pass, bottom-up, one
+Dr.Jit kernel per tree level.
+
+Topology: lights sorted by Morton code, split top-down at the highest Morton bit that differs in
+the range (a spatial median, as in an LBVH; the middle when all codes are equal). Layout: preorder,
+so the left child of node i is i + 1 and a subtree of n leaves has 2n - 1 nodes; ``skip[i]`` is the
+node after i's subtree, which makes the walk stackless: ``node = inside ? node + 1 : skip[node]``.
+Leaves hold one light and are tested with the exact per-light test (``survives``), the same
+expression brute force uses, so the tree returns exactly the brute-force survivors.
+"""
+import time
+
+import numpy as np
+
+from slc.backend import dr, mi
+
+NO_LIGHT = 0xFFFFFFFF
+# Node spheres are inflated by this relative and absolute margin so that float32 rounding in the
+# merge can never make a node exclude a point that a child (or light) contains.
+_REL, _ABS = 1e-5, 1e-6
+
+
+def morton_codes(points):
+    """30-bit Morton codes of points quantised to a 1024^3 grid over their bounding box."""
+    lo, ext = points.min(axis=0), np.ptp(points, axis=0)
+    q = ((points - lo) / np.where(ext > 0, ext, 1.0) * 1023.0).astype(np.uint64)
+
+    def spread(v):
+        v = (v | (v << 16)) & 0x030000FF
+        v = (v | (v << 8)) & 0x0300F00F
+        v = (v | (v << 4)) & 0x030C30C3
+        return (v | (v << 2)) & 0x09249249
+
+    return (spread(q[:, 0]) << 2) | (spread(q[:, 1]) << 1) | spread(q[:, 2])
+
+
+def _split(codes, lo, hi):
+    """Split [lo, hi) of sorted codes at the highest differing bit (middle if all are equal)."""
+    a, b = int(codes[lo]), int(codes[hi - 1])
+    if a == b:
+        return (lo + hi) // 2
+    bit = 1 << ((a ^ b).bit_length() - 1)
+    prefix = (b >> (bit.bit_length() - 1)) << (bit.bit_length() - 1)  # first code with the bit set
+    return int(np.searchsorted(codes[lo:hi], prefix, side="left")) + lo
+
+
+def survives(dist, bound_radius, rng):
+    """The culling test of one light: its random sphere contains x (|x - c| - R < r)."""
+    return dist - bound_radius < rng
+
+
+class SphereTree:
+    """Stackless binary tree over a fixed set of lights (indices into the caller's arrays)."""
+
+    def __init__(self, centers, lights=None):
+        t0 = time.perf_counter()
+        centers = np.asarray(centers, np.float64)
+        lights = np.arange(len(centers)) if lights is None else np.asarray(lights)
+        n = len(lights)
+        if n == 0:
+            raise ValueError("a sphere tree needs at least one light")
+        codes = morton_codes(centers[lights])
+        order = np.argsort(codes, kind="stable")
+        codes, sorted_lights = codes[order], lights[order]
+        M = 2 * n - 1
+        light = np.full(M, NO_LIGHT, np.uint32)
+        skip = np.zeros(M, np.uint32)
+        depth = np.zeros(M, np.int32)
+        right = np.zeros(M, np.uint32)
+        stack, nid = [(0, n, 0)], 0
+        while stack:
+            lo, hi, d = stack.pop()
+            i = nid
+            nid += 1
+            depth[i] = d
+            skip[i] = i + 2 * (hi - lo) - 1
+            if hi - lo == 1:
+                light[i] = sorted_lights[lo]
+                continue
+            mid = _split(codes, lo, hi)
+            right[i] = i + 2 * (mid - lo)
+            stack.append((mid, hi, d + 1))  # popped after the whole left subtree
+            stack.append((lo, mid, d + 1))
+        self.num_nodes, self.num_lights = M, n
+        self.np_light, self.np_skip, self.np_depth = light, skip, depth
+        self.depth = int(depth.max())
+        self.node_light, self.node_skip = mi.UInt32(light), mi.UInt32(skip)
+        leaves = np.nonzero(light != NO_LIGHT)[0]
+        self._leaf_node, self._leaf_light = mi.UInt32(leaves.astype(np.uint32)), mi.UInt32(light[leaves])
+        self._levels = []  # deepest first: (internal nodes, left children, right children)
+        for d in range(self.depth, -1, -1):
+            idx = np.nonzero((depth == d) & (light == NO_LIGHT))[0].astype(np.uint32)
+            if len(idx):
+                self._levels.append((mi.UInt32(idx), mi.UInt32(idx + 1), mi.UInt32(right[idx])))
+        self.node_center = dr.zeros(mi.Point3f, M)
+        self.node_radius = dr.zeros(mi.Float, M)
+        self.build_seconds = time.perf_counter() - t0
+
+    @property
+    def levels(self):
+        return len(self._levels)
+
+    def refit(self, centers, radii):
+        """Node spheres from the lights' spheres (mi.Point3f, mi.Float over all lights), bottom-up.
+
+        A parent's sphere is the smallest sphere around its two children's spheres; one kernel per
+        level (the talk's refit slide). Leaves are refit from the lights directly.
+        """
+        c = dr.zeros(mi.Point3f, self.num_nodes)
+        r = dr.zeros(mi.Float, self.num_nodes)
+        dr.scatter(c, dr.gather(mi.Point3f, centers, self._leaf_light), self._leaf_node)
+        dr.scatter(r, dr.gather(mi.Float, radii, self._leaf_light), self._leaf_node)
+        dr.eval(c, r)
+        for idx, left, right in self._levels:
+            c1, r1 = dr.gather(mi.Point3f, c, left), dr.gather(mi.Float, r, left)
+            c2, r2 = dr.gather(mi.Point3f, c, right), dr.gather(mi.Float, r, right)
+            d = dr.norm(c2 - c1)
+            one_holds_two, two_holds_one = d + r2 <= r1, d + r1 <= r2
+            rm = 0.5 * (d + r1 + r2)
+            cm = dr.fma(c2 - c1, (rm - r1) / dr.maximum(d, 1e-30), c1)
+            cm = dr.select(one_holds_two, c1, dr.select(two_holds_one, c2, cm))
+            rm = dr.select(one_holds_two, r1, dr.select(two_holds_one, r2, rm))
+            dr.scatter(c, cm, idx)
+            dr.scatter(r, rm * (1 + _REL) + _ABS, idx)
+            dr.eval(c, r)
+        self.node_center, self.node_radius = c, r
+
+    def walk(self, x, lc, lb, lr, visit, state, active):
+        """Stackless walk from the root for points x; lights' centres, bounds R and ranges r.
+
+        Calls ``state = visit(state, light, survived)`` once per node visited (``survived`` is
+        false except at leaves whose light's sphere contains x); ``state`` is the caller's loop
+        state (a tuple of Dr.Jit arrays). Returns (state, nodes visited per lane).
+        """
+        tree, M = self, self.num_nodes
+
+        def cond(node, visited, state):
+            return node < M
+
+        def body(node, visited, state):
+            lid = dr.gather(mi.UInt32, tree.node_light, node)
+            leaf = lid != NO_LIGHT
+            inner = ~leaf
+            c = dr.gather(mi.Point3f, tree.node_center, node, inner)
+            r = dr.gather(mi.Float, tree.node_radius, node, inner)
+            inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
+            hit = leaf & survives(dr.norm(x - dr.gather(mi.Point3f, lc, lid, leaf)),
+                                  dr.gather(mi.Float, lb, lid, leaf), dr.gather(mi.Float, lr, lid, leaf))
+            state = visit(state, lid, hit)
+            node = dr.select(inside, node + 1, dr.gather(mi.UInt32, tree.node_skip, node))
+            return node, visited + 1, state
+
+        node0 = dr.select(active, mi.UInt32(0), mi.UInt32(M))
+        _, visited, state = dr.while_loop(state=(node0, mi.UInt32(0), state), cond=cond, body=body,
+                                          labels=("node", "visited", "state"), label="sphere_tree_walk")
+        return state, visited

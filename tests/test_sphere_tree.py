@@ -1,0 +1,100 @@
+"""The bounding-sphere tree returns exactly the brute-force survivors, before and after refits."""
+import numpy as np
+import pytest
+
+from slc import ranges
+from slc.backend import dr, mi
+from slc.sphere_tree import SphereTree, survives
+
+
+def _f(a):
+    return mi.Float(np.ascontiguousarray(a, np.float32))
+
+
+def _p(a):
+    a = np.asarray(a, np.float32)
+    return mi.Point3f(_f(a[:, 0]), _f(a[:, 1]), _f(a[:, 2]))
+
+
+def tree_survivors(tree, x, centers, bounds, rng):
+    """Dense (points, lights) survivor matrix from a tree walk (scatter inside the loop)."""
+    n_pts, n_lights = len(x), len(centers)
+    out = dr.zeros(mi.UInt32, n_pts * n_lights)
+    lane = dr.arange(mi.UInt32, n_pts)
+    lc, lb, lr = _p(centers), _f(bounds), _f(rng)
+
+    def visit(state, light, hit):
+        dr.scatter_add(out, mi.UInt32(1), lane * n_lights + light, hit)
+        return state
+
+    _, visited = tree.walk(_p(x), lc, lb, lr, visit, (mi.UInt32(0),), mi.Bool(True))
+    dr.eval(out)
+    return np.array(out).reshape(n_pts, n_lights), np.array(visited)
+
+
+def brute_survivors(x, centers, bounds, rng):
+    """The same float32 test, evaluated for every (point, light) pair in Dr.Jit."""
+    n_pts, n_lights = len(x), len(centers)
+    i = dr.arange(mi.UInt32, n_pts * n_lights)
+    xp, lid = i // n_lights, i % n_lights
+    d = dr.norm(dr.gather(mi.Point3f, _p(x), xp) - dr.gather(mi.Point3f, _p(centers), lid))
+    hit = survives(d, dr.gather(mi.Float, _f(bounds), lid), dr.gather(mi.Float, _f(rng), lid))
+    return np.array(mi.UInt32(hit)).reshape(n_pts, n_lights)
+
+
+def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0):
+    rng_np = np.random.default_rng(seed)
+    lo, hi = centers.min(0) - 1, centers.max(0) + 1
+    x = rng_np.uniform(lo, hi, (n_pts, 3))
+    x[: n_pts // 4] = centers[rng_np.integers(0, len(centers), n_pts // 4)]  # points at the lights too
+    tree = SphereTree(centers)
+    total = 0
+    for p in range(passes):
+        r = ranges.random_range(r_t, ranges.draw_xi(len(centers), seed, p)).astype(np.float32)
+        tree.refit(_p(centers), _f(bounds) + _f(r))
+        got, visited = tree_survivors(tree, x, centers, bounds, r)
+        want = brute_survivors(x, centers, bounds, r)
+        assert np.array_equal(got, want), f"pass {p}: {np.sum(got != want)} (point, light) pairs differ"
+        assert visited.max() <= tree.num_nodes
+        total += want.sum()
+    return total
+
+
+def test_random_lights_equal_brute_force():
+    rng = np.random.default_rng(1)
+    c = rng.uniform(-5, 5, (500, 3))
+    n = check(c, rng.uniform(0, 0.2, 500), rng.uniform(0.05, 1.5, 500))
+    assert n > 0  # the check saw survivors
+
+
+@pytest.mark.parametrize("case", ["one_point", "one_light", "line", "huge_and_tiny"])
+def test_degenerate_light_sets(case):
+    rng = np.random.default_rng(2)
+    if case == "one_point":
+        c = np.tile([[0.3, -0.2, 1.0]], (64, 1))
+    elif case == "one_light":
+        c = np.array([[1.0, 2.0, 3.0]])
+    elif case == "line":
+        c = np.c_[np.linspace(-3, 3, 100), np.zeros(100), np.zeros(100)]
+    else:
+        c = rng.uniform(-1, 1, (200, 3))
+    n = len(c)
+    bounds = rng.uniform(0, 0.05, n)
+    r_t = rng.uniform(0.1, 1.0, n) if case != "huge_and_tiny" else np.where(np.arange(n) % 2, 1e-4, 50.0)
+    check(c, bounds, r_t)
+
+
+def test_refit_follows_new_ranges():
+    """After a refit with other ranges the walk sees the new survivors, not the old ones."""
+    rng = np.random.default_rng(3)
+    c = rng.uniform(-2, 2, (128, 3))
+    b = np.zeros(128)
+    x = rng.uniform(-2, 2, (200, 3))
+    tree = SphereTree(c)
+    small, large = np.full(128, 0.01, np.float32), np.full(128, 10.0, np.float32)
+    tree.refit(_p(c), _f(large))
+    assert tree_survivors(tree, x, c, b, large)[0].all()
+    tree.refit(_p(c), _f(small))
+    got, _ = tree_survivors(tree, x, c, b, small)
+    assert np.array_equal(got, brute_survivors(x, c, b, small))
+    assert got.sum() < 10
