@@ -17,6 +17,7 @@ from slc.vpl import denoise, gbuffer, interleave, rsm, shade, tiles
 
 METHODS = ("slc", "none", "clamp")
 CULLING = ("tiled", "clustered", "brute")
+XI = ("independent", "stratified")
 #: Pixel x light pairs used to choose the clamped range (enough for a stable mean count).
 CALIBRATION_PAIRS = 1 << 22
 
@@ -37,6 +38,7 @@ class Settings:
     min_distance: float = None    # None: MIN_DISTANCE_FRACTION of the scene's bounding-box diagonal
     clamp_scale: float = None     # None: matched to slc's expected lights per pixel
     denoise: bool = True
+    xi: str = "independent"       # or "stratified": over the 64 VPLs of each RSM 8 x 8 block
     resample: bool = False
 
 
@@ -75,6 +77,16 @@ def threshold_ranges(vpls, settings):
     """r_t,i from the tolerance and the exposure (DESIGN section 3), numpy float32."""
     alpha = ranges.alpha_from_tolerance(vpls.max_intensity, settings.tolerance, settings.exposure)
     return ranges.threshold_range(alpha).astype(np.float32)
+
+
+def draw_xi(vpls, settings, index):
+    """This frame's xi per VPL. ``stratified`` jitters them over each 8 x 8 RSM block, i.e. over
+    one VPL of every interleaved subset: the blocks' neighbours are averaged by the denoiser."""
+    if settings.xi == "stratified":
+        blocks = -(-vpls.rsm_res // 8)
+        return ranges.draw_xi_stratified((vpls.texel[:, 1] // 8) * blocks + vpls.texel[:, 0] // 8,
+                                         settings.seed, index)
+    return ranges.draw_xi(len(vpls), settings.seed, index)
 
 
 def light_ranges(method, r_t, xi=None, clamp_scale=None):
@@ -124,9 +136,9 @@ class Renderer:
         self.tile_bins = tiles.tiles(self.il, settings.tile)
         self.rng = np.random.default_rng(settings.seed)
         self._clamp_scale = settings.clamp_scale
-
-    def min_distance(self, gb):
-        return self.s.min_distance if self.s.min_distance is not None else MIN_DISTANCE_FRACTION * gb.scale
+        bb = scene.bbox()
+        diagonal = float(dr.norm(bb.max - bb.min)) if bb.valid() else 1.0
+        self.min_distance_value = settings.min_distance or MIN_DISTANCE_FRACTION * diagonal
 
     def vpls(self, spot):
         v = rsm.render_rsm(self.scene, spot, self.rsm_res)
@@ -152,7 +164,7 @@ class Renderer:
         dr.eval(pos, nrm, mask, depth)
         clock.lap("reorder")
         order, start, count = interleave.light_subsets(v.texel, il)
-        rng, r_t = light_ranges(method, threshold_ranges(v, s), ranges.draw_xi(len(v), s.seed, index), clamp_scale)
+        rng, r_t = light_ranges(method, threshold_ranges(v, s), draw_xi(v, s, index), clamp_scale)
         lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], r_t[order])
         if s.culling == "clustered":
             bins = tiles.clusters(il, depth, mask, s.cluster_tile, s.slices)
@@ -164,7 +176,7 @@ class Renderer:
             lists = tiles.cull(tiles.bounds(bins, pos, mask), lights, start, count)
         clock.lap("culling")
         acc, n, visited = shade.shade(pos, nrm, mask, bins.pixel_bin, lists, lights, float(il.phases),
-                                      self.min_distance(gb), self.scene if s.vpl_shadows else None, gb.scale)
+                                      self.min_distance_value, self.scene if s.vpl_shadows else None, gb.scale)
         clock.lap("shading")
         raw = interleave.reorder_back(acc, il)
         dr.eval(raw)
@@ -204,7 +216,7 @@ class Renderer:
         one = tiles.Bins(dr.zeros(mi.UInt32, gb.width * gb.height), mi.UInt32([0]), 1)
         lists = tiles.every_light(one, np.array([0], np.uint32), np.array([len(v)], np.uint32))
         acc, _, _ = shade.shade(gb.position, gb.normal, gb.mask, one.pixel_bin, lists, lights, 1.0,
-                                self.min_distance(gb), self.scene if self.s.vpl_shadows else None, gb.scale)
+                                self.min_distance_value, self.scene if self.s.vpl_shadows else None, gb.scale)
         final = direct + gb.albedo * acc
         return _image(acc, gb.width, gb.height), _image(final, gb.width, gb.height)
 
