@@ -75,3 +75,23 @@ def sphere_distance(x_to_center, bound_radius):
     so using d for all of them is conservative (p is never smaller than any point's own p).
     """
     return _lib(x_to_center).maximum(x_to_center - bound_radius, 0.0)
+
+
+def draw_xi_stratified(group, seed, pass_index):
+    """Like ``draw_xi``, but the xi of the lights of one group are jittered strata of [0, 1).
+
+    Lights of a group of size k get the values (pi(j) + u_j) / k for a random permutation pi and
+    independent jitters u_j: each xi is still U[0, 1), so every estimate stays unbiased, but the
+    number of survivors among similar lights (e.g. neighbouring VPLs) varies less. ``group``:
+    integer group id per light.
+    """
+    group = np.asarray(group)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 1])
+    n = len(group)
+    order = np.lexsort((rng.random(n), group))
+    counts = np.bincount(group)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    g = group[order]
+    xi = np.empty(n)
+    xi[order] = (np.arange(n) - first[g] + rng.random(n)) / counts[g]
+    return np.minimum(xi, np.nextafter(np.float32(1), np.float32(0))).astype(np.float32)
