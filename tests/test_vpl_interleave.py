@@ -1,0 +1,36 @@
+"""8 x 8 interleaving: the reorder is a permutation whose sub-images hold one phase each, and
+reorder / reorder-back round-trips exactly; VPL subsets partition the lights by RSM phase."""
+import numpy as np
+import pytest
+
+from slc.backend import dr, mi
+from slc.vpl import interleave
+
+
+@pytest.mark.parametrize("w,h,size", [(64, 40, 8), (37, 23, 8), (16, 16, 1), (5, 3, 8)])
+def test_reorder_round_trip_is_exact(w, h, size):
+    il = interleave.make(w, h, size)
+    order = np.asarray(il.order)
+    assert np.array_equal(np.sort(order), np.arange(w * h))
+    rng = np.random.default_rng(w * h)
+    data = rng.standard_normal((3, w * h)).astype(np.float32)
+    x = mi.Color3f(*data)
+    moved = interleave.reorder(x, il)
+    back = interleave.reorder_back(moved, il)
+    assert np.array_equal(np.asarray(back), data)
+    # Moved values sit in sub-image order: phase non-decreasing, and each one's phase matches.
+    y, xx = np.divmod(order, w)
+    assert np.array_equal(il.phase, (y % size) * size + xx % size)
+    assert np.all(np.diff(il.phase) >= 0)
+    assert np.array_equal(np.asarray(moved)[0], data[0][order])
+
+
+def test_light_subsets_partition_by_rsm_phase():
+    il = interleave.make(32, 32, 8)
+    texel = np.stack(np.divmod(np.arange(40 * 40), 40)[::-1], 1)[::3]  # a sparse RSM (some texels dropped)
+    order, start, count = interleave.light_subsets(texel, il)
+    assert np.array_equal(np.sort(order), np.arange(len(texel)))
+    assert count.sum() == len(texel) and np.all(start[1:] == start[:-1] + count[:-1])
+    phase = (texel[:, 1] % 8) * 8 + texel[:, 0] % 8
+    for s in range(64):
+        assert np.all(phase[order[start[s]:start[s] + count[s]]] == s)

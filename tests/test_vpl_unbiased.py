@@ -1,0 +1,63 @@
+"""The SLC VPL estimator is unbiased: the mean over frames (new xi each) equals the exact VPL sum.
+
+Without interleaving the target is the exact sum over all VPLs; with 8 x 8 interleaving the target
+is the interleaved estimate without culling (``none``: same subsets, every VPL of the subset),
+because interleaving itself is the approximation the denoiser resolves, not part of SLC. The
+tolerance comes from the measured standard error over pixel blocks (tests/stattest.py).
+"""
+import numpy as np
+import pytest
+
+from stattest import assert_unbiased, block_means
+from slc.backend import mi
+from slc.scenes import vpl_room
+from slc.vpl import pipeline, shade
+
+FRAMES = 48
+BLOCK = 4
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return mi.load_dict(vpl_room.scene((48, 32)))
+
+
+def _frames(renderer, method="slc", frames=FRAMES):
+    return np.stack([renderer.frame(index=k, method=method).raw for k in range(frames)])
+
+
+@pytest.mark.parametrize("xi", pipeline.XI)
+def test_slc_mean_equals_exact_sum(scene, xi):
+    r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, interleave=False, denoise=False, xi=xi))
+    exact, _ = r.exact()
+    raw = _frames(r)
+    assert_unbiased(block_means(raw, BLOCK), block_means(exact[None], BLOCK)[0], what=f"slc ({xi} xi)")
+    # The frames really differ (new xi every frame), else the test would be vacuous.
+    assert np.std(raw, axis=0).max() > 0
+
+
+def test_interleaved_slc_mean_equals_interleaved_sum(scene):
+    r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, denoise=False, culling="clustered"))
+    target = r.frame(method="none").raw
+    assert_unbiased(block_means(_frames(r), BLOCK), block_means(target[None], BLOCK)[0], what="interleaved slc")
+
+
+def test_slc_with_vpl_shadows_is_unbiased(scene):
+    r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, interleave=False, denoise=False, vpl_shadows=True))
+    exact, _ = r.exact()
+    unshadowed, _ = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, interleave=False)).exact()
+    assert exact.sum() < 0.99 * unshadowed.sum()  # the shadow rays do occlude
+    assert_unbiased(block_means(_frames(r, frames=32), BLOCK), block_means(exact[None], BLOCK)[0], what="shadowed slc")
+
+
+def test_the_check_detects_a_missing_weight(scene, monkeypatch):
+    """Power check: dropping the 1/p weight (culling by the random range only) must be caught."""
+    r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, interleave=False, denoise=False))
+    exact, _ = r.exact()
+    original = shade.LightArrays.from_numpy
+
+    def unweighted(position, normal, flux, rng, r_t):
+        return original(position, normal, flux, rng, np.full_like(r_t, np.inf))
+    monkeypatch.setattr(shade.LightArrays, "from_numpy", staticmethod(unweighted))
+    with pytest.raises(AssertionError, match="biased"):
+        assert_unbiased(block_means(_frames(r), BLOCK), block_means(exact[None], BLOCK)[0])
