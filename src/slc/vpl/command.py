@@ -97,13 +97,13 @@ def run(args):
         ranges.alpha_from_tolerance(1.0, args.tolerance, args.exposure)
     except ValueError as e:
         raise InputError(str(e)) from None
-    out = args.out.rstrip("/") or "."
-    io.ensure_writable_dir(f"{out}/vpl.json")
     if args.res is not None:
         A.check_resolution(*args.res, BYTES_PER_PIXEL, "VPL render")
     scene = scenes.load(args.scene, args.res)
     renderer = pipeline.Renderer(scene, _settings(args))
     A.check_resolution(renderer.width, renderer.height, BYTES_PER_PIXEL, "VPL render")
+    out = args.out.rstrip("/") or "."
+    io.ensure_writable_dir(f"{out}/vpl.json")
     exposure = args.exposure
 
     def spot_at(k):
