@@ -1,5 +1,6 @@
 """Light samplers, by name. Each lives in its own module and implements ``base.LightSampler``."""
 from slc.samplers.base import LightChoice, LightSampler  # noqa: F401
+from slc.samplers.bvh import BVHSampler
 from slc.samplers.exhaustive import ExhaustiveSampler
 from slc.samplers.power import PowerSampler
 from slc.samplers.slc import SLCSampler
@@ -10,6 +11,7 @@ SAMPLERS = {
     "power": PowerSampler,
     "slc": SLCSampler,
     "exhaustive": ExhaustiveSampler,
+    "bvh": BVHSampler,
 }
 
 

@@ -1,0 +1,301 @@
+"""Light BVH sampler with pbrt-v4's importance (Conty Estevez & Kulla 2018): the modern baseline.
+
+Build (numpy, once): top-down, level by level over all nodes of a depth at once. A node with
+more than ``leaf_size`` lights is split by the surface-area-orientation heuristic: light
+centroids are binned into 12 buckets along each of the 3 axes, and the split minimising
+
+    cost(L) + cost(R),    cost(B) = phi_B * M_Omega(theta_o, theta_e) * area(box_B) * K_r,
+
+is taken (K_r = the node's longest box side over its side along the split axis penalises thin
+slabs). Lights with zero power are left out (they are never sampled; their mass is 0).
+
+Sampling at a shading point (p, n): from the root, the two children's importances I_0, I_1
+(``light_bounds``) give child j with probability I_j / (I_0 + I_1); one uniform number is
+rescaled at every level and reused. Inside a leaf of several lights, light i is taken with
+probability I_i / sum_leaf I. The pmf is the product of the choices on the path, so the
+estimate f(i) / pmf(i) is unbiased whenever pmf(i) > 0 wherever light i can contribute, which
+importance guarantees (it is 0 only where no light below a node can reach p). If both children
+have importance 0 nothing is sampled.
+
+The uniform number is kept in float64, built from two sampler draws (46 random bits): every level
+divides it by the probability taken, so the bits left after reaching light i are 46 + log2 pmf(i);
+with one float32 draw a light of pmf 1e-5 would be chosen on a grid of only 2^6 steps, i.e. with a
+frequency off its pmf by up to ~1/64.
+
+``mass(p, n, i)`` recomputes pmf(i) deterministically by walking from the light's leaf up to the
+root through the parent array, multiplying the same ratios I_child / (I_0 + I_1) (the product
+does not depend on the order).
+"""
+import math
+import time
+
+import numpy as np
+
+from slc.backend import dr, mi
+from slc.light_bounds import (BoundsTable, cone_union, light_bounds, orientation_measure,
+                              union_segments)
+from slc.samplers.base import LightChoice, LightSampler
+
+BUCKETS = 12
+NONE = np.uint32(0xFFFFFFFF)
+
+
+def _segment_positions(starts, counts):
+    """Positions start_s + 0 .. count_s - 1 of every segment, concatenated."""
+    starts, counts = np.asarray(starts, np.int64), np.asarray(counts, np.int64)
+    offs = np.cumsum(counts) - counts
+    return np.arange(counts.sum()) - np.repeat(offs - starts, counts)
+
+
+def _bucket_bounds(b, key, nkeys):
+    """Per-key (segment, bucket) bounds of rows ``b``: count, phi, box, cone (mean axis),
+    theta_e. Empty keys have count 0, an empty box and an empty cone (angle -1)."""
+    perm = np.argsort(key, kind="stable")
+    k = key[perm]
+    starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+    used = k[starts]
+    m = union_segments(b.take(perm), starts)
+
+    def full(a, fill):
+        out = np.full((nkeys,) + a.shape[1:], fill, a.dtype)
+        out[used] = a
+        return out
+    cnt = full(np.diff(np.append(starts, len(k))), 0)
+    return (cnt, full(m.phi, 0.0), full(m.lo, np.inf), full(m.hi, -np.inf), full(m.axis, 0.0),
+            full(m.theta_o, -1.0), full(m.theta_e, 0.0))
+
+
+def _scan(stats, reverse=False):
+    """Running unions over the leading (bucket) axis: bucket prefixes, or suffixes."""
+    cnt, phi, lo, hi, axis, theta_o, theta_e = stats
+    out = [np.empty_like(a) for a in stats]
+    acc = None
+    for j in (range(BUCKETS - 1, -1, -1) if reverse else range(BUCKETS)):
+        cur = tuple(a[j] for a in stats)
+        if acc is not None:
+            w, t = cone_union(acc[4], acc[5], cur[4], cur[5])
+            cur = (acc[0] + cur[0], acc[1] + cur[1], np.minimum(acc[2], cur[2]),
+                   np.maximum(acc[3], cur[3]), w, t, np.maximum(acc[6], cur[6]))
+        acc = cur
+        for o, a in zip(out, acc):
+            o[j] = a
+    return out
+
+
+def _cost(phi, lo, hi, theta_o, theta_e):
+    ext = np.maximum(hi - lo, 0.0)
+    area = 2 * (ext[..., 0] * ext[..., 1] + ext[..., 1] * ext[..., 2] + ext[..., 2] * ext[..., 0])
+    return phi * orientation_measure(np.maximum(theta_o, 0.0), theta_e) * area
+
+
+def _best_splits(b, seg, nseg, node_lo, node_hi):
+    """SAOH over 12 buckets x 3 axes for the members ``b`` of segments ``seg`` (0..nseg-1).
+
+    -> (axis, bucket, bucket id of each member along every axis); bucket -1 where no split
+    leaves both sides non-empty (all centroids equal)."""
+    c = 0.5 * (b.lo + b.hi)
+    starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
+    cmin, cmax = np.minimum.reduceat(c, starts), np.maximum.reduceat(c, starts)
+    diag = node_hi - node_lo
+    best = np.full(nseg, np.inf)
+    best_axis = np.zeros(nseg, np.int64)
+    best_bucket = np.full(nseg, -1)
+    buckets = np.empty((3, len(seg)), np.int64)
+    for a in range(3):
+        ext = cmax[:, a] - cmin[:, a]
+        rel = (c[:, a] - cmin[seg, a]) / np.where(ext > 0, ext, 1.0)[seg]
+        buckets[a] = np.clip((rel * BUCKETS).astype(np.int64), 0, BUCKETS - 1)
+        stats = _bucket_bounds(b, seg * BUCKETS + buckets[a], nseg * BUCKETS)
+        # Bucket-major layout (BUCKETS, nseg, ...) so that the scans touch contiguous rows.
+        stats = [np.ascontiguousarray(np.moveaxis(s.reshape((nseg, BUCKETS) + s.shape[1:]), 1, 0))
+                 for s in stats]
+        pre, suf = _scan(stats), _scan(stats, reverse=True)
+        left = _cost(*(pre[k][:-1] for k in (1, 2, 3, 5, 6)))
+        right = _cost(*(suf[k][1:] for k in (1, 2, 3, 5, 6)))
+        kr = diag.max(axis=1) / np.where(diag[:, a] > 0, diag[:, a], 1.0)
+        cost = (left + right) * kr
+        cost[(pre[0][:-1] == 0) | (suf[0][1:] == 0) | ~(ext > 0)] = np.inf
+        j = np.argmin(cost, axis=0)
+        cj = cost[j, np.arange(nseg)]
+        better = cj < best
+        best[better], best_axis[better], best_bucket[better] = cj[better], a, j[better]
+    return best_axis, best_bucket, buckets
+
+
+class LightTree:
+    """Flat node arrays of a light BVH (numpy). Nodes are numbered breadth first; the two
+    children of an interior node are ``child`` and ``child + 1``; a leaf holds
+    ``order[first : first + count]``; ``parent`` of the root is NONE."""
+
+    def __init__(self, bounds, leaf_size=1):
+        t0 = time.perf_counter()
+        lights = np.flatnonzero(bounds.phi > 0)
+        self.order = lights.copy()
+        N = len(lights)
+        starts, counts = np.array([0]), np.array([N])
+        ids, parent_of = np.array([0]), np.array([NONE])
+        node_bounds, parents, childs, firsts, cnts, level_ids = [], [], [], [], [], []
+        num_nodes, depth = 1, 0
+        while len(starts):
+            pos = _segment_positions(starts, counts)
+            members = self.order[pos]
+            seg = np.repeat(np.arange(len(starts)), counts)
+            mb = bounds.take(members)
+            nb = union_segments(mb, np.cumsum(counts) - counts)
+            split = counts > leaf_size
+            child = np.full(len(starts), NONE)
+            child[split] = num_nodes + 2 * np.arange(split.sum())
+            node_bounds.append(nb), parents.append(parent_of), childs.append(child)
+            firsts.append(np.where(split, 0, starts)), cnts.append(np.where(split, 0, counts))
+            level_ids.append(ids)
+            if not split.any():
+                break
+            # Split the segments with too many lights; members of the others are dropped.
+            keep = split[seg]
+            sidx = np.cumsum(split) - 1
+            mseg = sidx[seg[keep]]
+            axis, bucket, bk = _best_splits(mb.take(keep), mseg, split.sum(),
+                                            nb.lo[split], nb.hi[split])
+            local = pos[keep] - np.repeat(starts[split], counts[split])
+            half = np.repeat(counts[split] // 2, counts[split])
+            mine = bk[axis[mseg], np.arange(len(mseg))]
+            right = np.where(bucket[mseg] >= 0, mine > bucket[mseg], local >= half)
+            perm = np.argsort(mseg * 2 + right, kind="stable")
+            self.order[pos[keep]] = members[keep][perm]
+            nleft = np.bincount(mseg, ~right, split.sum()).astype(np.int64)
+            s, c = starts[split], counts[split]
+            starts = np.stack([s, s + nleft], 1).ravel()
+            counts = np.stack([nleft, c - nleft], 1).ravel()
+            ids = child[split][:, None] + np.array([0, 1])
+            ids = ids.ravel()
+            parent_of = np.repeat(np.flatnonzero(split), 2).astype(np.uint32)
+            parent_of = level_ids[-1][parent_of].astype(np.uint32)
+            num_nodes += 2 * split.sum()
+            depth += 1
+        # Scatter the per-level rows into breadth-first node order.
+        idx = np.concatenate(level_ids)
+        inv = np.empty(num_nodes, np.int64)
+        inv[idx] = np.arange(num_nodes)
+        cat = lambda arrs: np.concatenate(arrs)[inv]
+        self.bounds = type(bounds)(*(np.concatenate([getattr(b, f) for b in node_bounds])[inv]
+                                     for f in bounds.__dataclass_fields__))
+        self.parent, self.child = cat(parents).astype(np.uint32), cat(childs).astype(np.uint32)
+        self.first, self.count = cat(firsts).astype(np.uint32), cat(cnts).astype(np.uint32)
+        self.num_nodes, self.depth, self.leaf_size = num_nodes, depth, leaf_size
+        # Leaf of every light (NONE for the lights left out).
+        self.leaf_of = np.full(len(bounds), NONE)
+        leaves = np.flatnonzero(self.count > 0)
+        self.leaf_of[self.order[_segment_positions(self.first[leaves], self.count[leaves])]] = \
+            np.repeat(leaves, self.count[leaves])
+        self.build_seconds = time.perf_counter() - t0
+
+
+class BVHSampler(LightSampler):
+    name = "bvh"
+    OPTIONS = ("leaf_size",)
+
+    def __init__(self, lights, leaf_size=1):
+        super().__init__(lights)
+        leaf_size = int(leaf_size)
+        if leaf_size < 1:
+            raise ValueError(f"leaf_size must be at least 1, got {leaf_size}")
+        lb = light_bounds(lights)
+        if not lb.phi.sum() > 0:
+            raise ValueError("the light BVH needs at least one light with positive power")
+        self.tree = t = LightTree(lb, leaf_size)
+        self.nodes = BoundsTable(t.bounds)
+        u = lambda a: mi.UInt32(np.ascontiguousarray(a, np.uint32))
+        self.child, self.parent = u(t.child), u(t.parent)
+        self.first, self.count = u(t.first), u(t.count)
+        self.order, self.leaf_of = u(t.order), u(t.leaf_of)
+        # Per-light importance is needed inside leaves of several lights, and at a root leaf.
+        self.leaf_choice = bool(t.count.max() > 1 or t.num_nodes == 1)
+        self.light_table = BoundsTable(lb) if self.leaf_choice else None
+        dr.eval(self.child, self.parent, self.first, self.count, self.order, self.leaf_of)
+
+    def _child_ratios(self, node, p, n, active):
+        """-> (first child c0, I_c0, I_c0+1) at interior ``node``."""
+        c0 = dr.gather(mi.UInt32, self.child, node, active)
+        return (c0, self.nodes.importance(c0, p, n, active),
+                self.nodes.importance(c0 + 1, p, n, active))
+
+    @dr.syntax
+    def _leaf_total(self, leaf, p, n, active):
+        """-> (first slot, light count, sum of the leaf's light importances)."""
+        first = dr.gather(mi.UInt32, self.first, leaf, active)
+        count = dr.gather(mi.UInt32, self.count, leaf, active)
+        total, k = mi.Float(0.0), mi.UInt32(0)
+        while dr.hint(active & (k < count), label="bvh_leaf_total"):
+            light = dr.gather(mi.UInt32, self.order, first + k, active)
+            total += self.light_table.importance(light, p, n, active)
+            k += 1
+        return first, count, total
+
+    @dr.syntax
+    def _leaf_pick(self, leaf, p, n, u, active):
+        """-> (light, its probability in the leaf): the first light whose running importance
+        sum exceeds u * total."""
+        first, count, total = self._leaf_total(leaf, p, n, active)
+        target = mi.Float(u) * total
+        light, w = dr.gather(mi.UInt32, self.order, first, active), mi.Float(0.0)
+        acc, k = mi.Float(0.0), mi.UInt32(0)
+        searching = active & (total > 0)
+        while dr.hint(searching, label="bvh_leaf_pick"):
+            light = dr.gather(mi.UInt32, self.order, first + k, searching)
+            w = self.light_table.importance(light, p, n, searching)
+            acc += w
+            k += 1
+            searching = (acc <= target) & (k < count)
+        return light, dr.select(total > 0, w / total, 0.0)
+
+    @dr.syntax
+    def _descend(self, p, n, u, active):
+        """-> (leaf, pmf of the path, u rescaled for the leaf, ok)."""
+        node, pmf, ok = mi.UInt32(0), mi.Float(1.0), mi.Bool(active)
+        inner = ok & (dr.gather(mi.UInt32, self.count, node, ok) == 0)
+        while dr.hint(inner, label="bvh_descend"):
+            c0, i0, i1 = self._child_ratios(node, p, n, inner)
+            total = i0 + i1
+            p0 = mi.Float64(i0) / mi.Float64(total)
+            right = u >= p0
+            u = dr.select(right, (u - p0) / (1.0 - p0), u / p0)
+            pmf *= dr.select(right, i1, i0) / total
+            node = c0 + dr.select(right, mi.UInt32(1), mi.UInt32(0))
+            ok = total > 0
+            inner = ok & (dr.gather(mi.UInt32, self.count, node, ok) == 0)
+        return node, pmf, u, ok
+
+    def sample(self, x, n, sampler, active):
+        # 46 random bits in float64 (module docstring), kept below 1.
+        u = mi.Float64(sampler.next_1d(active)) + mi.Float64(sampler.next_1d(active)) * 2.0 ** -23
+        u = dr.minimum(u, 1.0 - 2.0 ** -52)
+        leaf, pmf, u, ok = self._descend(x, n, u, active)
+        if self.leaf_choice:
+            light, q = self._leaf_pick(leaf, x, n, u, ok)
+            pmf *= q
+        else:
+            light = dr.gather(mi.UInt32, self.order, dr.gather(mi.UInt32, self.first, leaf, ok), ok)
+        ok &= pmf > 0
+        return [LightChoice(light, dr.select(ok, 1.0 / pmf, 0.0), dr.select(ok, pmf, 0.0), ok)]
+
+    @dr.syntax
+    def mass(self, x, n, index, active):
+        node = dr.gather(mi.UInt32, self.leaf_of, index, active)
+        ok = mi.Bool(active) & (node != NONE)
+        m = mi.Float(1.0)
+        if self.leaf_choice:
+            first, count, total = self._leaf_total(node, x, n, ok)
+            own = self.light_table.importance(index, x, n, ok)
+            m = dr.select(total > 0, own / total, 0.0)
+        while dr.hint(ok & (node != 0) & (m > 0), label="bvh_mass"):
+            par = dr.gather(mi.UInt32, self.parent, node, ok)
+            c0, i0, i1 = self._child_ratios(par, x, n, ok)
+            total = i0 + i1
+            m *= dr.select(total > 0, dr.select(node == c0, i0, i1) / total, 0.0)
+            node = par
+        return dr.select(ok, m, 0.0)
+
+    def stats(self):
+        t = self.tree
+        return {"build_seconds": t.build_seconds, "nodes": int(t.num_nodes), "depth": int(t.depth),
+                "leaf_size": int(t.leaf_size), "lights_in_tree": int(len(t.order))}
