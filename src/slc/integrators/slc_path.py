@@ -12,14 +12,15 @@ sampler's deterministic selection mass and p_f the BSDF density (both per solid 
 lights are estimated separately with one Mitsuba emitter sample per vertex, MIS-weighted the same
 way. Paths end at ``max_depth`` vertices or by Russian roulette after ``rr_depth``.
 
-Parameters: ``max_depth`` (5), ``rr_depth`` (5), ``light_sampler`` ('power'); every other
+Parameters: ``max_depth`` (5), ``rr_depth`` (5), ``hide_emitters`` (false: as in Mitsuba's
+``path``, camera rays that hit a light return 0), ``light_sampler`` ('power'); every other
 parameter is passed to the light sampler (for example ``k``, ``tolerance``, ``exposure``).
 """
 from slc.backend import dr, mi
 from slc.lights import EMITTER, LightSet
 from slc import samplers
 
-_OWN = ("max_depth", "rr_depth", "light_sampler")
+_OWN = ("max_depth", "rr_depth", "hide_emitters", "light_sampler")
 
 
 def power_heuristic(a, b):
@@ -32,6 +33,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         super().__init__(props)
         self.max_depth = int(props.get("max_depth", 5))
         self.rr_depth = int(props.get("rr_depth", 5))
+        self.hide_emitters = bool(props.get("hide_emitters", False))
         self.sampler_name = props.get("light_sampler", "power")
         self.sampler_options = {k: props[k] for k in props.keys() if k not in _OWN}
         self.lights = self.light_sampler = self._scene = None
@@ -138,8 +140,9 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         prev_pdf, prev_delta = mi.Float(1.0), mi.Bool(True)
         while dr.hint(active, max_iterations=self.max_depth, label="slc_path"):
             si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=(depth == 0), active=active)
+            seen = active & ~((depth == 0) & self.hide_emitters)
             result += beta * self._hit_light(scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta,
-                                             depth == 0, active)
+                                             depth == 0, seen)
             active_next = active & si.is_valid() & (depth + 1 < self.max_depth)
             bsdf = si.bsdf(ray)
             smooth = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)

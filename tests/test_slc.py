@@ -1,0 +1,97 @@
+"""Stochastic light culling is unbiased: the mean over passes (new xi each pass) equals the
+exhaustive sum (every light, no culling) per pixel block, within the measured standard error."""
+import numpy as np
+import pytest
+
+from slc import integrators  # noqa: F401
+from slc import samplers, scenes
+from slc.backend import mi
+from slc.lights import LightSet
+from slc.render import pass_seed
+from stattest import assert_unbiased, block_means
+
+RES, BLOCK = (16, 16), 4
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    scene = scenes.load("tiny", RES)
+    return scene, LightSet(scene)
+
+
+def passes(scene, lights, name, opts, n, spp, max_depth=2, seed=0):
+    ls = samplers.make(name, lights, **opts)
+    integ = mi.load_dict({"type": "slc_path", "max_depth": max_depth, "light_sampler": name})
+    integ.prepare(scene, light_sampler=ls, lights=lights)
+    out = []
+    for p in range(n):
+        integ.begin_pass(seed, p)
+        out.append(np.array(mi.render(scene, integrator=integ, spp=spp, seed=pass_seed(seed, p))))
+    return block_means(out, BLOCK), ls
+
+
+@pytest.fixture(scope="module")
+def exhaustive(tiny):
+    est, _ = passes(*tiny, "exhaustive", {}, 40, 32, seed=99)
+    return est.mean(axis=0), est.std(axis=0, ddof=1) / np.sqrt(len(est))
+
+
+CASES = {
+    "naive": {"culling": "naive", "k": 4},
+    "tree": {"culling": "tree", "k": 4},
+    "reservoir_k1": {"k": 1},
+    "reservoir_k2": {"k": 2},
+    "weighted": {"reservoir": "weighted"},
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_slc_unbiased_against_exhaustive(tiny, exhaustive, case):
+    opts = dict(CASES[case], tolerance=0.05)
+    est, ls = passes(*tiny, "slc", opts, 150, 4)
+    # The case must really cull: some lights have p < 1 at most points of the box.
+    assert np.mean(ls.np_rt) < 0.5
+    assert_unbiased(est, exhaustive[0], exact_se=exhaustive[1], what=f"slc {case}")
+
+
+def test_slc_with_indirect_light_unbiased(tiny, exhaustive):
+    """Three-vertex paths: NEE at a secondary vertex and MIS hits there too."""
+    ref, _ = passes(*tiny, "exhaustive", {}, 30, 32, max_depth=3, seed=7)
+    est, _ = passes(*tiny, "slc", {"tolerance": 0.05, "k": 2}, 150, 4, max_depth=3)
+    assert_unbiased(est, ref.mean(axis=0), exact_se=ref.std(axis=0, ddof=1) / np.sqrt(len(ref)),
+                    what="slc depth 3")
+
+
+def test_tree_and_naive_cull_the_same(tiny):
+    """Same xi, same points: tree and naive culling find the same survivor counts."""
+    scene, lights = tiny
+    from slc.backend import dr
+    rng = np.random.default_rng(5)
+    x = rng.uniform(0, 1, (4096, 3)).astype(np.float32)
+    xp = mi.Point3f(*(mi.Float(x[:, i]) for i in range(3)))
+    counts = []
+    for culling in ("tree", "naive"):
+        ls = samplers.make("slc", lights, culling=culling, tolerance=0.05)
+        ls.begin_pass(3, 11)
+        smp = mi.load_dict({"type": "independent"})
+        smp.seed(0, len(x))
+        state, _ = ls.survivors(xp, smp, mi.Bool(True))
+        dr.eval(state[0])
+        counts.append(np.array(state[0]))
+    assert counts[0].sum() > 0
+    assert np.array_equal(counts[0], counts[1])
+
+
+def test_mass_is_the_survival_probability(tiny):
+    """MIS uses p_i(x) = min(1, r_t^2 / d^2), d = max(|x - c| - R, 0): check against numpy."""
+    scene, lights = tiny
+    ls = samplers.make("slc", lights, tolerance=0.05)
+    rng = np.random.default_rng(6)
+    x = rng.uniform(0, 1, (2000, 3))
+    idx = rng.integers(0, lights.num_lights, 2000)
+    d = np.maximum(np.linalg.norm(x - lights.np_center[idx], axis=1) - lights.np_radius[idx], 0)
+    want = np.minimum(1.0, ls.np_rt[idx] ** 2 / np.maximum(d * d, 1e-30))
+    xp = mi.Point3f(*(mi.Float(x[:, i].astype(np.float32)) for i in range(3)))
+    got = np.array(ls.mass(xp, mi.Normal3f(0, 1, 0), mi.UInt32(idx.astype(np.uint32)), mi.Bool(True)))
+    assert np.allclose(got, want, rtol=1e-4, atol=1e-6)
+    assert np.any(want < 1) and np.any(want == 1)
