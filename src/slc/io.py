@@ -79,3 +79,8 @@ def read_exr(path):
     except Exception as e:  # noqa: BLE001 - mi.Bitmap raises RuntimeError with a long message
         raise InputError(f"cannot read image {path}: {str(e).splitlines()[0]}") from None
     return np.array(bmp, dtype=np.float32)
+
+
+def write_figure(path, fig):
+    """A matplotlib figure as PNG, atomically."""
+    _atomic(path, lambda t: fig.savefig(t, format="png"), ".png")
