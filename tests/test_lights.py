@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from slc.backend import dr, mi
+from slc.backend import mi
 from slc.errors import InputError
 from slc.lights import EMITTER, TRIANGLE, LightSet
 from slc.scenes.geometry import area_emitter, diffuse, mesh

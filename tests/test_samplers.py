@@ -1,7 +1,6 @@
 """One-light samplers (uniform, power): chosen with the probability they claim (pbrt-v4's
 lightsamplers_test.cpp pattern), weight = 1 / mass, masses sum to 1, and the alias table is exact.
 """
-import math
 from types import SimpleNamespace
 
 import numpy as np
