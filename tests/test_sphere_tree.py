@@ -23,7 +23,7 @@ def tree_survivors(tree, x, centers, bounds, rng):
     lane = dr.arange(mi.UInt32, n_pts)
     lc, lb, lr = _p(centers), _f(bounds), _f(rng)
 
-    def visit(state, light, hit):
+    def visit(state, light, hit, dist):
         dr.scatter_add(out, mi.UInt32(1), lane * n_lights + light, hit)
         return state
 

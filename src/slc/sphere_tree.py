@@ -133,9 +133,10 @@ class SphereTree:
     def walk(self, x, lc, lb, lr, visit, state, active):
         """Stackless walk from the root for points x; lights' centres, bounds R and ranges r.
 
-        Calls ``state = visit(state, light, survived)`` once per node visited (``survived`` is
-        false except at leaves whose light's sphere contains x); ``state`` is the caller's loop
-        state (a tuple of Dr.Jit arrays). Returns (state, nodes visited per lane).
+        Calls ``state = visit(state, light, survived, dist)`` once per node visited (``survived``
+        is false except at leaves whose light's sphere contains x; ``dist`` = |x - c_light| there);
+        ``state`` is the caller's loop state (a tuple of Dr.Jit arrays). Returns (state, nodes
+        visited per lane).
         """
         tree, M = self, self.num_nodes
 
@@ -149,9 +150,9 @@ class SphereTree:
             c = dr.gather(mi.Point3f, tree.node_center, node, inner)
             r = dr.gather(mi.Float, tree.node_radius, node, inner)
             inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
-            hit = leaf & survives(dr.norm(x - dr.gather(mi.Point3f, lc, lid, leaf)),
-                                  dr.gather(mi.Float, lb, lid, leaf), dr.gather(mi.Float, lr, lid, leaf))
-            state = visit(state, lid, hit)
+            dist = dr.norm(x - dr.gather(mi.Point3f, lc, lid, leaf))
+            hit = leaf & survives(dist, dr.gather(mi.Float, lb, lid, leaf), dr.gather(mi.Float, lr, lid, leaf))
+            state = visit(state, lid, hit, dist)
             node = dr.select(inside, node + 1, dr.gather(mi.UInt32, tree.node_skip, node))
             return node, visited + 1, state
 

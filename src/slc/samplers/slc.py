@@ -63,28 +63,28 @@ class SLCSampler(LightSampler):
             self.tree.refit(self.lights.center, self.lights.radius + self.range)
 
     # -- the estimator pieces -------------------------------------------------------------------
-    def survival(self, x, index, active):
-        """p_i(x) for the conservative sphere of light ``index``."""
+    def survival(self, x, index, active, dist=None):
+        """p_i(x) for the conservative sphere of light ``index`` (``dist`` = |x - c_i| if known)."""
         L = self.lights
-        dist = dr.norm(x - dr.gather(mi.Point3f, L.center, index, active))
+        if dist is None:
+            dist = dr.norm(x - dr.gather(mi.Point3f, L.center, index, active))
         d = ranges.sphere_distance(dist, dr.gather(mi.Float, L.radius, index, active))
         return ranges.survival_probability(d, dr.gather(mi.Float, self.r_t, index, active))
 
-    def _target(self, x, index, active):
+    def _target(self, x, index, dist, active):
         """Weighted reservoir's w_j: unshadowed I_j / dist^2 over p_j (> 0 for every live light)."""
         L = self.lights
-        d2 = dr.squared_norm(x - dr.gather(mi.Point3f, L.center, index, active))
-        d2 = dr.maximum(d2, dr.square(dr.gather(mi.Float, L.radius, index, active)) + 1e-12)
-        return dr.gather(mi.Float, L.intensity, index, active) / d2 / self.survival(x, index, active)
+        d2 = dr.maximum(dr.square(dist), dr.square(dr.gather(mi.Float, L.radius, index, active)) + 1e-12)
+        return dr.gather(mi.Float, L.intensity, index, active) / d2 / self.survival(x, index, active, dist)
 
     def survivors(self, x, sampler, active):
         """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited)."""
         L, res = self.lights, self.res
         weighted = isinstance(res, reservoirs.Weighted)
 
-        def visit(state, light, hit):
+        def visit(state, light, hit, dist):
             smp = state[-1]
-            w = self._target(x, light, hit) if weighted else None
+            w = self._target(x, light, dist, hit) if weighted else None
             return res.offer(state[:-1], light, hit, w, smp.next_1d()) + (smp,)
 
         state = res.initial() + (sampler,)
@@ -99,9 +99,9 @@ class SLCSampler(LightSampler):
 
         def body(i, state):
             lid = dr.gather(mi.UInt32, live, i)
-            hit = survives(dr.norm(x - dr.gather(mi.Point3f, L.center, lid)),
-                           dr.gather(mi.Float, L.radius, lid), dr.gather(mi.Float, self.range, lid))
-            return i + 1, visit(state, lid, hit)
+            dist = dr.norm(x - dr.gather(mi.Point3f, L.center, lid))
+            hit = survives(dist, dr.gather(mi.Float, L.radius, lid), dr.gather(mi.Float, self.range, lid))
+            return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),
                                  cond=lambda i, state: i < n, body=body, labels=("i", "state"),
