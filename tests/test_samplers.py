@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from slc import samplers
+from slc.samplers.base import uniform_index
 from slc.backend import dr, mi
 from slc.samplers.power import alias_table
 from stattest import z_for
@@ -103,47 +104,16 @@ def test_power_sampler_table_is_its_pmf(lights):
     np.testing.assert_allclose(got, lights.np_power / lights.np_power.sum(), rtol=1e-6, atol=1e-9)
 
 
-class GridU:
-    """A 'sampler' whose next_1d returns every float32 that Mitsuba's PCG32 can produce, once."""
-
-    BITS = 23
-
-    def next_1d(self, active=True):
-        return mi.Float(np.arange(1 << self.BITS, dtype=np.float64) / (1 << self.BITS))
-
-
-@pytest.mark.parametrize("name", ["uniform", "power"])
-def test_exact_selection_probability_on_the_float32_grid(name):
-    """Feed every possible u (multiples of 2^-23): the realised selection probability may differ
-    from the pmf only by the grid's resolution, a couple of grid points per table slot the light
-    owns; anything more is a logic error (off-by-one, wrong alias branch)."""
-    N = 1000
-    p = np.random.default_rng(11).lognormal(0.0, 1.0, N)
-    p[::97] = 0.0
-    L = fake_lights(p)
-    s = samplers.make(name, L)
-    (c,) = s.sample(mi.Point3f(0.0), mi.Normal3f(0, 0, 1), GridU(), mi.Bool(True))
-    real = np.bincount(np.array(c.index), minlength=N) / (1 << GridU.BITS)
-    pmf = pmf_of(name, L)
-    slots = 1 + (np.bincount(np.array(s.alias), minlength=N) if name == "power" else 0)
-    assert np.all(real[pmf == 0] == 0)
-    err = np.abs(real - pmf) * (1 << GridU.BITS)
-    assert np.all(err <= 2 * slots), f"light {err.argmax()}: off by {err.max():.1f} grid points"
-
-
-@pytest.mark.parametrize("name", ["uniform", "power"])
-def test_relative_selection_error_at_59k_lights(name):
-    """At building-59k's light count a bin of floor(u N) holds only 2^23 / N ~ 142 grid values, so
-    the index alone is off by up to ~N / 2^23 (0.7 %) relative; a light's realised probability
-    must not be further off than twice that, or dim lights are (almost) never chosen while
-    weighted by 1 / pmf: a bias the unbiasedness tests would miss at test sizes."""
-    N = 59000
-    p = np.random.default_rng(13).lognormal(0.0, 1.0, N)
-    L = fake_lights(p)
-    s = samplers.make(name, L)
-    (c,) = s.sample(mi.Point3f(0.0), mi.Normal3f(0, 0, 1), GridU(), mi.Bool(True))
-    real = np.bincount(np.array(c.index), minlength=N) / (1 << GridU.BITS)
-    rel = np.abs(real / pmf_of(name, L) - 1)
-    bound = 2 * N / (1 << GridU.BITS)
-    assert rel.max() <= bound, (f"light {rel.argmax()} (pmf {pmf_of(name, L)[rel.argmax()]:.3g}): realised "
-                                f"probability off by {rel.max():.1%} > {bound:.1%}; {np.mean(rel > bound):.1%} of lights")
+@pytest.mark.parametrize("n", [1, 7, 1000, 59000, (1 << 20) + 3])
+def test_uniform_index_is_exact_fixed_point(n):
+    """uniform_index(u1, u2, n) must equal floor(r n / 2^46) for the 46-bit r built from the two
+    float32 uniforms (each a multiple of 2^-23): then every index owns floor or ceil of 2^46 / n
+    values of r, a relative error <= n / 2^46. A single float32 u (2^23 values) would give up to
+    n / 2^23, 0.7 % at 59k lights: a bias once the weight is 1 / pmf."""
+    rng = np.random.default_rng(17)
+    a = np.r_[0, (1 << 23) - 1, rng.integers(0, 1 << 23, 20000)].astype(np.uint64)
+    b = np.r_[0, (1 << 23) - 1, rng.integers(0, 1 << 23, 20000)].astype(np.uint64)
+    got = np.array(uniform_index(mi.Float(a / float(1 << 23)), mi.Float(b / float(1 << 23)), n))
+    want = [((int(x) << 23 | int(y)) * n) >> 46 for x, y in zip(a, b)]
+    assert np.array_equal(got, want)
+    assert got.max() < n

@@ -14,7 +14,18 @@ against the BSDF density, as DESIGN section 3 requires (never the realised survi
 """
 from dataclasses import dataclass
 
-from slc.backend import mi
+from slc.backend import dr, mi
+
+
+def uniform_index(u1, u2, n):
+    """A uniform integer in [0, n) from two uniforms, exact to n / 2^46.
+
+    One float32 uniform has only 2^23 values, so floor(u * n) favours some of 59k lights by
+    ~0.6 %: a bias once the weight is 1/pmf. Two of them make a 46-bit fixed-point number.
+    """
+    # floor((a 2^23 + b) n / 2^46) = floor((a n + floor(b n / 2^23)) / 2^23): no overflow for n < 2^32.
+    a, b = mi.UInt64(mi.UInt32(u1 * 8388608.0)), mi.UInt64(mi.UInt32(u2 * 8388608.0))
+    return mi.UInt32((a * n + ((b * n) >> 23)) >> 23)
 
 
 @dataclass

@@ -2,7 +2,7 @@
 import numpy as np
 
 from slc.backend import dr, mi
-from slc.samplers.base import LightChoice, LightSampler
+from slc.samplers.base import LightChoice, LightSampler, uniform_index
 
 
 def alias_table(weights):
@@ -36,10 +36,8 @@ class PowerSampler(LightSampler):
         dr.eval(self.prob, self.alias, self.pmf)
 
     def sample(self, x, n, sampler, active):
-        N = self.lights.num_lights
-        u = sampler.next_1d(active) * N
-        i = dr.minimum(mi.UInt32(u), N - 1)
-        stay = (u - mi.Float(i)) < dr.gather(mi.Float, self.prob, i, active)
+        i = uniform_index(sampler.next_1d(active), sampler.next_1d(active), self.lights.num_lights)
+        stay = sampler.next_1d(active) < dr.gather(mi.Float, self.prob, i, active)  # its own coin
         idx = dr.select(stay, i, dr.gather(mi.UInt32, self.alias, i, active))
         m = dr.gather(mi.Float, self.pmf, idx, active)
         return [LightChoice(idx, dr.select(active & (m > 0), 1.0 / m, 0.0), m, active)]

@@ -1,6 +1,6 @@
 """Uniform light selection: every light with probability 1/N (the talk's "uniform sampling")."""
 from slc.backend import dr, mi
-from slc.samplers.base import LightChoice, LightSampler
+from slc.samplers.base import LightChoice, LightSampler, uniform_index
 
 
 class UniformSampler(LightSampler):
@@ -8,7 +8,7 @@ class UniformSampler(LightSampler):
 
     def sample(self, x, n, sampler, active):
         N = self.lights.num_lights
-        idx = dr.minimum(mi.UInt32(sampler.next_1d(active) * N), N - 1)
+        idx = uniform_index(sampler.next_1d(active), sampler.next_1d(active), N)
         return [LightChoice(idx, dr.select(active, mi.Float(N), 0.0), mi.Float(1.0 / N), active)]
 
     def mass(self, x, n, index, active):

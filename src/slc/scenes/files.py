@@ -55,7 +55,7 @@ def _load_xml(path, data, res):
     if not scene.shapes():
         raise InputError(f"{path}: no geometry")
     for m in (s for s in scene.shapes() if isinstance(s, mi.Mesh)):
-        _check_finite(path, np.array(mi.traverse(m)["vertex_positions"]))
+        _check_finite(path, np.array(m.vertex_positions_buffer()))  # built-in shapes too (rectangle)
     if not scene.sensors():
         return _with_default_camera(scene, res)
     if res is not None:
