@@ -22,8 +22,8 @@ from slc.samplers.base import LightChoice, LightSampler
 from slc.sphere_tree import SphereTree, survives
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
-DEFAULT_K = 4
-DEFAULT_TOLERANCE = 0.05
+DEFAULT_K = 2
+DEFAULT_TOLERANCE = 1.0
 
 
 class SLCSampler(LightSampler):
