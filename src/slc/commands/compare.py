@@ -47,7 +47,7 @@ def equal_time(job, name, seconds, ref, progress=True):
             next_pass[0] = max(acc.passes + 1, int(acc.passes * 1.25))
 
     acc, integ = job.render(name, seconds=seconds, progress=progress, on_pass=on_pass)
-    if acc.passes:
+    if acc.passes and (not curve or curve[-1][0] != acc.seconds):
         curve.append((acc.seconds, metrics.rmse(acc.mean(), ref)))
     return acc, integ, curve
 
