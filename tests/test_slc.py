@@ -19,13 +19,14 @@ def tiny():
     return scene, LightSet(scene)
 
 
-def passes(scene, lights, name, opts, n, spp, max_depth=2, seed=0):
+def passes(scene, lights, name, opts, n, spp, max_depth=2, seed=0, begin_pass=True):
     ls = samplers.make(name, lights, **opts)
     integ = mi.load_dict({"type": "slc_path", "max_depth": max_depth, "light_sampler": name})
     integ.prepare(scene, light_sampler=ls, lights=lights)
     out = []
     for p in range(n):
-        integ.begin_pass(seed, p)
+        if begin_pass:
+            integ.begin_pass(seed, p)
         out.append(np.array(mi.render(scene, integrator=integ, spp=spp, seed=pass_seed(seed, p))))
     return block_means(out, BLOCK), ls
 
@@ -60,6 +61,12 @@ def test_slc_with_indirect_light_unbiased(tiny, exhaustive):
     est, _ = passes(*tiny, "slc", {"tolerance": 0.05, "k": 2}, 150, 4, max_depth=3)
     assert_unbiased(est, ref.mean(axis=0), exact_se=ref.std(axis=0, ddof=1) / np.sqrt(len(ref)),
                     what="slc depth 3")
+
+
+def test_plain_mitsuba_render_loop_unbiased(tiny, exhaustive):
+    """Without the driver's begin_pass, each mi.render(seed=...) draws its own ranges."""
+    est, _ = passes(*tiny, "slc", {"tolerance": 0.05}, 150, 4, begin_pass=False)
+    assert_unbiased(est, exhaustive[0], exact_se=exhaustive[1], what="slc via plain mi.render")
 
 
 def test_tree_and_naive_cull_the_same(tiny):

@@ -37,6 +37,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         self.sampler_name = props.get("light_sampler", "power")
         self.sampler_options = {k: props[k] for k in props.keys() if k not in _OWN}
         self.lights = self.light_sampler = self._scene = None
+        self._pass_ready = self._in_render = False
 
     # -- set-up -------------------------------------------------------------------------------
     def prepare(self, scene, light_sampler=None, lights=None):
@@ -47,7 +48,26 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         self._scene = scene
 
     def begin_pass(self, seed, pass_index):
+        """Per-pass light-sampler state (SLC: new xi, refit) for the next ``mi.render``."""
+        if self._scene is None:
+            raise RuntimeError("call prepare(scene) before begin_pass")
         self.light_sampler.begin_pass(seed, pass_index)
+        self._pass_ready = True
+
+    def render(self, scene, sensor=0, seed=0, spp=0, develop=True, evaluate=True):
+        """One pass. Without a ``begin_pass`` since the last pass, the per-pass state is drawn
+        from the render seed, so a plain ``mi.render(..., seed=i)`` loop averages correctly."""
+        if self._in_render:  # Mitsuba re-enters with the Sensor overload: the pass is set up
+            return super().render(scene, sensor, seed, spp, develop, evaluate)
+        if self._scene is not scene:
+            self.prepare(scene)
+        if not self._pass_ready:
+            self.light_sampler.begin_pass(int(dr.ravel(seed)[0]) if dr.is_array_v(seed) else int(seed), 0)
+        self._pass_ready, self._in_render = False, True
+        try:
+            return super().render(scene, sensor, seed, spp, develop, evaluate)
+        finally:
+            self._in_render = False
 
     # -- light connections ----------------------------------------------------------------------
     def _connect(self, scene, si, bsdf, choice, u, active):
@@ -128,8 +148,6 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
     # -- the path -------------------------------------------------------------------------------
     @dr.syntax
     def sample(self, scene, sampler, ray, medium=None, active=True):
-        if self._scene is not scene:
-            self.prepare(scene)
         ctx = mi.BSDFContext()
         ray = mi.Ray3f(ray)
         active = mi.Bool(active)
