@@ -57,6 +57,14 @@ def _build_parser():
     g.add_argument("--time", type=A.positive_float, default=None, help="render for this many seconds instead of --spp")
     p.add_argument("--out", default=None, help="output EXR (a tonemapped PNG is written beside it); default out/SCENE-SAMPLER.exr")
     p.add_argument("--json", default=None, help="statistics JSON; default: the --out path with .json")
+    p.add_argument("--checkpoint", default=None,
+                   help="checkpoint (sum, passes, seeds, parameters), rewritten atomically every --checkpoint-every "
+                        "passes and at the end; default: the --out path with .ckpt.npz")
+    p.add_argument("--checkpoint-every", type=A.nonnegative_int, default=16, metavar="N",
+                   help="passes between checkpoints (0: only at the end)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from --checkpoint (refused if written with other parameters); "
+                        "--spp then counts all samples, --time only the seconds added")
 
     p = sub.add_parser("compare", help="equal-time comparison of light samplers against a reference",
                        formatter_class=_HELP)

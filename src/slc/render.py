@@ -4,12 +4,15 @@ A pass is one ``mi.render`` call with its own seed; before it the light sampler 
 ``begin_pass`` (stochastic light culling draws new ranges and refits its tree there). Passes are
 independent, so their mean converges to the expectation whatever the per-pass correlation.
 The loop stops after ``spp`` samples or ``seconds``, or at SIGINT / SIGTERM after the pass in
-flight; the caller then writes what finished.
+flight; the caller then writes what finished. Pass ``i`` always gets the same seeds (from the
+seed and ``i``), so continuing an accumulation of P passes from a checkpoint renders passes P, P+1,
+... exactly as an uninterrupted run would.
 """
 import math
+import os
 import signal
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,23 +23,33 @@ from slc.backend import dr, mi
 
 @dataclass
 class Accumulation:
-    """Running sum of pass images; ``mean()`` is the estimate so far."""
-    total: np.ndarray = None
+    """Running sum of pass images; ``mean()`` is the estimate so far.
+
+    A pixel whose pass value is NaN or Inf is dropped from that pass (a bug guard: one bad sample
+    must not blacken or whiten a pixel for good); ``good`` counts each pixel's kept passes and is
+    its divisor, and ``nonfinite`` counts the dropped pixel-passes (each holds ``spp_per_pass``
+    samples; with one sample per pass and the box filter it is the number of bad samples).
+    """
+    total: np.ndarray = None                 # (H, W, C) float64 sum of kept pass values
+    good: np.ndarray = None                  # (H, W) passes kept per pixel
     passes: int = 0
     spp: int = 0
     seconds: float = 0.0
-    nonfinite: int = 0                       # samples dropped because they were NaN/Inf
+    nonfinite: int = 0
     pass_seconds: list = field(default_factory=list)
     kernels_compiled: list = field(default_factory=list)  # JIT kernels compiled in each pass
     interrupted: str = None                  # signal name when a signal ended the run
 
     def add(self, img, spp, seconds, compiled):
         img = np.asarray(img, np.float64)
-        bad = ~np.isfinite(img)
-        if bad.any():
-            self.nonfinite += int(np.any(bad, axis=-1).sum())
-            img = np.where(bad, 0.0, img)
-        self.total = img if self.total is None else self.total + img
+        ok = np.all(np.isfinite(img), axis=-1)
+        if self.total is None:
+            self.total, self.good = np.zeros_like(img), np.zeros(ok.shape, np.uint32)
+        if not ok.all():
+            self.nonfinite += int(np.count_nonzero(~ok))
+            img = np.where(ok[..., None], img, 0.0)
+        self.total += img
+        self.good += ok
         self.passes += 1
         self.spp += spp
         self.seconds += seconds
@@ -44,18 +57,27 @@ class Accumulation:
         self.kernels_compiled.append(compiled)
 
     def mean(self):
-        return self.total / max(self.passes, 1)
+        return self.total / np.maximum(self.good, 1)[..., None]
 
 
 @contextmanager
 def graceful_stop():
-    """Turn SIGINT / SIGTERM into a flag checked between passes (a second signal aborts)."""
-    state = {"stop": None}
+    """Turn SIGINT / SIGTERM into a flag checked between passes; a second signal aborts.
+
+    The abort is a KeyboardInterrupt (atomic writers then remove their temporary files), except
+    during a pass (``state["in_pass"]``): Dr.Jit turns an exception raised inside its traced code
+    into a RuntimeError with a traceback, so there the process exits at once, writing nothing.
+    """
+    state = {"stop": None, "in_pass": False}
 
     def handler(signum, frame):
-        if state["stop"] is not None:
+        if state["stop"] is None:
+            state["stop"] = signal.Signals(signum).name
+        elif state["in_pass"]:
+            os.write(2, b"slc: interrupted\n")
+            os._exit(130)
+        else:
             raise KeyboardInterrupt
-        state["stop"] = signal.Signals(signum).name
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -71,10 +93,12 @@ def _compiled_kernels():
 
 
 def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, progress=True,
-           acc=None, on_pass=None):
-    """Render passes until ``spp`` samples per pixel or ``seconds`` of rendering; -> Accumulation.
+           acc=None, on_pass=None, stop=None):
+    """Render passes until ``spp`` samples per pixel in all or ``seconds`` more; -> Accumulation.
 
-    ``acc`` continues an earlier accumulation (resume); ``on_pass(acc)`` runs after each pass.
+    ``acc`` continues an earlier accumulation (resume: its passes count towards ``spp``);
+    ``on_pass(acc)`` runs after each pass; ``stop`` is the state of a caller's ``graceful_stop``
+    (so that a signal while the caller writes files is caught too), else the loop makes its own.
     """
     if (spp is None) == (seconds is None):
         raise ValueError("give exactly one of spp and seconds")
@@ -82,24 +106,26 @@ def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, pr
     target = math.ceil(spp / spp_per_pass) if spp is not None else None
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     dr.kernel_history()  # clear
-    bar = tqdm(total=target, disable=not progress, unit="pass", desc="render", leave=False) if target is not None \
+    bar = tqdm(total=target, initial=min(acc.passes, target), disable=not progress, unit="pass", desc="render",
+               leave=False) if target is not None \
         else tqdm(total=seconds, disable=not progress, desc="render", leave=False,
                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s {postfix}")
-    with graceful_stop() as stop:
-        start, done = time.perf_counter(), 0
+    with nullcontext(stop) if stop is not None else graceful_stop() as stop:
+        start, first = time.perf_counter(), acc.passes
         while stop["stop"] is None:
-            if target is not None and done >= target:
+            if target is not None and acc.passes >= target:
                 break
-            if seconds is not None and time.perf_counter() - start >= seconds:
-                break
+            if seconds is not None and acc.passes > first and time.perf_counter() - start >= seconds:
+                break  # a time limit always gets one pass
             t0 = time.perf_counter()
             index = acc.passes
+            stop["in_pass"] = True
             integrator.begin_pass(seed, index)
-            img = mi.render(scene, integrator=integrator, spp=spp_per_pass, seed=_pass_seed(seed, index))
+            img = mi.render(scene, integrator=integrator, spp=spp_per_pass, seed=pass_seed(seed, index))
             img = np.array(img)  # forces evaluation
+            stop["in_pass"] = False
             dt = time.perf_counter() - t0
             acc.add(img, spp_per_pass, dt, _compiled_kernels())
-            done += 1
             bar.update(1 if target is not None else min(dt, max(0.0, seconds - bar.n)))
             bar.set_postfix_str(f"{acc.spp} spp", refresh=False)
             if on_pass:
@@ -109,6 +135,6 @@ def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, pr
     return acc
 
 
-def _pass_seed(seed, index):
+def pass_seed(seed, index):
     """Distinct sampler seed per (seed, pass); stays a Python int so kernels are reused."""
     return (int(seed) * 1_000_003 + int(index)) & 0x7FFFFFFF

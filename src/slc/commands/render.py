@@ -1,18 +1,27 @@
-"""``slc render``: load a scene, build a light sampler and ``slc_path``, render passes, write files."""
+"""``slc render``: load a scene, build a light sampler and ``slc_path``, render passes, write files.
+
+Every output path is checked before the scene loads (nothing is created on bad input). The
+accumulation is checkpointed every ``--checkpoint-every`` passes and at the end; ``--resume``
+continues from the checkpoint. SIGINT / SIGTERM stop after the pass in flight, the checkpoint,
+image and JSON are then written with every finished pass, and the exit code is 128 + the signal.
+"""
 import os
+import signal
+import sys
 
 import numpy as np
 
 from slc import args as A
 from slc import integrators  # noqa: F401 - registers slc_path
-from slc import io, render, samplers, scenes
+from slc import checkpoint, io, render, samplers, scenes
 from slc.backend import mi
 from slc.errors import InputError
 from slc.lights import LightSet
 
 #: Rough memory per sample of a wavefront pass (ray, interaction, sampler state) plus buffers.
 BYTES_PER_SAMPLE = 600
-BYTES_PER_PIXEL = 3 * 8 + 4 * 4
+#: Sum (float64 RGB), its in-memory copy while a checkpoint is written, kept-pass count, pass image.
+BYTES_PER_PIXEL = 2 * 3 * 8 + 4 + 4 * 4
 
 
 def sampler_options(args):
@@ -63,7 +72,8 @@ class Job:
             "light_set": self.lights.summary(),
             "max_depth": self.args.max_depth, "seed": self.args.seed, "exposure": self.args.exposure,
             "sampler_options": sampler_options(self.args), "sampler_stats": integ.light_sampler.stats(),
-            "nonfinite_samples": acc.nonfinite,
+            "nonfinite_pixel_passes": acc.nonfinite,
+            "nonfinite_samples_dropped": acc.nonfinite * self.args.spp_per_pass,
             "kernels_compiled_first_pass": acc.kernels_compiled[0] if acc.kernels_compiled else 0,
             "kernels_compiled_later_passes": int(sum(acc.kernels_compiled[1:])),
             "interrupted_by": acc.interrupted, "variant": mi.variant(),
@@ -76,23 +86,59 @@ def write_image(path, img, exposure):
     io.write_png(os.path.splitext(path)[0] + ".png", img, exposure)
 
 
-def run(args):
-    if args.spp is None and args.time is None:
-        args.spp = 16
+def check_writable(path):
+    """Fail now, not after hours of rendering, when ``path`` can't be written; create nothing."""
+    if os.path.isdir(path):
+        raise InputError(f"cannot write {path}: it is a directory")
+    d = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(d):
+        d = os.path.dirname(d)
+    if not os.path.isdir(d):
+        raise InputError(f"cannot write {path}: {d} is not a directory")
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise InputError(f"cannot write {path}: directory {d} is not writable")
+
+
+def output_paths(args):
+    """(EXR, JSON, checkpoint) paths from --out, --json, --checkpoint and their defaults."""
     stem = os.path.splitext(os.path.basename(args.scene))[0]
     out = args.out or os.path.join("out", f"{stem}-{args.sampler}.exr")
     if not out.lower().endswith(".exr"):
         raise InputError(f"--out must name an .exr file, got {out!r}")
-    json_path = args.json or os.path.splitext(out)[0] + ".json"
-    io.ensure_writable_dir(out)
-    io.ensure_writable_dir(json_path)
+    base = os.path.splitext(out)[0]
+    paths = (out, args.json or base + ".json", args.checkpoint or base + ".ckpt.npz")
+    png = base + ".png"
+    if len({os.path.abspath(p) for p in paths + (png,)}) != 4:
+        raise InputError(f"--out, --json and --checkpoint must be different files (and not {png})")
+    for p in paths + (png,):
+        check_writable(p)
+    return paths
+
+
+def run(args):
+    if args.spp is None and args.time is None:
+        args.spp = 16
+    out, json_path, ckpt = output_paths(args)
     job = Job(args)
-    acc, integ = job.render(args.sampler, spp=args.spp, seconds=args.time, progress=not args.quiet)
-    if acc.passes == 0:
-        raise InputError("interrupted before the first pass finished: nothing written")
-    write_image(out, acc.mean(), args.exposure)
-    stats = job.stats(args.sampler, acc, integ)
-    stats.update({"image": out, "png": os.path.splitext(out)[0] + ".png"})
-    io.write_json(json_path, stats)
+    fp = checkpoint.fingerprint(args, args.sampler, job.size)
+    acc = checkpoint.load(ckpt, fp) if args.resume else None
+    every = args.checkpoint_every
+
+    def periodic(a):
+        if every and a.passes % every == 0:
+            checkpoint.save(ckpt, a, fp)
+
+    with render.graceful_stop() as stop:  # also covers the writes: a first signal there waits for them
+        acc, integ = job.render(args.sampler, spp=args.spp, seconds=args.time, progress=not args.quiet,
+                                acc=acc, on_pass=periodic, stop=stop)
+        if acc.passes == 0:
+            sys.stderr.write(f"slc: stopped by {acc.interrupted} before the first pass finished: nothing written\n")
+            return 128 + signal.Signals[acc.interrupted].value
+        checkpoint.save(ckpt, acc, fp)
+        write_image(out, acc.mean(), args.exposure)
+        stats = job.stats(args.sampler, acc, integ)
+        stats.update({"image": out, "png": os.path.splitext(out)[0] + ".png", "checkpoint": ckpt})
+        io.write_json(json_path, stats)
     print(f"{out}: {acc.spp} spp in {acc.seconds:.1f} s, mean {np.round(stats['mean_rgb'], 4).tolist()}"
           + (f" (stopped by {acc.interrupted})" if acc.interrupted else ""))
+    return 128 + signal.Signals[acc.interrupted].value if acc.interrupted else 0

@@ -1,0 +1,86 @@
+"""Checkpoints of a progressive render, so that hours of passes survive a crash, a signal or a limit.
+
+A checkpoint is an ``.npz``: the float64 running sum, the per-pixel kept-pass counts, passes,
+samples, seconds, the non-finite count, every pass seed used, and a fingerprint of
+each parameter that changes the image. It is written atomically (temporary file + rename), so a
+crash while writing leaves the previous checkpoint whole. Resuming from a checkpoint whose
+fingerprint differs is refused: the sum would mix two different images.
+
+File scenes are fingerprinted by their content (SHA-256), not their path or time stamp; files an
+XML scene refers to are not hashed.
+"""
+import hashlib
+import io
+import json
+import os
+import zipfile
+
+import numpy as np
+
+from slc import io as slc_io
+from slc import scenes
+from slc.errors import InputError
+from slc.render import Accumulation, pass_seed
+
+VERSION = 1
+
+#: Parameters that change the image, in the order a mismatch reports them.
+PARAMETERS = ("scene", "sampler", "width", "height", "max_depth", "rr_depth", "spp_per_pass",
+              "k", "tolerance", "exposure", "seed")
+
+
+#: What ``save`` writes and ``load`` needs.
+_ARRAYS = ("version", "fingerprint", "total", "good", "passes", "spp", "seconds", "nonfinite", "pass_seeds")
+
+
+def scene_identity(arg):
+    """A built-in's name, or a file's name and content hash."""
+    if scenes.is_builtin(arg):
+        return f"built-in {arg}"
+    h = hashlib.sha256()
+    with open(arg, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return f"file {os.path.basename(arg)} (sha256 {h.hexdigest()[:16]})"
+
+
+def fingerprint(args, sampler, size):
+    """The parameters of ``slc render`` that make its image what it is (not --spp or --time)."""
+    w, h = size
+    return {"scene": scene_identity(args.scene), "sampler": sampler, "width": w, "height": h,
+            "max_depth": args.max_depth, "rr_depth": args.rr_depth, "spp_per_pass": args.spp_per_pass,
+            "k": args.k, "tolerance": args.tolerance, "exposure": args.exposure, "seed": args.seed}
+
+
+def save(path, acc, fp):
+    seeds = np.array([pass_seed(fp["seed"], i) for i in range(acc.passes)], np.int64)
+    buf = io.BytesIO()
+    np.savez(buf, version=VERSION, fingerprint=json.dumps(fp, sort_keys=True), total=acc.total, good=acc.good,
+             passes=acc.passes, spp=acc.spp, seconds=acc.seconds, nonfinite=acc.nonfinite, pass_seeds=seeds)
+    slc_io.write_bytes(path, buf.getvalue(), ".npz")
+
+
+def load(path, fp):
+    """The accumulation saved at ``path``, or one InputError line saying why it can't be resumed."""
+    if not os.path.isfile(path):
+        raise InputError(f"no checkpoint to resume from at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in _ARRAYS}
+        version, theirs, passes = int(d["version"]), json.loads(str(d["fingerprint"])), int(d["passes"])
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise InputError(f"cannot read checkpoint {path}: {type(e).__name__}: {e}") from None
+    if version != VERSION:
+        raise InputError(f"checkpoint {path} has format version {version}; this slc reads {VERSION}")
+    diff = [f"{k} is {theirs.get(k)!r} there but {fp[k]!r} here" for k in PARAMETERS if theirs.get(k) != fp[k]]
+    if diff:
+        raise InputError(f"checkpoint {path} is from another render: {'; '.join(diff)} "
+                         "(run without --resume to start over)")
+    total, good = d["total"], d["good"]
+    if not (passes > 0 and total.shape[:2] == (fp["height"], fp["width"]) == good.shape
+            and np.all(np.isfinite(total)) and np.all(good <= passes)):
+        raise InputError(f"checkpoint {path} is corrupt (inconsistent sum, counts or size)")
+    if not np.array_equal(d["pass_seeds"], [pass_seed(fp["seed"], i) for i in range(passes)]):
+        raise InputError(f"checkpoint {path} was written by a version of slc with other pass seeds")
+    return Accumulation(total=total.astype(np.float64), good=good.astype(np.uint32), passes=passes,
+                        spp=int(d["spp"]), seconds=float(d["seconds"]), nonfinite=int(d["nonfinite"]))
