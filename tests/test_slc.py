@@ -102,3 +102,29 @@ def test_mass_is_the_survival_probability(tiny):
     got = np.array(ls.mass(xp, mi.Normal3f(0, 1, 0), mi.UInt32(idx.astype(np.uint32)), mi.Bool(True)))
     assert np.allclose(got, want, rtol=1e-4, atol=1e-6)
     assert np.any(want < 1) and np.any(want == 1)
+
+
+def _box_with_lights(centers, size=0.06, radiance=20.0):
+    """A 1 m box (floor, back wall, a block) lit by small downward triangles at ``centers``."""
+    from slc.scenes.geometry import area_emitter, boxes, camera, ceiling_triangles, diffuse, merge, mesh
+    rng = np.random.default_rng(0)
+    shell = boxes(np.array([[-0.02, -0.02, -0.02], [-0.02, 0, 1.0], [0.35, 0, 0.4]]),
+                  np.array([[1.02, 0, 1.02], [1.02, 1.0, 1.02], [0.65, 0.3, 0.7]]))
+    V, F = ceiling_triangles(np.asarray(centers, float), np.full(len(centers), size), rng)
+    return mi.load_dict({"type": "scene", "sensor": camera([0.5, 0.6, -1.2], [0.5, 0.3, 0.5], 50, RES),
+                         "shell": mesh("shell", *merge(shell), diffuse([0.6, 0.6, 0.6])),
+                         "lights": mesh("lights", V, F, diffuse([0, 0, 0]), area_emitter([radiance] * 3))})
+
+
+@pytest.mark.parametrize("layout", ["one_light", "one_point", "line"])
+def test_degenerate_light_layouts_unbiased(layout):
+    centers = {"one_light": [[0.5, 0.8, 0.5]],
+               "one_point": [[0.5, 0.8, 0.5]] * 16,
+               "line": np.c_[np.linspace(0.05, 0.95, 24), np.full(24, 0.8), np.full(24, 0.5)]}[layout]
+    scene = _box_with_lights(centers)
+    lights = LightSet(scene)
+    ref, _ = passes(scene, lights, "exhaustive", {}, 30, 32, seed=5)
+    est, ls = passes(scene, lights, "slc", {"tolerance": 0.02, "k": 2}, 120, 4)
+    assert ls.tree.num_nodes == 2 * len(centers) - 1
+    assert_unbiased(est, ref.mean(axis=0), exact_se=ref.std(axis=0, ddof=1) / np.sqrt(len(ref)),
+                    what=f"slc on {layout}")
