@@ -23,9 +23,10 @@ llvm:
 	    SUDO=$$(command -v sudo >/dev/null && [ "$$(id -u)" != 0 ] && echo sudo); \
 	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libllvm19 >/dev/null; }
 
+# The default built-in scene with stochastic light culling, and uniform sampling for the same time.
 demo: setup
-	$(BIN)/slc render room-5k --spp 16 --res 320x240 --out out/demo.exr --json out/demo.json
-	$(BIN)/slc render building-5k --spp 8 --res 320x180 --sampler power --out out/building-5k.exr --json out/building-5k.json
+	$(BIN)/slc render building-5k --sampler slc --time 20 --res 480x270 --out out/building-5k-slc.exr
+	$(BIN)/slc render building-5k --sampler uniform --time 20 --res 480x270 --out out/building-5k-uniform.exr
 
 test: setup
 	$(BIN)/python -m pytest tests

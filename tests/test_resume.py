@@ -63,7 +63,7 @@ def test_resume_equals_uninterrupted_in_expectation(tmp_path):
                     what="resumed render")
 
 
-# Each changes one parameter of the checkpointed render (tiny, power, BASE, seed 0, defaults);
+# Each changes one parameter of the checkpointed render (tiny, default sampler, BASE, seed 0, defaults);
 # later options win, so "--res 16x8" overrides BASE's.
 MISMATCH = [
     ("scene", "room-5k", []),
@@ -72,6 +72,7 @@ MISMATCH = [
     ("height", "tiny", ["--res", "8x16"]),
     ("max_depth", "tiny", ["--max-depth", "3"]),
     ("rr_depth", "tiny", ["--rr-depth", "2"]),
+    ("hide_emitters", "tiny", ["--hide-emitters"]),
     ("spp_per_pass", "tiny", ["--spp-per-pass", "2"]),
     ("k", "tiny", ["--k", "3"]),
     ("tolerance", "tiny", ["--tolerance", "0.01"]),

@@ -25,7 +25,7 @@ from slc.render import Accumulation, pass_seed
 VERSION = 1
 
 #: Parameters that change the image, in the order a mismatch reports them.
-PARAMETERS = ("scene", "sampler", "width", "height", "max_depth", "rr_depth", "spp_per_pass",
+PARAMETERS = ("scene", "sampler", "width", "height", "max_depth", "rr_depth", "hide_emitters", "spp_per_pass",
               "k", "tolerance", "exposure", "seed")
 
 
@@ -48,7 +48,8 @@ def fingerprint(args, sampler, size):
     """The parameters of ``slc render`` that make its image what it is (not --spp or --time)."""
     w, h = size
     return {"scene": scene_identity(args.scene), "sampler": sampler, "width": w, "height": h,
-            "max_depth": args.max_depth, "rr_depth": args.rr_depth, "spp_per_pass": args.spp_per_pass,
+            "max_depth": args.max_depth, "rr_depth": args.rr_depth, "hide_emitters": args.hide_emitters,
+            "spp_per_pass": args.spp_per_pass,
             "k": args.k, "tolerance": args.tolerance, "exposure": args.exposure, "seed": args.seed}
 
 

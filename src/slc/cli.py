@@ -28,6 +28,9 @@ def _add_render_options(p):
     p.add_argument("--max-depth", type=A.positive_int, default=5,
                    help="maximum path length in vertices (1: emitters only, 2: direct light)")
     p.add_argument("--rr-depth", type=A.positive_int, default=5, help="path depth where Russian roulette starts")
+    p.add_argument("--hide-emitters", action="store_true",
+                   help="camera rays that hit a light see black (as Mitsuba's hide_emitters): removes the "
+                        "pixel-coverage noise of small visible lights, which no light sampler affects")
     p.add_argument("--k", type=A.positive_int, default=None,
                    help="slc: most lights kept per shading point by the reservoir (default: the sampler's)")
     p.add_argument("--tolerance", type=A.positive_float, default=None,
@@ -51,7 +54,8 @@ def _build_parser():
     p = sub.add_parser("render", help="progressive path tracing of one scene with one light sampler",
                        formatter_class=_HELP)
     _add_render_options(p)
-    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="power", help="light sampler for next-event estimation")
+    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="slc",
+                   help="light sampler for next-event estimation (slc: stochastic light culling)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--spp", type=A.positive_int, default=None, help="samples per pixel (default 16 when --time is not given)")
     g.add_argument("--time", type=A.positive_float, default=None, help="render for this many seconds instead of --spp")

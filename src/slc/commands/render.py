@@ -52,7 +52,8 @@ class Job:
         except ValueError as e:
             raise InputError(str(e)) from None
         integ = mi.load_dict({"type": "slc_path", "max_depth": self.args.max_depth,
-                              "rr_depth": self.args.rr_depth, "light_sampler": sampler_name})
+                              "rr_depth": self.args.rr_depth, "light_sampler": sampler_name,
+                              "hide_emitters": self.args.hide_emitters})
         integ.prepare(self.scene, light_sampler=ls, lights=self.lights)
         return integ
 
