@@ -53,8 +53,6 @@ def add_arguments(p):
     p.add_argument("--min-distance", type=A.positive_float, default=None,
                    help="VPL distance clamp l_min of the 1/l^2 term, scene units (default: "
                         f"{pipeline.MIN_DISTANCE_FRACTION} x the scene's bounding-box diagonal)")
-    p.add_argument("--resample", action="store_true",
-                   help="importance-resample the VPLs from a 2x RSM by their contribution seen from the camera")
     p.add_argument("--frames", type=A.positive_int, default=1,
                    help="frames; more than 1 sweeps the spot light and writes animation.gif")
     p.add_argument("--sweep", type=float, default=25.0, help="animation: spot light sweep amplitude in degrees")
@@ -71,7 +69,7 @@ def _settings(args):
         vpls=args.vpls, method=args.method, culling=args.culling, interleave=not args.no_interleave,
         tile=args.tile, cluster_tile=args.cluster_tile, slices=args.slices, tolerance=args.tolerance,
         exposure=args.exposure, seed=args.seed, vpl_shadows=args.vpl_shadows, min_distance=args.min_distance,
-        clamp_scale=args.clamp_scale, denoise=not args.no_denoise, xi=args.xi, resample=args.resample)
+        clamp_scale=args.clamp_scale, denoise=not args.no_denoise, xi=args.xi)
 
 
 def _write(out, name, img, exposure):
@@ -148,7 +146,7 @@ def run(args):
     io.write_json(f"{out}/vpl.json", {
         "scene": args.scene, "vpls": records[0]["vpls"], "rsm_resolution": renderer.rsm_res,
         "method": args.method, "culling": args.culling, "interleave": not args.no_interleave,
-        "denoise": not args.no_denoise, "vpl_shadows": args.vpl_shadows, "xi": args.xi, "resample": args.resample,
+        "denoise": not args.no_denoise, "vpl_shadows": args.vpl_shadows, "xi": args.xi,
         "width": renderer.width, "height": renderer.height, "tolerance": args.tolerance, "exposure": exposure,
         "seed": args.seed, "min_distance": renderer.min_distance_value, "clamp_scale": f.clamp_scale,
         "timings_ms": timings, "rmse": mean("rmse"), "rmse_of": "final image x exposure vs the exact VPL sum",

@@ -28,7 +28,7 @@ class Settings:
     method: str = "slc"
     culling: str = "tiled"
     interleave: bool = True
-    tile: int = 16
+    tile: int = 8
     cluster_tile: int = 32
     slices: int = 16
     tolerance: float = ranges.DEFAULT_TOLERANCE
@@ -39,7 +39,6 @@ class Settings:
     clamp_scale: float = None     # None: matched to slc's expected lights per pixel
     denoise: bool = True
     xi: str = "independent"       # or "stratified": over the 64 VPLs of each RSM 8 x 8 block
-    resample: bool = False
 
 
 MIN_DISTANCE_FRACTION = 0.01
@@ -141,11 +140,7 @@ class Renderer:
         self.min_distance_value = settings.min_distance or MIN_DISTANCE_FRACTION * diagonal
 
     def vpls(self, spot):
-        v = rsm.render_rsm(self.scene, spot, self.rsm_res)
-        if self.s.resample:
-            from slc.vpl import resample
-            v = resample.resample(self.scene, spot, self.rsm_res, self.s.vpls, self.rng)
-        return v
+        return rsm.render_rsm(self.scene, spot, self.rsm_res)
 
     def frame(self, spot=None, index=0, method=None):
         s, il = self.s, self.il
