@@ -89,6 +89,11 @@ def _build_parser():
         p = sub.add_parser("vpl", help="real-time VPL global illumination with stochastic light culling",
                            formatter_class=_HELP)
         vpl_command.add_arguments(p)
+
+    from slc.commands import reproduce
+    p = sub.add_parser("reproduce", help="the talk's result slides measured again, as DIR/report.md",
+                       formatter_class=_HELP)
+    reproduce.add_arguments(p)
     return ap
 
 
@@ -116,6 +121,9 @@ def main(argv=None):
         if args.command == "vpl":
             from slc.vpl import command as vpl_command
             return vpl_command.run(args)
+        if args.command == "reproduce":
+            from slc.commands import reproduce
+            return reproduce.run(args)
     except InputError as e:
         sys.stderr.write(f"slc: {e}\n")
         sys.exit(2)

@@ -1,0 +1,187 @@
+"""Measurements shared by the benchmarks and ``slc reproduce``.
+
+One implementation of each experiment, so that a benchmark's JSON and the committed report are
+produced by the same code: the path-tracing equal-time comparison of light samplers on one scene
+(``pt_equal_time``) and the VPL table of no culling / SLC / clamped ranges (``vpl_table``).
+Each experiment shows one progress bar and returns plain dicts (JSON-ready).
+"""
+import os
+import time
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+from tqdm import tqdm
+
+from slc import io, plots, scenes
+from slc.backend import dr, mi
+from slc.commands.compare import equal_time
+from slc.commands.render import Job
+from slc.vpl import pipeline
+
+#: The talk's three VPL methods, in its order: every VPL of the pixel's subset, stochastic light
+#: culling, clamped ranges (calibrated to shade as many lights per pixel as SLC: equal time).
+VPL_METHODS = ("none", "slc", "clamp")
+
+
+def job_args(scene, res, max_depth, seed=0):
+    """Job arguments for an equal-time run; emitters are hidden from the camera because the
+    pixel-coverage noise of small visible lights is the same for every light sampler."""
+    return SimpleNamespace(scene=scene, res=res, max_depth=max_depth, rr_depth=5, hide_emitters=True,
+                           k=None, tolerance=None, exposure=1.0, seed=seed, spp_per_pass=1)
+
+
+def _save(stem, img, exr, exposure=1.0):
+    """PNG (tonemapped with ``exposure``) and, when asked, the linear EXR beside it."""
+    if exr:
+        io.write_exr(stem + ".exr", img)
+    io.write_png(stem + ".png", img, exposure)
+
+
+def reference(job, sampler, passes, stem, exr=True, progress=True, on_pass=None):
+    """Two independent half-length renders A, B -> ((A + B) / 2, its RMSE estimate |A - B| / 2).
+
+    The estimate is what lets a reader judge a measured RMSE: it includes the reference's own
+    error in quadrature."""
+    halves = []
+    for seed in (1000, 2000):
+        job.args.seed = seed
+        acc, _ = job.render(sampler, spp=max(passes // 2, 1), progress=progress, on_pass=on_pass)
+        halves.append(acc.mean())
+    job.args.seed = 0
+    ref = 0.5 * (halves[0] + halves[1])
+    _save(stem, ref, exr)
+    return ref, float(np.sqrt(np.mean((halves[0] - halves[1]) ** 2)) / 2)
+
+
+def walk_stats(job, sampler):
+    """Survivors and nodes visited per walk at camera-visible points; refit time per pass."""
+    scene = job.scene
+    w, h = job.size
+    idx = dr.arange(mi.UInt32, w * h)
+    pos = mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h)
+    ray, _ = scene.sensors()[0].sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    si = scene.ray_intersect(ray)
+    smp = mi.load_dict({"type": "independent"})
+    smp.seed(0, w * h)
+    valid = np.array(si.is_valid())
+    counts, visited, refit = [], [], []
+    for p in range(8):
+        t0 = time.perf_counter()
+        sampler.begin_pass(0, p)
+        dr.eval(sampler.tree.node_center, sampler.tree.node_radius)
+        dr.sync_thread()
+        refit.append(time.perf_counter() - t0)
+        state, nodes = sampler.survivors(si.p, smp, si.is_valid())
+        dr.eval(state[0], nodes)
+        counts.append(np.array(state[0])[valid])
+        visited.append(np.array(nodes)[valid])
+    c, v = np.concatenate(counts), np.concatenate(visited)
+    return {"survivors_mean": float(c.mean()), "survivors_zero_fraction": float(np.mean(c == 0)),
+            "nodes_visited_mean": float(v.mean()), "nodes_visited_p95": float(np.percentile(v, 95)),
+            "tree_nodes": sampler.tree.num_nodes, "tree_depth": sampler.tree.depth,
+            "tree_levels_refit": sampler.tree.levels, "tree_build_seconds": sampler.tree.build_seconds,
+            "refit_ms": 1000 * float(np.median(refit[1:]))}
+
+
+def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, images,
+                  reference_sampler="slc", exr=True, progress=True):
+    """Every sampler renders ``scene`` for ``seconds`` in this process; RMSE against a long reference.
+
+    The building scenes' reference uses ``reference_sampler``, other scenes use power sampling.
+    Writes ``images/SCENE-{reference,SAMPLER}.png`` (and .exr with ``exr``) and
+    ``images/SCENE-convergence.png``; returns the scene's row, with SLC's tree-walk statistics."""
+    job = Job(job_args(scene, res, max_depth))
+    ref_sampler = reference_sampler if scene.startswith("building") else "power"
+    ref_steps = 2 * max(reference_passes // 2, 1)
+    bar = tqdm(total=ref_steps + len(samplers), desc=f"PT {scene}", unit="step", disable=not progress)
+    bar.set_postfix_str(f"reference ({ref_sampler}, {ref_steps} passes)")
+    ref, ref_rmse = reference(job, ref_sampler, reference_passes, os.path.join(images, f"{scene}-reference"),
+                              exr=exr, progress=False, on_pass=lambda acc: bar.update(1))
+    curves, results = {}, []
+    for name in samplers:
+        bar.set_postfix_str(f"{name}, {seconds:g} s")
+        acc, integ, curve = equal_time(job, name, seconds, ref, progress=False)
+        _save(os.path.join(images, f"{scene}-{name}"), acc.mean(), exr)
+        curves[name] = curve
+        results.append({"sampler": name, "passes": acc.passes, "seconds": acc.seconds,
+                        "pass_ms": 1000 * float(np.median(acc.pass_seconds[1:] or acc.pass_seconds)),
+                        "rmse": curve[-1][1], "curve": curve, "sampler_stats": integ.light_sampler.stats()})
+        bar.update(1)
+        tqdm.write(f"{scene:13s} {name:8s} {acc.passes:5d} passes  RMSE {curve[-1][1]:.4f}")
+    bar.close()
+    by = {r["sampler"]: r for r in results}
+    if "slc" in by and "uniform" in by:
+        by["slc"]["rmse_vs_uniform"] = by["slc"]["rmse"] / by["uniform"]["rmse"]
+        by["slc"].update(walk_stats(job, job.integrator("slc").light_sampler))
+        by["slc"]["refit_share_of_pass"] = by["slc"]["refit_ms"] / by["slc"]["pass_ms"]
+    plots.convergence(curves, os.path.join(images, f"{scene}-convergence.png"),
+                      title=f"{scene}: RMSE vs time, {res[0]}x{res[1]}, max depth {max_depth}")
+    return {"scene": scene, "lights": job.lights.num_lights, "reference_sampler": ref_sampler,
+            "reference_passes": ref_steps, "reference_rmse": ref_rmse, "results": results}
+
+
+def _downsample(img, max_width):
+    """Box-filter ``img`` by the smallest integer factor that makes it at most ``max_width`` wide."""
+    f = -(-img.shape[1] // max_width)
+    if f <= 1:
+        return img
+    h, w = img.shape[0] // f * f, img.shape[1] // f * f
+    return img[:h, :w].reshape(h // f, f, w // f, f, -1).mean(axis=(1, 3))
+
+
+def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, progress=True):
+    """The talk's VPL table: none / SLC / clamp at each VPL count against the exact VPL sum.
+
+    Per count: the exact sum (every VPL, no culling, no interleaving, no filtering) is the
+    reference; each method renders one untimed warm-up frame (JIT compilation), then ``frames``
+    frames with new xi, round-robin over the methods so that a change of machine load hits all
+    alike. Timings are medians over the frames, RMSE (final image x exposure) the mean.
+    PNGs go to ``images`` (box-downsampled to at most ``png_width`` pixels wide): the final
+    images of SLC and clamp at every count, and at the largest count the reference and every
+    method's indirect light before and after filtering and its final image."""
+    scn = scenes.load(scene, res)
+    bar = tqdm(total=len(counts) * (1 + len(VPL_METHODS) * (frames + 1)),
+               desc=f"VPL {scene}", unit="frame", disable=not progress)
+    exposure = pipeline.Settings().exposure
+
+    def png(name, img):
+        path = os.path.join(images, f"{name}.png")
+        io.write_png(path, _downsample(img, png_width or img.shape[1]), exposure)
+        return os.path.basename(path)
+
+    rows = []
+    for n in counts:
+        base = pipeline.Settings(vpls=n, tolerance=tolerance)
+        bar.set_postfix_str(f"{n} VPLs: exact sum")
+        t = time.perf_counter()
+        _, ref = pipeline.Renderer(scn, base).exact()
+        ref_seconds = time.perf_counter() - t
+        bar.update(1)
+        renderers = {m: pipeline.Renderer(scn, replace(base, method=m)) for m in VPL_METHODS}
+        runs = {m: [] for m in VPL_METHODS}
+        for k in [None] + list(range(frames)):  # None: the warm-up frame
+            for m, r in renderers.items():
+                bar.set_postfix_str(f"{n} VPLs: {m}")
+                f = r.frame(index=10_000 if k is None else k)
+                if k is not None:
+                    runs[m].append(f)
+                bar.update(1)
+        methods, imgs = {}, {}
+        for m, fs in runs.items():
+            errs = [pipeline.rmse(f.final, ref, exposure) for f in fs]
+            methods[m] = {"timings_ms": {s: float(np.median([f.timings_ms[s] for f in fs])) for s in fs[0].timings_ms},
+                          "rmse": float(np.mean(errs)), "rmse_per_frame": errs,
+                          "lights_per_pixel": float(np.mean([f.lights_per_pixel for f in fs]))}
+            imgs[f"final_{m}"] = fs[0].final
+            if n == counts[-1]:
+                imgs[f"raw_{m}"], imgs[f"filtered_{m}"] = fs[0].raw, fs[0].filtered
+        if n == counts[-1]:
+            imgs["reference"] = ref
+        keep = {k: v for k, v in imgs.items() if n == counts[-1] or k in ("final_slc", "final_clamp")}
+        rows.append({"vpls_requested": n, "vpls": runs["slc"][0].vpls, "rsm_resolution": renderers["slc"].rsm_res,
+                     "reference_seconds": ref_seconds, "clamp_scale": runs["clamp"][0].clamp_scale,
+                     "methods": methods, "images": {k: png(f"vpl-{n}-{k}", v) for k, v in keep.items()}})
+    bar.close()
+    return {"scene": scene, "width": res[0], "height": res[1], "tolerance": tolerance, "exposure": exposure,
+            "frames": frames, "counts": rows}
