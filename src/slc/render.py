@@ -71,13 +71,7 @@ def graceful_stop():
     state = {"stop": None, "in_pass": False}
 
     def handler(signum, frame):
-        if state["stop"] is None:
-            state["stop"] = signal.Signals(signum).name
-        elif state["in_pass"]:
-            os.write(2, b"slc: interrupted\n")
-            os._exit(130)
-        else:
-            raise KeyboardInterrupt
+        signal_arrived(state, signal.Signals(signum).name)
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -85,6 +79,17 @@ def graceful_stop():
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+
+
+def signal_arrived(state, name):
+    """The first signal asks for a stop after the pass in flight; a second one aborts."""
+    if state["stop"] is None:
+        state["stop"] = name
+    elif state["in_pass"]:
+        os.write(2, b"slc: interrupted\n")
+        os._exit(130)
+    else:
+        raise KeyboardInterrupt
 
 
 def _compiled_kernels():
@@ -124,6 +129,8 @@ def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, pr
             img = mi.render(scene, integrator=integrator, spp=spp_per_pass, seed=pass_seed(seed, index))
             img = np.array(img)  # forces evaluation
             stop["in_pass"] = False
+            if integrator.should_stop():
+                continue  # Mitsuba cancelled this pass on a Ctrl-C (now in ``stop``): drop it
             dt = time.perf_counter() - t0
             acc.add(img, spp_per_pass, dt, _compiled_kernels())
             bar.update(1 if target is not None else min(dt, max(0.0, seconds - bar.n)))
