@@ -14,24 +14,27 @@ def positive_float(text):
     return v
 
 
-def positive_int(text):
+def _integer(text, lo, hi, rule):
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    if not lo <= v <= hi:
+        raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}")
     return v
+
+
+def positive_int(text):
+    return _integer(text, 1, math.inf, "a positive integer")
 
 
 def nonnegative_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return v
+    return _integer(text, 0, math.inf, ">= 0")
+
+
+def seed(text):
+    """Seeds feed 32-bit generators (pass seeds, per-pass xi): larger ones would collide."""
+    return _integer(text, 0, 2**31 - 1, "in [0, 2^31)")
 
 
 def resolution(text):

@@ -37,7 +37,7 @@ def _add_render_options(p):
                    help="slc: largest error one light may add, epsilon_max (default: the sampler's)")
     p.add_argument("--exposure", type=A.positive_float, default=1.0,
                    help="camera exposure E: scales the PNG and, for slc, the light ranges")
-    p.add_argument("--seed", type=A.nonnegative_int, default=0, help="random seed (passes and light ranges)")
+    p.add_argument("--seed", type=A.seed, default=0, help="random seed (passes and light ranges)")
     p.add_argument("--spp-per-pass", type=A.positive_int, default=1, help="samples per pixel in one pass")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return SAMPLERS

@@ -35,7 +35,7 @@ def add_arguments(p):
                    help="epsilon_max: largest error one VPL may add, in display units")
     p.add_argument("--exposure", type=A.positive_float, default=d.exposure,
                    help="camera exposure E: scales the PNGs and the light ranges")
-    p.add_argument("--seed", type=A.nonnegative_int, default=d.seed, help="seed of the per-frame xi")
+    p.add_argument("--seed", type=A.seed, default=d.seed, help="seed of the per-frame xi")
     p.add_argument("--no-interleave", action="store_true", help="switch 8x8 interleaved sampling off")
     p.add_argument("--no-denoise", action="store_true", help="switch the geometry-aware filter off")
     p.add_argument("--vpl-shadows", action="store_true",
