@@ -172,7 +172,8 @@ def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, pro
             errs = [pipeline.rmse(f.final, ref, exposure) for f in fs]
             methods[m] = {"timings_ms": {s: float(np.median([f.timings_ms[s] for f in fs])) for s in fs[0].timings_ms},
                           "rmse": float(np.mean(errs)), "rmse_per_frame": errs,
-                          "lights_per_pixel": float(np.mean([f.lights_per_pixel for f in fs]))}
+                          "lights_per_pixel": float(np.mean([f.lights_per_pixel for f in fs])),
+                          "list_entries_per_pixel": float(np.mean([f.list_per_pixel for f in fs]))}
             imgs[f"final_{m}"] = fs[0].final
             if n == counts[-1]:
                 imgs[f"raw_{m}"], imgs[f"filtered_{m}"] = fs[0].raw, fs[0].filtered

@@ -33,11 +33,11 @@ VPL_SCENE = "vpl-room"
 PT_SAMPLERS = ("uniform", "power", "bvh", "slc")
 PT_MAX_DEPTH = 5
 #: Committed figures stay small: images wider than this are box-downsampled for the PNG.
-PNG_WIDTH = 960
+PNG_WIDTH = 640
 
-#: Sizes of each configuration (full: ~35 min on 2 cores, quick: < 10 min, tiny: the test's).
+#: Sizes of each configuration (on 2 cores: full ~25 min, quick ~3 min, tiny ~20 s for the test).
 PRESETS = {
-    "full": {"pt_res": (320, 180), "pt_seconds": 20.0, "reference_passes": 1500,
+    "full": {"pt_res": (320, 180), "pt_seconds": 20.0, "reference_passes": 5000,
              "vpl_res": (1920, 1152), "vpls": (1024, 4096, 16384, 65536), "frames": 3},
     "quick": {"pt_res": (160, 90), "pt_seconds": 8.0, "reference_passes": 512,
               "vpl_res": (480, 288), "vpls": (1024, 4096, 16384), "frames": 3},
@@ -204,10 +204,13 @@ def report(r):
                      "RMSE", "*talk*", "ours / talk"], rows))
     s.append("\nEvery VPL count (ours):\n\n")
     rows = [[f"{c['vpls_requested']:,}", f"{c['vpls']:,}", METHOD_NAMES[k], _f(x["timings_ms"]["shading"]),
-             _f(x["timings_ms"]["total"]), _f(x["rmse"]), _f(x["lights_per_pixel"]), _f(c["reference_seconds"])]
+             _f(x["timings_ms"]["total"]), _f(x["rmse"]), _f(x["lights_per_pixel"]), _f(x["list_entries_per_pixel"]),
+             _f(c["reference_seconds"])]
             for c in vpl["counts"] for k, x in ((k, c["methods"][k]) for k in experiments.VPL_METHODS)]
     s.append(_table(["VPLs requested", "VPLs", "method", "shading ms", "total ms", "RMSE", "lights / pixel",
-                     "exact sum s"], rows))
+                     "list entries / pixel", "exact sum s"], rows))
+    s.append("\n*lights / pixel*: VPLs shaded per covered pixel; *list entries / pixel*: entries of its tile's light "
+             "list that a pixel loops over (the shading work); *exact sum s*: time of the reference.\n")
     stages = [k for k in M["slc"]["timings_ms"] if k != "total"]
     s.append(f"\nWhere the frame time goes at {big['vpls_requested']:,} VPLs (ms, ours):\n\n")
     s.append(_table(["method"] + stages + ["total"],
@@ -229,9 +232,11 @@ def report(r):
     s.append(f"\nThe exact VPL sum (reference): {_img(im['reference'], 'reference')}\n")
 
     s.append("## Equal-time images: SLC and clamped ranges\n")
-    s.append("Same lights per pixel, so about the same shading time. Clamped ranges lose the light beyond the range "
-             "(darker, bias grows with the VPL count); SLC's error is noise that the filter and the next frames "
-             "average out.\n\n")
+    s.append("The clamped range is chosen to shade as many lights per pixel as SLC (equal work, the talk's equal "
+             "time); the measured shading times are under the images. Where clamped ranges take longer, it is "
+             "because their ranges are all mid-sized and the tiles list more of them, which favours the baseline. "
+             "Clamped ranges lose the light beyond the range (darker, a bias that grows with the VPL count); "
+             "SLC's error is noise that the filter and the next frames average out.\n\n")
     s.append(_table(["VPLs", METHOD_NAMES["slc"], METHOD_NAMES["clamp"]], [
         [f"{c['vpls_requested']:,}"] + [_img(c["images"][f"final_{k}"], k) + "<br>shading {} ms, RMSE {}".format(
             _f(c["methods"][k]["timings_ms"]["shading"]), _f(c["methods"][k]["rmse"])) for k in ("slc", "clamp")]
