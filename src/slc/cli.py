@@ -16,12 +16,19 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-_HELP = argparse.ArgumentDefaultsHelpFormatter
+class _HELP(argparse.ArgumentDefaultsHelpFormatter):
+    """Show every default, except "None" (those options say in words what happens when unset)."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _add_render_options(p):
     """Options shared by render and compare (one place, so both read them the same way)."""
     from slc.samplers import SAMPLERS
+    from slc.samplers import slc as slc_sampler
     p.add_argument("scene", help="built-in scene name (see `slc scenes`) or a Mitsuba XML, OBJ or glTF file")
     p.add_argument("--res", type=A.resolution, default=None,
                    help="image size WIDTHxHEIGHT (default: the scene's own)")
@@ -31,10 +38,10 @@ def _add_render_options(p):
     p.add_argument("--hide-emitters", action="store_true",
                    help="camera rays that hit a light see black (as Mitsuba's hide_emitters): removes the "
                         "pixel-coverage noise of small visible lights, which no light sampler affects")
-    p.add_argument("--k", type=A.positive_int, default=None,
-                   help="slc: most lights kept per shading point by the reservoir (default: the sampler's)")
-    p.add_argument("--tolerance", type=A.positive_float, default=None,
-                   help="slc: largest error one light may add, epsilon_max (default: the sampler's)")
+    p.add_argument("--k", type=A.positive_int, default=slc_sampler.DEFAULT_K,
+                   help="slc: most lights kept per shading point by the reservoir")
+    p.add_argument("--tolerance", type=A.positive_float, default=slc_sampler.DEFAULT_TOLERANCE,
+                   help="slc: largest error one light may add, epsilon_max, in display units after --exposure")
     p.add_argument("--exposure", type=A.positive_float, default=1.0,
                    help="camera exposure E: scales the PNG and, for slc, the light ranges")
     p.add_argument("--seed", type=A.seed, default=0, help="random seed (passes and light ranges)")
