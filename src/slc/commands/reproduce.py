@@ -316,7 +316,8 @@ def report(r):
         f"{r['slc_defaults']['k']} reservoir and tolerance {r['slc_defaults']['tolerance']} (chosen by "
         "`benchmarks/slc_tuning.py`). Power sampling and a light BVH (Conty & Kulla 2018, pbrt-v4) are added "
         "baselines the talk does not have.",
-        "VPL shading has no VPL shadows (as the talk's real-time demo); clamped ranges are calibrated to equal "
-        "lights per pixel, so their time equals SLC's by construction, as in the talk's equal-time slides.",
+        "VPL shading has no VPL shadows (as the talk's real-time demo). Clamped ranges are calibrated to shade as "
+        "many lights per pixel as SLC, the talk shows them at equal time: the measured ratio of their shading "
+        f"times is {_f(ours['clamp']['shading_ms'] / ours['slc']['shading_ms'])} here (talk: equal).",
     ]) + "\n")
     return "\n\n".join(block.strip("\n") for block in s) + "\n"
