@@ -10,39 +10,15 @@ sweep at the largest count shows the speed / error trade-off of epsilon_max.
     .venv/bin/python benchmarks/vpl_table.py --res 1920x1152 --out benchmarks/results/vpl_table.json
 """
 import argparse
-import os
 import sys
 import time
 from dataclasses import replace
 
-import numpy as np
-
-from slc import io
+from slc import experiments, io
 from slc.args import resolution
 from slc.backend import dr, mi
 from slc.scenes import load
 from slc.vpl import pipeline
-
-
-def measure(runs_by_label, frames, reference, exposure):
-    """Frames of every (renderer, method), round-robin, so that a change in machine load hits
-    all methods alike; timings are medians over the frames (after one warm-up frame each)."""
-    for r, method in runs_by_label.values():
-        r.frame(index=10_000, method=method)  # warm-up: compile the kernels
-    runs = {label: [] for label in runs_by_label}
-    for k in range(frames):
-        for label, (r, method) in runs_by_label.items():
-            runs[label].append(r.frame(index=k, method=method))
-    out = {}
-    for label, rs in runs.items():
-        errs = [pipeline.rmse(f.final, reference, exposure) for f in rs]
-        out[label] = (rs[0], {
-            "timings_ms": {k: float(np.median([f.timings_ms[k] for f in rs])) for k in rs[0].timings_ms},
-            "rmse": float(np.mean(errs)), "rmse_per_frame": errs,
-            "lights_per_pixel": float(np.mean([f.lights_per_pixel for f in rs])),
-            "list_entries_per_pixel": float(np.mean([f.list_per_pixel for f in rs])),
-            "vpls": rs[0].vpls, "clamp_scale": rs[0].clamp_scale})
-    return out
 
 
 def main():
@@ -71,7 +47,7 @@ def main():
         runs = {label: (pipeline.Renderer(scene, replace(base, xi=xi)), method)
                 for label, method, xi in (("none", "none", "independent"), ("slc", "slc", "independent"),
                                           ("slc_stratified", "slc", "stratified"), ("clamp", "clamp", "independent"))}
-        for label, (first, m) in measure(runs, a.frames, ref_final, base.exposure).items():
+        for label, (first, m) in experiments.vpl_frames(runs, a.frames, ref_final, base.exposure).items():
             entry["methods"][label] = m
             imgs[label] = first
             print(f"  {label:15s} shading {m['timings_ms']['shading']:8.1f} ms  total {m['timings_ms']['total']:8.1f} ms"
@@ -89,7 +65,7 @@ def main():
             tols = [float(x) for x in a.sweep.split(",") if x]
             runs = {tol: (pipeline.Renderer(scene, replace(base, tolerance=tol)), "slc") for tol in tols}
             runs["none"] = (pipeline.Renderer(scene, base), "none")  # same-load timing baseline
-            measured = measure(runs, a.frames, ref_final, base.exposure)
+            measured = experiments.vpl_frames(runs, a.frames, ref_final, base.exposure)
             none_ms = measured.pop("none")[1]["timings_ms"]["shading"]
             for tol, (_, m) in measured.items():
                 sweep.append({"tolerance": tol, **m, "shading_none_over_slc": none_ms / m["timings_ms"]["shading"],

@@ -1,7 +1,6 @@
 """``slc vpl``: outputs and vpl.json as in DESIGN section 5; bad input is an InputError, nothing written."""
 import argparse
 import json
-import os
 
 import pytest
 

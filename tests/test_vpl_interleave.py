@@ -3,7 +3,7 @@ reorder / reorder-back round-trips exactly; VPL subsets partition the lights by 
 import numpy as np
 import pytest
 
-from slc.backend import dr, mi
+from slc.backend import mi
 from slc.vpl import interleave
 
 

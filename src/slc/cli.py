@@ -1,7 +1,6 @@
-"""The ``slc`` command: scenes, render, compare, vpl. Bad input -> one line on stderr, exit 2."""
+"""The ``slc`` command: scenes, render, compare, vpl, reproduce. Bad input -> one line on stderr, exit 2."""
 import argparse
 import logging
-import os
 import sys
 
 from slc import args as A

@@ -130,6 +130,31 @@ def _downsample(img, max_width):
     return img[:h, :w].reshape(h // f, f, w // f, f, -1).mean(axis=(1, 3))
 
 
+def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
+    """Frames of every labelled (renderer, method): one untimed warm-up each (JIT compilation),
+    then ``frames`` frames with new xi, round-robin, so that a change of machine load hits every
+    method alike. -> {label: (first timed Frame, stats)}: median stage timings, mean RMSE of the
+    final image x exposure against ``reference``, lights and list entries per pixel."""
+    runs = {label: [] for label in runs_by_label}
+    for k in [None] + list(range(frames)):  # None: the warm-up frame
+        for label, (r, method) in runs_by_label.items():
+            f = r.frame(index=10_000 if k is None else k, method=method)
+            if k is not None:
+                runs[label].append(f)
+            if on_frame:
+                on_frame(label)
+    out = {}
+    for label, fs in runs.items():
+        errs = [pipeline.rmse(f.final, reference, exposure) for f in fs]
+        out[label] = (fs[0], {
+            "timings_ms": {s: float(np.median([f.timings_ms[s] for f in fs])) for s in fs[0].timings_ms},
+            "rmse": float(np.mean(errs)), "rmse_per_frame": errs,
+            "lights_per_pixel": float(np.mean([f.lights_per_pixel for f in fs])),
+            "list_entries_per_pixel": float(np.mean([f.list_per_pixel for f in fs])),
+            "vpls": fs[0].vpls, "clamp_scale": fs[0].clamp_scale})
+    return out
+
+
 def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, progress=True):
     """The talk's VPL table: none / SLC / clamp at each VPL count against the exact VPL sum.
 
@@ -159,29 +184,19 @@ def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, pro
         ref_seconds = time.perf_counter() - t
         bar.update(1)
         renderers = {m: pipeline.Renderer(scn, replace(base, method=m)) for m in VPL_METHODS}
-        runs = {m: [] for m in VPL_METHODS}
-        for k in [None] + list(range(frames)):  # None: the warm-up frame
-            for m, r in renderers.items():
-                bar.set_postfix_str(f"{n} VPLs: {m}")
-                f = r.frame(index=10_000 if k is None else k)
-                if k is not None:
-                    runs[m].append(f)
-                bar.update(1)
+        measured = vpl_frames({m: (r, m) for m, r in renderers.items()}, frames, ref, exposure,
+                              on_frame=lambda label: (bar.set_postfix_str(f"{n} VPLs: {label}"), bar.update(1)))
         methods, imgs = {}, {}
-        for m, fs in runs.items():
-            errs = [pipeline.rmse(f.final, ref, exposure) for f in fs]
-            methods[m] = {"timings_ms": {s: float(np.median([f.timings_ms[s] for f in fs])) for s in fs[0].timings_ms},
-                          "rmse": float(np.mean(errs)), "rmse_per_frame": errs,
-                          "lights_per_pixel": float(np.mean([f.lights_per_pixel for f in fs])),
-                          "list_entries_per_pixel": float(np.mean([f.list_per_pixel for f in fs]))}
-            imgs[f"final_{m}"] = fs[0].final
+        for m, (first, stats) in measured.items():
+            methods[m] = stats
+            imgs[f"final_{m}"] = first.final
             if n == counts[-1]:
-                imgs[f"raw_{m}"], imgs[f"filtered_{m}"] = fs[0].raw, fs[0].filtered
+                imgs[f"raw_{m}"], imgs[f"filtered_{m}"] = first.raw, first.filtered
         if n == counts[-1]:
             imgs["reference"] = ref
         keep = {k: v for k, v in imgs.items() if n == counts[-1] or k in ("final_slc", "final_clamp")}
-        rows.append({"vpls_requested": n, "vpls": runs["slc"][0].vpls, "rsm_resolution": renderers["slc"].rsm_res,
-                     "reference_seconds": ref_seconds, "clamp_scale": runs["clamp"][0].clamp_scale,
+        rows.append({"vpls_requested": n, "vpls": methods["slc"]["vpls"], "rsm_resolution": renderers["slc"].rsm_res,
+                     "reference_seconds": ref_seconds, "clamp_scale": methods["clamp"]["clamp_scale"],
                      "methods": methods, "images": {k: png(f"vpl-{n}-{k}", v) for k, v in keep.items()}})
     bar.close()
     return {"scene": scene, "width": res[0], "height": res[1], "tolerance": tolerance, "exposure": exposure,

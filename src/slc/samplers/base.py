@@ -14,7 +14,7 @@ against the BSDF density, as DESIGN section 3 requires (never the realised survi
 """
 from dataclasses import dataclass
 
-from slc.backend import dr, mi
+from slc.backend import mi
 
 
 def uniform_index(u1, u2, n):

@@ -26,7 +26,6 @@ frequency off its pmf by up to ~1/64.
 root through the parent array, multiplying the same ratios I_child / (I_0 + I_1) (the product
 does not depend on the order).
 """
-import math
 import time
 
 import numpy as np
