@@ -103,7 +103,6 @@ class LightSet:
 
     def __init__(self, scene):
         parts, self.infinite = [], []
-        self.scene = scene
         emitters = scene.emitters()
         ids = np.array(dr.reinterpret_array(mi.UInt32, scene.emitters_dr()), np.int64)
         # Registry id of an emitter -> (first light, is mesh): maps a ray hit to its light index.

@@ -93,8 +93,10 @@ def signal_arrived(state, name):
 
 
 def _compiled_kernels():
-    """JIT kernels compiled (not taken from the cache) since the last call."""
-    return sum(1 for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT and not k.get("cache_hit"))
+    """JIT kernels new to this process since the last call: compiled, or loaded from Dr.Jit's disk
+    cache (a disk hit still means a kernel whose IR this process had not seen)."""
+    return sum(1 for k in dr.kernel_history()
+               if k.get("type") == dr.KernelType.JIT and (not k.get("cache_hit") or k.get("cache_disk")))
 
 
 def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, progress=True,

@@ -38,10 +38,6 @@ class Uniform:
         w = dr.select(count > self.k, mi.Float(count) / self.k, 1.0)
         return [(light, w, count > s) for s, light in enumerate(state[1:])]
 
-    @staticmethod
-    def survivors(state):
-        return state[0]
-
 
 class Weighted:
     slots = 1
@@ -60,7 +56,3 @@ class Weighted:
     def kept(self, state):
         count, total, light, w = state
         return [(light, dr.select(count > 0, total / w, 0.0), count > 0)]
-
-    @staticmethod
-    def survivors(state):
-        return state[0]

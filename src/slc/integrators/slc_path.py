@@ -136,6 +136,8 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         surface = hit & si.is_valid()
         q = mi.Float(0.0)
         m = mi.Float(0.0)
+        if L.has_emitter_lights or scene.environment() is not None:
+            ds = mi.DirectionSample3f(scene, si, prev_si)  # for Mitsuba's own emitter pdfs
         if L.num_lights:
             j = L.hit_index(si, em, surface)
             cos_l = -dr.dot(si.n, ray.d)
@@ -144,12 +146,10 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             Le = dr.select(tri, dr.select(cos_l > 0, dr.gather(mi.Color3f, L.radiance, j, tri), 0.0), Le)
             q = dr.select(tri, dr.square(si.t) / (dr.abs(cos_l) * dr.gather(mi.Float, L.area, j, tri)), q)
             if L.has_emitter_lights:
-                ds = mi.DirectionSample3f(scene, si, prev_si)
                 q = dr.select(surface & ~tri, em.pdf_direction(prev_si, ds, surface & ~tri), q)
             m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface), 0.0)
         if scene.environment() is not None:
             miss = hit & ~si.is_valid()
-            ds = mi.DirectionSample3f(scene, si, prev_si)
             q = dr.select(miss, scene.environment().pdf_direction(prev_si, ds, miss), q)
             m = dr.select(miss, 1.0, m)
         w = dr.select(first | prev_delta, 1.0, power_heuristic(prev_pdf, m * q))

@@ -57,8 +57,7 @@ class SLCSampler(LightSampler):
     def begin_pass(self, seed, pass_index):
         """New xi for every light, new random ranges, refit the tree."""
         xi = ranges.draw_xi(len(self.np_rt), seed, pass_index)
-        self.np_range = ranges.random_range(self.np_rt, xi.astype(np.float64)).astype(np.float32)
-        self.range = mi.Float(self.np_range)
+        self.range = mi.Float(ranges.random_range(self.np_rt, xi.astype(np.float64)).astype(np.float32))
         if self.tree is not None:
             self.tree.refit(self.lights.center, self.lights.radius + self.range)
 
@@ -119,7 +118,7 @@ class SLCSampler(LightSampler):
         return out
 
     def mass(self, x, n, index, active):
-        return dr.select(dr.gather(mi.Float, self.r_t, index, active) > 0, self.survival(x, index, active), 0.0)
+        return self.survival(x, index, active)  # 0 for zero-intensity lights (r_t = 0)
 
     def stats(self):
         s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
