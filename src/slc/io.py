@@ -25,6 +25,19 @@ def ensure_writable_dir(path):
     return d
 
 
+def check_writable(path):
+    """Fail now, not after hours of rendering, when ``path`` can't be written; create nothing."""
+    if os.path.isdir(path):
+        raise InputError(f"cannot write {path}: it is a directory")
+    d = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(d):
+        d = os.path.dirname(d)
+    if not os.path.isdir(d):
+        raise InputError(f"cannot write {path}: {d} is not a directory")
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise InputError(f"cannot write {path}: directory {d} is not writable")
+
+
 def _atomic(path, write, suffix):
     d = ensure_writable_dir(path)
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=suffix)

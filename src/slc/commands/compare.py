@@ -55,7 +55,7 @@ def equal_time(job, name, seconds, ref, progress=True):
 def run(args):
     names = parse_samplers(args.samplers)
     out_dir = args.out
-    io.ensure_writable_dir(os.path.join(out_dir, "compare.json"))
+    io.check_writable(os.path.join(out_dir, "compare.json"))
     job = Job(args)
     ref, ref_path = reference(job, args, out_dir)
     results, curves = [], {}

@@ -87,19 +87,6 @@ def write_image(path, img, exposure):
     io.write_png(os.path.splitext(path)[0] + ".png", img, exposure)
 
 
-def check_writable(path):
-    """Fail now, not after hours of rendering, when ``path`` can't be written; create nothing."""
-    if os.path.isdir(path):
-        raise InputError(f"cannot write {path}: it is a directory")
-    d = os.path.dirname(os.path.abspath(path))
-    while not os.path.exists(d):
-        d = os.path.dirname(d)
-    if not os.path.isdir(d):
-        raise InputError(f"cannot write {path}: {d} is not a directory")
-    if not os.access(d, os.W_OK | os.X_OK):
-        raise InputError(f"cannot write {path}: directory {d} is not writable")
-
-
 def output_paths(args):
     """(EXR, JSON, checkpoint) paths from --out, --json, --checkpoint and their defaults."""
     stem = os.path.splitext(os.path.basename(args.scene))[0]
@@ -112,7 +99,7 @@ def output_paths(args):
     if len({os.path.abspath(p) for p in paths + (png,)}) != 4:
         raise InputError(f"--out, --json and --checkpoint must be different files (and not {png})")
     for p in paths + (png,):
-        check_writable(p)
+        io.check_writable(p)
     return paths
 
 

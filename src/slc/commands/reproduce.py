@@ -104,7 +104,7 @@ def machine():
 def run(args):
     cfg = config(args)
     out = args.out
-    io.ensure_writable_dir(os.path.join(out, "report.md"))
+    io.check_writable(os.path.join(out, "report.md"))
     started = datetime.datetime.now(datetime.timezone.utc)
     load = {"start": os.getloadavg()[0]}
     t0 = time.perf_counter()

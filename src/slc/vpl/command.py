@@ -101,7 +101,7 @@ def run(args):
     renderer = pipeline.Renderer(scene, _settings(args))
     A.check_resolution(renderer.width, renderer.height, BYTES_PER_PIXEL, "VPL render")
     out = args.out.rstrip("/") or "."
-    io.ensure_writable_dir(f"{out}/vpl.json")
+    io.check_writable(f"{out}/vpl.json")
     exposure = args.exposure
 
     def spot_at(k):
