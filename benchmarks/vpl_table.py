@@ -2,10 +2,10 @@
 
 For each VPL count: the exact VPL sum (every VPL, no culling, no interleaving) is the reference;
 each method renders a warm-up frame (JIT compilation) and then --frames timed frames with new xi;
-the JSON holds mean stage timings, RMSE of the final image (mean over frames) and lights per pixel,
+the JSON holds median stage timings, RMSE of the final image (mean over frames) and lights per pixel,
 and the ratios the talk reports. clamp's range is calibrated so that it shades as many lights per
 pixel as slc (equal work); its measured shading time is in the JSON next to slc's. A tolerance
-sweep at the largest count shows the speed / error trade-off of epsilon_max.
+sweep at the largest count shows the speed / error trade-off of epsilon_max for both xi modes.
 
     .venv/bin/python benchmarks/vpl_table.py --res 1920x1152 --out benchmarks/results/vpl_table.json
 """
@@ -45,8 +45,7 @@ def main():
         print(f"{n} VPLs: reference {entry['reference_seconds']:.1f} s", file=sys.stderr, flush=True)
         imgs = {"reference": ref_final}
         runs = {label: (pipeline.Renderer(scene, replace(base, xi=xi)), method)
-                for label, method, xi in (("none", "none", "independent"), ("slc", "slc", "independent"),
-                                          ("slc_stratified", "slc", "stratified"), ("clamp", "clamp", "independent"))}
+                for label, (method, xi) in experiments.VPL_METHODS.items()}
         for label, (first, m) in experiments.vpl_frames(runs, a.frames, ref_final, base.exposure).items():
             entry["methods"][label] = m
             imgs[label] = first
@@ -56,21 +55,23 @@ def main():
         entry["ratios"] = {
             "shading_none_over_slc": M["none"]["timings_ms"]["shading"] / M["slc"]["timings_ms"]["shading"],
             "rmse_slc_over_none": M["slc"]["rmse"] / M["none"]["rmse"],
-            "rmse_slc_stratified_over_none": M["slc_stratified"]["rmse"] / M["none"]["rmse"],
+            "rmse_slc_dithered_over_none": M["slc_dithered"]["rmse"] / M["none"]["rmse"],
             "rmse_clamp_over_slc": M["clamp"]["rmse"] / M["slc"]["rmse"],
             "shading_clamp_over_slc": M["clamp"]["timings_ms"]["shading"] / M["slc"]["timings_ms"]["shading"],
         }
         if n == counts[-1]:
             sweep = []
             tols = [float(x) for x in a.sweep.split(",") if x]
-            runs = {tol: (pipeline.Renderer(scene, replace(base, tolerance=tol)), "slc") for tol in tols}
+            runs = {(tol, xi): (pipeline.Renderer(scene, replace(base, tolerance=tol, xi=xi)), "slc")
+                    for tol in tols for xi in pipeline.XI}
             runs["none"] = (pipeline.Renderer(scene, base), "none")  # same-load timing baseline
             measured = experiments.vpl_frames(runs, a.frames, ref_final, base.exposure)
             none_ms = measured.pop("none")[1]["timings_ms"]["shading"]
-            for tol, (_, m) in measured.items():
-                sweep.append({"tolerance": tol, **m, "shading_none_over_slc": none_ms / m["timings_ms"]["shading"],
+            for (tol, xi), (_, m) in measured.items():
+                sweep.append({"tolerance": tol, "xi": xi, **m,
+                              "shading_none_over_slc": none_ms / m["timings_ms"]["shading"],
                               "rmse_slc_over_none": m["rmse"] / M["none"]["rmse"]})
-                print(f"  tol {tol}: shading {m['timings_ms']['shading']:.1f} ms rmse {m['rmse']:.5f}",
+                print(f"  tol {tol} {xi}: shading {m['timings_ms']['shading']:.1f} ms rmse {m['rmse']:.5f}",
                       file=sys.stderr, flush=True)
             entry["tolerance_sweep"] = sweep
         result["counts"].append(entry)

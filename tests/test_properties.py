@@ -78,6 +78,49 @@ def test_draw_xi_is_a_replayable_unit_draw(n, seed, p):
         assert not np.array_equal(xi, ranges.draw_xi(n, seed, p + 1))  # and the next pass is new
 
 
+def _cells(res):
+    y, x = np.divmod(np.arange(res * res), res)
+    return np.stack([x, y], 1)
+
+
+@FAST
+@given(res=st.integers(1, 70), seed=st.integers(0, 2 ** 32 - 1), p=st.integers(0, 10 ** 6),
+       drop=st.floats(0.0, 0.9))
+def test_dithered_xi_strata(res, seed, p, drop):
+    """Every light its own stratum of width 1/(P n); the P lights of a block one per 1/P stratum."""
+    cells = _cells(res)
+    cells = cells[np.random.default_rng(seed).random(len(cells)) >= drop]  # unlit texels are missing
+    xi = ranges.draw_xi_dithered(cells, 8, seed, p)
+    assert xi.dtype == np.float32 and xi.shape == (len(cells),)
+    assert np.all((xi >= 0) & (xi < 1))
+    assert np.array_equal(xi, ranges.draw_xi_dithered(cells, 8, seed, p))  # replayable
+    blocks = int(np.ceil(res / 8))
+    n = 4 ** int(np.ceil(np.log2(int((cells // 8).max()) + 1))) if len(cells) else 1  # Bayer of the blocks
+    step = 1.0 / (64 * n)
+    s = np.sort(xi.astype(np.float64))
+    if len(s) > 1:
+        assert np.diff(np.concatenate([s, [s[0] + 1]])).min() > step * (1 - 1e-3)
+    block = (cells[:, 1] // 8) * blocks + cells[:, 0] // 8
+    for b in np.unique(block):
+        v = xi[block == b].astype(np.float64) * 64
+        offsets = np.mod(v - v[0] + 0.5, 1.0) - 0.5   # same offset within a 1/64 stratum ...
+        assert np.abs(offsets).max() < 1e-3
+        assert len(np.unique(np.floor(v - offsets + 1e-6))) == len(v)   # ... and distinct strata
+
+
+def test_dithered_xi_is_uniform_for_every_light():
+    """Each light's xi over passes is U[0,1): a chi-square test per light, at overall level 1e-3."""
+    from statistics import NormalDist
+    cells, passes, bins = _cells(24), 4000, 16
+    xi = np.stack([ranges.draw_xi_dithered(cells, 8, 7, k) for k in range(passes)])
+    counts = np.stack([np.bincount(np.minimum((x * bins).astype(int), bins - 1), minlength=bins) for x in xi.T])
+    chi2 = ((counts - passes / bins) ** 2 / (passes / bins)).sum(axis=1)
+    # Wilson-Hilferty: chi2_k -> normal; Bonferroni over the lights.
+    k = bins - 1
+    z = ((chi2 / k) ** (1 / 3) - (1 - 2 / (9 * k))) / math.sqrt(2 / (9 * k))
+    assert z.max() < NormalDist().inv_cdf(1 - 1e-3 / len(cells))
+
+
 vec = hnp.arrays(np.float64, 3, elements=st.floats(-1e3, 1e3))
 
 

@@ -5,10 +5,12 @@ is the interleaved estimate without culling (``none``: same subsets, every VPL o
 because interleaving itself is the approximation the denoiser resolves, not part of SLC. The
 tolerance comes from the measured standard error over pixel blocks (tests/stattest.py).
 """
+import math
+
 import numpy as np
 import pytest
 
-from stattest import assert_unbiased, block_means
+from stattest import assert_unbiased, block_means, z_for
 from slc.backend import mi
 from slc.scenes import vpl_room
 from slc.vpl import pipeline, shade
@@ -26,14 +28,31 @@ def _frames(renderer, method="slc", frames=FRAMES):
     return np.stack([renderer.frame(index=k, method=method).raw for k in range(frames)])
 
 
+@pytest.fixture(scope="module")
+def slc_frames(scene):
+    """xi mode -> (frames of the raw SLC estimate without interleaving, the exact VPL sum)."""
+    out = {}
+    for xi in pipeline.XI:
+        r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, interleave=False, denoise=False, xi=xi))
+        out[xi] = _frames(r), r.exact()[0]
+    return out
+
+
 @pytest.mark.parametrize("xi", pipeline.XI)
-def test_slc_mean_equals_exact_sum(scene, xi):
-    r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, interleave=False, denoise=False, xi=xi))
-    exact, _ = r.exact()
-    raw = _frames(r)
+def test_slc_mean_equals_exact_sum(slc_frames, xi):
+    raw, exact = slc_frames[xi]
     assert_unbiased(block_means(raw, BLOCK), block_means(exact[None], BLOCK)[0], what=f"slc ({xi} xi)")
     # The frames really differ (new xi every frame), else the test would be vacuous.
     assert np.std(raw, axis=0).max() > 0
+
+
+def test_dithered_xi_lowers_the_error(slc_frames):
+    """The dithered lattice's per-frame mean squared error is below independent xi's, by more
+    than z standard errors of the difference (frames are independent, z for level 1e-3)."""
+    mse = {xi: ((raw - exact[None]) ** 2).mean(axis=(1, 2, 3)) for xi, (raw, exact) in slc_frames.items()}
+    d, i = mse["dithered"], mse["independent"]
+    se = math.sqrt(d.var(ddof=1) / len(d) + i.var(ddof=1) / len(i))
+    assert i.mean() - d.mean() > z_for(1, 2e-3) * se, (d.mean(), i.mean(), se)
 
 
 def test_interleaved_slc_mean_equals_interleaved_sum(scene):
@@ -61,3 +80,14 @@ def test_the_check_detects_a_missing_weight(scene, monkeypatch):
     monkeypatch.setattr(shade.LightArrays, "from_numpy", staticmethod(unweighted))
     with pytest.raises(AssertionError, match="biased"):
         assert_unbiased(block_means(_frames(r), BLOCK), block_means(exact[None], BLOCK)[0])
+
+
+@pytest.mark.parametrize("method", ["none", "slc"])
+def test_resampled_vpls_estimate_the_candidate_sum(scene, method):
+    """Importance resampling: over frames (new draw each), the resampled VPLs' sum, and SLC on
+    top of it, average to the exact sum over every candidate of the finer RSM."""
+    r = pipeline.Renderer(scene, pipeline.Settings(vpls=256, interleave=False, denoise=False, resample=True))
+    exact, _ = r.exact()
+    raw = _frames(r, method=method)
+    assert_unbiased(block_means(raw, BLOCK), block_means(exact[None], BLOCK)[0], what=f"resampled {method}")
+    assert np.std(raw, axis=0).max() > 0

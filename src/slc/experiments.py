@@ -19,9 +19,14 @@ from slc.commands.compare import equal_time
 from slc.commands.render import Job
 from slc.vpl import pipeline
 
-#: The talk's three VPL methods, in its order: every VPL of the pixel's subset, stochastic light
-#: culling, clamped ranges (calibrated to shade as many lights per pixel as SLC: equal time).
-VPL_METHODS = ("none", "slc", "clamp")
+#: The VPL table's rows, label -> (method, xi): the talk's three methods in its order (every VPL of
+#: the pixel's subset; stochastic light culling with the paper's independent xi; clamped ranges,
+#: calibrated to shade as many lights per pixel as SLC: equal time), and SLC with xi on the dither
+#: lattice (``ranges.draw_xi_dithered``, our addition).
+VPL_METHODS = {"none": ("none", "independent"), "slc": ("slc", "independent"),
+               "slc_dithered": ("slc", "dithered"), "clamp": ("clamp", "independent")}
+#: Final images kept at every VPL count (the equal-time comparison); the largest count keeps all.
+EQUAL_TIME_IMAGES = ("final_slc", "final_slc_dithered", "final_clamp")
 
 
 def job_args(scene, res, max_depth, seed=0):
@@ -183,8 +188,9 @@ def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, pro
         _, ref = pipeline.Renderer(scn, base).exact()
         ref_seconds = time.perf_counter() - t
         bar.update(1)
-        renderers = {m: pipeline.Renderer(scn, replace(base, method=m)) for m in VPL_METHODS}
-        measured = vpl_frames({m: (r, m) for m, r in renderers.items()}, frames, ref, exposure,
+        renderers = {label: (pipeline.Renderer(scn, replace(base, method=m, xi=xi)), m)
+                     for label, (m, xi) in VPL_METHODS.items()}
+        measured = vpl_frames(renderers, frames, ref, exposure,
                               on_frame=lambda label: (bar.set_postfix_str(f"{n} VPLs: {label}"), bar.update(1)))
         methods, imgs = {}, {}
         for m, (first, stats) in measured.items():
@@ -194,8 +200,8 @@ def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, pro
                 imgs[f"raw_{m}"], imgs[f"filtered_{m}"] = first.raw, first.filtered
         if n == counts[-1]:
             imgs["reference"] = ref
-        keep = {k: v for k, v in imgs.items() if n == counts[-1] or k in ("final_slc", "final_clamp")}
-        rows.append({"vpls_requested": n, "vpls": methods["slc"]["vpls"], "rsm_resolution": renderers["slc"].rsm_res,
+        keep = {k: v for k, v in imgs.items() if n == counts[-1] or k in EQUAL_TIME_IMAGES}
+        rows.append({"vpls_requested": n, "vpls": methods["slc"]["vpls"], "rsm_resolution": renderers["slc"][0].rsm_res,
                      "reference_seconds": ref_seconds, "clamp_scale": methods["clamp"]["clamp_scale"],
                      "methods": methods, "images": {k: png(f"vpl-{n}-{k}", v) for k, v in keep.items()}})
     bar.close()

@@ -77,21 +77,40 @@ def sphere_distance(x_to_center, bound_radius):
     return _lib(x_to_center).maximum(x_to_center - bound_radius, 0.0)
 
 
-def draw_xi_stratified(group, seed, pass_index):
-    """Like ``draw_xi``, but the xi of the lights of one group are jittered strata of [0, 1).
+def bayer(levels):
+    """The 2^levels x 2^levels Bayer matrix of ranks 0 .. 4^levels - 1 (ordered dither): every
+    aligned 2^j x 2^j window holds ranks spread evenly over the whole range."""
+    m = np.zeros((1, 1), np.int64)
+    for _ in range(levels):
+        m = np.block([[4 * m, 4 * m + 2], [4 * m + 3, 4 * m + 1]])
+    return m
 
-    Lights of a group of size k get the values (pi(j) + u_j) / k for a random permutation pi and
-    independent jitters u_j: each xi is still U[0, 1), so every estimate stays unbiased, but the
-    number of survivors among similar lights (e.g. neighbouring VPLs) varies less. ``group``:
-    integer group id per light.
+
+def draw_xi_dithered(cell, period, seed, pass_index):
+    """One xi per light on a rotated dither lattice: xi_i = frac(U + rank_i / (P n)).
+
+    ``cell``: (N, 2) integer grid coordinates per light (RSM texels), ``period`` a power of two
+    (the interleave's 8). With phase = cell mod period and block = cell // period, b and B are
+    the Bayer ranks of the phase (P = period^2 of them) and of the block (n = a power of four),
+    both toroidally shifted at random each pass, and rank = (n b + (P + 1) B) mod P n. U ~
+    U[0,1) per pass makes every xi exactly uniform, so every estimate stays unbiased. The ranks
+    are distinct, the P lights of a block take the P strata of width 1/P (one per phase), and
+    the lights of one phase spread over [0, 1) by their blocks' dither ranks: neighbouring lights,
+    in the same subset or not, never survive or die together.
     """
-    group = np.asarray(group)
-    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 1])
-    n = len(group)
-    order = np.lexsort((rng.random(n), group))
-    counts = np.bincount(group)
-    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    g = group[order]
-    xi = np.empty(n)
-    xi[order] = (np.arange(n) - first[g] + rng.random(n)) / counts[g]
+    cell = np.asarray(cell, np.int64).reshape(-1, 2)
+    if not len(cell):
+        return np.zeros(0, np.float32)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 2])
+    fine = bayer(int(round(math.log2(period))))
+    if fine.shape[0] != period:
+        raise ValueError(f"period must be a power of two, got {period}")
+    blocks = cell // period
+    coarse = bayer(int(np.ceil(np.log2(int(blocks.max()) + 1))))
+    o1, o2 = rng.integers(0, period, 2), rng.integers(0, coarse.shape[0], 2)
+    b = fine[(cell[:, 1] + o1[1]) % period, (cell[:, 0] + o1[0]) % period]
+    B = coarse[(blocks[:, 1] + o2[1]) % coarse.shape[0], (blocks[:, 0] + o2[0]) % coarse.shape[0]]
+    P, n = fine.size, coarse.size
+    rank = (n * b + (P + 1) * B) % (P * n)
+    xi = np.mod(rng.random() + rank / (P * n), 1.0)
     return np.minimum(xi, np.nextafter(np.float32(1), np.float32(0))).astype(np.float32)

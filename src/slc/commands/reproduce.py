@@ -50,7 +50,8 @@ SECTIONS = ("Setup", "VPL global illumination", "Indirect light before and after
             "Equal-time images: SLC and clamped ranges", "Path tracing with many triangle lights",
             "Convergence", "Ours vs the talk", "What differs from the talk")
 
-METHOD_NAMES = {"none": "no culling", "slc": "stochastic light culling", "clamp": "clamped ranges"}
+METHOD_NAMES = {"none": "no culling", "slc": "stochastic light culling", "slc_dithered": "SLC, dithered ξ (ours)",
+                "clamp": "clamped ranges"}
 
 
 def add_arguments(p):
@@ -198,7 +199,8 @@ def report(r):
              + ("" if same_n else f" **This configuration's largest count is not the talk's {talk_n:,}: compare "
                                   f"the ratios with care.**") + "\n")
     rows = [[METHOD_NAMES[k]] + [cell for q in ("shading_ms", "total_ms", "rmse")
-                                 for cell in (_f(ours[k][q]), TALK_VPL[q][k], _f(ours[k][q] / TALK_VPL[q][k]))]
+                                 for cell in ((_f(ours[k][q]), TALK_VPL[q][k], _f(ours[k][q] / TALK_VPL[q][k]))
+                                              if k in TALK_VPL[q] else (_f(ours[k][q]), "—", "—"))]
             for k in experiments.VPL_METHODS]
     s.append(_table(["method", "shading ms", "*talk*", "ours / talk", "total ms", "*talk*", "ours / talk",
                      "RMSE", "*talk*", "ours / talk"], rows))
@@ -237,9 +239,10 @@ def report(r):
              "because their ranges are all mid-sized and the tiles list more of them, which favours the baseline. "
              "Clamped ranges lose the light beyond the range (darker, a bias that grows with the VPL count); "
              "SLC's error is noise that the filter and the next frames average out.\n\n")
-    s.append(_table(["VPLs", METHOD_NAMES["slc"], METHOD_NAMES["clamp"]], [
+    shown = [k.removeprefix("final_") for k in experiments.EQUAL_TIME_IMAGES]
+    s.append(_table(["VPLs"] + [METHOD_NAMES[k] for k in shown], [
         [f"{c['vpls_requested']:,}"] + [_img(c["images"][f"final_{k}"], k) + "<br>shading {} ms, RMSE {}".format(
-            _f(c["methods"][k]["timings_ms"]["shading"]), _f(c["methods"][k]["rmse"])) for k in ("slc", "clamp")]
+            _f(c["methods"][k]["timings_ms"]["shading"]), _f(c["methods"][k]["rmse"])) for k in shown]
         for c in vpl["counts"]]))
 
     s.append("## Path tracing with many triangle lights\n")
@@ -285,12 +288,15 @@ def report(r):
     s.append("## Ours vs the talk\n")
     s.append("Absolute times and RMSEs are not comparable (other scenes, machine, resolution, render time); "
              "these ratios are what the reproduction is about. *talk* ratios are computed from the talk's figures.\n\n")
-    rows = [[label, ours[a][q] / ours[b][q], TALK_VPL[q][a] / TALK_VPL[q][b]] for label, q, a, b in (
-        ("VPL shading speed-up, no culling / SLC", "shading_ms", "none", "slc"),
-        ("VPL frame speed-up, no culling / SLC", "total_ms", "none", "slc"),
-        ("VPL shading time, clamped / SLC", "shading_ms", "clamp", "slc"),
-        ("VPL RMSE, SLC / no culling", "rmse", "slc", "none"),
-        ("VPL RMSE, clamped / SLC", "rmse", "clamp", "slc"))]
+    rows = [[label, ours[a][q] / ours[b][q], TALK_VPL[q][a.removesuffix("_dithered")] / TALK_VPL[q][b]]
+            for label, q, a, b in (
+                ("VPL shading speed-up, no culling / SLC", "shading_ms", "none", "slc"),
+                ("VPL frame speed-up, no culling / SLC", "total_ms", "none", "slc"),
+                ("VPL shading time, clamped / SLC", "shading_ms", "clamp", "slc"),
+                ("VPL RMSE, SLC / no culling", "rmse", "slc", "none"),
+                ("VPL RMSE, SLC with dithered ξ (ours) / no culling (*talk*: its SLC)", "rmse", "slc_dithered",
+                 "none"),
+                ("VPL RMSE, clamped / SLC", "rmse", "clamp", "slc"))]
     for p in pt:
         by = {x["sampler"]: x for x in p["results"]}
         talk = TALK_PT[p["scene"]]

@@ -1,9 +1,10 @@
 """``vpl-room``: an indoor room lit by one spot light, in the spirit of the talk's VPL demo.
 
 A 6 m x 3 m x 6 m room with a red left wall, a green right wall, a checkerboard floor and a few
-objects. The spot light hangs near the ceiling and aims across the room at the red wall and the
-floor, so most of the visible light is one-bounce indirect light from the reflective shadow map:
-the red and green walls bleed colour onto the floor, the objects and the white walls.
+objects. The spot light hangs near the ceiling and aims across the room at the floor near the
+tall box; one-bounce indirect light from the reflective shadow map fills the rest of the room
+with the colours of the lit surfaces. Direct light dominates the picture: of the final image's
+mean (exposure 1) about a fifth is indirect light.
 """
 import numpy as np
 

@@ -45,8 +45,12 @@ def add_arguments(p):
                    help="tile size in sub-image pixels of a cluster (clustered culling)")
     p.add_argument("--slices", type=A.positive_int, default=d.slices, help="view-space depth slices (clustered culling)")
     p.add_argument("--xi", choices=pipeline.XI, default=d.xi,
-                   help="independent: one uniform xi per VPL (the paper); stratified: jittered over each "
-                        "8x8 RSM block (still unbiased)")
+                   help="independent: one uniform xi per VPL (the paper); dithered: each xi uniform, but laid "
+                        "on a rotated dither lattice over the RSM so that neighbouring VPLs never survive or "
+                        "die together (still unbiased, lower error)")
+    p.add_argument("--resample", action="store_true",
+                   help="importance resampling: draw the VPLs from an RSM with 4x the texels in proportion to "
+                        "what the camera sees of each (the reference is then the finer RSM's exact sum)")
     p.add_argument("--clamp-scale", type=A.positive_float, default=None,
                    help="clamp: range = scale x threshold range (default: chosen so that clamp shades as many "
                         "lights per pixel as slc, i.e. equal shading time)")
@@ -69,7 +73,8 @@ def _settings(args):
         vpls=args.vpls, method=args.method, culling=args.culling, interleave=not args.no_interleave,
         tile=args.tile, cluster_tile=args.cluster_tile, slices=args.slices, tolerance=args.tolerance,
         exposure=args.exposure, seed=args.seed, vpl_shadows=args.vpl_shadows, min_distance=args.min_distance,
-        clamp_scale=args.clamp_scale, denoise=not args.no_denoise, xi=args.xi)
+        clamp_scale=args.clamp_scale, denoise=not args.no_denoise, xi=args.xi,
+        resample=args.resample)
 
 
 def _write(out, name, img, exposure):
@@ -147,6 +152,7 @@ def run(args):
         "scene": args.scene, "vpls": records[0]["vpls"], "rsm_resolution": renderer.rsm_res,
         "method": args.method, "culling": args.culling, "interleave": not args.no_interleave,
         "denoise": not args.no_denoise, "vpl_shadows": args.vpl_shadows, "xi": args.xi,
+        "resample": args.resample,
         "width": renderer.width, "height": renderer.height, "tolerance": args.tolerance, "exposure": exposure,
         "seed": args.seed, "min_distance": renderer.min_distance_value, "clamp_scale": f.clamp_scale,
         "timings_ms": timings, "rmse": mean("rmse"), "rmse_of": "final image x exposure vs the exact VPL sum",

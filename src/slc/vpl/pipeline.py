@@ -1,8 +1,9 @@
 """One frame of real-time VPL global illumination with stochastic light culling.
 
-RSM -> VPLs -> G-buffer + direct light -> ranges (new xi every frame) -> reorder into 8 x 8
-sub-images -> per-bin light lists (tiled / clustered / brute force) -> shading with the survival
-test and the 1/p weight -> reorder back -> geometry-aware denoise -> direct + albedo x indirect.
+G-buffer -> RSM -> VPLs (optionally resampled by camera importance) -> direct light -> ranges
+(new xi every frame) -> reorder into 8 x 8 sub-images -> per-bin light lists (tiled / clustered /
+brute force) -> shading with the survival test and the 1/p weight -> reorder back ->
+geometry-aware denoise -> direct + albedo x indirect.
 Every stage ends with ``dr.eval`` + ``dr.sync_thread`` so its time in ``timings_ms`` is its own.
 """
 import math
@@ -13,11 +14,11 @@ import numpy as np
 
 from slc import ranges
 from slc.backend import dr, mi
-from slc.vpl import denoise, gbuffer, interleave, rsm, shade, tiles
+from slc.vpl import denoise, gbuffer, interleave, resample, rsm, shade, tiles
 
 METHODS = ("slc", "none", "clamp")
 CULLING = ("tiled", "clustered", "brute")
-XI = ("independent", "stratified")
+XI = ("independent", "dithered")
 #: Pixel x light pairs used to choose the clamped range (enough for a stable mean count).
 CALIBRATION_PAIRS = 1 << 22
 
@@ -38,7 +39,8 @@ class Settings:
     min_distance: float = None    # None: MIN_DISTANCE_FRACTION of the scene's bounding-box diagonal
     clamp_scale: float = None     # None: matched to slc's expected lights per pixel
     denoise: bool = True
-    xi: str = "independent"       # or "stratified": over the 64 VPLs of each RSM 8 x 8 block
+    xi: str = "independent"       # or "dithered": a rotated dither lattice over the RSM
+    resample: bool = False        # draw the VPLs from a 4x finer RSM by camera importance
 
 
 MIN_DISTANCE_FRACTION = 0.01
@@ -79,12 +81,12 @@ def threshold_ranges(vpls, settings):
 
 
 def draw_xi(vpls, settings, index):
-    """This frame's xi per VPL. ``stratified`` jitters them over each 8 x 8 RSM block, i.e. over
-    one VPL of every interleaved subset: the blocks' neighbours are averaged by the denoiser."""
-    if settings.xi == "stratified":
-        blocks = -(-vpls.rsm_res // 8)
-        return ranges.draw_xi_stratified((vpls.texel[:, 1] // 8) * blocks + vpls.texel[:, 0] // 8,
-                                         settings.seed, index)
+    """This frame's xi per VPL. ``dithered`` lays them on a rotated dither lattice over the RSM
+    texels with the interleave period: the 64 VPLs of an 8 x 8 RSM block (one per subset,
+    neighbours that the denoiser averages together) take 64 distinct strata, and so do the
+    VPLs of one subset across the blocks (``ranges.draw_xi_dithered``)."""
+    if settings.xi == "dithered":
+        return ranges.draw_xi_dithered(vpls.texel, 8, settings.seed, index)
     return ranges.draw_xi(len(vpls), settings.seed, index)
 
 
@@ -139,8 +141,18 @@ class Renderer:
         diagonal = float(dr.norm(bb.max - bb.min)) if bb.valid() else 1.0
         self.min_distance_value = settings.min_distance or MIN_DISTANCE_FRACTION * diagonal
 
-    def vpls(self, spot):
-        return rsm.render_rsm(self.scene, spot, self.rsm_res)
+    def candidates(self, spot):
+        """The RSM's VPLs; with resampling, the finer RSM's candidates (the exact sum's VPLs)."""
+        factor = int(round(resample.CANDIDATES ** 0.5)) if self.s.resample else 1
+        return rsm.render_rsm(self.scene, spot, factor * self.rsm_res)
+
+    def vpls(self, spot, gb, index):
+        """This frame's VPLs: the RSM's, or drawn from the candidates by camera importance."""
+        v = self.candidates(spot)
+        if not self.s.resample:
+            return v
+        return resample.resample(v, gb, round(len(v) / resample.CANDIDATES), self.s.seed, index,
+                                 self.min_distance_value)
 
     def frame(self, spot=None, index=0, method=None):
         s, il = self.s, self.il
@@ -148,10 +160,10 @@ class Renderer:
         spot = spot or self.spot
         clamp_scale = self.clamp_scale(spot) if method == "clamp" else None
         clock = _Clock()
-        v = self.vpls(spot)
-        clock.lap("rsm")
         gb = gbuffer.render_gbuffer(self.scene)
         clock.lap("gbuffer")
+        v = self.vpls(spot, gb, index)
+        clock.lap("rsm")
         direct = gbuffer.direct_light(self.scene, gb, spot)
         clock.lap("direct")
 
@@ -192,7 +204,8 @@ class Renderer:
 
         A one-off choice of the baseline's parameter, so it is not part of the frame time."""
         if self._clamp_scale is None:
-            v, gb = self.vpls(spot), gbuffer.render_gbuffer(self.scene)
+            gb = gbuffer.render_gbuffer(self.scene)
+            v = self.vpls(spot, gb, 0)
             order, start, count = interleave.light_subsets(v.texel, self.il)
             self._clamp_scale = calibrate_clamp(v, threshold_ranges(v, self.s), gb, self.il, start, count, order,
                                                 self.rng)
@@ -201,9 +214,10 @@ class Renderer:
     def exact(self, spot=None):
         """The exact VPL sum: every VPL at every pixel, no culling, no interleaving, no denoising.
 
+        With resampling, every candidate VPL (the finer RSM): the sum the resampled VPLs estimate.
         Returns (indirect, final) images; the reference of every method's RMSE."""
         spot = spot or self.spot
-        v = self.vpls(spot)
+        v = self.candidates(spot)
         gb = gbuffer.render_gbuffer(self.scene)
         direct = gbuffer.direct_light(self.scene, gb, spot)
         inf = np.full(len(v), np.inf, np.float32)
