@@ -1,6 +1,6 @@
 """Compose the PNGs written by vpl_table.py into the three figures of docs/vpl.md (JPEG, half size).
 
-    .venv/bin/python benchmarks/vpl_figures.py --images /tmp/vpl-images --out docs/img/vpl
+    .venv/bin/python benchmarks/vpl_figures.py --images out/vpl-images --out docs/img/vpl
 """
 import argparse
 import os
@@ -29,20 +29,21 @@ def stack(rows):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--images", required=True)
+    ap.add_argument("--images", default="out/vpl-images")
     ap.add_argument("--out", default="docs/img/vpl")
     ap.add_argument("--counts", default="1024,4096,16384,65536")
     a = ap.parse_args()
     counts = a.counts.split(",")
     n, d = counts[-1], a.images
     os.makedirs(a.out, exist_ok=True)
-    methods = ("none", "slc", "clamp")
+    methods = ("none", "slc", "slc_dithered", "clamp")
     stack([row([f"{d}/indirect_raw_{n}_{m}.png" for m in methods], [f"{m}: indirect, before filtering" for m in methods]),
            row([f"{d}/indirect_filtered_{n}_{m}.png" for m in methods], [f"{m}: after filtering" for m in methods]),
            row([f"{d}/final_{n}_{m}.png" for m in methods], [f"{m}: final" for m in methods])]
           ).save(f"{a.out}/results_{n}.jpg", quality=88)
-    stack([row([f"{d}/final_{c}_slc.png", f"{d}/final_{c}_clamp.png", f"{d}/final_{c}_reference.png"],
-               [f"{c} VPLs: slc", f"{c} VPLs: clamp (equal lights/pixel)", f"{c} VPLs: exact sum"], 0.34)
+    stack([row([f"{d}/final_{c}_{m}.png" for m in ("slc", "slc_dithered", "clamp", "reference")],
+               [f"{c} VPLs: slc", f"{c} VPLs: slc, dithered xi", f"{c} VPLs: clamp (equal lights/pixel)",
+                f"{c} VPLs: exact sum"], 0.25)
            for c in counts]).save(f"{a.out}/equal_time.jpg", quality=88)
 
 

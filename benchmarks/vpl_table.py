@@ -30,7 +30,8 @@ def main():
     ap.add_argument("--tolerance", type=float, default=0.0005)
     ap.add_argument("--sweep", default="0.002,0.0002,0.0001", help="extra tolerances at the largest count")
     ap.add_argument("--out", default="benchmarks/results/vpl_table.json")
-    ap.add_argument("--images", default="docs/img/vpl", help="PNG directory ('' for none)")
+    ap.add_argument("--images", default="out/vpl-images",
+                    help="PNG directory for benchmarks/vpl_figures.py ('' for none)")
     a = ap.parse_args()
     scene = load(a.scene, a.res)
     counts = [int(x) for x in a.vpls.split(",")]
@@ -57,11 +58,12 @@ def main():
             "rmse_slc_over_none": M["slc"]["rmse"] / M["none"]["rmse"],
             "rmse_slc_dithered_over_none": M["slc_dithered"]["rmse"] / M["none"]["rmse"],
             "rmse_clamp_over_slc": M["clamp"]["rmse"] / M["slc"]["rmse"],
+            "rmse_clamp_over_slc_dithered": M["clamp"]["rmse"] / M["slc_dithered"]["rmse"],
             "shading_clamp_over_slc": M["clamp"]["timings_ms"]["shading"] / M["slc"]["timings_ms"]["shading"],
         }
-        if n == counts[-1]:
+        tols = [float(x) for x in a.sweep.split(",") if x]
+        if n == counts[-1] and tols:
             sweep = []
-            tols = [float(x) for x in a.sweep.split(",") if x]
             runs = {(tol, xi): (pipeline.Renderer(scene, replace(base, tolerance=tol, xi=xi)), "slc")
                     for tol in tols for xi in pipeline.XI}
             runs["none"] = (pipeline.Renderer(scene, base), "none")  # same-load timing baseline
@@ -78,7 +80,7 @@ def main():
         if a.images:
             d = a.images
             io.write_png(f"{d}/final_{n}_reference.png", imgs["reference"])
-            for label in ("none", "slc", "clamp"):
+            for label in experiments.VPL_METHODS:
                 io.write_png(f"{d}/final_{n}_{label}.png", imgs[label].final)
                 if n == counts[-1]:
                     io.write_png(f"{d}/indirect_raw_{n}_{label}.png", imgs[label].raw)

@@ -14,12 +14,15 @@ def _run(*argv):
     return command.run(p.parse_args([*map(str, argv), "--quiet"]))
 
 
-@pytest.mark.parametrize("method,culling", [("slc", "tiled"), ("clamp", "clustered"), ("none", "brute")])
-def test_vpl_writes_images_and_json(tmp_path, method, culling):
+@pytest.mark.parametrize("method,culling,extra", [("slc", "tiled", []), ("clamp", "clustered", []),
+                                                  ("none", "brute", []),
+                                                  ("slc", "tiled", ["--xi", "dithered", "--resample"])])
+def test_vpl_writes_images_and_json(tmp_path, method, culling, extra):
     out = tmp_path / "o"
-    _run("vpl-room", "--vpls", 1024, "--res", "48x32", "--method", method, "--culling", culling, "--out", out)
+    _run("vpl-room", "--vpls", 1024, "--res", "48x32", "--method", method, "--culling", culling, *extra, "--out", out)
     info = json.loads((out / "vpl.json").read_text())
     assert info["vpls"] > 0.7 * 1024 and info["method"] == method
+    assert info["resample"] == ("--resample" in extra) and info["xi"] == ("dithered" if extra else "independent")
     assert set(info["timings_ms"]) >= {"rsm", "gbuffer", "culling", "shading", "denoise", "total"}
     assert info["rmse"] > 0 and info["lights_per_pixel"] > 0
     assert (info["clamp_scale"] is not None) == (method == "clamp")

@@ -73,20 +73,18 @@ def camera_importance(candidates, gb, min_distance):
 
 def resample(candidates, gb, count, seed, frame, min_distance):
     """``count`` VPLs drawn from ``candidates`` (an RSM's VPLs) by camera importance; see above."""
+    if count == 0 or not len(candidates):
+        return candidates.subset(np.zeros(0, np.int64))
     order = np.argsort(_morton2(candidates.texel[:, 0].astype(np.int64), candidates.texel[:, 1].astype(np.int64)),
                        kind="stable")
     c = candidates.subset(order)
     power = c.flux.astype(np.float64) @ LUMINANCE
     w = power * camera_importance(c, gb, min_distance)
-    q = FLUX_SHARE * power / power.sum()
-    if w.sum() > 0:
-        q = q + (1.0 - FLUX_SHARE) * w / w.sum()
-    else:
-        q = power / power.sum()
-    q = q / q.sum()
+    q = power / power.sum()
+    if w.sum() > 0:  # else nothing lit is seen: draw by flux alone
+        q = FLUX_SHARE * q + (1.0 - FLUX_SHARE) * w / w.sum()
     u = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(frame), 3]).random()
     cdf = np.cumsum(q)
     pick = np.minimum(np.searchsorted(cdf, (np.arange(count) + u) / count * cdf[-1], side="right"), len(q) - 1)
     flux = (c.flux[pick] / (count * q[pick])[:, None]).astype(np.float32)
-    return VPLs(c.position[pick], c.normal[pick], flux, _demorton2(np.arange(count, dtype=np.int64)),
-                candidates.rsm_res)
+    return VPLs(c.position[pick], c.normal[pick], flux, _demorton2(np.arange(count, dtype=np.int64)))

@@ -77,7 +77,6 @@ class VPLs:
     normal: np.ndarray     # (N, 3) float32, facing the spot light
     flux: np.ndarray       # (N, 3) float32, W
     texel: np.ndarray      # (N, 2) int: RSM texel (tx, ty)
-    rsm_res: int
 
     def __len__(self):
         return len(self.flux)
@@ -88,7 +87,7 @@ class VPLs:
         return (self.flux @ LUMINANCE) / math.pi
 
     def subset(self, rows):
-        return VPLs(self.position[rows], self.normal[rows], self.flux[rows], self.texel[rows], self.rsm_res)
+        return VPLs(self.position[rows], self.normal[rows], self.flux[rows], self.texel[rows])
 
 
 def rsm_resolution(num_vpls):
@@ -125,4 +124,4 @@ def render_rsm(scene, spot, res):
     pos = np.array(si.p, np.float32).T[keep]
     nrm = np.array(n, np.float32).T[keep]
     return VPLs(np.ascontiguousarray(pos), np.ascontiguousarray(nrm), np.ascontiguousarray(flux_np[keep]),
-                np.stack([keep % res, keep // res], 1), res)
+                np.stack([keep % res, keep // res], 1))
