@@ -95,8 +95,8 @@ def draw_xi_dithered(cell, period, seed, pass_index):
     both toroidally shifted at random each pass, and rank = (n b + (P + 1) B) mod P n. U ~
     U[0,1) per pass makes every xi exactly uniform, so every estimate stays unbiased. The ranks
     are distinct, the P lights of a block take the P strata of width 1/P (one per phase), and
-    the lights of one phase spread over [0, 1) by their blocks' dither ranks: neighbouring lights,
-    in the same subset or not, never survive or die together.
+    the lights of one phase spread over [0, 1) by their blocks' dither ranks: which of a group of
+    neighbouring lights survive is stratified (like ordered dithering), not independent.
     """
     cell = np.asarray(cell, np.int64).reshape(-1, 2)
     if not len(cell):

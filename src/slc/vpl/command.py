@@ -46,8 +46,8 @@ def add_arguments(p):
     p.add_argument("--slices", type=A.positive_int, default=d.slices, help="view-space depth slices (clustered culling)")
     p.add_argument("--xi", choices=pipeline.XI, default=d.xi,
                    help="independent: one uniform xi per VPL (the paper); dithered: each xi uniform, but laid "
-                        "on a rotated dither lattice over the RSM so that neighbouring VPLs never survive or "
-                        "die together (still unbiased, lower error)")
+                        "on a rotated dither lattice over the RSM so that the survivors among neighbouring VPLs "
+                        "are stratified (still unbiased, lower error)")
     p.add_argument("--resample", action="store_true",
                    help="importance resampling: draw the VPLs from an RSM with 4x the texels in proportion to "
                         "what the camera sees of each (the reference is then the finer RSM's exact sum)")
