@@ -7,7 +7,8 @@ RSM's lit texels, or as many drawn from the candidates by camera importance (``s
 Every row of the VPL table (none, slc, slc with dithered xi) runs both ways, round-robin, frame by
 frame (``experiments.vpl_frames``), so the RMSEs and the stage times see the same machine load.
 
-    .venv/bin/python benchmarks/vpl_resample.py --res 1920x1152 --out benchmarks/results/vpl_resample.json
+    .venv/bin/python benchmarks/vpl_resample.py --res 1920x1152 --vpls 1024,4096,16384,65536 \
+        --out benchmarks/results/vpl_resample.json
 """
 import argparse
 import sys

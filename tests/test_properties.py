@@ -84,41 +84,71 @@ def _cells(res):
 
 
 @FAST
-@given(res=st.integers(1, 70), seed=st.integers(0, 2 ** 32 - 1), p=st.integers(0, 10 ** 6),
-       drop=st.floats(0.0, 0.9))
-def test_dithered_xi_strata(res, seed, p, drop):
-    """Every light its own stratum of width 1/(P n); the P lights of a block one per 1/P stratum."""
+@given(levels=st.integers(0, 5))
+def test_bayer_windows_hold_evenly_spread_ranks(levels):
+    """Every aligned 2^j x 2^j window of the Bayer matrix holds one rank of each residue class
+    of its top 2j bits (ordered dithering: the window's thresholds span the whole range)."""
+    m = ranges.bayer(levels)
+    assert sorted(m.ravel()) == list(range(4 ** levels))
+    for j in range(levels + 1):
+        w = 1 << j
+        tops = m.reshape(m.shape[0] // w, w, m.shape[1] // w, w).transpose(0, 2, 1, 3).reshape(-1, w * w)
+        tops = tops // 4 ** (levels - j)
+        assert all(len(set(t)) == w * w for t in tops)
+
+
+@FAST
+@given(res=st.integers(1, 300), seed=st.integers(0, 2 ** 32 - 1), drop=st.floats(0.0, 0.9))
+def test_dither_ranks(res, seed, drop):
+    """Distinct ranks; a block's P lights share rank mod n (so their xi = frac(c + b/P) fill the
+    P strata of width 1/P); on a full grid, one phase's ranks leave no gap above (P+1)/(P n)."""
     cells = _cells(res)
     cells = cells[np.random.default_rng(seed).random(len(cells)) >= drop]  # unlit texels are missing
+    if not len(cells):
+        return
+    rank, modulus = ranges.dither_ranks(cells, 8, np.random.default_rng(seed))
+    n = modulus // 64
+    assert len(np.unique(rank)) == len(rank) and rank.min() >= 0 and rank.max() < modulus
+    block = (cells[:, 1] // 8) * res + cells[:, 0] // 8
+    for b in np.unique(block):
+        r = rank[block == b]
+        assert len(np.unique(r % n)) == 1 and len(np.unique(r // n)) == len(r)
+    full = _cells(8 << (seed % 5))   # 8 ... 128 texels a side: whole blocks, n = blocks
+    rank, modulus = ranges.dither_ranks(full, 8, np.random.default_rng(seed))
+    phase = (full[:, 1] % 8) * 8 + full[:, 0] % 8
+    for p in range(64):
+        r = np.sort(rank[phase == p])
+        gaps = np.diff(np.concatenate([r, [r[0] + modulus]]))
+        assert gaps.max() * 64 * len(r) <= 65 * modulus
+
+
+@FAST
+@given(res=st.integers(1, 70), seed=st.integers(0, 2 ** 32 - 1), p=st.integers(0, 10 ** 6))
+def test_dithered_xi_is_a_replayable_unit_draw(res, seed, p):
+    cells = _cells(res)
     xi = ranges.draw_xi_dithered(cells, 8, seed, p)
     assert xi.dtype == np.float32 and xi.shape == (len(cells),)
     assert np.all((xi >= 0) & (xi < 1))
-    assert np.array_equal(xi, ranges.draw_xi_dithered(cells, 8, seed, p))  # replayable
-    blocks = int(np.ceil(res / 8))
-    n = 4 ** int(np.ceil(np.log2(int((cells // 8).max()) + 1))) if len(cells) else 1  # Bayer of the blocks
-    step = 1.0 / (64 * n)
-    s = np.sort(xi.astype(np.float64))
-    if len(s) > 1:
-        assert np.diff(np.concatenate([s, [s[0] + 1]])).min() > step * (1 - 1e-3)
-    block = (cells[:, 1] // 8) * blocks + cells[:, 0] // 8
-    for b in np.unique(block):
-        v = xi[block == b].astype(np.float64) * 64
-        offsets = np.mod(v - v[0] + 0.5, 1.0) - 0.5   # same offset within a 1/64 stratum ...
-        assert np.abs(offsets).max() < 1e-3
-        assert len(np.unique(np.floor(v - offsets + 1e-6))) == len(v)   # ... and distinct strata
+    assert np.array_equal(xi, ranges.draw_xi_dithered(cells, 8, seed, p))  # a pass replays exactly
+    if res >= 4:
+        assert not np.array_equal(xi, ranges.draw_xi_dithered(cells, 8, seed, p + 1))
 
 
 def test_dithered_xi_is_uniform_for_every_light():
-    """Each light's xi over passes is U[0,1): a chi-square test per light, at overall level 1e-3."""
+    """Each light's xi over passes is U[0,1): chi-square tests per light, at overall level 1e-3."""
     from statistics import NormalDist
     cells, passes, bins = _cells(24), 4000, 16
     xi = np.stack([ranges.draw_xi_dithered(cells, 8, 7, k) for k in range(passes)])
     counts = np.stack([np.bincount(np.minimum((x * bins).astype(int), bins - 1), minlength=bins) for x in xi.T])
     chi2 = ((counts - passes / bins) ** 2 / (passes / bins)).sum(axis=1)
-    # Wilson-Hilferty: chi2_k -> normal; Bonferroni over the lights.
-    k = bins - 1
+    # Also the offset within each light's own stratum of width 1/(P n) (P n = 64 * 16 here): a
+    # lattice without the rotation U would pass the first check but put every xi on k/(P n).
+    offsets = np.mod(xi.astype(np.float64) * 64 * 16, 1.0)
+    counts2 = np.stack([np.bincount(np.minimum((o * bins).astype(int), bins - 1), minlength=bins) for o in offsets.T])
+    chi2 = np.concatenate([chi2, ((counts2 - passes / bins) ** 2 / (passes / bins)).sum(axis=1)])
+    k = bins - 1  # Wilson-Hilferty: chi2_k -> normal; Bonferroni over both checks of every light
     z = ((chi2 / k) ** (1 / 3) - (1 - 2 / (9 * k))) / math.sqrt(2 / (9 * k))
-    assert z.max() < NormalDist().inv_cdf(1 - 1e-3 / len(cells))
+    assert z.max() < NormalDist().inv_cdf(1 - 1e-3 / (2 * len(cells)))
 
 
 vec = hnp.arrays(np.float64, 3, elements=st.floats(-1e3, 1e3))

@@ -23,6 +23,7 @@ def test_vpl_writes_images_and_json(tmp_path, method, culling, extra):
     info = json.loads((out / "vpl.json").read_text())
     assert info["vpls"] > 0.7 * 1024 and info["method"] == method
     assert info["resample"] == ("--resample" in extra) and info["xi"] == ("dithered" if extra else "independent")
+    assert info["candidate_rsm_resolution"] == (64 if extra else None)
     assert set(info["timings_ms"]) >= {"rsm", "gbuffer", "culling", "shading", "denoise", "total"}
     assert info["rmse"] > 0 and info["lights_per_pixel"] > 0
     assert (info["clamp_scale"] is not None) == (method == "clamp")

@@ -13,7 +13,7 @@ import pytest
 from stattest import assert_unbiased, block_means, z_for
 from slc.backend import mi
 from slc.scenes import vpl_room
-from slc.vpl import pipeline, shade
+from slc.vpl import gbuffer, pipeline, resample, rsm, shade
 
 FRAMES = 48
 BLOCK = 4
@@ -91,3 +91,18 @@ def test_resampled_vpls_estimate_the_candidate_sum(scene, method):
     raw = _frames(r, method=method)
     assert_unbiased(block_means(raw, BLOCK), block_means(exact[None], BLOCK)[0], what=f"resampled {method}")
     assert np.std(raw, axis=0).max() > 0
+
+
+def test_resampling_pmf_keeps_every_lit_candidate(scene, monkeypatch):
+    """Candidates the camera importance misses (here: half of them, forced to 0) keep a positive
+    probability, the flux share; without it the estimate would lose their light."""
+    r = pipeline.Renderer(scene, pipeline.Settings(vpls=256, resample=True))
+    v, gb = r.candidates(r.spot), gbuffer.render_gbuffer(scene)
+    seen = resample.camera_importance(v, gb, r.min_distance_value)
+    assert seen.max() > 0
+    monkeypatch.setattr(resample, "camera_importance",
+                        lambda c, g, d: np.where(np.arange(len(c)) % 2 == 0, seen, 0.0))
+    q = resample.pmf(v, gb, r.min_distance_value)
+    assert np.all(q > 0) and abs(q.sum() - 1) < 1e-9
+    power = v.flux.astype(np.float64) @ rsm.LUMINANCE
+    assert np.allclose(q[1::2], resample.FLUX_SHARE * power[1::2] / power.sum())

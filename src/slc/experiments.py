@@ -161,14 +161,14 @@ def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
 
 
 def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, progress=True):
-    """The talk's VPL table: none / SLC / clamp at each VPL count against the exact VPL sum.
+    """The talk's VPL table: the rows of ``VPL_METHODS`` at each VPL count against the exact VPL sum.
 
     Per count: the exact sum (every VPL, no culling, no interleaving, no filtering) is the
     reference; each method renders one untimed warm-up frame (JIT compilation), then ``frames``
     frames with new xi, round-robin over the methods so that a change of machine load hits all
     alike. Timings are medians over the frames, RMSE (final image x exposure) the mean.
     PNGs go to ``images`` (box-downsampled to at most ``png_width`` pixels wide): the final
-    images of SLC and clamp at every count, and at the largest count the reference and every
+    images of ``EQUAL_TIME_IMAGES`` at every count, and at the largest count the reference and every
     method's indirect light before and after filtering and its final image."""
     scn = scenes.load(scene, res)
     bar = tqdm(total=len(counts) * (1 + len(VPL_METHODS) * (frames + 1)),

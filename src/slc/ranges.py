@@ -86,22 +86,15 @@ def bayer(levels):
     return m
 
 
-def draw_xi_dithered(cell, period, seed, pass_index):
-    """One xi per light on a rotated dither lattice: xi_i = frac(U + rank_i / (P n)).
+def dither_ranks(cell, period, rng):
+    """Ranks on the rotated dither lattice: (rank per light, modulus P n); see ``draw_xi_dithered``.
 
-    ``cell``: (N, 2) integer grid coordinates per light (RSM texels), ``period`` a power of two
-    (the interleave's 8). With phase = cell mod period and block = cell // period, b and B are
-    the Bayer ranks of the phase (P = period^2 of them) and of the block (n = a power of four),
-    both toroidally shifted at random each pass, and rank = (n b + (P + 1) B) mod P n. U ~
-    U[0,1) per pass makes every xi exactly uniform, so every estimate stays unbiased. The ranks
-    are distinct, the P lights of a block take the P strata of width 1/P (one per phase), and
-    the lights of one phase spread over [0, 1) by their blocks' dither ranks: which of a group of
-    neighbouring lights survive is stratified (like ordered dithering), not independent.
+    With phase = cell mod period and block = cell // period, b and B are the Bayer ranks of the
+    phase (P = period^2 of them) and of the block (n, a power of four), both patterns shifted by a
+    random toroidal offset from ``rng``, and rank = (n b + (P + 1) B) mod P n. The ranks are
+    distinct (P + 1 is odd, n a power of two); the P lights of a block share rank mod n; the n
+    ranks of one phase leave no circular gap wider than (P + 1) / (P n) of the modulus.
     """
-    cell = np.asarray(cell, np.int64).reshape(-1, 2)
-    if not len(cell):
-        return np.zeros(0, np.float32)
-    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 2])
     fine = bayer(int(round(math.log2(period))))
     if fine.shape[0] != period:
         raise ValueError(f"period must be a power of two, got {period}")
@@ -111,6 +104,23 @@ def draw_xi_dithered(cell, period, seed, pass_index):
     b = fine[(cell[:, 1] + o1[1]) % period, (cell[:, 0] + o1[0]) % period]
     B = coarse[(blocks[:, 1] + o2[1]) % coarse.shape[0], (blocks[:, 0] + o2[0]) % coarse.shape[0]]
     P, n = fine.size, coarse.size
-    rank = (n * b + (P + 1) * B) % (P * n)
-    xi = np.mod(rng.random() + rank / (P * n), 1.0)
+    return (n * b + (P + 1) * B) % (P * n), P * n
+
+
+def draw_xi_dithered(cell, period, seed, pass_index):
+    """One xi per light on a rotated dither lattice: xi_i = frac(U + rank_i / (P n)).
+
+    ``cell``: (N, 2) integer grid coordinates per light (RSM texels), ``period`` a power of two
+    (the interleave's 8); the ranks are ``dither_ranks``. U ~ U[0,1) per pass makes every xi
+    exactly uniform, so every estimate stays unbiased. The P lights of a block (one per phase)
+    take the P strata of width 1/P, and the lights of one phase spread over [0, 1) by their
+    blocks' dither ranks: which of a group of neighbouring lights survive is stratified (like
+    ordered dithering), not independent.
+    """
+    cell = np.asarray(cell, np.int64).reshape(-1, 2)
+    if not len(cell):
+        return np.zeros(0, np.float32)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 2])
+    rank, modulus = dither_ranks(cell, period, rng)
+    xi = np.mod(rng.random() + rank / modulus, 1.0)
     return np.minimum(xi, np.nextafter(np.float32(1), np.float32(0))).astype(np.float32)

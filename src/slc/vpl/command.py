@@ -150,6 +150,7 @@ def run(args):
     timings = {k: float(np.mean([r["timings_ms"][k] for r in records])) for k in records[0]["timings_ms"]}
     io.write_json(f"{out}/vpl.json", {
         "scene": args.scene, "vpls": records[0]["vpls"], "rsm_resolution": renderer.rsm_res,
+        "candidate_rsm_resolution": renderer.candidate_rsm_res if args.resample else None,
         "method": args.method, "culling": args.culling, "interleave": not args.no_interleave,
         "denoise": not args.no_denoise, "vpl_shadows": args.vpl_shadows, "xi": args.xi,
         "resample": args.resample,

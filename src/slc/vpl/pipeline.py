@@ -83,8 +83,8 @@ def threshold_ranges(vpls, settings):
 def draw_xi(vpls, settings, index):
     """This frame's xi per VPL. ``dithered`` lays them on a rotated dither lattice over the RSM
     texels with the interleave period: the 64 VPLs of an 8 x 8 RSM block (one per subset,
-    neighbours that the denoiser averages together) take 64 distinct strata, and so do the
-    VPLs of one subset across the blocks (``ranges.draw_xi_dithered``)."""
+    neighbours that the denoiser averages together) take the 64 strata of width 1/64, and the
+    VPLs of one subset spread over [0, 1) by their blocks' dither ranks (``ranges.draw_xi_dithered``)."""
     if settings.xi == "dithered":
         return ranges.draw_xi_dithered(vpls.texel, 8, settings.seed, index)
     return ranges.draw_xi(len(vpls), settings.seed, index)
@@ -141,10 +141,14 @@ class Renderer:
         diagonal = float(dr.norm(bb.max - bb.min)) if bb.valid() else 1.0
         self.min_distance_value = settings.min_distance or MIN_DISTANCE_FRACTION * diagonal
 
+    @property
+    def candidate_rsm_res(self):
+        """Side of the RSM that is rendered: R, or with resampling the finer one of the candidates."""
+        return (int(round(resample.CANDIDATES ** 0.5)) if self.s.resample else 1) * self.rsm_res
+
     def candidates(self, spot):
         """The RSM's VPLs; with resampling, the finer RSM's candidates (the exact sum's VPLs)."""
-        factor = int(round(resample.CANDIDATES ** 0.5)) if self.s.resample else 1
-        return rsm.render_rsm(self.scene, spot, factor * self.rsm_res)
+        return rsm.render_rsm(self.scene, spot, self.candidate_rsm_res)
 
     def vpls(self, spot, gb, index):
         """This frame's VPLs: the RSM's, or drawn from the candidates by camera importance."""

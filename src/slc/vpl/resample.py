@@ -71,6 +71,16 @@ def camera_importance(candidates, gb, min_distance):
     return np.asarray(acc, np.float64)[0]
 
 
+def pmf(candidates, gb, min_distance):
+    """q_j = (1 - m) w_j / sum w + m lum(Phi_j) / sum lum(Phi): positive wherever Phi_j is."""
+    power = candidates.flux.astype(np.float64) @ LUMINANCE
+    w = power * camera_importance(candidates, gb, min_distance)
+    q = power / power.sum()
+    if w.sum() > 0:  # else nothing lit is seen: draw by flux alone
+        q = FLUX_SHARE * q + (1.0 - FLUX_SHARE) * w / w.sum()
+    return q
+
+
 def resample(candidates, gb, count, seed, frame, min_distance):
     """``count`` VPLs drawn from ``candidates`` (an RSM's VPLs) by camera importance; see above."""
     if count == 0 or not len(candidates):
@@ -78,11 +88,7 @@ def resample(candidates, gb, count, seed, frame, min_distance):
     order = np.argsort(_morton2(candidates.texel[:, 0].astype(np.int64), candidates.texel[:, 1].astype(np.int64)),
                        kind="stable")
     c = candidates.subset(order)
-    power = c.flux.astype(np.float64) @ LUMINANCE
-    w = power * camera_importance(c, gb, min_distance)
-    q = power / power.sum()
-    if w.sum() > 0:  # else nothing lit is seen: draw by flux alone
-        q = FLUX_SHARE * q + (1.0 - FLUX_SHARE) * w / w.sum()
+    q = pmf(c, gb, min_distance)
     u = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(frame), 3]).random()
     cdf = np.cumsum(q)
     pick = np.minimum(np.searchsorted(cdf, (np.arange(count) + u) / count * cdf[-1], side="right"), len(q) - 1)
