@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slc import ranges
-from slc.backend import dr, mi
+from slc.backend import dr
 from slc.vpl import denoise, gbuffer, interleave, resample, rsm, shade, tiles
 
 METHODS = ("slc", "none", "clamp")
@@ -226,10 +226,8 @@ class Renderer:
         direct = gbuffer.direct_light(self.scene, gb, spot)
         inf = np.full(len(v), np.inf, np.float32)
         lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, inf, inf)
-        one = tiles.Bins(dr.zeros(mi.UInt32, gb.width * gb.height), mi.UInt32([0]), 1)
-        lists = tiles.every_light(one, np.array([0], np.uint32), np.array([len(v)], np.uint32))
-        acc, _, _ = shade.shade(gb.position, gb.normal, gb.mask, one.pixel_bin, lists, lights, 1.0,
-                                self.min_distance_value, self.scene if self.s.vpl_shadows else None, gb.scale)
+        acc = shade.shade_every_light(gb.position, gb.normal, gb.mask, lights, self.min_distance_value,
+                                      self.scene if self.s.vpl_shadows else None, gb.scale)
         final = direct + gb.albedo * acc
         return _image(acc, gb.width, gb.height), _image(final, gb.width, gb.height)
 

@@ -22,7 +22,7 @@ interleaved subset, so each run of 64 neighbouring draws feeds all 64 subsets, a
 import numpy as np
 
 from slc.backend import dr, mi
-from slc.vpl import shade, tiles
+from slc.vpl import shade
 from slc.vpl.rsm import LUMINANCE, VPLs
 
 #: Candidate RSM texels per VPL (the candidate RSM is twice the resolution in each axis).
@@ -63,11 +63,8 @@ def camera_importance(candidates, gb, min_distance):
     points = shade.LightArrays.from_numpy(np.asarray(dr.gather(mi.Point3f, gb.position, idx)).T,
                                           np.asarray(dr.gather(mi.Vector3f, gb.normal, idx)).T,
                                           np.repeat(albedo[:, None], 3, 1), inf, inf)
-    n = len(candidates)
-    one = tiles.Bins(dr.zeros(mi.UInt32, n), mi.UInt32([0]), 1)
-    lists = tiles.every_light(one, np.array([0], np.uint32), np.array([len(pix)], np.uint32))
-    acc, _, _ = shade.shade(mi.Point3f(*candidates.position.T), mi.Vector3f(*candidates.normal.T),
-                            dr.full(mi.Bool, True, n), one.pixel_bin, lists, points, 1.0, min_distance)
+    acc = shade.shade_every_light(mi.Point3f(*candidates.position.T), mi.Vector3f(*candidates.normal.T),
+                                  dr.full(mi.Bool, True, len(candidates)), points, min_distance)
     return np.asarray(acc, np.float64)[0]
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from slc.backend import dr, mi
 from slc.ranges import survival_probability
+from slc.vpl import tiles
 from slc.vpl.gbuffer import RAY_EPSILON
 
 
@@ -82,3 +83,12 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
     acc = acc * weight
     dr.eval(acc, n)
     return acc, n, count
+
+
+def shade_every_light(position, normal, mask, lights, min_distance, scene=None, scale=1.0):
+    """Every light at every point, no ranges, weight 1: the exact VPL sum (``Renderer.exact``) and,
+    with the roles swapped, the resampling importance (``resample.camera_importance``)."""
+    one = tiles.Bins(dr.zeros(mi.UInt32, dr.width(mask)), mi.UInt32([0]), 1)
+    lists = tiles.every_light(one, np.array([0], np.uint32), np.array([dr.width(lights.flux)], np.uint32))
+    acc, _, _ = shade(position, normal, mask, one.pixel_bin, lists, lights, 1.0, min_distance, scene, scale)
+    return acc
