@@ -288,7 +288,8 @@ def report(r):
     s.append("## Ours vs the talk\n")
     s.append("Absolute times and RMSEs are not comparable (other scenes, machine, resolution, render time); "
              "these ratios are what the reproduction is about. *talk* ratios are computed from the talk's figures.\n\n")
-    rows = [[label, ours[a][q] / ours[b][q], TALK_VPL[q][a.removesuffix("_dithered")] / TALK_VPL[q][b]]
+    talk_method = {label: method for label, (method, _) in experiments.VPL_METHODS.items()}
+    rows = [[label, ours[a][q] / ours[b][q], TALK_VPL[q][talk_method[a]] / TALK_VPL[q][b]]
             for label, q, a, b in (
                 ("VPL shading speed-up, no culling / SLC", "shading_ms", "none", "slc"),
                 ("VPL frame speed-up, no culling / SLC", "total_ms", "none", "slc"),
