@@ -10,7 +10,7 @@ from typing import Callable
 
 from slc.backend import mi
 from slc.errors import InputError
-from slc.scenes import builtin, vpl_room
+from slc.scenes import builtin, city, vpl_room
 
 
 @dataclass(frozen=True)
@@ -27,6 +27,8 @@ BUILTINS = {
                             lambda res: builtin.building(59000, res), (640, 360)),
     "room-5k": Builtin("compact 2 m room, ~5,000 lights covering its ceiling (culling helps least)",
                        lambda res: builtin.room(5000, res), (320, 320)),
+    "city": Builtin("street grid at night, ~125 x 125 units: ~7,000 street lamps and lit windows, street canyons",
+                    lambda res: city.scene(res), (576, 384)),
     "vpl-room": Builtin("indoor room lit by one spot light, colour bleeding (for slc vpl)",
                         lambda res: vpl_room.scene(res), (640, 384)),
     "tiny": Builtin("1 m box with 48 ceiling lights, for tests", lambda res: builtin.tiny(res), (32, 32)),

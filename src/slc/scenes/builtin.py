@@ -10,7 +10,7 @@
 """
 import numpy as np
 
-from slc.scenes.geometry import area_emitter, boxes, camera, ceiling_triangles, diffuse, merge, mesh
+from slc.scenes.geometry import area_emitter, boxes, camera, diffuse, facing_triangles, merge, mesh
 
 PALETTE = np.array([
     [1.00, 0.86, 0.70],  # warm white
@@ -23,22 +23,29 @@ PALETTE = np.array([
 LEVELS = np.array([0.5, 1.0, 2.0])  # radiance multipliers: lights of different power
 
 
-def _light_groups(centers, sizes, radiance, rng):
-    """Split lights into meshes by (colour, level); one mesh has one emitter radiance."""
-    col = rng.integers(0, len(PALETTE), len(centers))
-    lev = rng.integers(0, len(LEVELS), len(centers))
-    V, F = ceiling_triangles(centers, sizes, rng)
+#: (u, v, normal) of a light facing down: horizontal triangles under a ceiling.
+FACING_DOWN = ([1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0])
+
+
+def light_groups(centers, sizes, radiance, rng, facing=FACING_DOWN, palette=PALETTE, levels=LEVELS,
+                 prefix="lights"):
+    """Small one-sided triangle lights (``geometry.facing_triangles``; ``facing`` = (u, v, normal),
+    each (3,) or per light (n, 3)) of random colour and power level, split into meshes by (colour,
+    level) because one mesh has one emitter radiance: ``palette[c] * levels[l] * radiance``."""
+    col = rng.integers(0, len(palette), len(centers))
+    lev = rng.integers(0, len(levels), len(centers))
+    V, F = facing_triangles(centers, sizes, rng, *facing)
     shapes = {}
-    for c in range(len(PALETTE)):
-        for lv in range(len(LEVELS)):
+    for c in range(len(palette)):
+        for lv in range(len(levels)):
             sel = np.nonzero((col == c) & (lev == lv))[0]
             if len(sel) == 0:
                 continue
             Vs = V.reshape(-1, 3, 3)[sel].reshape(-1, 3)
             Fs = (F[sel] - 3 * sel[:, None]) + 3 * np.arange(len(sel))[:, None]
-            name = f"lights_{c}_{lv}"
+            name = f"{prefix}_{c}_{lv}"
             shapes[name] = mesh(name, Vs, Fs, diffuse([0, 0, 0]),
-                                area_emitter(PALETTE[c] * LEVELS[lv] * radiance))
+                                area_emitter(np.asarray(palette[c]) * levels[lv] * radiance))
     return shapes
 
 
@@ -105,7 +112,7 @@ def building(num_lights, res=(640, 360), seed=7):
         "pillars": mesh("pillars", *pillars, diffuse([0.6, 0.35, 0.25])),
         "crates": mesh("crates", *crates, diffuse([0.35, 0.5, 0.6])),
     }
-    scene.update(_light_groups(centers, sizes, 250.0, rng))
+    scene.update(light_groups(centers, sizes, 250.0, rng))
     return scene
 
 
@@ -130,7 +137,7 @@ def room(num_lights=5000, res=(320, 320), seed=3):
         "right": mesh("right", *right, diffuse([0.15, 0.55, 0.15])),
         "objects": mesh("objects", *objs, diffuse([0.7, 0.7, 0.65])),
     }
-    scene.update(_light_groups(centers, sizes, 6.0, rng))
+    scene.update(light_groups(centers, sizes, 6.0, rng))
     return scene
 
 
@@ -150,5 +157,5 @@ def tiny(res=(32, 32), seed=1, num_lights=48):
         "shell": mesh("shell", *shell, diffuse([0.6, 0.6, 0.6])),
         "block": mesh("block", *block, diffuse([0.7, 0.4, 0.2])),
     }
-    scene.update(_light_groups(centers, sizes, 15.0, rng))
+    scene.update(light_groups(centers, sizes, 15.0, rng))
     return scene

@@ -33,20 +33,25 @@ def merge(*meshes):
     return np.concatenate(Vs), np.concatenate(Fs)
 
 
-def ceiling_triangles(centers, sizes, rng, y_down=True):
-    """Small equilateral triangles in horizontal planes, facing -y (down) so they light the floor."""
+def facing_triangles(centers, sizes, rng, u, v, normal):
+    """Small equilateral triangles of side ``sizes`` around ``centers`` in the planes spanned by
+    ``u`` and ``v``, randomly rotated, wound so that their geometric normal points along ``normal``
+    (a one-sided area emitter emits only to that side). ``u``, ``v``, ``normal``: (3,) or (n, 3)."""
     n = len(centers)
     ang = rng.uniform(0, 2 * np.pi, n)[:, None] + np.array([0.0, 2.0, 4.0]) * np.pi / 3
     r = sizes[:, None] / np.sqrt(3.0)  # circumradius of an equilateral triangle of side `size`
-    V = np.stack([centers[:, 0:1] + r * np.cos(ang),
-                  np.repeat(centers[:, 1:2], 3, 1),
-                  centers[:, 2:3] + r * np.sin(ang)], 2).reshape(-1, 3)
+    u, v = np.broadcast_to(u, (n, 3))[:, None, :], np.broadcast_to(v, (n, 3))[:, None, :]
+    V = (centers[:, None, :] + (r * np.cos(ang))[..., None] * u + (r * np.sin(ang))[..., None] * v).reshape(-1, 3)
     F = np.arange(3 * n).reshape(n, 3)
     P = V[F]
-    ny = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])[:, 1]
-    flip = (ny > 0) if y_down else (ny < 0)
+    flip = np.einsum("ij,ij->i", np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), np.broadcast_to(normal, (n, 3))) < 0
     F[flip] = F[flip][:, ::-1]
     return V, F
+
+
+def ceiling_triangles(centers, sizes, rng, y_down=True):
+    """Small equilateral triangles in horizontal planes, facing -y (down) so they light the floor."""
+    return facing_triangles(centers, sizes, rng, [1.0, 0, 0], [0, 0, 1.0], [0, -1.0 if y_down else 1.0, 0])
 
 
 def mesh(name, V, F, bsdf, emitter=None):

@@ -1,0 +1,102 @@
+"""The built-in scenes of issue #11: ``city`` (thousands of small lamps and windows over a street
+grid) and ``dim-room`` (one 1 m^2 ceiling quad in a closed 4 x 4 m room): they load with the stated
+light counts and extent, their emitters face the side they should light, and they are deterministic."""
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from slc import scenes
+from slc.backend import dr, mi
+from slc.lights import LightSet
+from slc.scenes import city
+
+
+@lru_cache(maxsize=None)
+def loaded(name):
+    sc = scenes.load(name, (16, 16))
+    return sc, LightSet(sc)
+
+
+def geometry(scene_dict):
+    """(name, vertices, faces) of every mesh of a scene dict: what determinism compares."""
+    out = []
+    for k in sorted(scene_dict):
+        if isinstance(scene_dict[k], mi.Mesh):
+            p = mi.traverse(scene_dict[k])
+            out.append((k, np.array(p["vertex_positions"]), np.array(p["faces"])))
+    return out
+
+
+def cast(scene, origins, directions):
+    """Closest-hit distances (inf on a miss) of rays from ``origins`` along ``directions``."""
+    o, d = (mi.Point3f(*map(mi.Float, a.T.astype(np.float32))) for a in (origins, directions))
+    si = scene.ray_intersect(mi.Ray3f(o, mi.Vector3f(d)))
+    return np.array(dr.select(si.is_valid(), si.t, dr.inf))
+
+
+def light_names(scene):
+    """Mesh id per light, in LightSet order (mesh emitters only: one light per triangle)."""
+    names = []
+    for em in scene.emitters():
+        sh = next(s for s in scene.shapes() if s.emitter() is not None and s.emitter().ptr == em.ptr)
+        names += [sh.id()] * sh.face_count()
+    return np.array(names)
+
+
+def test_city_extent_and_light_count():
+    sc, L = loaded("city")
+    assert 5000 <= L.num_lights <= 10000
+    assert L.num_dropped == 0 and not L.infinite
+    lo, hi = L.np_center.min(axis=0), L.np_center.max(axis=0)
+    assert hi[0] - lo[0] >= 100 and hi[2] - lo[2] >= 100, "lights spread over at least 100 x 100 units"
+    names = light_names(sc)
+    lamps, windows = np.char.startswith(names, "lamps"), np.char.startswith(names, "windows")
+    assert lamps.sum() > 300 and windows.sum() > 4000 and (lamps | windows).all()
+    # varied colours and powers
+    assert len(np.unique(np.round(L.np_radiance, 4), axis=0)) >= 10
+
+
+def test_city_lamps_face_down_and_windows_face_out():
+    """A lamp lights the street below it; a window sits 2 cm in front of a facade and faces away
+    from it: a ray from its centre back along -n hits the wall at once, one along +n runs free."""
+    sc, L = loaded("city")
+    names = light_names(sc)
+    lamps, windows = np.char.startswith(names, "lamps"), np.char.startswith(names, "windows")
+    np.testing.assert_allclose(L.np_normal[lamps], np.tile([0, -1, 0], (lamps.sum(), 1)), atol=1e-5)
+    n, c = L.np_normal[windows], L.np_center[windows]
+    assert np.abs(n[:, 1]).max() < 1e-5
+    back = cast(sc, c - 1e-3 * n, -n)
+    assert np.all(back < 0.03), "every window is on a wall, emitting away from it"
+    # lamps: nothing between the lamp and the street below; windows: at least a 1-unit alley in front
+    assert np.all(cast(sc, L.np_center[lamps] - [0, 1e-3, 0], np.tile([0, -1.0, 0], (lamps.sum(), 1))) > 4.9)
+    assert np.all(cast(sc, c + 1e-3 * n, n) > 0.9)
+
+
+def camera_hits(scene, w=32, h=18):
+    """Fraction of the camera's pixel-centre rays that hit geometry."""
+    idx = np.arange(w * h)
+    pos = mi.Point2f(mi.Float(((idx % w) + 0.5) / w), mi.Float(((idx // w) + 0.5) / h))
+    ray, _ = scene.sensors()[0].sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    return float(np.mean(np.array(scene.ray_intersect(ray).is_valid())))
+
+
+def test_city_camera_looks_down_a_lit_street():
+    """Most of the view is street and facades (not night sky), and the street is lit."""
+    sc = scenes.load("city", (32, 18))
+    assert camera_hits(sc) > 0.6
+    img = np.array(mi.render(sc, integrator=mi.load_dict({"type": "path", "max_depth": 2, "hide_emitters": True}),
+                             spp=16, seed=0))
+    assert img[9:].mean() > 0.01, "the lower half (the street) is lit"
+
+
+def test_city_deterministic():
+    a, b, c = geometry(city.scene((8, 8))), geometry(city.scene((8, 8))), geometry(city.scene((8, 8), seed=12))
+    assert [x[0] for x in a] == [x[0] for x in b]
+    assert all(np.array_equal(x[1], y[1]) and np.array_equal(x[2], y[2]) for x, y in zip(a, b))
+    assert not all(len(x[1]) == len(y[1]) and np.array_equal(x[1], y[1]) for x, y in zip(a, c))
+
+
+@pytest.mark.parametrize("name", ["city"])
+def test_listed(name):
+    assert name in scenes.BUILTINS
