@@ -9,7 +9,7 @@ import pytest
 from slc import scenes
 from slc.backend import dr, mi
 from slc.lights import LightSet
-from slc.scenes import city
+from slc.scenes import builtin, city
 
 
 @lru_cache(maxsize=None)
@@ -97,6 +97,33 @@ def test_city_deterministic():
     assert not all(len(x[1]) == len(y[1]) and np.array_equal(x[1], y[1]) for x, y in zip(a, c))
 
 
-@pytest.mark.parametrize("name", ["city"])
+def test_dim_room_one_quad_facing_down():
+    sc, L = loaded("dim-room")
+    assert L.num_lights == 2 and L.np_area.sum() == pytest.approx(1.0, rel=1e-6)
+    np.testing.assert_allclose(L.np_normal, [[0, -1, 0], [0, -1, 0]], atol=1e-6)
+    np.testing.assert_allclose(L.np_radiance, 5.0)
+    assert L.np_center[:, 1].min() > 2.9, "on the ceiling"
+
+
+def test_dim_room_closed_and_dim():
+    """Rays from inside in every direction hit a wall within the room's diagonal (closed), and
+    the image is as dark as issue #11's room (mean 0.01-0.03 at max depth 5, emitters hidden)."""
+    sc, _ = loaded("dim-room")
+    d = np.random.default_rng(0).normal(size=(2000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    assert np.all(cast(sc, np.tile([1.0, 1.5, 1.0], (len(d), 1)), d) < np.sqrt(4 ** 2 + 4 ** 2 + 3 ** 2))
+    sc = scenes.load("dim-room", (32, 24))
+    assert camera_hits(sc, 32, 24) == 1.0
+    img = np.array(mi.render(sc, integrator=mi.load_dict({"type": "path", "max_depth": 5, "hide_emitters": True}),
+                             spp=64, seed=0))
+    assert 0.01 < img.mean() < 0.03
+
+
+def test_dim_room_deterministic():
+    a, b = geometry(builtin.dim_room((8, 8))), geometry(builtin.dim_room((8, 8)))
+    assert all(x[0] == y[0] and np.array_equal(x[1], y[1]) and np.array_equal(x[2], y[2]) for x, y in zip(a, b))
+
+
+@pytest.mark.parametrize("name", ["city", "dim-room"])
 def test_listed(name):
     assert name in scenes.BUILTINS

@@ -159,3 +159,23 @@ def tiny(res=(32, 32), seed=1, num_lights=48):
     }
     scene.update(light_groups(centers, sizes, 15.0, rng))
     return scene
+
+
+def dim_room(res=(320, 240), radiance=5.0):
+    """A closed 4 x 4 x 3 m room with diffuse walls and one box, lit by ONE 1 m^2 quad (two
+    triangles) in the middle of the ceiling, facing down: a dark scene with few, compact lights,
+    where a tolerance in absolute display units culls almost every light in a pass."""
+    X, Y, Z, t = 4.0, 3.0, 4.0, 0.1
+    shell = boxes(np.array([[-t, -t, -t], [-t, Y, -t], [-t, 0, -t], [-t, 0, Z], [-t, 0, 0], [X, 0, 0]]),
+                  np.array([[X + t, 0, Z + t], [X + t, Y + t, Z + t], [X + t, Y, 0], [X + t, Y, Z + t],
+                            [0, Y, Z], [X + t, Y, Z]]))  # floor, ceiling, front, back, left, right
+    block = boxes([[2.3, 0, 2.2]], [[3.1, 0.8, 3.0]])
+    quad = np.array([[1.5, Y - 0.01, 1.5], [2.5, Y - 0.01, 1.5], [2.5, Y - 0.01, 2.5], [1.5, Y - 0.01, 2.5]])
+    return {
+        "type": "scene",
+        "sensor": camera(origin=[2.0, 1.5, 0.3], target=[2.0, 1.1, 4.0], fov=75, res=res),
+        "shell": mesh("shell", *shell, diffuse([0.25, 0.25, 0.25])),
+        "block": mesh("block", *block, diffuse([0.4, 0.3, 0.2])),
+        "light": mesh("light", quad, np.array([[0, 1, 2], [0, 2, 3]]), diffuse([0, 0, 0]),
+                      area_emitter([radiance] * 3)),
+    }
