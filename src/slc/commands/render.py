@@ -46,9 +46,10 @@ class Job:
     def size(self):
         return tuple(int(v) for v in self.scene.sensors()[0].film().crop_size())
 
-    def integrator(self, sampler_name):
+    def integrator(self, sampler_name, **options):
+        """``slc_path`` with sampler ``sampler_name``; ``options`` (sampler keywords) override the args'."""
         try:
-            ls = samplers.make(sampler_name, self.lights, **sampler_options(self.args))
+            ls = samplers.make(sampler_name, self.lights, **{**sampler_options(self.args), **options})
         except ValueError as e:
             raise InputError(str(e)) from None
         integ = mi.load_dict({"type": "slc_path", "max_depth": self.args.max_depth,
