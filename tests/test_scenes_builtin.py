@@ -52,7 +52,7 @@ def test_city_extent_and_light_count():
     assert hi[0] - lo[0] >= 100 and hi[2] - lo[2] >= 100, "lights spread over at least 100 x 100 units"
     names = light_names(sc)
     lamps, windows = np.char.startswith(names, "lamps"), np.char.startswith(names, "windows")
-    assert lamps.sum() > 300 and windows.sum() > 4000 and (lamps | windows).all()
+    assert lamps.sum() == 480 and 6000 < windows.sum() < 8000 and (lamps | windows).all()
     # varied colours and powers
     assert len(np.unique(np.round(L.np_radiance, 4), axis=0)) >= 10
 

@@ -27,7 +27,7 @@ BUILTINS = {
                             lambda res: builtin.building(59000, res), (640, 360)),
     "room-5k": Builtin("compact 2 m room, ~5,000 lights covering its ceiling (culling helps least)",
                        lambda res: builtin.room(5000, res), (320, 320)),
-    "city": Builtin("street grid at night, ~125 x 125 units: ~7,500 small street lamps and lit windows, street canyons",
+    "city": Builtin("street grid at night, 138 x 138 units, street canyons: 480 street lamps and ~7,000 lit windows",
                     lambda res: city.scene(res), (576, 384)),
     "dim-room": Builtin("closed 4 x 4 m room lit by one 1 m^2 ceiling quad (2 triangles): dark, few lights",
                         lambda res: builtin.dim_room(res), (320, 240)),

@@ -1,15 +1,15 @@
 """``city``: a street grid at night, lit by thousands of small street lamps and lit windows.
 
-A 5 x 5 grid of blocks, 24 units apart, with 6-unit streets between them (about 123 x 123 units in
-all). Each block holds 2 x 2 buildings of random height (6-36 units) separated by 1-unit alleys,
-so the streets are canyons: a point on a facade or the street sees the lights of its own street
-and few others, the many-light case that culling is for. Lights are one-sided area emitters:
+A 5 x 5 grid of blocks, 26 units apart, with 8-unit streets between and around them (138 x 138
+units in all). Each block holds 2 x 2 buildings of random height (6-36 units) separated by 1-unit
+alleys, so the streets are canyons: a point on a facade or the street sees the lights of its own
+street and few others, the many-light case that culling is for. The lights are one-sided:
 
-* street lamps on both sides of every street, every 5 units, on posts with an arm: a horizontal
-  triangle 5 units up that faces down (sodium orange, warm white, cool LED);
-* lit windows: a vertical triangle just in front of a random subset of each building's window
-  slots (3-unit floors, 1.6-unit columns, on all four facades), facing outward, of varied colour
-  and power (warm, neutral, cool, a bluish TV, a pink sign).
+* 480 street lamps on both sides of every street, every 5 units (staggered), on posts with an
+  arm: a horizontal triangle 5 units up that faces down (sodium orange, warm white, cool LED);
+* about 7,000 lit windows: a vertical triangle 2 cm in front of a random share (35-75 % per
+  building) of the window slots (3-unit floors, 1.4-unit columns, all four facades), facing
+  outward, of varied colour and power (warm, neutral, cool, a bluish TV, a pink sign).
 
 The camera stands at the end of a street and looks down it. No environment light: the night sky
 is black. Same seed -> same scene.
@@ -17,7 +17,7 @@ is black. Same seed -> same scene.
 import numpy as np
 
 from slc.scenes.builtin import light_groups
-from slc.scenes.geometry import boxes, camera, diffuse, merge, mesh
+from slc.scenes.geometry import boxes, camera, diffuse, mesh
 
 BLOCKS, PERIOD, STREET = 5, 26.0, 8.0        # blocks per side, street-centre spacing, street width
 LAMP_HEIGHT, LAMP_SPACING, LAMP_ARM = 5.0, 5.0, 1.0
