@@ -16,10 +16,11 @@ shared machine's load hits all alike) until every one has rendered ``--seconds``
   ``experiments.walk_stats``); ``sampler_stats``: what the sampler reports itself.
 
 The reference is Mitsuba's own ``path`` integrator (independent code, none of the samplers under
-comparison), ``--reference-spp`` samples per pixel in chunks; ``reference_rmse`` is its standard
-error, from the chunks' spread. It is cached under ``benchmarks/results/refs/`` (EXR + JSON, not
-committed) by scene, resolution, depth and spp. Emitters are hidden from the camera: the
-pixel-coverage noise of small visible lights is the same for every light sampler.
+comparison), at least ``--reference-spp`` samples per pixel in whole chunks (``reference.spp`` is
+the count rendered); ``reference_rmse`` is its standard error, from the chunks' spread. It is
+cached under ``benchmarks/results/refs/`` (EXR + JSON, not committed) by scene, resolution, depth
+and spp. Emitters are hidden from the camera: the pixel-coverage noise of small visible lights is
+the same for every light sampler.
 
     python benchmarks/slc_equal_time.py                          # the #11 baseline (writes JSON + .md)
     python benchmarks/slc_equal_time.py --samplers uniform bvh slc slc:k=1 --scenes city@2 dim-room
@@ -42,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from slc import experiments, io, metrics, render
+from slc import experiments, io, metrics, render, scenes
 from slc.backend import dr, mi
 from slc.commands.render import Job
 from slc.errors import InputError
@@ -53,7 +54,7 @@ SAMPLER_SPECS = ["uniform", "power", "bvh", "slc"]
 REFS = os.path.join("benchmarks", "results", "refs")
 WARMUP, WARMUP_SEED, REF_SEED = 2, 7, 1 << 30  # seeds keep warm-up and reference streams apart
 LANES = 1 << 21                                # samples per reference mi.render call (memory)
-FULL = {"res": "160x90", "seconds": 8.0, "passes": 48, "reference_spp": 4096,
+FULL = {"res": "160x90", "seconds": 10.0, "passes": 64, "reference_spp": 4096,
         "out": os.path.join("benchmarks", "results", "slc_equal_time.json")}
 QUICK = {"res": "48x27", "seconds": 0.3, "passes": 4, "reference_spp": 64,
          "out": os.path.join("out", "slc_equal_time_quick.json")}
@@ -100,6 +101,12 @@ def parse_scene(text: str, max_depth: int):
     if not depth.isdigit() or int(depth) < 1:
         raise InputError(f"bad max depth in {text!r}: give SCENE@DEPTH with DEPTH >= 1")
     return scene, int(depth)
+
+
+def check_scene(scene: str):
+    """Fail before any rendering when a scene is neither a built-in nor a file."""
+    if not scenes.is_builtin(scene) and not os.path.exists(scene):
+        raise InputError(scenes.unknown_scene_message(scene))
 
 
 def scene_key(scene: str) -> str:
@@ -274,13 +281,15 @@ def main(argv=None):
     if passes < 2 or seconds < 0 or ref_spp < 2:
         raise InputError("--passes and --reference-spp must be >= 2 and --seconds >= 0")
     specs = [parse_spec(s) for s in a.samplers]
-    scenes = [parse_scene(s, a.max_depth) for s in a.scenes]
+    rows_todo = [parse_scene(s, a.max_depth) for s in a.scenes]
+    for scene, _ in rows_todo:
+        check_scene(scene)
     io.check_writable(out)
     head = {"res": list(res), "seconds_per_sampler": seconds, "min_passes": passes, "warmup_passes": WARMUP,
             "reference_spp": ref_spp, "hide_emitters": True, "variant": mi.variant(),
             "threads": dr.thread_count(), "samplers": [s.text for s in specs]}
     rows = []
-    for scene, depth in tqdm(scenes, desc="scenes", unit="scene"):
+    for scene, depth in tqdm(rows_todo, desc="scenes", unit="scene"):
         rows.append(measure_scene(scene, depth, specs, res, seconds, passes, ref_spp, a.refs))
         io.write_json(out, {**head, "scenes": rows})
         tqdm.write(table(rows[-1:]))

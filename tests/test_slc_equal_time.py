@@ -83,10 +83,13 @@ def test_parse_spec_and_scene():
         bench.parse_scene("city@x", 5)
 
 
-def test_bad_spec_is_one_line_exit_2(tmp_path):
+@pytest.mark.parametrize("argv, word", [(["--samplers", "slc:bogus=1"], "bogus"),
+                                        (["--scenes", "no-such-scene"], "no-such-scene"),
+                                        (["--res", "16by9"], "--res")])
+def test_bad_input_is_one_line_exit_2(tmp_path, argv, word):
     out = tmp_path / "r.json"
     p = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", "slc_equal_time.py"), "--quick",
-                        "--samplers", "slc:bogus=1", "--out", str(out)], capture_output=True, text=True,
+                        "--out", str(out), *argv], capture_output=True, text=True,
                        env={**os.environ, "PYTHONPATH": os.path.join(ROOT, "src")})
-    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "bogus" in p.stderr
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and word in p.stderr
     assert not out.exists()
