@@ -213,3 +213,60 @@ def test_image_unbiased_against_power():
     ref = runs["power"]
     assert_unbiased(runs["bvh"], ref.mean(0), exact_se=ref.std(0, ddof=1) / np.sqrt(len(ref)),
                     what="bvh image block")
+
+
+def faint_lights():
+    """16 omnidirectional lights (importance > 0 at every point, so the chosen light is a monotone
+    function of the uniform), four of them 1e-8 or 1e-9 as bright as a neighbour 1 cm away: the
+    sibling ratios where a float32 I_1 / fl(I_0 + I_1) and a float64 1 - p_0 part ways."""
+    rng = np.random.default_rng(4)
+    c = rng.uniform(-1, 1, (16, 3))
+    power = rng.lognormal(0, 1, 16)
+    for faint, bright, ratio in ((1, 0, 1e-8), (3, 2, 1e-9), (5, 4, 3e-9), (7, 6, 1e-8)):
+        c[faint] = c[bright] + 0.01
+        power[faint] = ratio * power[bright]
+    kind = np.full(16, EMITTER, np.uint32)
+    return SimpleNamespace(num_lights=16, np_kind=kind, np_p0=c, np_p1=c, np_p2=c, np_center=c,
+                           np_radius=np.full(16, 0.001), np_normal=np.tile([0.0, 0.0, 1.0], (16, 1)),
+                           np_power=power)
+
+
+class Scripted:
+    """A stand-in for a Mitsuba sampler: ``next_1d`` returns the given columns in turn."""
+
+    def __init__(self, *columns):
+        self.columns = [mi.Float(np.asarray(c, np.float64)) for c in columns]
+
+    def next_1d(self, active=True):
+        return self.columns.pop(0)
+
+
+@pytest.mark.parametrize("leaf_size", [1, 4])
+def test_realised_probability_is_the_mass(leaf_size):
+    """Exact, not statistical: the sampler maps the 46-bit uniform r = a 2^23 + b (two sampler
+    draws) to lights in tree order, so light j is chosen for one interval of r. Its ends are found
+    by bisection (47 steps, every boundary at once) at 3 points; the interval's length / 2^46 is
+    the probability the light is really chosen and must equal mass(x, n, j), to the 2^-46 grid
+    and float32 rounding, for lights of pmf 1e-9 too."""
+    lights = faint_lights()
+    s = BVHSampler(lights, leaf_size=leaf_size)
+    order = s.tree.order
+    L = len(order)
+    position = np.empty(lights.num_lights, np.int64)
+    position[order] = np.arange(L)
+    x, n = shading_points(3, seed=21)
+    for j in range(3):
+        X, Nn = np.repeat(x[j:j + 1], L - 1, 0), np.repeat(n[j:j + 1], L - 1, 0)
+        want = np.arange(1, L)  # boundary k: the smallest r whose light is at position >= k
+        lo, hi = np.full(L - 1, -1, np.int64), np.full(L - 1, 1 << 46, np.int64)
+        while np.any(hi - lo > 1):
+            mid = (lo + hi) // 2
+            u1, u2 = (mid >> 23) / float(1 << 23), (mid & ((1 << 23) - 1)) / float(1 << 23)
+            (c,) = s.sample(vec(mi.Point3f, X), vec(mi.Normal3f, Nn), Scripted(u1, u2), mi.Bool(True))
+            assert np.all(np.array(c.active)), "importance is positive everywhere: something is chosen"
+            up = position[np.array(c.index)] >= want
+            hi, lo = np.where(up, mid, hi), np.where(up, lo, mid)
+        realised = np.diff(np.r_[0, hi, 1 << 46]) / 2.0 ** 46
+        m = masses(s, lights, x[j:j + 1], n[j:j + 1])[0][order]
+        assert m.min() < 1e-8, "the faint lights must be in the test"
+        np.testing.assert_allclose(realised, m, rtol=2e-7, atol=2 * 2.0 ** -46)

@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from slc import samplers
-from slc.samplers.base import uniform_index
+from slc.samplers.base import fixed_point, uniform_index
 from slc.backend import dr, mi
-from slc.samplers.power import alias_table
+from slc.samplers.power import alias_table, table_pmf
 from stattest import z_for
 
 N_SAMPLES = 1 << 22
@@ -98,10 +98,64 @@ def test_alias_table_implies_the_pmf(weights):
 
 
 def test_power_sampler_table_is_its_pmf(lights):
-    """The float32 table the kernel reads implies the pmf the kernel divides by."""
+    """The fixed-point table the kernel reads implies the pmf the kernel divides by, and that pmf
+    is the power's share (to the 2^-46 quantisation of the coin)."""
     s = samplers.make("power", lights)
-    got = implied_pmf(np.array(s.prob), np.array(s.alias))
-    np.testing.assert_allclose(got, lights.np_power / lights.np_power.sum(), rtol=1e-6, atol=1e-9)
+    got = table_pmf(np.array(s.threshold), np.array(s.alias))
+    np.testing.assert_allclose(np.array(s.pmf), got, rtol=1e-7, atol=0)
+    np.testing.assert_allclose(got, lights.np_power / lights.np_power.sum(), rtol=1e-9, atol=2.0 ** -46)
+
+
+class Scripted:
+    """A stand-in for a Mitsuba sampler: ``next_1d`` returns the given columns in turn."""
+
+    def __init__(self, *columns):
+        self.columns = [mi.Float(np.asarray(c, np.float64)) for c in columns]
+
+    def next_1d(self, active=True):
+        return self.columns.pop(0)
+
+
+def as_uniforms(fixed):
+    """46-bit integers r -> the two float32 uniforms (a / 2^23, b / 2^23) with r = a 2^23 + b."""
+    fixed = np.asarray(fixed, np.uint64)
+    return (fixed >> np.uint64(23)) / float(1 << 23), (fixed & np.uint64((1 << 23) - 1)) / float(1 << 23)
+
+
+def test_fixed_point_is_the_46_bit_integer():
+    """fixed_point(a / 2^23, b / 2^23) = a 2^23 + b for every a, b in [0, 2^23): a bijection onto
+    [0, 2^46), so that ``fixed_point < T`` holds with probability exactly T / 2^46."""
+    rng = np.random.default_rng(3)
+    r = np.r_[0, 1, (1 << 23) - 1, 1 << 23, (1 << 46) - 1, rng.integers(0, 1 << 46, 20000)].astype(np.uint64)
+    got = np.array(fixed_point(*(mi.Float(u) for u in as_uniforms(r))))
+    assert np.array_equal(got, r)
+
+
+def test_alias_coin_is_exact_at_probability_1e_9():
+    """Exact, not statistical: a light of pmf 1e-9 beside one of pmf 1 - 1e-9. Slot 0 (half of the
+    slot draws) keeps light 0 iff the coin's 46-bit integer r < T_0; every r in [0, 2^18), which
+    holds the boundary, is tried, plus r up to 2^46 - 1, and light 0 is kept for exactly T_0 of
+    them. With fixed_point a bijection, P(light 0) = T_0 / 2^47: it must equal the claimed mass.
+    (The old float32 coin u < 2e-9 kept light 0 whenever u = 0: 2^-23 / 2, 60x the claim.)"""
+    p = 1e-9
+    s = samplers.make("power", fake_lights([p, 1 - p]))
+    T0 = int(np.array(s.threshold)[0])
+    rng = np.random.default_rng(8)
+    r = np.r_[np.arange(1 << 18), T0 - 1, T0, T0 + 1, (1 << 46) - 1,
+              rng.integers(1 << 18, 1 << 46, 4096)].astype(np.uint64)
+    slot0 = np.zeros(len(r))  # uniform_index(0, 0, 2) = 0
+    (c,) = s.sample(mi.Point3f(0.0), mi.Normal3f(0, 0, 1), Scripted(slot0, slot0, *as_uniforms(r)), mi.Bool(True))
+    kept = np.array(c.index) == 0
+    assert np.array_equal(kept, r < T0), "the coin is not r < T_0"
+    assert int(kept[: 1 << 18].sum()) == T0 and not kept[1 << 18:][r[1 << 18:] >= T0].any()
+    realised = T0 / 2.0 ** 47
+    assert float(np.array(s.mass(mi.Point3f(0.0), mi.Normal3f(0, 0, 1), mi.UInt32(0), mi.Bool(True)))[0]) \
+        == pytest.approx(realised, rel=1e-7)
+    assert realised == pytest.approx(p, rel=1e-5)
+    # Slot 1 (probability 1) always keeps light 1, whatever the coin.
+    slot1 = np.full(len(r), 0.5)  # uniform_index(0.5, 0, 2) = 1
+    (c,) = s.sample(mi.Point3f(0.0), mi.Normal3f(0, 0, 1), Scripted(slot1, slot0, *as_uniforms(r)), mi.Bool(True))
+    assert np.all(np.array(c.index) == 1)
 
 
 @pytest.mark.parametrize("n", [1, 7, 1000, 59000, (1 << 20) + 3])

@@ -52,6 +52,7 @@ class _Part:
     emitter: int           # index in scene.emitters()
     center: np.ndarray     # (n, 3) centre of the conservative bounding sphere
     radius: np.ndarray     # (n,) its radius R
+    side: float = 1.0      # -1 for a mesh with flip_normals: it emits against its winding
 
 
 def _triangles(emitter, shape, index, name):
@@ -68,7 +69,8 @@ def _triangles(emitter, shape, index, name):
     c = P.mean(axis=1)
     R = np.linalg.norm(P - c[:, None], axis=2).max(axis=1) * (1 + 1e-6)
     part = _Part(P[:, 0], P[:, 1], P[:, 2], np.tile(L, (len(F), 1)), luminance(L) * area,
-                 math.pi * luminance(L) * area, TRIANGLE, index, c, R)
+                 math.pi * luminance(L) * area, TRIANGLE, index, c, R,
+                 -1.0 if shape.has_flipped_normals() else 1.0)
     return part, keep
 
 
@@ -142,7 +144,10 @@ class LightSet:
         center, radius = cat("center"), cat("radius", 1)
         nrm = np.cross(p1 - p0, p2 - p0)
         area2 = np.linalg.norm(nrm, axis=1)
-        nrm = nrm / np.maximum(area2, 1e-30)[:, None]
+        # Mitsuba flips si.n (and so the emitting side) of a flip_normals mesh: the light's normal
+        # must follow, or next-event estimation lights one side and BSDF hits the other.
+        side = np.concatenate([np.full(len(p.p0), p.side) for p in parts]) if parts else np.zeros(0)
+        nrm = nrm * (side / np.maximum(area2, 1e-30))[:, None]
         self.np_kind = kind.astype(np.uint32)
         self.np_p0, self.np_p1, self.np_p2 = p0, p1, p2
         self.np_center, self.np_radius = center, radius

@@ -27,8 +27,15 @@ _OWN = ("max_depth", "rr_depth", "hide_emitters", "light_sampler")
 
 
 def power_heuristic(a, b):
-    a2, b2 = dr.square(a), dr.square(b)
-    return dr.select(a2 > 0, a2 / (a2 + b2), 0.0)
+    """a^2 / (a^2 + b^2) in ratio form, 1 / (1 + (b/a)^2) or (a/b)^2 / (1 + (a/b)^2), so that it
+    stays finite where a^2 overflows float32 (m q > 1.8e19: a grazing sample on a tiny triangle)
+    and at a or b = inf. h(a, b) + h(b, a) = 1 whenever a or b is positive (both inf: 1/2 each);
+    h(0, b) = 0, so two strategies that cannot take a sample both weigh it 0."""
+    a_big = a >= b
+    r = dr.select(a_big, b / a, a / b)  # in [0, 1], NaN only for 0/0 and inf/inf
+    r2 = dr.square(r)
+    w = dr.select(a_big, 1.0, r2) / (1.0 + r2)
+    return dr.select(a > 0, dr.select(a == b, 0.5, w), 0.0)
 
 
 class SlcPathIntegrator(mi.SamplingIntegrator):

@@ -8,13 +8,30 @@ next-event estimate at x is
 
 and is unbiased when E[sum_j weight_j * [index_j = i]] = 1 for every light i that can contribute.
 For one-light samplers (uniform, power, light BVH) weight = 1 / pmf(i) and m_i = pmf(i). For
-stochastic light culling, weight = (|S|/k) / p_i(x) and m_i = p_i(x), the survival probability:
-the expected number of times light i is connected at x. MIS then uses the density m_i(x) * q(y)
-against the BSDF density, as DESIGN section 3 requires (never the realised survivor count).
+stochastic light culling, weight = c_j / p_i(x) (c_j the reservoir's weight, e.g. max(1, |S|/k))
+and m_i = p_i(x), the survival probability; once |S| > k that is not the expected number of
+connections to light i (which is E[min(1, k/|S|)] p_i(x)), and it need not be. The MIS weights
+w_L = h(m_i q, p_f), w_B = h(p_f, m_i q) stay unbiased for any mass m_i(x) that depends on x and i
+alone and is used on both sides: each pair sums to one, so the light term (unbiased with any
+weight w_L) and the BSDF term (unbiased with w_B) add up to the full integrand. A mass that
+depended on the realised survivors (|S| or S) would make w_L + w_B != 1 in expectation: a bias
+(DESIGN section 3). A better-matched mass only lowers the variance.
 """
 from dataclasses import dataclass
 
 from slc.backend import mi
+
+
+#: Bits of the fixed-point uniform ``fixed_point`` builds from two float32 uniforms.
+FIXED_BITS = 46
+
+
+def fixed_point(u1, u2):
+    """a 2^23 + b from two uniforms u1 = a / 2^23, u2 = b / 2^23 (a float32 uniform of Mitsuba's
+    samplers has 23 random bits): uniform on the integers [0, 2^46), so ``fixed_point < T`` is a
+    coin of probability exactly T / 2^46 (one float32 uniform could not tell 1e-9 from 0)."""
+    a, b = mi.UInt64(mi.UInt32(u1 * 8388608.0)), mi.UInt64(mi.UInt32(u2 * 8388608.0))
+    return (a << 23) | b
 
 
 def uniform_index(u1, u2, n):

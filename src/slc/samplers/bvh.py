@@ -10,9 +10,12 @@ is taken (K_r = the node's longest box side over its side along the split axis p
 slabs). Lights with zero power are left out (they are never sampled; their mass is 0).
 
 Sampling at a shading point (p, n): from the root, the two children's importances I_0, I_1
-(``light_bounds``) give child j with probability I_j / (I_0 + I_1); one uniform number is
-rescaled at every level and reused. Inside a leaf of several lights, light i is taken with
-probability I_i / sum_leaf I. The pmf is the product of the choices on the path, so the
+(``light_bounds``) give the first child with probability p_0 = I_0 / (I_0 + I_1) and the second
+with 1 - p_0, both in float64 from the same p_0, which is also the number ``mass`` multiplies: the
+probability a light is claimed to have is the one it is chosen with (a float32 I_1 / fl(I_0 + I_1)
+beside a float64 1 - p_0 claimed 1e-8 for a child never chosen). One uniform number is rescaled at
+every level and reused. Inside a leaf of several lights, light i is taken with probability
+I_i / sum_leaf I (float64 sums on both sides). The pmf is the product of the choices on the path, so the
 estimate f(i) / pmf(i) is unbiased whenever pmf(i) > 0 wherever light i can contribute, which
 importance guarantees (it is 0 only where no light below a node can reach p). If both children
 have importance 0 nothing is sampled.
@@ -23,8 +26,8 @@ with one float32 draw a light of pmf 1e-5 would be chosen on a grid of only 2^6 
 frequency off its pmf by up to ~1/64.
 
 ``mass(p, n, i)`` recomputes pmf(i) deterministically by walking from the light's leaf up to the
-root through the parent array, multiplying the same ratios I_child / (I_0 + I_1) (the product
-does not depend on the order).
+root through the parent array, multiplying the same p_0 or 1 - p_0 (the product does not depend
+on the order, up to float64 rounding).
 """
 import time
 
@@ -212,21 +215,22 @@ class BVHSampler(LightSampler):
         self.light_table = BoundsTable(lb) if self.leaf_choice else None
         dr.eval(self.child, self.parent, self.first, self.count, self.order, self.leaf_of)
 
-    def _child_ratios(self, node, p, n, active):
-        """-> (first child c0, I_c0, I_c0+1) at interior ``node``."""
+    def _first_child_probability(self, node, p, n, active):
+        """-> (first child c0, p_0 = I_c0 / (I_c0 + I_c0+1) in float64, NaN when both are 0)."""
         c0 = dr.gather(mi.UInt32, self.child, node, active)
-        return (c0, self.nodes.importance(c0, p, n, active),
-                self.nodes.importance(c0 + 1, p, n, active))
+        i0 = mi.Float64(self.nodes.importance(c0, p, n, active))
+        i1 = mi.Float64(self.nodes.importance(c0 + 1, p, n, active))
+        return c0, i0 / (i0 + i1)
 
     @dr.syntax
     def _leaf_total(self, leaf, p, n, active):
         """-> (first slot, light count, sum of the leaf's light importances)."""
         first = dr.gather(mi.UInt32, self.first, leaf, active)
         count = dr.gather(mi.UInt32, self.count, leaf, active)
-        total, k = mi.Float(0.0), mi.UInt32(0)
+        total, k = mi.Float64(0.0), mi.UInt32(0)
         while dr.hint(active & (k < count), label="bvh_leaf_total"):
             light = dr.gather(mi.UInt32, self.order, first + k, active)
-            total += self.light_table.importance(light, p, n, active)
+            total += mi.Float64(self.light_table.importance(light, p, n, active))
             k += 1
         return first, count, total
 
@@ -235,13 +239,13 @@ class BVHSampler(LightSampler):
         """-> (light, its probability in the leaf): the first light whose running importance
         sum exceeds u * total."""
         first, count, total = self._leaf_total(leaf, p, n, active)
-        target = mi.Float(u) * total
-        light, w = dr.gather(mi.UInt32, self.order, first, active), mi.Float(0.0)
-        acc, k = mi.Float(0.0), mi.UInt32(0)
+        target = u * total
+        light, w = dr.gather(mi.UInt32, self.order, first, active), mi.Float64(0.0)
+        acc, k = mi.Float64(0.0), mi.UInt32(0)
         searching = active & (total > 0)
         while dr.hint(searching, label="bvh_leaf_pick"):
             light = dr.gather(mi.UInt32, self.order, first + k, searching)
-            w = self.light_table.importance(light, p, n, searching)
+            w = mi.Float64(self.light_table.importance(light, p, n, searching))
             acc += w
             k += 1
             searching = (acc <= target) & (k < count)
@@ -249,18 +253,17 @@ class BVHSampler(LightSampler):
 
     @dr.syntax
     def _descend(self, p, n, u, active):
-        """-> (leaf, pmf of the path, u rescaled for the leaf, ok)."""
-        node, pmf, ok = mi.UInt32(0), mi.Float(1.0), mi.Bool(active)
+        """-> (leaf, pmf of the path in float64, u rescaled for the leaf, ok)."""
+        node, pmf, ok = mi.UInt32(0), mi.Float64(1.0), mi.Bool(active)
         inner = ok & (dr.gather(mi.UInt32, self.count, node, ok) == 0)
         while dr.hint(inner, label="bvh_descend"):
-            c0, i0, i1 = self._child_ratios(node, p, n, inner)
-            total = i0 + i1
-            p0 = mi.Float64(i0) / mi.Float64(total)
+            c0, p0 = self._first_child_probability(node, p, n, inner)
             right = u >= p0
-            u = dr.select(right, (u - p0) / (1.0 - p0), u / p0)
-            pmf *= dr.select(right, i1, i0) / total
+            taken = dr.select(right, 1.0 - p0, p0)
+            u = dr.select(right, u - p0, u) / taken
+            pmf *= taken
             node = c0 + dr.select(right, mi.UInt32(1), mi.UInt32(0))
-            ok = total > 0
+            ok = taken > 0  # False for p0 = NaN (both children 0)
             inner = ok & (dr.gather(mi.UInt32, self.count, node, ok) == 0)
         return node, pmf, u, ok
 
@@ -275,24 +278,24 @@ class BVHSampler(LightSampler):
         else:
             light = dr.gather(mi.UInt32, self.order, dr.gather(mi.UInt32, self.first, leaf, ok), ok)
         ok &= pmf > 0
-        return [LightChoice(light, dr.select(ok, 1.0 / pmf, 0.0), dr.select(ok, pmf, 0.0), ok)]
+        return [LightChoice(light, mi.Float(dr.select(ok, 1.0 / pmf, 0.0)), mi.Float(dr.select(ok, pmf, 0.0)), ok)]
 
     @dr.syntax
     def mass(self, x, n, index, active):
         node = dr.gather(mi.UInt32, self.leaf_of, index, active)
         ok = mi.Bool(active) & (node != NONE)
-        m = mi.Float(1.0)
+        m = mi.Float64(1.0)
         if self.leaf_choice:
             first, count, total = self._leaf_total(node, x, n, ok)
-            own = self.light_table.importance(index, x, n, ok)
+            own = mi.Float64(self.light_table.importance(index, x, n, ok))
             m = dr.select(total > 0, own / total, 0.0)
         while dr.hint(ok & (node != 0) & (m > 0), label="bvh_mass"):
             par = dr.gather(mi.UInt32, self.parent, node, ok)
-            c0, i0, i1 = self._child_ratios(par, x, n, ok)
-            total = i0 + i1
-            m *= dr.select(total > 0, dr.select(node == c0, i0, i1) / total, 0.0)
+            c0, p0 = self._first_child_probability(par, x, n, ok)
+            taken = dr.select(node == c0, p0, 1.0 - p0)
+            m *= dr.select(taken > 0, taken, 0.0)  # NaN (both children 0) -> 0
             node = par
-        return dr.select(ok, m, 0.0)
+        return mi.Float(dr.select(ok, m, 0.0))
 
     def stats(self):
         t = self.tree

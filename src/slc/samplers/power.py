@@ -1,8 +1,20 @@
-"""Power-proportional light selection through an alias table (Walker / Vose): O(1) per sample."""
+"""Power-proportional light selection through an alias table (Walker / Vose): O(1) per sample.
+
+A slot i is drawn uniformly (``uniform_index``, 46 bits), then a coin keeps it with probability
+T_i / 2^46 or takes its alias: T_i is the slot's probability in 46-bit fixed point, tested against
+two more uniforms (``fixed_point``), so that lights of probability 1e-9 and far below are neither
+over- nor under-selected (a float32 coin has 2^23 steps: a light of pmf 1e-8 came out 12x too
+often). The pmf the sampler claims is the one its quantised table realises,
+
+    P(j) = (T_j + sum_{i: alias_i = j} (2^46 - T_i)) / (N 2^46),
+
+(exact for the coin; the slot itself is uniform to a relative N / 2^46), which is within
+~2^-46 / N of power_j / sum(power). A light of positive power keeps T >= 1, so it is never lost.
+"""
 import numpy as np
 
 from slc.backend import dr, mi
-from slc.samplers.base import LightChoice, LightSampler, uniform_index
+from slc.samplers.base import FIXED_BITS, LightChoice, LightSampler, fixed_point, uniform_index
 
 
 def alias_table(weights):
@@ -21,6 +33,21 @@ def alias_table(weights):
     return prob, alias  # leftovers (rounding) keep prob 1
 
 
+def fixed_table(prob):
+    """Coin thresholds T_i = round(prob_i 2^46), at least 1 where prob_i > 0 (uint64; prob 1 gives
+    2^46: always kept)."""
+    prob = np.asarray(prob, np.float64)
+    t = np.round(prob * float(1 << FIXED_BITS))
+    return np.where(prob > 0, np.maximum(t, 1.0), 0.0).astype(np.uint64)
+
+
+def table_pmf(threshold, alias):
+    """The pmf an alias table with fixed-point thresholds realises (module docstring)."""
+    one = float(1 << FIXED_BITS)
+    t = np.asarray(threshold, np.float64)
+    return (t + np.bincount(alias, weights=one - t, minlength=len(t))) / (len(t) * one)
+
+
 class PowerSampler(LightSampler):
     name = "power"
 
@@ -30,14 +57,16 @@ class PowerSampler(LightSampler):
         if not power.sum() > 0:
             raise ValueError("power sampling needs at least one light with positive power")
         prob, alias = alias_table(power)
-        self.np_pmf = power / power.sum()
-        self.prob, self.alias = mi.Float(prob.astype(np.float32)), mi.UInt32(alias.astype(np.uint32))
+        threshold = fixed_table(prob)
+        self.np_pmf = table_pmf(threshold, alias)
+        self.threshold, self.alias = mi.UInt64(threshold), mi.UInt32(alias.astype(np.uint32))
         self.pmf = mi.Float(self.np_pmf.astype(np.float32))
-        dr.eval(self.prob, self.alias, self.pmf)
+        dr.eval(self.threshold, self.alias, self.pmf)
 
     def sample(self, x, n, sampler, active):
         i = uniform_index(sampler.next_1d(active), sampler.next_1d(active), self.lights.num_lights)
-        stay = sampler.next_1d(active) < dr.gather(mi.Float, self.prob, i, active)  # its own coin
+        coin = fixed_point(sampler.next_1d(active), sampler.next_1d(active))  # its own two uniforms
+        stay = coin < dr.gather(mi.UInt64, self.threshold, i, active)
         idx = dr.select(stay, i, dr.gather(mi.UInt32, self.alias, i, active))
         m = dr.gather(mi.Float, self.pmf, idx, active)
         return [LightChoice(idx, dr.select(active & (m > 0), 1.0 / m, 0.0), m, active)]
