@@ -280,3 +280,50 @@ def test_unreadable_file(tmp_path):
         pass
     with pytest.raises(InputError, match="cannot read file"):
         load_file(path)
+
+
+# --- the file's own integrator settings ----------------------------------------------------------
+
+XML_ROOM = """<default name="depth" value="3"/>
+    <integrator type="path"><integer name="max_depth" value="$depth"/>
+    <boolean name="hide_emitters" value="true"/></integrator>
+    <shape type="cube"><transform name="to_world"><scale value="6"/></transform>
+    <bsdf type="twosided"><bsdf type="diffuse"><rgb name="reflectance" value="0.8"/></bsdf></bsdf></shape>"""
+
+
+def test_integrator_settings_of_each_file_kind(tmp_path):
+    """A path integrator's max_depth ($default resolved) and hide_emitters; a wrapper's nested
+    integrator; nothing for files that carry no renderer settings."""
+    from slc.scenes.files import integrator_settings
+    assert integrator_settings(write_xml(tmp_path, XML_ROOM + XML_SHAPE)) == {"max_depth": 3, "hide_emitters": True}
+    aov = '<integrator type="aov"><string name="aovs" value="d:depth"/><integrator type="path">' \
+          '<integer name="max_depth" value="7"/></integrator></integrator>'
+    assert integrator_settings(write_xml(tmp_path, aov + XML_SHAPE)) == {"max_depth": 7}
+    assert integrator_settings(write_xml(tmp_path, XML_SHAPE)) == {}
+    assert integrator_settings(write_obj(tmp_path)) == {}
+
+
+def test_render_uses_the_files_max_depth_and_hide_emitters(tmp_path):
+    """Without flags, ``slc render`` of an XML whose path has max_depth 3 and hide_emitters renders
+    bit-identically to the same flags given, differs from depth 5 (the built-in default), and
+    writes the values used into the JSON; a flag still wins."""
+    import json
+
+    from slc import cli, io
+    path = write_xml(tmp_path, XML_SENSOR + XML_ROOM + XML_SHAPE)
+
+    def run(name, *flags):
+        out = tmp_path / f"{name}.exr"
+        assert (cli.main(["render", path, "--res", "16x12", "--spp", "4", "--quiet", "--out", str(out), *flags])
+                or 0) == 0
+        return io.read_exr(str(out)), json.loads((tmp_path / f"{name}.json").read_text())
+
+    own, js = run("own")
+    assert (js["max_depth"], js["hide_emitters"]) == (3, True)
+    given, _ = run("given", "--max-depth", "3", "--hide-emitters")
+    np.testing.assert_array_equal(own, given)
+    deeper, js5 = run("deeper", "--max-depth", "5")
+    assert (js5["max_depth"], js5["hide_emitters"]) == (5, True)
+    assert deeper.mean() > own.mean() * 1.01, "depth 5 must add light in a closed room"
+    _, shown = run("shown", "--no-hide-emitters")
+    assert (shown["max_depth"], shown["hide_emitters"]) == (3, False)

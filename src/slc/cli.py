@@ -31,12 +31,14 @@ def _add_render_options(p):
     p.add_argument("scene", help="built-in scene name (see `slc scenes`) or a Mitsuba XML, OBJ or glTF file")
     p.add_argument("--res", type=A.resolution, default=None,
                    help="image size WIDTHxHEIGHT (default: the scene's own)")
-    p.add_argument("--max-depth", type=A.positive_int, default=5,
-                   help="maximum path length in vertices (1: emitters only, 2: direct light)")
+    p.add_argument("--max-depth", type=A.positive_int, default=None,
+                   help="maximum path length in vertices (1: emitters only, 2: direct light); default: "
+                        "the scene file's integrator max_depth, else 5")
     p.add_argument("--rr-depth", type=A.positive_int, default=5, help="path depth where Russian roulette starts")
-    p.add_argument("--hide-emitters", action="store_true",
+    p.add_argument("--hide-emitters", action=argparse.BooleanOptionalAction, default=None,
                    help="camera rays that hit a light see black (as Mitsuba's hide_emitters): removes the "
-                        "pixel-coverage noise of small visible lights, which no light sampler affects")
+                        "pixel-coverage noise of small visible lights, which no light sampler affects; "
+                        "default: the scene file's integrator hide_emitters, else shown")
     p.add_argument("--k", type=A.positive_int, default=slc_sampler.DEFAULT_K,
                    help="slc: most lights kept per shading point by the reservoir")
     p.add_argument("--tolerance", type=A.positive_float, default=slc_sampler.DEFAULT_TOLERANCE,

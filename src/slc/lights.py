@@ -2,8 +2,9 @@
 
 Each emissive mesh triangle is one light (the paper's "area light"; a rectangle is a mesh of two); every other finite emitter
 (area emitters on disk / sphere shapes, point and spot lights) is one light too, and
-is sampled through Mitsuba's own emitter methods. Environment and constant emitters are kept apart
-as ``infinite`` lights (outside any light tree, as in pbrt-v4).
+is sampled through Mitsuba's own emitter methods. Infinite emitters (environment, constant and
+directional) are kept apart as ``infinite`` lights, outside any light tree as in pbrt-v4: each is
+sampled once per vertex through its own ``sample_direction``.
 
 Per light: centre c and bounding radius R (the conservative sphere of DESIGN section 3), normal,
 area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
@@ -115,7 +116,7 @@ class LightSet:
         keep_mask, count = [], 0
         for i, em in enumerate(emitters):
             name = em.id() or f"emitter {i}"
-            if em.is_environment():
+            if mi.has_flag(em.flags(), mi.EmitterFlags.Infinite):
                 self.infinite.append(i)
                 continue
             shape = meshes.get(em.ptr)

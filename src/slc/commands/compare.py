@@ -8,7 +8,7 @@ DIR/convergence.png.
 import os
 
 from slc import io, metrics, plots
-from slc.commands.render import Job, write_image
+from slc.commands.render import Job, sampler_stats, write_image
 from slc.errors import InputError
 from slc.samplers import SAMPLERS
 
@@ -66,7 +66,7 @@ def run(args):
         write_image(os.path.join(out_dir, f"{name}.exr"), acc.mean(), args.exposure)
         results.append({"sampler": name, "spp": acc.spp, "seconds": acc.seconds, "rmse": curve[-1][1],
                         "passes_per_second": acc.passes / acc.seconds, "curve": curve,
-                        "sampler_stats": integ.light_sampler.stats()})
+                        "sampler_stats": sampler_stats(integ)})
         curves[name] = curve
         print(f"{name:10s} {acc.spp:6d} spp in {acc.seconds:6.1f} s   RMSE {curve[-1][1]:.5f}")
         if acc.interrupted:
@@ -75,4 +75,5 @@ def run(args):
                       title=f"{args.scene}: RMSE vs time ({job.lights.num_lights} lights)")
     io.write_json(os.path.join(out_dir, "compare.json"),
                   {"scene": args.scene, "reference": ref_path, "width": job.size[0], "height": job.size[1],
+                   "max_depth": args.max_depth, "hide_emitters": args.hide_emitters,
                    "lights": job.lights.num_lights, "time_per_sampler": args.time, "results": results})

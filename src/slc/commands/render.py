@@ -16,7 +16,9 @@ from slc import integrators  # noqa: F401 - registers slc_path
 from slc import checkpoint, io, render, samplers, scenes
 from slc.backend import mi
 from slc.errors import InputError
+from slc.integrators.slc_path import DEFAULT_MAX_DEPTH
 from slc.lights import LightSet
+from slc.scenes import files
 
 #: Rough memory per sample of a wavefront pass (ray, interaction, sampler state) plus buffers.
 BYTES_PER_SAMPLE = 600
@@ -36,6 +38,13 @@ class Job:
     def __init__(self, args):
         self.args = args
         self.scene = scenes.load(args.scene, args.res)
+        # Unset --max-depth / --hide-emitters: the scene file's integrator's, as --res (written
+        # back into args, so that the checkpoint and the JSON hold the values used).
+        own = {} if scenes.is_builtin(args.scene) else files.integrator_settings(args.scene)
+        if args.max_depth is None:
+            args.max_depth = own.get("max_depth", DEFAULT_MAX_DEPTH)
+        if args.hide_emitters is None:
+            args.hide_emitters = own.get("hide_emitters", False)
         w, h = self.size
         A.check_resolution(w, h, BYTES_PER_PIXEL + BYTES_PER_SAMPLE * args.spp_per_pass)
         self.lights = LightSet(self.scene)
@@ -71,14 +80,20 @@ class Job:
             "seconds": acc.seconds, "width": w, "height": h, "lights": self.lights.num_lights,
             "mean_rgb": [float(v) for v in mean[:3]],
             "light_set": self.lights.summary(),
-            "max_depth": self.args.max_depth, "seed": self.args.seed, "exposure": self.args.exposure,
-            "sampler_options": sampler_options(self.args), "sampler_stats": integ.light_sampler.stats(),
+            "max_depth": self.args.max_depth, "hide_emitters": self.args.hide_emitters,
+            "seed": self.args.seed, "exposure": self.args.exposure,
+            "sampler_options": sampler_options(self.args), "sampler_stats": sampler_stats(integ),
             "nonfinite_pixel_passes": acc.nonfinite,
             "nonfinite_samples_dropped": acc.nonfinite * self.args.spp_per_pass,
             "kernels_compiled_first_pass": acc.kernels_compiled[0] if acc.kernels_compiled else 0,
             "kernels_compiled_later_passes": int(sum(acc.kernels_compiled[1:])),
             "interrupted_by": acc.interrupted, "variant": mi.variant(),
         }
+
+
+def sampler_stats(integ):
+    """The light sampler's numbers ({} for a scene without finite lights: it has no sampler)."""
+    return integ.light_sampler.stats() if integ.light_sampler is not None else {}
 
 
 def write_image(path, img, exposure):

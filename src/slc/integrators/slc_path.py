@@ -9,8 +9,11 @@ with y_j drawn on the chosen light j with density q (uniform area on triangles, 
 ``sample_direction`` for other emitters), the sampler's weights (see ``samplers.base``) and the
 power heuristic w_L = (m q)^2 / ((m q)^2 + p_f^2), w_B = 1 - w_L, where m = m_i(x) is the
 sampler's deterministic selection mass and p_f the BSDF density (both per solid angle). Infinite
-lights are estimated separately with one Mitsuba emitter sample per vertex, MIS-weighted the same
-way. Paths end at ``max_depth`` vertices or by Russian roulette after ``rr_depth``.
+lights (environment, constant, directional) are estimated separately, each with one sample of its
+own ``sample_direction`` per vertex and mass 1, MIS-weighted the same way (a directional light is
+a delta: weight 1). A scene without finite lights has no light sampler (``samplers.make`` gives
+None) and only those terms. Paths end at ``max_depth`` vertices (-1: no limit, as in Mitsuba) or
+by Russian roulette after ``rr_depth``.
 
 Parameters: ``max_depth`` (5), ``rr_depth`` (5), ``hide_emitters`` (false: as in Mitsuba's
 ``path``, camera rays that hit a light return 0), ``light_sampler`` ('power'); every other
@@ -24,6 +27,7 @@ from slc.lights import EMITTER, LightSet
 from slc import samplers
 
 _OWN = ("max_depth", "rr_depth", "hide_emitters", "light_sampler")
+DEFAULT_MAX_DEPTH = 5
 
 
 def power_heuristic(a, b):
@@ -41,7 +45,10 @@ def power_heuristic(a, b):
 class SlcPathIntegrator(mi.SamplingIntegrator):
     def __init__(self, props=mi.Properties()):
         super().__init__(props)
-        self.max_depth = int(props.get("max_depth", 5))
+        max_depth = int(props.get("max_depth", DEFAULT_MAX_DEPTH))
+        if max_depth < -1:
+            raise ValueError(f"max_depth must be -1 (no limit) or >= 0, got {max_depth}")
+        self.max_depth = 0xFFFFFFFF if max_depth == -1 else max_depth
         self.rr_depth = int(props.get("rr_depth", 5))
         self.hide_emitters = bool(props.get("hide_emitters", False))
         self.sampler_name = props.get("light_sampler", "power")
@@ -61,7 +68,8 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         """Per-pass light-sampler state (SLC: new xi, refit) for the next ``mi.render``."""
         if self._scene is None:
             raise RuntimeError("call prepare(scene) before begin_pass")
-        self.light_sampler.begin_pass(seed, pass_index)
+        if self.light_sampler is not None:
+            self.light_sampler.begin_pass(seed, pass_index)
         self._pass_ready = True
 
     def render(self, scene, sensor=0, seed=0, spp=0, develop=True, evaluate=True):
@@ -71,7 +79,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             return super().render(scene, sensor, seed, spp, develop, evaluate)
         if self._scene is not scene:
             self.prepare(scene)
-        if not self._pass_ready:
+        if not self._pass_ready and self.light_sampler is not None:
             self.light_sampler.begin_pass(int(dr.ravel(seed)[0]) if dr.is_array_v(seed) else int(seed), 0)
         self._pass_ready, self._in_render = False, True
         python_sigint = signal.getsignal(signal.SIGINT)
@@ -116,22 +124,23 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         w_mis = dr.select(delta, 1.0, power_heuristic(choice.mass * q, pf))
         return dr.select(ok, f * Le_over_q * (choice.weight * w_mis), 0.0)
 
-    def _environment_nee(self, scene, si, bsdf, sampler, active):
-        env = scene.environment()
-        ds, w = env.sample_direction(si, sampler.next_2d(active), active)
+    def _infinite_nee(self, scene, emitter, si, bsdf, sampler, active):
+        """One sample of an infinite emitter's own ``sample_direction`` (mass 1)."""
+        ds, w = emitter.sample_direction(si, sampler.next_2d(active), active)
         ok = active & (ds.pdf > 0)
         ok &= ~scene.ray_test(si.spawn_ray_to(ds.p), ok)
         f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(ds.d), ok)
-        return dr.select(ok, f * w * power_heuristic(ds.pdf, pf), 0.0)
+        w_mis = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, pf))
+        return dr.select(ok, f * w * w_mis, 0.0)
 
     def _nee(self, scene, sampler, si, bsdf, active):
         result = mi.Spectrum(0.0)
-        if self.lights.num_lights:
+        if self.light_sampler is not None:
             result += self.light_sampler.estimate(
                 si.p, si.sh_frame.n, sampler, active,
                 lambda choice, u: self._connect(scene, si, bsdf, choice, u, active))
-        if scene.environment() is not None:
-            result += self._environment_nee(scene, si, bsdf, sampler, active)
+        for i in self.lights.infinite:
+            result += self._infinite_nee(scene, scene.emitters()[i], si, bsdf, sampler, active)
         return result
 
     def _hit_light(self, scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta, first, active):
@@ -154,8 +163,9 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             q = dr.select(tri, dr.square(si.t) / (dr.abs(cos_l) * dr.gather(mi.Float, L.area, j, tri)), q)
             if L.has_emitter_lights:
                 q = dr.select(surface & ~tri, em.pdf_direction(prev_si, ds, surface & ~tri), q)
-            m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface), 0.0)
-        if scene.environment() is not None:
+            if self.light_sampler is not None:
+                m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface), 0.0)
+        if scene.environment() is not None:  # the one infinite emitter a ray can hit
             miss = hit & ~si.is_valid()
             q = dr.select(miss, scene.environment().pdf_direction(prev_si, ds, miss), q)
             m = dr.select(miss, 1.0, m)
@@ -167,7 +177,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
     def sample(self, scene, sampler, ray, medium=None, active=True):
         ctx = mi.BSDFContext()
         ray = mi.Ray3f(ray)
-        active = mi.Bool(active)
+        active = mi.Bool(active) & (self.max_depth > 0)
         result, beta = mi.Spectrum(0.0), mi.Spectrum(1.0)
         depth = mi.UInt32(0)
         prev_si = dr.zeros(mi.Interaction3f)

@@ -10,7 +10,7 @@ and is unbiased when E[sum_j weight_j * [index_j = i]] = 1 for every light i tha
 For one-light samplers (uniform, power, light BVH) weight = 1 / pmf(i) and m_i = pmf(i). For
 stochastic light culling, weight = c_j / p_i(x) (c_j the reservoir's weight, e.g. max(1, |S|/k))
 and m_i = p_i(x), the survival probability; once |S| > k that is not the expected number of
-connections to light i (which is E[min(1, k/|S|)] p_i(x)), and it need not be. The MIS weights
+connections to light i (that is p_i(x) E[min(1, k/|S|) | i in S]), and it need not be. The MIS weights
 w_L = h(m_i q, p_f), w_B = h(p_f, m_i q) stay unbiased for any mass m_i(x) that depends on x and i
 alone and is used on both sides: each pair sums to one, so the light term (unbiased with any
 weight w_L) and the BSDF term (unbiased with w_B) add up to the full integrand. A mass that

@@ -39,6 +39,27 @@ def load_file(path, res=None):
     return loader(path, data, res)
 
 
+def integrator_settings(path):
+    """A Mitsuba XML's own integrator ``max_depth`` and ``hide_emitters``, as a dict of the ones
+    it sets ({} for OBJ / glTF, which carry no renderer settings). Render and compare use them
+    when no flag is given, as they use the file's film size: the file then renders as Mitsuba
+    renders it. Each is taken from the first integrator in the file that sets it (a wrapper such
+    as ``aov`` sets neither; its nested ``path`` does). ``$name`` defaults are resolved."""
+    if os.path.splitext(path)[1].lower() != ".xml":
+        return {}
+    try:
+        state = mi.parser.parse_file(mi.parser.ParserConfig(mi.variant()), path)
+    except Exception as e:  # noqa: BLE001 - as in _load_xml
+        raise InputError(f"{path}: {_first_line(e)}") from None
+    found = {}
+    for node in state.nodes:
+        if node.type == mi.ObjectType.Integrator:
+            for key, kind in (("max_depth", int), ("hide_emitters", bool)):
+                if key in node.props and key not in found:
+                    found[key] = kind(node.props[key])
+    return found
+
+
 def _first_line(e):
     """A library's message, shortened to its first line without Mitsuba's ``[file.cpp:N]`` tag."""
     lines = str(e).strip().splitlines() or [type(e).__name__]
