@@ -1,8 +1,13 @@
 """``slc_path`` against Mitsuba's own ``path`` integrator (independent code): the per-block image
-mean agrees within the measured standard error of both estimates, for each light sampler.
+mean agrees within the measured standard error of both estimates, for every light sampler and
+every kind of light: triangle meshes (with and without ``flip_normals``), rectangle, disk and
+sphere area emitters, point, spot and directional lights, constant and bitmap environments, and
+scenes without any finite light.
 
-Each side renders RUNS independent images (distinct seeds, disjoint between the sides); blocks of
-8 x 8 pixels average out the camera-ray jitter's variance, which still enters the measured SE.
+Each side renders RUNS independent images (distinct seeds, disjoint between the sides; one pass
+each, so stochastic light culling draws new ranges per run and its per-pass correlation is in the
+measured SE); blocks of BLOCK x BLOCK pixels average out the camera-ray jitter's variance, which
+still enters the measured SE.
 """
 from functools import lru_cache
 
@@ -12,35 +17,91 @@ import pytest
 from slc import integrators  # noqa: F401 - registers slc_path
 from slc import scenes
 from slc.backend import mi
-from slc.scenes.geometry import area_emitter, boxes, camera, diffuse, mesh
+from slc.scenes.geometry import area_emitter, boxes, camera, ceiling_triangles, diffuse, mesh
 from stattest import assert_unbiased, block_means
 
-RUNS, SPP, BLOCK = 24, 256, 8
-RES = (32, 32)
-SAMPLERS = ("uniform", "power")
+RUNS, SPP, BLOCK = 24, 128, 4
+RES = (24, 24)
+SAMPLERS = ("uniform", "power", "bvh", "slc", "exhaustive")
+#: slc's ranges at a tolerance whose survival probabilities are mostly below 1 in these scenes.
+OPTIONS = {"slc": {"tolerance": 0.05}}
+rgb = lambda v: {"type": "rgb", "value": v}
+down = lambda x, y, z, s: mi.ScalarTransform4f().translate([x, y, z]).rotate([1, 0, 0], 90).scale(s)
+up = lambda x, y, z, s: mi.ScalarTransform4f().translate([x, y, z]).rotate([1, 0, 0], -90).scale(s)
+
+
+def flipped_mesh(name, V, F, bsdf, emitter):
+    """An in-memory mesh with ``flip_normals``: it emits against its winding."""
+    props = mi.Properties()
+    props["flip_normals"] = True
+    props["bsdf"] = mi.load_dict(bsdf)
+    props["emitter"] = mi.load_dict(emitter)
+    m = mi.Mesh(name, len(V), len(F), props=props)
+    p = mi.traverse(m)
+    p["vertex_positions"] = mi.Float(np.ascontiguousarray(V, np.float32).ravel())
+    p["faces"] = mi.UInt32(np.ascontiguousarray(F, np.uint32).ravel())
+    p.update()
+    return m
 
 
 def mixed_scene():
-    """Every light kind at once: rectangle (two triangle lights), disk and sphere area emitters,
-    point and spot lights (through Mitsuba's emitter methods) and a constant environment."""
-    down = lambda x, y, z, s: mi.ScalarTransform4f().translate([x, y, z]).rotate([1, 0, 0], 90).scale(s)
-    rgb = lambda v: {"type": "rgb", "value": v}
+    """Every finite light kind at once: rectangles (triangle lights; one wound up with
+    flip_normals), a flip_normals triangle mesh, disk and sphere area emitters, point and spot
+    lights (through Mitsuba's emitter methods), plus a directional light and a constant sky."""
+    V, F = ceiling_triangles(np.array([[0.3, 1.4, -0.6], [-0.4, 1.3, 0.9]]), np.array([0.4, 0.3]),
+                             np.random.default_rng(3), y_down=False)
     return mi.load_dict({
         "type": "scene",
         "sensor": camera(origin=[0, 1.6, -3], target=[0, 0.3, 0], fov=60, res=RES),
         "floor": mesh("floor", *boxes([[-3, -0.1, -3]], [[3, 0, 3]]), diffuse([0.6, 0.6, 0.6])),
         "block": mesh("block", *boxes([[-0.3, 0, -0.3]], [[0.3, 0.6, 0.3]]), diffuse([0.7, 0.4, 0.2])),
         "rect": {"type": "rectangle", "to_world": down(0.8, 1.5, 0.0, 0.3), "emitter": area_emitter([4, 3, 2])},
+        "rect_flipped": {"type": "rectangle", "flip_normals": True, "to_world": up(-0.9, 1.6, -0.6, 0.25),
+                         "emitter": area_emitter([2, 3, 4])},
+        "tris_flipped": flipped_mesh("tris_flipped", V, F, diffuse([0, 0, 0]), area_emitter([3, 2, 3])),
         "disk": {"type": "disk", "to_world": down(-0.8, 1.2, 0.5, 0.2), "emitter": area_emitter([2, 4, 3])},
         "ball": {"type": "sphere", "center": [0, 1.0, -0.8], "radius": 0.1, "emitter": area_emitter([5, 5, 8])},
         "bulb": {"type": "point", "position": [0.5, 1.0, 0.8], "intensity": rgb([1.0, 0.8, 0.6])},
         "spot": {"type": "spot", "cutoff_angle": 40.0, "intensity": rgb([3.0, 3.0, 4.0]),
                  "to_world": mi.ScalarTransform4f().look_at(origin=[-1, 2, -1], target=[0, 0, 0], up=[0, 1, 0])},
+        "sun": {"type": "directional", "direction": [0.4, -1.0, 0.3], "irradiance": rgb([0.6, 0.5, 0.4])},
         "sky": {"type": "constant", "radiance": rgb([0.2, 0.25, 0.3])},
     })
 
 
-SCENES = {"tiny": lambda: scenes.load("tiny", RES), "mixed": mixed_scene}
+def flipped_room():
+    """A closed room lit only by 16 ceiling triangles wound upward with flip_normals = true (the
+    case where NEE once lit the ceiling's back and BSDF hits its front: mean red 0.46 against
+    Mitsuba's 0.84)."""
+    rng = np.random.default_rng(1)
+    c = np.stack([rng.uniform(-0.8, 0.8, 16), np.full(16, 1.95), rng.uniform(-0.8, 0.8, 16)], 1)
+    V, F = ceiling_triangles(c, np.full(16, 0.3), rng, y_down=False)
+    room = boxes([[-1, -0.1, -1], [-1.1, 0, -1], [1, 0, -1], [-1, 0, 1], [-1, 2, -1]],
+                 [[1, 0, 1], [-1, 2, 1], [1.1, 2, 1], [1, 2, 1.1], [1, 2.1, 1]])
+    return mi.load_dict({
+        "type": "scene", "sensor": camera([0, 1, -0.9], [0, 0.6, 1], 75, RES),
+        "room": mesh("room", *room, diffuse([0.8, 0.3, 0.3])),
+        "lights": flipped_mesh("lights", V, F, diffuse([0, 0, 0]), area_emitter([4, 4, 4]))})
+
+
+def sky_only():
+    """No finite light: a bitmap environment with a bright patch (importance-sampled, so MIS
+    matters) and a directional sun, over a diffuse floor and a rough metal block."""
+    env = np.full((16, 32, 3), 0.1, np.float32)
+    env[3:5, 10:13] = [20.0, 15.0, 8.0]
+    return mi.load_dict({
+        "type": "scene", "sensor": camera([0, 1.6, -3], [0, 0.3, 0], 60, RES),
+        "floor": mesh("floor", *boxes([[-3, -0.1, -3]], [[3, 0, 3]]), diffuse([0.6, 0.6, 0.6])),
+        "block": mesh("block", *boxes([[-0.3, 0, -0.3]], [[0.3, 0.6, 0.3]]),
+                      {"type": "roughconductor", "alpha": 0.2}),
+        "env": {"type": "envmap", "bitmap": mi.Bitmap(env)},
+        "sun": {"type": "directional", "direction": [0.3, -1.0, 0.2], "irradiance": rgb([1.0, 1.0, 0.8])},
+    })
+
+
+SCENES = {"tiny": lambda: scenes.load("tiny", RES), "mixed": mixed_scene, "flipped": flipped_room,
+          "sky": sky_only}
+CASES = [("tiny", 2), ("tiny", 3), ("mixed", 2), ("mixed", 3), ("flipped", 3), ("sky", 3)]
 
 
 @lru_cache(maxsize=None)
@@ -57,18 +118,19 @@ def block_estimates(scene_name, integrator, first_seed):
 
 @lru_cache(maxsize=None)
 def mitsuba_path(scene_name, depth):
-    """Mitsuba's estimate per block and its SE (shared by both samplers' tests)."""
+    """Mitsuba's estimate per block and its SE (shared by every sampler's test)."""
     integ = mi.load_dict({"type": "path", "max_depth": depth, "rr_depth": 100})
     est = block_estimates(scene_name, integ, first_seed=10_000)
     return est.mean(axis=0), est.std(axis=0, ddof=1) / np.sqrt(RUNS)
 
 
 @pytest.mark.parametrize("sampler", SAMPLERS)
-@pytest.mark.parametrize("scene_name, depth", [("tiny", 2), ("tiny", 3), ("mixed", 2), ("mixed", 3)])
+@pytest.mark.parametrize("scene_name, depth", CASES)
 def test_slc_path_matches_mitsuba_path(scene_name, depth, sampler):
     """Same expectation as Mitsuba's path tracer (depth 2: direct light; 3: one bounce, MIS on)."""
     exact, exact_se = mitsuba_path(scene_name, depth)
     assert exact.min() > 0, "a dark block tests nothing"
-    integ = mi.load_dict({"type": "slc_path", "max_depth": depth, "rr_depth": 100, "light_sampler": sampler})
+    integ = mi.load_dict({"type": "slc_path", "max_depth": depth, "rr_depth": 100, "light_sampler": sampler,
+                          **OPTIONS.get(sampler, {})})
     est = block_estimates(scene_name, integ, first_seed=0)
     assert_unbiased(est, exact, exact_se=exact_se, what=f"slc_path/{sampler} vs path on {scene_name}, depth {depth}")
