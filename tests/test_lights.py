@@ -270,3 +270,82 @@ def test_cli_bad_input(tmp_path, files, argv, words):
     assert len(lines) == 1 and lines[0].startswith("slc: ") and words in lines[0], p.stderr
     written = [os.path.join(r, f) for r, _, fs in os.walk(tmp_path) for f in fs if not r.startswith(str(src))]
     assert written == []
+
+
+# --- flip_normals and infinite lights -----------------------------------------------------------
+
+def flipped(name, V, F, emitter):
+    props = mi.Properties()
+    props["flip_normals"] = True
+    props["bsdf"] = mi.load_dict(GREY)
+    props["emitter"] = mi.load_dict(emitter)
+    m = mi.Mesh(name, len(V), len(F), props=props)
+    p = mi.traverse(m)
+    p["vertex_positions"] = mi.Float(np.ascontiguousarray(V, np.float32).ravel())
+    p["faces"] = mi.UInt32(np.ascontiguousarray(F, np.uint32).ravel())
+    p.update()
+    return m
+
+
+def test_flip_normals_light_faces_where_mitsuba_emits():
+    """A flip_normals mesh (and rectangle) emits against its winding: the light's normal (used by
+    NEE and the BVH's normal cone) must be Mitsuba's si.n at a hit, which emission follows."""
+    up = mi.ScalarTransform4f().translate([5, 0, 1]).scale(0.5)  # a rectangle faces +z
+    scene = scene_with(a=flipped("a", *MESH_A, area_emitter(L_A)),
+                       r={"type": "rectangle", "flip_normals": True, "to_world": up, "emitter": area_emitter([1, 1, 1])})
+    L = LightSet(scene)
+    winding = np.cross(L.np_p1 - L.np_p0, L.np_p2 - L.np_p0)
+    np.testing.assert_allclose(L.np_normal, -winding / np.linalg.norm(winding, axis=1)[:, None], atol=1e-12)
+    # Rays down and up through every light's centre: Mitsuba's si.n at the hit is the stored
+    # normal, and the side it emits to (eval > 0) is the side that normal faces.
+    dz = np.r_[np.full(L.num_lights, -1.0), np.full(L.num_lights, 1.0)]
+    c = np.r_[L.np_center, L.np_center]
+    o = mi.Point3f(*(mi.Float(c[:, k] - (dz if k == 2 else 0.0)) for k in range(3)))
+    si = scene.ray_intersect(mi.Ray3f(o, mi.Vector3f(0, 0, mi.Float(dz))))
+    assert np.all(np.array(si.is_valid()))
+    j = np.array(L.hit_index(si, si.emitter(scene), si.is_valid()))
+    np.testing.assert_allclose(np.array(si.n).T, L.np_normal[j], atol=1e-6)
+    lit = np.array(si.emitter(scene).eval(si, si.is_valid())).max(axis=0) > 0
+    np.testing.assert_array_equal(lit, L.np_normal[j][:, 2] * dz < 0)
+
+
+def test_directional_light_is_infinite():
+    """A directional emitter is an infinite light (sampled by its own sample_direction), not a
+    finite one that the samplers would have to refuse."""
+    scene = scene_with(m=mesh("m", *ONE_TRI, GREY, area_emitter([1, 1, 1])),
+                       sun={"type": "directional", "direction": [0, 0, -1], "irradiance": rgb([1, 1, 1])})
+    L = LightSet(scene)
+    assert L.summary()["infinite_lights"] == 1 and L.num_lights == 1
+    assert scene.emitters()[L.infinite[0]].class_name() == "DirectionalEmitter"
+
+
+SKY_XML = """<scene version="3.0.0">
+  <shape type="rectangle"><bsdf type="diffuse"/></shape>
+  <emitter type="directional"><vector name="direction" value="0.2, 0.1, -1"/><rgb name="irradiance" value="2"/></emitter>
+  EMITTERS
+  <sensor type="perspective"><transform name="to_world"><lookat origin="0, -1, 3" target="0, 0, 0" up="0, 0, 1"/>
+    </transform><film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/></film></sensor>
+</scene>"""
+
+
+@pytest.mark.parametrize("sky", ["", '<emitter type="constant"><rgb name="radiance" value="0.3"/></emitter>'],
+                         ids=["directional", "directional+constant"])
+def test_scene_without_finite_lights_renders_with_every_sampler(tmp_path, sky):
+    """No finite light: every sampler renders it (no finite-light sampler is built), the same
+    image whichever was asked for, lit, with an empty sampler_stats."""
+    import json
+
+    from slc import cli, io
+    from slc.samplers import SAMPLERS
+    path = tmp_path / "sky.xml"
+    path.write_text(SKY_XML.replace("EMITTERS", sky))
+    images = []
+    for name in sorted(SAMPLERS):
+        out = tmp_path / f"{name}.exr"
+        assert (cli.main(["render", str(path), "--sampler", name, "--spp", "2", "--quiet", "--out", str(out)]) or 0) == 0
+        stats = json.loads((tmp_path / f"{name}.json").read_text())
+        assert stats["sampler_stats"] == {} and stats["light_set"]["infinite_lights"] == (2 if sky else 1)
+        images.append(io.read_exr(str(out)))
+    assert images[0].mean() > 0
+    for img in images[1:]:
+        np.testing.assert_array_equal(img, images[0])
