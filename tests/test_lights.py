@@ -292,7 +292,8 @@ def test_flip_normals_light_faces_where_mitsuba_emits():
     NEE and the BVH's normal cone) must be Mitsuba's si.n at a hit, which emission follows."""
     up = mi.ScalarTransform4f().translate([5, 0, 1]).scale(0.5)  # a rectangle faces +z
     scene = scene_with(a=flipped("a", *MESH_A, area_emitter(L_A)),
-                       r={"type": "rectangle", "flip_normals": True, "to_world": up, "emitter": area_emitter([1, 1, 1])})
+                       r={"type": "rectangle", "flip_normals": True, "to_world": up,
+                          "emitter": area_emitter([1, 1, 1])})
     L = LightSet(scene)
     winding = np.cross(L.np_p1 - L.np_p0, L.np_p2 - L.np_p0)
     np.testing.assert_allclose(L.np_normal, -winding / np.linalg.norm(winding, axis=1)[:, None], atol=1e-12)
@@ -342,7 +343,8 @@ def test_scene_without_finite_lights_renders_with_every_sampler(tmp_path, sky):
     images = []
     for name in sorted(SAMPLERS):
         out = tmp_path / f"{name}.exr"
-        assert (cli.main(["render", str(path), "--sampler", name, "--spp", "2", "--quiet", "--out", str(out)]) or 0) == 0
+        argv = ["render", str(path), "--sampler", name, "--spp", "2", "--quiet", "--out", str(out)]
+        assert (cli.main(argv) or 0) == 0
         stats = json.loads((tmp_path / f"{name}.json").read_text())
         assert stats["sampler_stats"] == {} and stats["light_set"]["infinite_lights"] == (2 if sky else 1)
         images.append(io.read_exr(str(out)))

@@ -21,7 +21,7 @@ import pytest
 
 from slc import integrators  # noqa: F401 - registers slc_path
 from slc import reservoir
-from slc.backend import dr, mi
+from slc.backend import mi
 from slc.integrators.slc_path import power_heuristic
 from slc.samplers import SAMPLERS
 from slc.scenes.geometry import area_emitter, boxes, camera, diffuse, mesh
@@ -92,7 +92,8 @@ def test_mis_scene_unbiased(sampler):
 def drop_inverse_probability(monkeypatch, cls):
     """NEE weight c / p (or 1 / pmf) -> c (or 1): the selection probability is not divided out."""
     sample = cls.sample
-    monkeypatch.setattr(cls, "sample", lambda self, *a: [replace(c, weight=c.weight * c.mass) for c in sample(self, *a)])
+    monkeypatch.setattr(cls, "sample",
+                        lambda self, *a: [replace(c, weight=c.weight * c.mass) for c in sample(self, *a)])
 
 
 def double_hit_mass(monkeypatch, cls):
@@ -104,7 +105,8 @@ def double_hit_mass(monkeypatch, cls):
 def reservoir_weight_one(monkeypatch, cls):
     """Each kept survivor weighted 1 instead of max(1, |S|/k)."""
     kept = reservoir.Uniform.kept
-    monkeypatch.setattr(reservoir.Uniform, "kept", lambda self, state: [(l, mi.Float(1.0), ok) for l, _, ok in kept(self, state)])
+    monkeypatch.setattr(reservoir.Uniform, "kept",
+                        lambda self, state: [(light, mi.Float(1.0), ok) for light, _, ok in kept(self, state)])
 
 
 CONTROLS = [("power", drop_inverse_probability), ("power", double_hit_mass), ("bvh", double_hit_mass),
@@ -134,12 +136,11 @@ def test_power_heuristic_finite_at_overflow_and_infinity():
 
 
 def test_power_heuristic_pairs_sum_to_one():
-    """h(a, b) + h(b, a) = 1 over 74 decades (float32 normal numbers: Dr.Jit flushes denormals) (so MIS stays unbiased), and h equals
-    a^2 / (a^2 + b^2) computed in float64."""
+    """h(a, b) + h(b, a) = 1 (so MIS stays unbiased) over 74 decades (the normal float32 numbers:
+    Dr.Jit flushes denormals), and h equals a^2 / (a^2 + b^2) computed in float64."""
     rng = np.random.default_rng(1)
     a = np.float32(10.0 ** rng.uniform(-37, 37, 10000))
     b = np.float32(10.0 ** rng.uniform(-37, 37, 10000))
     np.testing.assert_allclose(heuristic(a, b) + heuristic(b, a), 1.0, rtol=0, atol=2e-7)
     a64, b64 = a.astype(np.float64), b.astype(np.float64)
     np.testing.assert_allclose(heuristic(a, b), 1.0 / (1.0 + (b64 / a64) ** 2), rtol=1e-6, atol=1e-30)
-    dr.eval()
