@@ -17,6 +17,7 @@ def test_compare_outputs(tmp_path):
     assert r.returncode == 0, r.stderr
     data = json.loads((out / "compare.json").read_text())
     assert data["reference"] == str(out / "reference.exr")
+    assert (data["max_depth"], data["hide_emitters"]) == (5, False)  # the values used (no flag, built-in)
     assert [row["sampler"] for row in data["results"]] == ["uniform", "slc"]
     ref = io.read_exr(data["reference"])
     for row in data["results"]:
