@@ -117,9 +117,9 @@ def block_estimates(scene_name, integrator, first_seed):
 
 
 @lru_cache(maxsize=None)
-def mitsuba_path(scene_name, depth):
+def mitsuba_path(scene_name, depth, rr_depth=100):
     """Mitsuba's estimate per block and its SE (shared by every sampler's test)."""
-    integ = mi.load_dict({"type": "path", "max_depth": depth, "rr_depth": 100})
+    integ = mi.load_dict({"type": "path", "max_depth": depth, "rr_depth": rr_depth})
     est = block_estimates(scene_name, integ, first_seed=10_000)
     return est.mean(axis=0), est.std(axis=0, ddof=1) / np.sqrt(RUNS)
 
@@ -134,3 +134,16 @@ def test_slc_path_matches_mitsuba_path(scene_name, depth, sampler):
                           **OPTIONS.get(sampler, {})})
     est = block_estimates(scene_name, integ, first_seed=0)
     assert_unbiased(est, exact, exact_se=exact_se, what=f"slc_path/{sampler} vs path on {scene_name}, depth {depth}")
+
+
+def test_max_depth_conventions():
+    """Mitsuba's max_depth conventions: -1 is no limit (paths end by Russian roulette or by leaving
+    the scene: the same expectation as ``path`` with -1), 0 renders black, below -1 is refused."""
+    exact, exact_se = mitsuba_path("mixed", -1, rr_depth=3)
+    integ = mi.load_dict({"type": "slc_path", "max_depth": -1, "rr_depth": 3, "light_sampler": "power"})
+    assert_unbiased(block_estimates("mixed", integ, first_seed=0), exact, exact_se=exact_se,
+                    what="slc_path vs path, max_depth -1")
+    black = mi.render(scene("flipped"), integrator=mi.load_dict({"type": "slc_path", "max_depth": 0}), spp=4)
+    assert not np.any(np.array(black))
+    with pytest.raises(Exception, match="max_depth"):
+        mi.load_dict({"type": "slc_path", "max_depth": -2})
