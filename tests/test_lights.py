@@ -325,8 +325,9 @@ SKY_XML = """<scene version="3.0.0">
   <emitter type="directional"><vector name="direction" value="0.2, 0.1, -1"/><rgb name="irradiance" value="2"/></emitter>
   EMITTERS
   <sensor type="perspective"><transform name="to_world"><lookat origin="0, -1, 3" target="0, 0, 0" up="0, 0, 1"/>
-    </transform><film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/></film></sensor>
-</scene>"""
+    </transform><film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/>
+    <rfilter type="box"/></film></sensor>
+</scene>"""  # box filter: one sample per pixel, no order-dependent splatting, so images compare exactly
 
 
 @pytest.mark.parametrize("sky", ["", '<emitter type="constant"><rgb name="radiance" value="0.3"/></emitter>'],

@@ -310,7 +310,8 @@ def test_render_uses_the_files_max_depth_and_hide_emitters(tmp_path):
     import json
 
     from slc import cli, io
-    path = write_xml(tmp_path, XML_SENSOR + XML_ROOM + XML_SHAPE)
+    box = XML_SENSOR.replace("</film>", '<rfilter type="box"/></film>')  # exact: no splatting order
+    path = write_xml(tmp_path, box + XML_ROOM + XML_SHAPE)
 
     def run(name, *flags):
         out = tmp_path / f"{name}.exr"
