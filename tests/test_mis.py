@@ -3,10 +3,11 @@ negative controls that must fail the same test.
 
 The scene: a large emissive quad (8 x 8 cells = 128 triangle lights, three radiance levels) over
 a rough-metal floor, one half alpha 0.03, the other alpha 0.1, seen from straight above, so that
-every pixel is the quad's glossy reflection. The
-light strategy's density m_i(x) q(y) is large for stochastic light culling (m = p_i(x), near 1)
-and small for one-light samplers (m = pmf), so each half is a place where the BSDF density p_f is
-comparable to one of them: changing either side's mass there changes the image by ~15 %.
+every pixel is the quad's glossy reflection. The light strategy's density m_i(x) q(y) is large for
+stochastic light culling (m = p_i(x), near 1 at this tolerance) and small for one-light samplers
+(m = pmf), so each half is a place where the BSDF density p_f is comparable to one of them:
+doubling the hit-side mass darkened the whole image by 7 % (power, bvh) and 12 % (slc) when this
+test was written, and the weakest control failed by 2.6x the allowed deviation.
 
 Each estimator renders RUNS independent one-pass images and is compared with Mitsuba's ``path``
 (independent code) per BLOCK x BLOCK block within z SE (``stattest``). The controls break one
