@@ -2,8 +2,9 @@
 
 Each emissive mesh triangle is one light (the paper's "area light"; a rectangle is a mesh of two); every other finite emitter
 (area emitters on disk / sphere shapes, point and spot lights) is one light too, and
-is sampled through Mitsuba's own emitter methods. Environment and constant emitters are kept apart
-as ``infinite`` lights (outside any light tree, as in pbrt-v4).
+is sampled through Mitsuba's own emitter methods. Infinite emitters (environment, constant and
+directional) are kept apart as ``infinite`` lights, outside any light tree as in pbrt-v4: each is
+sampled once per vertex through its own ``sample_direction``.
 
 Per light: centre c and bounding radius R (the conservative sphere of DESIGN section 3), normal,
 area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
@@ -52,6 +53,7 @@ class _Part:
     emitter: int           # index in scene.emitters()
     center: np.ndarray     # (n, 3) centre of the conservative bounding sphere
     radius: np.ndarray     # (n,) its radius R
+    side: float = 1.0      # -1 for a mesh with flip_normals: it emits against its winding
 
 
 def _triangles(emitter, shape, index, name):
@@ -68,7 +70,8 @@ def _triangles(emitter, shape, index, name):
     c = P.mean(axis=1)
     R = np.linalg.norm(P - c[:, None], axis=2).max(axis=1) * (1 + 1e-6)
     part = _Part(P[:, 0], P[:, 1], P[:, 2], np.tile(L, (len(F), 1)), luminance(L) * area,
-                 math.pi * luminance(L) * area, TRIANGLE, index, c, R)
+                 math.pi * luminance(L) * area, TRIANGLE, index, c, R,
+                 -1.0 if shape.has_flipped_normals() else 1.0)
     return part, keep
 
 
@@ -113,7 +116,7 @@ class LightSet:
         keep_mask, count = [], 0
         for i, em in enumerate(emitters):
             name = em.id() or f"emitter {i}"
-            if em.is_environment():
+            if mi.has_flag(em.flags(), mi.EmitterFlags.Infinite):
                 self.infinite.append(i)
                 continue
             shape = meshes.get(em.ptr)
@@ -142,7 +145,10 @@ class LightSet:
         center, radius = cat("center"), cat("radius", 1)
         nrm = np.cross(p1 - p0, p2 - p0)
         area2 = np.linalg.norm(nrm, axis=1)
-        nrm = nrm / np.maximum(area2, 1e-30)[:, None]
+        # Mitsuba flips si.n (and so the emitting side) of a flip_normals mesh: the light's normal
+        # must follow, or next-event estimation lights one side and BSDF hits the other.
+        side = np.concatenate([np.full(len(p.p0), p.side) for p in parts]) if parts else np.zeros(0)
+        nrm = nrm * (side / np.maximum(area2, 1e-30))[:, None]
         self.np_kind = kind.astype(np.uint32)
         self.np_p0, self.np_p1, self.np_p2 = p0, p1, p2
         self.np_center, self.np_radius = center, radius
