@@ -17,7 +17,7 @@ is black. Same seed -> same scene.
 import numpy as np
 
 from slc.scenes.builtin import light_groups
-from slc.scenes.geometry import boxes, camera, diffuse, mesh
+from slc.scenes.geometry import boxes, camera, diffuse, facade_windows, mesh
 
 BLOCKS, PERIOD, STREET = 5, 26.0, 8.0        # blocks per side, street-centre spacing, street width
 LAMP_HEIGHT, LAMP_SPACING, LAMP_ARM = 5.0, 5.0, 1.0
@@ -28,9 +28,6 @@ WINDOW_PALETTE = np.array([[1.00, 0.75, 0.45], [1.00, 0.92, 0.80], [0.70, 0.80, 
                            [0.35, 0.45, 1.00], [1.00, 0.35, 0.55]])
 WINDOW_LEVELS = np.array([0.3, 1.0, 3.0])
 LAMP_RADIANCE, WINDOW_RADIANCE = 150.0, 10.0
-#: Outward facade normals (x-, x+, z-, z+) and the facade plane's in-plane axes (u, v).
-FACADES = [([-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]), ([1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]),
-           ([0, 0, -1.0], [1.0, 0, 0], [0, 1.0, 0]), ([0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0])]
 
 
 def _buildings(rng):
@@ -70,34 +67,11 @@ def _lamps():
     return np.array(centers), lo, hi
 
 
-def _windows(lo, hi, rng):
-    """Lit window centres 2 cm in front of the facades, with their (u, v, normal) and sizes."""
-    centers, facing = [], []
-    for a, b in zip(lo, hi):
-        lit = rng.uniform(0.35, 0.75)         # a building's share of lit windows
-        floors = np.arange(1.5, b[1] - 1.0, FLOOR)
-        for normal, u, v in FACADES:
-            k = int(np.nonzero(normal)[0][0])
-            along = 2 if k == 0 else 0
-            w = b[along] - a[along]
-            cols = a[along] + (w - COLUMN * np.floor(w / COLUMN)) / 2 + COLUMN * (np.arange(int(w / COLUMN)) + 0.5)
-            fy, fc = np.meshgrid(floors, cols, indexing="ij")
-            keep = rng.uniform(size=fy.shape) < lit
-            c = np.zeros((int(keep.sum()), 3))
-            c[:, 1], c[:, along] = fy[keep], fc[keep]
-            c[:, k] = (b[k] if normal[k] > 0 else a[k]) + 0.02 * normal[k]
-            centers.append(c)
-            facing.append(np.repeat([[u, v, normal]], len(c), axis=0))
-    facing = np.concatenate(facing)
-    centers = np.concatenate(centers)
-    return centers, (facing[:, 0], facing[:, 1], facing[:, 2]), rng.uniform(0.5, 0.8, len(centers))
-
-
 def scene(res=(576, 384), seed=11):
     rng = np.random.default_rng(seed)
     lo, hi = _buildings(rng)
     lamps, post_lo, post_hi = _lamps()
-    windows, window_facing, window_sizes = _windows(lo, hi, rng)
+    windows, window_facing, window_sizes = facade_windows(lo, hi, rng, FLOOR, COLUMN)
     extent = BLOCKS * PERIOD + STREET / 2
     ground = boxes([[-STREET / 2 - 20, -0.2, -STREET / 2 - 20]], [[extent + 20, 0.0, extent + 20]])
     tint = rng.integers(0, 3, len(lo))

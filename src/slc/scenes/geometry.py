@@ -85,3 +85,34 @@ def camera(origin, target, fov, res, up=(0, 1, 0)):
                  "rfilter": {"type": "box"}, "pixel_format": "rgb"},
         "sampler": {"type": "independent", "sample_count": 1},
     }
+
+
+#: Outward facade normals (x-, x+, z-, z+) of a box and the facade plane's in-plane axes (u, v).
+FACADES = [([-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]), ([1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]),
+           ([0, 0, -1.0], [1.0, 0, 0], [0, 1.0, 0]), ([0, 0, 1.0], [1.0, 0, 0], [0, 1.0, 0])]
+
+
+def facade_windows(lo, hi, rng, floor: float, column: float, lit=(0.35, 0.75), size=(0.5, 0.8)):
+    """Lit windows on all four facades of the buildings (boxes ``lo``, ``hi``): a slot grid of
+    ``floor`` x ``column`` per facade (rows from 1.5 up), of which a random share (``lit``, drawn per
+    building) is lit. Returns window centres 2 cm in front of the facade, their (u, v, normal)
+    frames for ``facing_triangles`` and their sizes (uniform in ``size``)."""
+    centers, facing = [], []
+    for a, b in zip(lo, hi):
+        share = rng.uniform(*lit)
+        floors = np.arange(1.5, b[1] - 1.0, floor)
+        for normal, u, v in FACADES:
+            k = int(np.nonzero(normal)[0][0])
+            along = 2 if k == 0 else 0
+            w = b[along] - a[along]
+            cols = a[along] + (w - column * np.floor(w / column)) / 2 + column * (np.arange(int(w / column)) + 0.5)
+            fy, fc = np.meshgrid(floors, cols, indexing="ij")
+            keep = rng.uniform(size=fy.shape) < share
+            c = np.zeros((int(keep.sum()), 3))
+            c[:, 1], c[:, along] = fy[keep], fc[keep]
+            c[:, k] = (b[k] if normal[k] > 0 else a[k]) + 0.02 * normal[k]
+            centers.append(c)
+            facing.append(np.repeat([[u, v, normal]], len(c), axis=0))
+    facing = np.concatenate(facing)
+    centers = np.concatenate(centers)
+    return centers, (facing[:, 0], facing[:, 1], facing[:, 2]), rng.uniform(*size, len(centers))
