@@ -10,7 +10,7 @@ from typing import Callable
 
 from slc.backend import mi
 from slc.errors import InputError
-from slc.scenes import builtin, city, vpl_room
+from slc.scenes import builtin, city, street, vpl_room
 
 
 @dataclass(frozen=True)
@@ -27,6 +27,8 @@ BUILTINS = {
                             lambda res: builtin.building(59000, res), (640, 360)),
     "room-5k": Builtin("compact 2 m room, ~5,000 lights covering its ceiling (culling helps least)",
                        lambda res: builtin.room(5000, res), (320, 320)),
+    "street": Builtin("night street, 120 x 120 units, low buildings on a wide avenue: ~8,600 lamp, string-light, sign and window triangles, many in view",
+                      lambda res: street.scene(res), (192, 128)),
     "city": Builtin("street grid at night, 138 x 138 units, street canyons: 480 street lamps and ~7,000 lit windows",
                     lambda res: city.scene(res), (576, 384)),
     "dim-room": Builtin("closed 4 x 4 m room lit by one 1 m^2 ceiling quad (2 triangles): dark, few lights",
