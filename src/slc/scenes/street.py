@@ -27,24 +27,29 @@ from slc.scenes.geometry import boxes, camera, diffuse, facade_windows, mesh
 
 LENGTH, AVENUE, STREET = 120.0, 20.0, 8.0      # avenue length (x), avenue and street widths
 CROSS = np.arange(0.0, LENGTH + 1, 30.0)       # side-street centres along x
-BACK = 34.0                                    # back streets at z = +-BACK
+BACKS, BACK_STREET = (34.0,), 8.0              # back streets at z = +-BACKS, and their width
 HALF = 60.0                                    # the blocks end at z = +-HALF
 FRONTAGE, ALLEY, FLOOR, COLUMN = (5.0, 9.0), 1.2, 3.0, 1.4
-LAMP_HEIGHT, LAMP_SPACING, LAMP_ARM, HEAD = 4.5, 5.0, 0.8, np.array([0.2, 0.08, 0.2])
-STRING_SPACING, BULBS, STRING_HEIGHT, SAG = 2.5, 20, 6.5, 1.2
+LAMP_HEIGHT, LAMP_ARM, HEAD = 5.0, 0.8, np.array([0.2, 0.08, 0.2])
+STRING_SPACING, BULBS, STRING_HEIGHT, SAG, STRING_INSET = 2.0, 20, 7.5, 1.5, 3.0
 X, Y, Z = np.eye(3)
 LEVELS = np.array([0.5, 1.0, 2.0])
 LAMP_RADIANCE, BULB_RADIANCE, SIGN_RADIANCE, WINDOW_RADIANCE = 25.0, 150.0, 20.0, 10.0
-#: Streets as (axis they run along: 0 = x, 2 = z; centre on the other axis; width; from; to).
-STREETS = ([(0, 0.0, AVENUE, -10.0, LENGTH + 10), (0, -BACK, STREET, 0.0, LENGTH), (0, BACK, STREET, 0.0, LENGTH)]
-           + [(2, c, STREET, -HALF, HALF) for c in CROSS])
+#: Streets as (axis they run along: 0 = x, 2 = z; centre on the other axis; width; from; to; lamp
+#: spacing; lamp post and head offsets from the centre): the avenue's lamps are dense, on its median
+#: with the heads over the lanes, far from the facades; the other streets' are sparse, at the curbs.
+STREETS = ([(0, 0.0, AVENUE, -10.0, LENGTH + 10, 3.0, 0.3, 0.3 + LAMP_ARM)]
+           + [(0, s * b, BACK_STREET, 0.0, LENGTH, 10.0, BACK_STREET / 2 - 0.3, BACK_STREET / 2 - 0.3 - LAMP_ARM)
+              for b in BACKS for s in (-1, 1)]
+           + [(2, c, STREET, -HALF, HALF, 10.0, STREET / 2 - 0.3, STREET / 2 - 0.3 - LAMP_ARM) for c in CROSS])
 
 
 def _buildings(rng):
     """Low buildings (2-4 floors) of random frontage along x in every block; a block spans the
     space between two side streets and between the avenue and a back street (or the back edge)."""
     lo, hi = [], []
-    bands = [(AVENUE / 2, BACK - STREET / 2), (BACK + STREET / 2, HALF)]
+    edges = [AVENUE / 2] + [e for b in BACKS for e in (b - BACK_STREET / 2, b + BACK_STREET / 2)] + [HALF]
+    bands = list(zip(edges[::2], edges[1::2]))
     for z0, z1 in bands + [(-b, -a) for a, b in bands]:
         for c0, c1 in zip(CROSS[:-1], CROSS[1:]):
             x, end = c0 + STREET / 2, c1 - STREET / 2
@@ -60,24 +65,24 @@ def _buildings(rng):
 
 def _crossing(axis, t):
     """Whether position ``t`` along a street running along ``axis`` is inside a crossing street."""
-    return any(abs(t - c) < w / 2 + 0.5 for a, c, w, _, _ in STREETS if a != axis)
+    return any(abs(t - c) < w / 2 + 0.5 for a, c, w, *_ in STREETS if a != axis)
 
 
 def _lamps():
-    """Lamp heads on both curbs of every street, every ``LAMP_SPACING`` (staggered), outside the
+    """Lamp heads on both sides of every street at its lamp spacing (staggered), outside the
     crossings: (head centres, boxes of heads, posts and arms; an arm runs above its head, clear of
     the head's lights)."""
     heads, lo, hi = [], [], []
-    for axis, c, width, t0, t1 in STREETS:
+    for axis, c, _, t0, t1, spacing, post_off, head_off in STREETS:
         across = 2 - axis
         for side in (-1.0, 1.0):
-            for t in np.arange(t0 + 2.0 + (side > 0) * LAMP_SPACING / 2, t1, LAMP_SPACING):
+            for t in np.arange(t0 + 2.0 + (side > 0) * spacing / 2, t1, spacing):
                 if _crossing(axis, t):
                     continue
                 q = np.zeros(3)
-                q[axis], q[across] = t, c + side * (width / 2 - 0.3)
+                q[axis], q[across] = t, c + side * post_off
                 p = q + [0, LAMP_HEIGHT, 0]
-                p[across] -= side * LAMP_ARM
+                p[across] = c + side * head_off
                 heads.append(p)
                 post = (q - [0.08, 0, 0.08], q + [0.08, LAMP_HEIGHT + 0.23, 0.08])
                 arm = (np.minimum(p, q) + [-0.04, LAMP_HEIGHT + 0.17, -0.04], np.maximum(p, q) + [0.04, 0.23, 0.04])
@@ -101,7 +106,7 @@ def _string_lights():
     """Bulbs on lines across the avenue every ``STRING_SPACING``, sagging to the middle; three
     triangles per bulb: facing down (0.15) and along the avenue both ways (0.12)."""
     x = np.arange(2.0, LENGTH - 1.0, STRING_SPACING)
-    z = np.linspace(-AVENUE / 2 + 0.5, AVENUE / 2 - 0.5, BULBS)
+    z = np.linspace(-AVENUE / 2 + STRING_INSET, AVENUE / 2 - STRING_INSET, BULBS)
     gx, gz = np.meshgrid(x, z, indexing="ij")
     y = STRING_HEIGHT - SAG * (1 - (gz / z[-1]) ** 2)
     bulbs = np.stack([gx, y, gz], axis=-1).reshape(-1, 3)
