@@ -32,6 +32,7 @@ HALF = 60.0                                    # the blocks end at z = +-HALF
 FRONTAGE, ALLEY, FLOOR, COLUMN = (5.0, 9.0), 1.2, 3.0, 1.4
 LAMP_HEIGHT, LAMP_ARM, HEAD = 5.0, 0.8, np.array([0.2, 0.08, 0.2])
 STRING_SPACING, BULBS, STRING_HEIGHT, SAG, STRING_INSET = 2.0, 20, 7.5, 1.5, 3.0
+TREE_ROWS, TREE_SPACING, CANOPY = (-6.0, 6.0), 5.0, np.array([1.6, 0.8, 1.6])  # canopy half sizes
 X, Y, Z = np.eye(3)
 LEVELS = np.array([0.5, 1.0, 2.0])
 LAMP_RADIANCE, BULB_RADIANCE, SIGN_RADIANCE, WINDOW_RADIANCE = 25.0, 150.0, 20.0, 10.0
@@ -92,6 +93,18 @@ def _lamps():
     return np.array(heads), np.array(lo), np.array(hi)
 
 
+def _trees():
+    """Boxes of trunks and canopies (3.2 x 1.6 x 3.2 units, 3.4-5 up) in two rows along the avenue:
+    they hide the lights overhead from the street below them, which a light's importance cannot know."""
+    x = np.arange(1.0, LENGTH, TREE_SPACING)
+    x = x[[not _crossing(0, t) for t in x]]
+    c = np.stack(np.meshgrid(x, [4.2], TREE_ROWS, indexing="ij"), axis=-1).reshape(-1, 3)
+    trunk = np.array([0.15, 0.0, 0.15])
+    lo = np.concatenate([c * [1, 0, 1] - trunk, c - CANOPY])
+    hi = np.concatenate([c * [1, 0, 1] + trunk + [0, 3.5, 0], c + CANOPY])
+    return lo, hi
+
+
 def _lamp_lights(heads):
     """Five triangles per lamp head, 2 cm off its faces: one facing down, four facing out."""
     faces = [(-Y, X, Z, 0.45)] + [(s * n, u, Y, 0.25) for n, u in ((X, Z), (Z, X)) for s in (-1.0, 1.0)]
@@ -144,6 +157,7 @@ def scene(res=(192, 128), seed=13):
         "sensor": camera(origin=[-6.0, 1.7, -3.5], target=[LENGTH, 2.5, -1.0], fov=70, res=res),
         "ground": mesh("ground", *ground, diffuse([0.22, 0.22, 0.24])),
         "fixtures": mesh("fixtures", *boxes(fixture_lo, fixture_hi), diffuse([0.3, 0.32, 0.3])),
+        "trees": mesh("trees", *boxes(*_trees()), diffuse([0.12, 0.2, 0.1])),
     }
     for t, rgb in enumerate(([0.50, 0.48, 0.45], [0.42, 0.40, 0.42], [0.55, 0.45, 0.38])):
         scene[f"buildings_{t}"] = mesh(f"buildings_{t}", *boxes(lo[tint == t], hi[tint == t]), diffuse(rgb))
