@@ -35,7 +35,7 @@ STRING_SPACING, BULBS, STRING_HEIGHT, SAG, STRING_INSET = 2.0, 20, 7.5, 1.5, 3.0
 TREE_ROWS, TREE_SPACING, CANOPY = (-6.0, 6.0), 5.0, np.array([1.6, 0.8, 1.6])  # canopy half sizes
 X, Y, Z = np.eye(3)
 LEVELS = np.array([0.5, 1.0, 2.0])
-LAMP_RADIANCE, BULB_RADIANCE, SIGN_RADIANCE, WINDOW_RADIANCE = 25.0, 150.0, 20.0, 10.0
+LAMP_RADIANCE, BULB_RADIANCE, SIGN_RADIANCE, WINDOW_RADIANCE = 15.0, 50.0, 20.0, 30.0
 #: Streets as (axis they run along: 0 = x, 2 = z; centre on the other axis; width; from; to; lamp
 #: spacing; lamp post and head offsets from the centre): the avenue's lamps are dense, on its median
 #: with the heads over the lanes, far from the facades; the other streets' are sparse, at the curbs.
