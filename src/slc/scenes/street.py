@@ -1,23 +1,27 @@
 """``street``: a night street whose many small lights are spread out AND widely visible.
 
 The hard case for light culling, modelled on the "night street" of issue #11 (there the light BVH
-was only 1.35x better than uniform sampling): unlike ``city``'s tall canyons, which hide all but the
-lights of one's own street, the buildings here are low (2-4 floors), so from most points on the
-wide main avenue the lamps, string lights, signs and windows of a long stretch are in view, at
-similar powers. About 120 x 120 units:
+was only 1.35x better than uniform sampling at equal time): unlike ``city``'s tall canyons, which
+hide all but the lights of one's own street, the buildings here are low (2-4 floors) along a wide
+avenue, and most of the light comes from the hundreds of lit windows on the avenue's facades, seen
+from most points at similar distances and importances. No light hangs close to a facade (the lamps
+stand on the median, the string lights end 3 units short of the facades), and tree canopies hide
+the lights overhead from the street below them, which no importance bound knows. 8,829 one-sided
+light triangles over 137 x 119 units (seed 13):
 
 * a main avenue (along x, ``AVENUE`` wide) crossed by side streets every 30 units, and one
   parallel back street on each side; blocks of low buildings of random frontage between them;
-* street lamps on both curbs of every street: a small dark head on a post and arm, with a
-  triangle on its underside facing down and one on each of its four sides facing out;
-* string lights across the avenue: rows of small bulbs on a sagging line, each bulb one triangle
-  facing down and two facing along the avenue (+x, -x);
-* shop signs over the ground floor of the buildings facing the avenue: rows of small triangles
-  facing the avenue; lit windows on every facade (``geometry.facade_windows``).
+* 174 street lamps (870 triangles), every 3 units on the avenue's median, every 10 units on both
+  curbs of the other streets: a small dark head on a post and arm, with a triangle on its
+  underside facing down and one on each of its four sides facing out;
+* 1,180 string-light bulbs (3,540 triangles) across the avenue every 2 units, on a sagging line;
+  each bulb is one triangle facing down and two facing along the avenue (+x, -x);
+* shop signs (285 triangles) over the ground floor of the buildings facing the avenue, facing it;
+  4,134 lit windows on every facade (``geometry.facade_windows``), the brightest lights.
 
-Every light is a one-sided triangle (``builtin.light_groups``) of random colour and power level.
-The camera stands at eye height on the avenue and looks along it. No environment light. Same seed
--> same scene.
+Every light is a triangle of ``builtin.light_groups``: random colour and power level (mean powers
+per kind within a factor of ~6). The camera stands at eye height on the avenue and looks along it.
+No environment light. Same seed -> same scene.
 """
 import numpy as np
 
@@ -35,7 +39,7 @@ STRING_SPACING, BULBS, STRING_HEIGHT, SAG, STRING_INSET = 2.0, 20, 7.5, 1.5, 3.0
 TREE_ROWS, TREE_SPACING, CANOPY = (-6.0, 6.0), 5.0, np.array([1.6, 0.8, 1.6])  # canopy half sizes
 X, Y, Z = np.eye(3)
 LEVELS = np.array([0.5, 1.0, 2.0])
-LAMP_RADIANCE, BULB_RADIANCE, SIGN_RADIANCE, WINDOW_RADIANCE = 15.0, 50.0, 20.0, 30.0
+LAMP_RADIANCE, BULB_RADIANCE, SIGN_RADIANCE, WINDOW_RADIANCE = 20.0, 80.0, 20.0, 20.0
 #: Streets as (axis they run along: 0 = x, 2 = z; centre on the other axis; width; from; to; lamp
 #: spacing; lamp post and head offsets from the centre): the avenue's lamps are dense, on its median
 #: with the heads over the lanes, far from the facades; the other streets' are sparse, at the curbs.
