@@ -1,6 +1,7 @@
 """The built-in scenes of issue #11: ``city`` (thousands of small lamps and windows over a street
-grid) and ``dim-room`` (one 1 m^2 ceiling quad in a closed 4 x 4 m room): they load with the stated
-light counts and extent, their emitters face the side they should light, and they are deterministic."""
+grid), ``street`` (as many, spread out and widely visible: the hard case for culling) and
+``dim-room`` (one 1 m^2 ceiling quad in a closed 4 x 4 m room): they load with the stated light
+counts and extent, their emitters face the side they should light, and they are deterministic."""
 from functools import lru_cache
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 from slc import scenes
 from slc.backend import dr, mi
 from slc.lights import LightSet
-from slc.scenes import builtin, city
+from slc.scenes import builtin, city, street
 
 
 @lru_cache(maxsize=None)
@@ -124,6 +125,84 @@ def test_dim_room_deterministic():
     assert all(x[0] == y[0] and np.array_equal(x[1], y[1]) and np.array_equal(x[2], y[2]) for x, y in zip(a, b))
 
 
-@pytest.mark.parametrize("name", ["city", "dim-room"])
+def kinds(scene):
+    """Per light, the kind of light (the mesh name's prefix: lamps, bulbs, signs, windows)."""
+    return np.array([n.split("_")[0] for n in light_names(scene)])
+
+
+def visible(scene, lights, p):
+    """Per light, whether point ``p`` is on its emitting side and sees its centre unoccluded."""
+    d = lights.np_center - p
+    dist = np.linalg.norm(d, axis=1)
+    d /= dist[:, None]
+    facing = np.einsum("ij,ij->i", lights.np_normal, -d) > 0
+    return facing & (cast(scene, np.tile(p, (len(d), 1)), d) > dist - 1e-2)
+
+
+def test_street_extent_and_light_count():
+    sc, L = loaded("street")
+    assert 8000 <= L.num_lights <= 9500
+    assert L.num_dropped == 0 and not L.infinite
+    lo, hi = L.np_center.min(axis=0), L.np_center.max(axis=0)
+    assert hi[0] - lo[0] >= 100 and hi[2] - lo[2] >= 100, "lights spread over at least 100 x 100 units"
+    k = kinds(sc)
+    count = {name: int((k == name).sum()) for name in ("lamps", "bulbs", "signs", "windows")}
+    assert sum(count.values()) == L.num_lights
+    assert count["lamps"] % 5 == 0 and count["lamps"] >= 500, "five triangles per lamp head"
+    assert count["bulbs"] % 3 == 0 and count["bulbs"] >= 2000, "three triangles per bulb"
+    assert count["signs"] > 100 and 3000 < count["windows"] < 6000
+    assert len(np.unique(np.round(L.np_radiance, 4), axis=0)) >= 10
+    power = L.np_area * L.np_radiance.mean(axis=1)
+    means = [power[k == name].mean() for name in count]
+    assert max(means) / min(means) < 10, "powers of similar magnitude"
+
+
+def test_street_lights_face_as_intended():
+    """Lamp heads: one triangle facing down per head, four facing sideways; bulbs face down or
+    along the avenue (+-x); signs face the avenue (z = 0); windows are vertical. Lamp, sign and
+    window lights sit 2 cm in front of a surface (a ray back along -n hits it at once) and emit
+    into free space (one along +n runs at least 0.4 units); nothing is under a down-facing lamp."""
+    sc, L = loaded("street")
+    k, n, c = kinds(sc), L.np_normal, L.np_center
+    lamp_down = (k == "lamps") & (n[:, 1] < -0.999)
+    assert 5 * lamp_down.sum() == (k == "lamps").sum()
+    np.testing.assert_allclose(np.abs(n[(k == "lamps") & ~lamp_down][:, 1]), 0, atol=1e-5)
+    bulbs = n[k == "bulbs"]
+    assert np.all((bulbs[:, 1] < -0.999) | (np.abs(bulbs[:, 0]) > 0.999))
+    assert np.all(n[k == "signs"][:, 2] * c[k == "signs"][:, 2] < 0), "signs face the avenue"
+    assert np.abs(n[k == "windows"][:, 1]).max() < 1e-5
+    on_surface = np.isin(k, ["lamps", "signs", "windows"])
+    assert np.all(cast(sc, c[on_surface] - 1e-3 * n[on_surface], -n[on_surface]) < 0.03)
+    assert np.all(cast(sc, c[on_surface] + 1e-3 * n[on_surface], n[on_surface]) > 0.4)
+    down = np.tile([0, -1.0, 0], (lamp_down.sum(), 1))
+    assert np.all(cast(sc, c[lamp_down] - [0, 1e-3, 0], down) > street.LAMP_HEIGHT - 0.2)
+
+
+def test_street_sees_many_more_lights_than_city():
+    """What makes ``street`` hard for culling: from a point on its avenue a fifth of all lights is
+    in view, more than twice the share seen from a point in the middle of one of ``city``'s streets."""
+    sc, L = loaded("street")
+    share = visible(sc, L, np.array([street.LENGTH / 2, 1.7, -3.0])).mean()
+    csc, CL = loaded("city")
+    city_share = visible(csc, CL, np.array([2.5 * city.PERIOD, 1.7, 2 * city.PERIOD])).mean()
+    assert share > 0.2 and share > 2 * city_share
+
+
+def test_street_camera_looks_along_a_lit_avenue():
+    sc = scenes.load("street", (32, 18))
+    assert camera_hits(sc) > 0.6
+    img = np.array(mi.render(sc, integrator=mi.load_dict({"type": "path", "max_depth": 2, "hide_emitters": True}),
+                             spp=16, seed=0))
+    assert img[9:].mean() > 0.01, "the lower half (the street) is lit"
+
+
+def test_street_deterministic():
+    a, b, c = (geometry(street.scene((8, 8), seed=s)) for s in (13, 13, 14))
+    assert [x[0] for x in a] == [x[0] for x in b]
+    assert all(np.array_equal(x[1], y[1]) and np.array_equal(x[2], y[2]) for x, y in zip(a, b))
+    assert not all(len(x[1]) == len(y[1]) and np.array_equal(x[1], y[1]) for x, y in zip(a, c))
+
+
+@pytest.mark.parametrize("name", ["city", "street", "dim-room"])
 def test_listed(name):
     assert name in scenes.BUILTINS
