@@ -27,7 +27,7 @@ BUILTINS = {
                             lambda res: builtin.building(59000, res), (640, 360)),
     "room-5k": Builtin("compact 2 m room, ~5,000 lights covering its ceiling (culling helps least)",
                        lambda res: builtin.room(5000, res), (320, 320)),
-    "street": Builtin("night street, 137 x 119 units, low buildings on a wide avenue: 8,829 lamp, string-light, sign and window triangles, many in view (hard for culling)",
+    "street": Builtin("night avenue, 137 x 119 units, low buildings: 8,829 small lights, many in view (hard to cull)",
                       lambda res: street.scene(res), (192, 128)),
     "city": Builtin("street grid at night, 138 x 138 units, street canyons: 480 street lamps and ~7,000 lit windows",
                     lambda res: city.scene(res), (576, 384)),
