@@ -1,9 +1,9 @@
 """Checkpoints of a progressive render, so that hours of passes survive a crash, a signal or a limit.
 
 A checkpoint is an ``.npz``: the float64 running sum, the per-pixel kept-pass counts, passes,
-samples, seconds, the non-finite count, every pass seed used, and a fingerprint of
-each parameter that changes the image. It is written atomically (temporary file + rename), so a
-crash while writing leaves the previous checkpoint whole. Resuming from a checkpoint whose
+samples, seconds, the non-finite count, every pass seed used, each pass's image mean (for the
+pass swing), and a fingerprint of each parameter that changes the image. It is written atomically
+(temporary file + rename), so a crash while writing leaves the previous checkpoint whole. Resuming from a checkpoint whose
 fingerprint differs is refused: the sum would mix two different images.
 
 File scenes are fingerprinted by their content (SHA-256), not their path or time stamp; files an
@@ -22,15 +22,16 @@ from slc import scenes
 from slc.errors import InputError
 from slc.render import Accumulation, pass_seed
 
-VERSION = 1
+VERSION = 2  # 2: pass_means, the denoise parameter (AOV channels in the sum)
 
 #: Parameters that change the image, in the order a mismatch reports them.
 PARAMETERS = ("scene", "sampler", "width", "height", "max_depth", "rr_depth", "hide_emitters", "spp_per_pass",
-              "k", "tolerance", "exposure", "seed")
+              "k", "tolerance", "exposure", "seed", "denoise")
 
 
 #: What ``save`` writes and ``load`` needs.
-_ARRAYS = ("version", "fingerprint", "total", "good", "passes", "spp", "seconds", "nonfinite", "pass_seeds")
+_ARRAYS = ("version", "fingerprint", "total", "good", "passes", "spp", "seconds", "nonfinite", "pass_seeds",
+           "pass_means")
 
 
 def scene_identity(arg):
@@ -50,14 +51,16 @@ def fingerprint(args, sampler, size):
     return {"scene": scene_identity(args.scene), "sampler": sampler, "width": w, "height": h,
             "max_depth": args.max_depth, "rr_depth": args.rr_depth, "hide_emitters": args.hide_emitters,
             "spp_per_pass": args.spp_per_pass,
-            "k": args.k, "tolerance": args.tolerance, "exposure": args.exposure, "seed": args.seed}
+            "k": args.k, "tolerance": args.tolerance, "exposure": args.exposure, "seed": args.seed,
+            "denoise": bool(getattr(args, "denoise", False))}
 
 
 def save(path, acc, fp):
     seeds = np.array([pass_seed(fp["seed"], i) for i in range(acc.passes)], np.int64)
     buf = io.BytesIO()
     np.savez(buf, version=VERSION, fingerprint=json.dumps(fp, sort_keys=True), total=acc.total, good=acc.good,
-             passes=acc.passes, spp=acc.spp, seconds=acc.seconds, nonfinite=acc.nonfinite, pass_seeds=seeds)
+             passes=acc.passes, spp=acc.spp, seconds=acc.seconds, nonfinite=acc.nonfinite, pass_seeds=seeds,
+             pass_means=np.array(acc.pass_means, np.float64))
     slc_io.write_bytes(path, buf.getvalue(), ".npz")
 
 
@@ -79,9 +82,10 @@ def load(path, fp):
                          "(run without --resume to start over)")
     total, good = d["total"], d["good"]
     if not (passes > 0 and total.shape[:2] == (fp["height"], fp["width"]) == good.shape
-            and np.all(np.isfinite(total)) and np.all(good <= passes)):
+            and np.all(np.isfinite(total)) and np.all(good <= passes) and d["pass_means"].shape == (passes,)):
         raise InputError(f"checkpoint {path} is corrupt (inconsistent sum, counts or size)")
     if not np.array_equal(d["pass_seeds"], [pass_seed(fp["seed"], i) for i in range(passes)]):
         raise InputError(f"checkpoint {path} was written by a version of slc with other pass seeds")
     return Accumulation(total=total.astype(np.float64), good=good.astype(np.uint32), passes=passes,
-                        spp=int(d["spp"]), seconds=float(d["seconds"]), nonfinite=int(d["nonfinite"]))
+                        spp=int(d["spp"]), seconds=float(d["seconds"]), nonfinite=int(d["nonfinite"]),
+                        pass_means=[float(m) for m in d["pass_means"]])

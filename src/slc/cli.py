@@ -46,7 +46,22 @@ def _add_render_options(p):
     p.add_argument("--seed", type=A.seed, default=0, help="random seed (passes and light ranges)")
     p.add_argument("--spp-per-pass", type=A.positive_int, default=1, help="samples per pixel in one pass")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_cluster_options(p)
     return SAMPLERS
+
+
+def _add_cluster_options(p):
+    """Where passes run (Dask, see docs/distributed.md) and the denoised output."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=A.positive_int, default=None, metavar="N",
+                   help="render passes on a local Dask cluster of N worker processes, each with cores/N "
+                        "Dr.Jit threads (default: in this process, no Dask)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="render passes on the running Dask cluster at ADDRESS (e.g. tcp://head:8786); "
+                        "its workers need slc and the scene file at the same path")
+    p.add_argument("--denoise", action="store_true",
+                   help="also write OUT-denoised.exr/.png: Intel Open Image Denoise (pyoidn) guided by the "
+                        "first-hit albedo and normal that the same passes accumulate")
 
 
 def _build_parser():

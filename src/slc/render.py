@@ -6,7 +6,8 @@ independent, so their mean converges to the expectation whatever the per-pass co
 The loop stops after ``spp`` samples or ``seconds``, or at SIGINT / SIGTERM after the pass in
 flight; the caller then writes what finished. Pass ``i`` always gets the same seeds (from the
 seed and ``i``), so continuing an accumulation of P passes from a checkpoint renders passes P, P+1,
-... exactly as an uninterrupted run would.
+... exactly as an uninterrupted run would; ``render_passes`` renders any list of pass indices the
+same way (a Dask worker's block, see ``slc.cluster``), and ``Accumulation.merge`` adds such a block.
 """
 import math
 import os
@@ -29,6 +30,8 @@ class Accumulation:
     must not blacken or whiten a pixel for good); ``good`` counts each pixel's kept passes and is
     its divisor, and ``nonfinite`` counts the dropped pixel-passes (each holds ``spp_per_pass``
     samples; with one sample per pass and the box filter it is the number of bad samples).
+    ``pass_means`` holds each pass's image mean m_p (over kept pixels and RGB); the pass swing is
+    their relative standard deviation s(m) / mean(m). Channels after RGB are AOVs (``--denoise``).
     """
     total: np.ndarray = None                 # (H, W, C) float64 sum of kept pass values
     good: np.ndarray = None                  # (H, W) passes kept per pixel
@@ -38,6 +41,8 @@ class Accumulation:
     nonfinite: int = 0
     pass_seconds: list = field(default_factory=list)
     kernels_compiled: list = field(default_factory=list)  # JIT kernels compiled in each pass
+    pass_means: list = field(default_factory=list)
+    workers: dict = field(default_factory=dict)  # passes per Dask worker in this run (not checkpointed)
     interrupted: str = None                  # signal name when a signal ended the run
 
     def add(self, img, spp, seconds, compiled):
@@ -55,9 +60,31 @@ class Accumulation:
         self.seconds += seconds
         self.pass_seconds.append(seconds)
         self.kernels_compiled.append(compiled)
+        self.pass_means.append(float(img[ok][:, :3].mean()) if ok.any() else 0.0)
+
+    def merge(self, block):
+        """Add ``block``, the accumulation of the passes that follow this one's (its ``seconds``
+        are not added: with workers in parallel the caller counts wall-clock time)."""
+        if self.total is None:
+            self.total, self.good = np.zeros_like(block.total), np.zeros_like(block.good)
+        self.total += block.total
+        self.good += block.good
+        self.passes += block.passes
+        self.spp += block.spp
+        self.nonfinite += block.nonfinite
+        self.pass_seconds += block.pass_seconds
+        self.kernels_compiled += block.kernels_compiled
+        self.pass_means += block.pass_means
 
     def mean(self):
         return self.total / np.maximum(self.good, 1)[..., None]
+
+    def pass_mean_rel_std(self):
+        """s(m) / |mean(m)| over the recorded pass means m_p; None below two passes or at mean 0."""
+        m = np.asarray(self.pass_means, np.float64)
+        if len(m) < 2 or m.mean() == 0:
+            return None
+        return float(m.std(ddof=1) / abs(m.mean()))
 
 
 @contextmanager
@@ -113,10 +140,7 @@ def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, pr
     target = math.ceil(spp / spp_per_pass) if spp is not None else None
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     dr.kernel_history()  # clear
-    bar = tqdm(total=target, initial=min(acc.passes, target), disable=not progress, unit="pass", desc="render",
-               leave=False) if target is not None \
-        else tqdm(total=seconds, disable=not progress, desc="render", leave=False,
-                  bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s {postfix}")
+    bar = progress_bar(target, seconds, acc.passes, progress)
     with nullcontext(stop) if stop is not None else graceful_stop() as stop:
         start, first = time.perf_counter(), acc.passes
         while stop["stop"] is None:
@@ -125,22 +149,52 @@ def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, pr
             if seconds is not None and acc.passes > first and time.perf_counter() - start >= seconds:
                 break  # a time limit always gets one pass
             t0 = time.perf_counter()
-            index = acc.passes
             stop["in_pass"] = True
-            integrator.begin_pass(seed, index)
-            img = mi.render(scene, integrator=integrator, spp=spp_per_pass, seed=pass_seed(seed, index))
-            img = np.array(img)  # forces evaluation
+            img = render_pass(scene, integrator, seed, acc.passes, spp_per_pass)
             stop["in_pass"] = False
             if integrator.should_stop():
                 continue  # Mitsuba cancelled this pass on a Ctrl-C (now in ``stop``): drop it
             dt = time.perf_counter() - t0
             acc.add(img, spp_per_pass, dt, _compiled_kernels())
-            bar.update(1 if target is not None else min(dt, max(0.0, seconds - bar.n)))
-            bar.set_postfix_str(f"{acc.spp} spp", refresh=False)
+            advance(bar, acc, 1 if target is not None else dt)
             if on_pass:
                 on_pass(acc)
     bar.close()
     acc.interrupted = stop["stop"]
+    return acc
+
+
+def progress_bar(target, seconds, passes_done, progress=True):
+    """One tqdm bar: passes towards ``target``, or seconds towards ``seconds``."""
+    if target is not None:
+        return tqdm(total=target, initial=min(passes_done, target), disable=not progress, unit="pass",
+                    desc="render", leave=False)
+    return tqdm(total=seconds, disable=not progress, desc="render", leave=False,
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s {postfix}")
+
+
+def advance(bar, acc, step):
+    """Move ``bar`` by ``step`` passes or seconds (never past its end) and show the samples."""
+    bar.update(min(step, max(0, bar.total - bar.n)))
+    bar.set_postfix_str(f"{acc.spp} spp", refresh=False)
+
+
+def render_pass(scene, integrator, seed, index, spp_per_pass):
+    """Pass ``index``: its light-sampler state and sampler seed depend only on (seed, index)."""
+    integrator.begin_pass(seed, index)
+    img = mi.render(scene, integrator=integrator, spp=spp_per_pass, seed=pass_seed(seed, index))
+    return np.array(img)  # forces evaluation
+
+
+def render_passes(scene, integrator, seed, indices, spp_per_pass=1):
+    """The passes ``indices`` (no signals, no progress bar: a worker's block); -> Accumulation."""
+    acc = Accumulation()
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()  # clear
+    for index in indices:
+        t0 = time.perf_counter()
+        img = render_pass(scene, integrator, seed, index, spp_per_pass)
+        acc.add(img, spp_per_pass, time.perf_counter() - t0, _compiled_kernels())
     return acc
 
 

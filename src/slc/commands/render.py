@@ -4,7 +4,10 @@ Every output path is checked before the scene loads (nothing is created on bad i
 accumulation is checkpointed every ``--checkpoint-every`` passes and at the end; ``--resume``
 continues from the checkpoint. SIGINT / SIGTERM stop after the pass in flight, the checkpoint,
 image and JSON are then written with every finished pass, and the exit code is 128 + the signal.
+``--workers`` / ``--scheduler`` render the passes on a Dask cluster (``slc.cluster``), ``--denoise``
+also writes OUT-denoised.exr/.png (``slc.oidn``).
 """
+import contextlib
 import os
 import signal
 import sys
@@ -13,7 +16,7 @@ import numpy as np
 
 from slc import args as A
 from slc import integrators  # noqa: F401 - registers slc_path
-from slc import checkpoint, io, render, samplers, scenes
+from slc import checkpoint, io, oidn, render, samplers, scenes
 from slc.backend import mi
 from slc.errors import InputError
 from slc.lights import LightSet
@@ -33,8 +36,10 @@ def sampler_options(args):
 class Job:
     """A scene with its lights, ready to render with any sampler (lights are extracted once)."""
 
-    def __init__(self, args):
+    def __init__(self, args, cluster=None):
         self.args = args
+        self.cluster = cluster  # a slc.cluster.Cluster, or None: passes in this process
+        self.aovs = bool(getattr(args, "denoise", False))  # albedo and normal for the denoiser
         self.scene = scenes.load(args.scene, args.res)
         w, h = self.size
         A.check_resolution(w, h, BYTES_PER_PIXEL + BYTES_PER_SAMPLE * args.spp_per_pass)
@@ -51,16 +56,21 @@ class Job:
             ls = samplers.make(sampler_name, self.lights, **sampler_options(self.args))
         except ValueError as e:
             raise InputError(str(e)) from None
-        integ = mi.load_dict({"type": "slc_path", "max_depth": self.args.max_depth,
+        integ = mi.load_dict({"type": "slc_path_aov" if self.aovs else "slc_path", "max_depth": self.args.max_depth,
                               "rr_depth": self.args.rr_depth, "light_sampler": sampler_name,
                               "hide_emitters": self.args.hide_emitters})
         integ.prepare(self.scene, light_sampler=ls, lights=self.lights)
         return integ
 
     def render(self, sampler_name, spp=None, seconds=None, progress=True, **kw):
-        integ = self.integrator(sampler_name)
-        acc = render.render(self.scene, integ, spp=spp, seconds=seconds, seed=self.args.seed,
-                            spp_per_pass=self.args.spp_per_pass, progress=progress, **kw)
+        integ = self.integrator(sampler_name)  # in a cluster run: for its checks and statistics
+        if self.cluster is not None:
+            from slc import cluster
+            spec = cluster.job_spec(self.args, sampler_name, checkpoint.fingerprint(self.args, sampler_name, self.size))
+            acc = self.cluster.render(spec, self.args.spp_per_pass, spp=spp, seconds=seconds, progress=progress, **kw)
+        else:
+            acc = render.render(self.scene, integ, spp=spp, seconds=seconds, seed=self.args.seed,
+                                spp_per_pass=self.args.spp_per_pass, progress=progress, **kw)
         return acc, integ
 
     def stats(self, sampler_name, acc, integ):
@@ -78,6 +88,9 @@ class Job:
             "kernels_compiled_first_pass": acc.kernels_compiled[0] if acc.kernels_compiled else 0,
             "kernels_compiled_later_passes": int(sum(acc.kernels_compiled[1:])),
             "interrupted_by": acc.interrupted, "variant": mi.variant(),
+            "pass_mean_rel_std": acc.pass_mean_rel_std(),
+            "workers": self.cluster.workers if self.cluster is not None else 0,
+            "passes_per_worker": dict(sorted(acc.workers.items())),
         }
 
 
@@ -85,6 +98,21 @@ def write_image(path, img, exposure):
     """EXR at ``path`` and a tonemapped PNG beside it."""
     io.write_exr(path, img)
     io.write_png(os.path.splitext(path)[0] + ".png", img, exposure)
+
+
+def write_denoised(path, mean, exposure):
+    """The denoised ``mean`` (colour + AOVs) as ``path`` with -denoised, EXR and PNG; -> it and its path."""
+    img = oidn.denoise(mean)
+    write_image(oidn.denoised_path(path), img, exposure)
+    return img, oidn.denoised_path(path)
+
+
+def connect(args):
+    """The Dask cluster of --workers / --scheduler, or a do-nothing context for one process."""
+    if not (getattr(args, "workers", None) or getattr(args, "scheduler", None)):
+        return contextlib.nullcontext()
+    from slc.cluster import Cluster
+    return Cluster(workers=args.workers, scheduler=args.scheduler)
 
 
 def output_paths(args):
@@ -95,10 +123,10 @@ def output_paths(args):
         raise InputError(f"--out must name an .exr file, got {out!r}")
     base = os.path.splitext(out)[0]
     paths = (out, args.json or base + ".json", args.checkpoint or base + ".ckpt.npz")
-    png = base + ".png"
-    if len({os.path.abspath(p) for p in paths + (png,)}) != 4:
-        raise InputError(f"--out, --json and --checkpoint must be different files (and not {png})")
-    for p in paths + (png,):
+    images = (base + ".png",) + ((oidn.denoised_path(out), oidn.denoised_path(base + ".png")) if args.denoise else ())
+    if len({os.path.abspath(p) for p in paths + images}) != len(paths + images):
+        raise InputError(f"--out, --json and --checkpoint must be different files (and not {', '.join(images)})")
+    for p in paths + images:
         io.check_writable(p)
     return paths
 
@@ -107,14 +135,22 @@ def run(args):
     if args.spp is None and args.time is None:
         args.spp = 16
     out, json_path, ckpt = output_paths(args)
-    job = Job(args)
+    if args.denoise:
+        oidn.require()
+    with connect(args) as cluster:
+        return _run(args, out, json_path, ckpt, cluster)
+
+
+def _run(args, out, json_path, ckpt, cluster):
+    job = Job(args, cluster)
     fp = checkpoint.fingerprint(args, args.sampler, job.size)
     acc = checkpoint.load(ckpt, fp) if args.resume else None
-    every = args.checkpoint_every
+    every, saved = args.checkpoint_every, [acc.passes if acc else 0]
 
-    def periodic(a):
-        if every and a.passes % every == 0:
+    def periodic(a):  # a cluster adds blocks of passes: save when a multiple of N is crossed
+        if every and a.passes // every > saved[0] // every:
             checkpoint.save(ckpt, a, fp)
+            saved[0] = a.passes
 
     with render.graceful_stop() as stop:  # also covers the writes: a first signal there waits for them
         acc, integ = job.render(args.sampler, spp=args.spp, seconds=args.time, progress=not args.quiet,
@@ -126,6 +162,8 @@ def run(args):
         write_image(out, acc.mean(), args.exposure)
         stats = job.stats(args.sampler, acc, integ)
         stats.update({"image": out, "png": os.path.splitext(out)[0] + ".png", "checkpoint": ckpt})
+        if args.denoise:
+            stats["denoised"] = write_denoised(out, acc.mean(), args.exposure)[1]
         io.write_json(json_path, stats)
     print(f"{out}: {acc.spp} spp in {acc.seconds:.1f} s, mean {np.round(stats['mean_rgb'], 4).tolist()}"
           + (f" (stopped by {acc.interrupted})" if acc.interrupted else ""))
