@@ -91,6 +91,7 @@ class Cluster:
             raise ValueError("give exactly one of spp and seconds")
         acc = acc or render.Accumulation()
         acc.workers = {}
+        self._prepare_workers(spec)
         target = math.ceil(spp / spp_per_pass) if spp is not None else None
         bar = render.progress_bar(target, seconds, acc.passes, progress)
         with nullcontext(stop) if stop is not None else render.graceful_stop() as stop:
@@ -104,6 +105,19 @@ class Cluster:
         bar.close()
         acc.interrupted = stop["stop"]
         return acc
+
+
+    def _prepare_workers(self, spec):
+        """Each worker present loads the scene before the clock starts (as the single process
+        does); workers that join later load it with their first block."""
+        futures = [self.client.submit(_prepare, spec, workers=[w], allow_other_workers=False, pure=False)
+                   for w in self.client.nthreads()]
+        for fut in futures:
+            try:
+                fut.result()
+            except Exception as e:  # noqa: BLE001 - a lost worker is no error here; a bad job is
+                if not _worker_lost(e):
+                    raise
 
 
 class _Run:
@@ -210,20 +224,29 @@ def job_spec(args, sampler: str, fingerprint: dict) -> dict:
 
 
 def _worker_job(spec):
-    """This worker's (Job, integrator) for ``spec``, built once and kept for later blocks."""
-    key = json.dumps(spec["fingerprint"], sort_keys=True)
+    """This worker's (Job, integrator) for ``spec``: the scene is loaded once per scene and options,
+    the light sampler built once per sampler, and both kept for later blocks."""
+    fp = spec["fingerprint"]
+    key = json.dumps({k: v for k, v in fp.items() if k != "sampler"}, sort_keys=True)
     if key not in _CACHE:
-        from slc import checkpoint
         from slc.commands.render import Job
-        job = Job(spec["args"])
-        mine = checkpoint.fingerprint(job.args, spec["sampler"], job.size)
-        if mine != spec["fingerprint"]:
-            diff = "; ".join(f"{k} is {v!r} here" for k, v in mine.items() if spec["fingerprint"].get(k) != v)
-            raise InputError(f"a worker sees another render than the driver: {diff}")
         while len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = job, job.integrator(spec["sampler"])
-    return _CACHE[key]
+        _CACHE[key] = Job(spec["args"]), {}
+    job, integrators = _CACHE[key]
+    if fp["sampler"] not in integrators:
+        from slc import checkpoint
+        mine = checkpoint.fingerprint(spec["args"], fp["sampler"], job.size)
+        if mine != fp:
+            diff = "; ".join(f"{k} is {v!r} here" for k, v in mine.items() if fp.get(k) != v)
+            raise InputError(f"a worker sees another render than the driver: {diff}")
+        integrators[fp["sampler"]] = job.integrator(fp["sampler"])
+    return job, integrators[fp["sampler"]]
+
+
+def _prepare(spec):
+    """Runs on a worker before a render's clock starts: load the scene, build the sampler."""
+    _worker_job(spec)
 
 
 def _render_block(spec, indices):

@@ -3,12 +3,14 @@
 Every sampler renders the same scene for the same wall-clock time in this process; the RMSE of
 its running mean against the reference is recorded at log-spaced moments for the convergence
 plot. Writes DIR/compare.json, DIR/<sampler>.exr/.png, DIR/reference.exr (when rendered) and
-DIR/convergence.png.
+DIR/convergence.png; with ``--denoise`` also DIR/<sampler>-denoised.exr/.png and each sampler's
+denoised RMSE. With ``--workers`` / ``--scheduler`` the passes run on a Dask cluster, whose
+workers then share the equal time.
 """
 import os
 
-from slc import io, metrics, plots
-from slc.commands.render import Job, write_image
+from slc import io, metrics, oidn, plots
+from slc.commands.render import Job, connect, write_denoised, write_image
 from slc.errors import InputError
 from slc.samplers import SAMPLERS
 
@@ -56,7 +58,13 @@ def run(args):
     names = parse_samplers(args.samplers)
     out_dir = args.out
     io.check_writable(os.path.join(out_dir, "compare.json"))
-    job = Job(args)
+    if args.denoise:
+        oidn.require()
+    with connect(args) as cluster:
+        _run(args, names, out_dir, Job(args, cluster))
+
+
+def _run(args, names, out_dir, job):
     ref, ref_path = reference(job, args, out_dir)
     results, curves = [], {}
     for name in names:
@@ -66,13 +74,20 @@ def run(args):
         write_image(os.path.join(out_dir, f"{name}.exr"), acc.mean(), args.exposure)
         results.append({"sampler": name, "spp": acc.spp, "seconds": acc.seconds, "rmse": curve[-1][1],
                         "passes_per_second": acc.passes / acc.seconds, "curve": curve,
+                        "pass_mean_rel_std": acc.pass_mean_rel_std(), "passes_per_worker": acc.workers,
                         "sampler_stats": integ.light_sampler.stats()})
         curves[name] = curve
-        print(f"{name:10s} {acc.spp:6d} spp in {acc.seconds:6.1f} s   RMSE {curve[-1][1]:.5f}")
+        line = f"{name:10s} {acc.spp:6d} spp in {acc.seconds:6.1f} s   RMSE {curve[-1][1]:.5f}"
+        if args.denoise:
+            denoised, _ = write_denoised(os.path.join(out_dir, f"{name}.exr"), acc.mean(), args.exposure)
+            results[-1]["rmse_denoised"] = metrics.rmse(denoised, ref)
+            line += f"   denoised {results[-1]['rmse_denoised']:.5f}"
+        print(line)
         if acc.interrupted:
             break
     plots.convergence(curves, os.path.join(out_dir, "convergence.png"),
                       title=f"{args.scene}: RMSE vs time ({job.lights.num_lights} lights)")
     io.write_json(os.path.join(out_dir, "compare.json"),
                   {"scene": args.scene, "reference": ref_path, "width": job.size[0], "height": job.size[1],
-                   "lights": job.lights.num_lights, "time_per_sampler": args.time, "results": results})
+                   "lights": job.lights.num_lights, "time_per_sampler": args.time, "denoise": args.denoise,
+                   "workers": job.cluster.workers if job.cluster is not None else 0, "results": results})

@@ -1,0 +1,90 @@
+"""Passes on a Dask LocalCluster: the same passes as one process (to float64 rounding), nothing lost
+or counted twice when a worker dies mid-run, checkpoints shared with the single process, and an
+unreachable scheduler reported in one line."""
+import json
+import os
+import signal
+
+import dask
+import distributed  # noqa: F401 - loads its config defaults before dask.config.set below
+import numpy as np
+import pytest
+
+from slc import cli, cluster, io
+from slc.commands import render as render_cmd
+
+BASE = ["tiny", "--res", "8x8", "--max-depth", "2", "--quiet"]
+
+
+def slc(*argv):
+    try:
+        return cli.main(["render", *map(str, argv)]) or 0
+    except SystemExit as e:
+        return e.code
+
+
+def job(seed=3):
+    return render_cmd.Job(cli._build_parser().parse_args(["render", *BASE, "--seed", str(seed)]))
+
+
+@pytest.mark.parametrize("allowed_failures", [3, 0], ids=["dask-reschedules", "driver-resubmits"])
+def test_lost_worker_loses_no_pass_and_counts_none_twice(allowed_failures):
+    """Kill a worker that has blocks in flight: the result holds exactly the requested passes and
+    equals a single-process render of the same seeds. With Dask's default the scheduler runs the
+    lost blocks again; with no failure allowed they come back as KilledWorker and the driver
+    submits them anew."""
+    passes, killed = 24, {}
+    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}), \
+            cluster.Cluster(workers=2) as c:
+        pids = c.client.run(os.getpid)
+
+        def kill_one(acc):
+            if killed:
+                return
+            busy = {w: keys for w, keys in c.client.processing().items() if keys}
+            victim = next(iter(busy))
+            os.kill(pids[victim], signal.SIGKILL)
+            killed.update(worker=victim, blocks=len(busy[victim]), at=acc.passes)
+
+        j = job()
+        j.cluster = c
+        acc, _ = j.render("slc", spp=passes, progress=False, block=2, on_pass=kill_one)
+    assert killed["blocks"] >= 1 and killed["at"] < passes, killed  # it died with work in flight
+    single, _ = job().render("slc", spp=passes, progress=False)
+    assert acc.passes == acc.spp == passes and sum(acc.workers.values()) == passes
+    assert len(acc.pass_means) == passes
+    np.testing.assert_allclose(acc.total, single.total, rtol=1e-12, atol=0)
+    assert np.array_equal(acc.good, single.good)
+    np.testing.assert_allclose(acc.pass_means, single.pass_means, rtol=1e-12)
+
+
+def test_cluster_checkpoint_resumes_in_one_process(tmp_path):
+    """``--workers 1 --time``: the image equals a single-process render of as many passes, and a
+    single-process resume of its checkpoint equals an uninterrupted single-process render."""
+    out = tmp_path / "c.exr"
+    assert slc(*BASE, "--workers", 1, "--time", 1, "--out", out, "--checkpoint-every", 3) == 0
+    stats = json.loads((tmp_path / "c.json").read_text())
+    n = stats["passes"]
+    assert stats["workers"] == 1 and sum(stats["passes_per_worker"].values()) == n
+    assert slc(*BASE, "--spp", n, "--out", tmp_path / "s.exr") == 0
+    assert np.array_equal(io.read_exr(str(out)), io.read_exr(str(tmp_path / "s.exr")))
+    assert slc(*BASE, "--spp", n + 3, "--out", out, "--resume") == 0
+    assert slc(*BASE, "--spp", n + 3, "--out", tmp_path / "w.exr") == 0
+    assert np.array_equal(io.read_exr(str(out)), io.read_exr(str(tmp_path / "w.exr")))
+    with np.load(tmp_path / "c.ckpt.npz") as a, np.load(tmp_path / "w.ckpt.npz") as b:
+        assert np.array_equal(a["pass_means"], b["pass_means"]) and len(a["pass_means"]) == n + 3
+
+
+def test_unreachable_scheduler_is_one_line(tmp_path, capsys):
+    capsys.readouterr()
+    assert slc(*BASE, "--scheduler", "tcp://127.0.0.1:1", "--out", tmp_path / "x.exr") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("slc: cannot reach the Dask scheduler at tcp://127.0.0.1:1"), err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("flags", [["--workers", "0"], ["--workers", "2", "--scheduler", "tcp://x:1"]])
+def test_bad_cluster_options(tmp_path, capsys, flags):
+    capsys.readouterr()
+    assert slc(*BASE, *flags, "--out", tmp_path / "x.exr") == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
