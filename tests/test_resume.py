@@ -36,7 +36,7 @@ def test_resume_is_bit_identical(tmp_path, sampler):
     assert not np.array_equal(part, whole)  # the resume did add passes
     assert np.array_equal(resumed, whole)
     with np.load(tmp_path / "whole.ckpt.npz") as a, np.load(tmp_path / "part.ckpt.npz") as b:
-        for key in ("total", "good", "passes", "spp", "pass_seeds", "fingerprint"):
+        for key in ("total", "good", "passes", "spp", "pass_seeds", "pass_means", "fingerprint"):
             assert np.array_equal(a[key], b[key]), key
     stats = json.loads((tmp_path / "part.json").read_text())
     assert stats["spp"] == 12 and stats["passes"] == 12 and stats["interrupted_by"] is None
@@ -48,6 +48,18 @@ def test_resume_past_the_target_keeps_every_pass(tmp_path):
     again = render(tmp_path / "a.exr", "--spp", 2, "--resume")
     assert np.array_equal(first, again)
     assert json.loads((tmp_path / "a.json").read_text())["spp"] == 6
+
+
+def test_pass_means_and_their_swing(tmp_path):
+    """Each pass's image mean is recorded (their mean is the image's mean: every pixel is kept) and
+    the JSON's pass_mean_rel_std is their relative standard deviation."""
+    img = render(tmp_path / "m.exr", "--sampler", "slc", "--spp", 7)
+    with np.load(tmp_path / "m.ckpt.npz") as z:
+        means = z["pass_means"]
+    assert len(means) == 7 and len(set(means)) == 7
+    assert np.isclose(means.mean(), img.astype(np.float64).mean(), rtol=1e-6)
+    stats = json.loads((tmp_path / "m.json").read_text())
+    assert np.isclose(stats["pass_mean_rel_std"], means.std(ddof=1) / means.mean(), rtol=1e-12)
 
 
 def test_resume_equals_uninterrupted_in_expectation(tmp_path):
@@ -78,6 +90,7 @@ MISMATCH = [
     ("tolerance", "tiny", ["--tolerance", "0.01"]),
     ("exposure", "tiny", ["--exposure", "2"]),
     ("seed", "tiny", ["--seed", "1"]),
+    ("denoise", "tiny", ["--denoise"]),
 ]
 
 
