@@ -4,6 +4,9 @@ unreachable scheduler reported in one line."""
 import json
 import os
 import signal
+import subprocess
+import sys
+import time
 
 import dask
 import distributed  # noqa: F401 - loads its config defaults before dask.config.set below
@@ -88,3 +91,31 @@ def test_bad_cluster_options(tmp_path, capsys, flags):
     capsys.readouterr()
     assert slc(*BASE, *flags, "--out", tmp_path / "x.exr") == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_ctrl_c_to_the_whole_terminal_keeps_exact_passes(tmp_path):
+    """SIGINT to the process group (a terminal's Ctrl-C reaches the workers too, and Mitsuba flags
+    their passes as cancelled): the driver stops handing out blocks, in-flight ones finish, and the
+    image equals a single-process render of as many passes."""
+    out, ckpt = tmp_path / "g.exr", tmp_path / "g.ckpt.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "slc.cli", "render", *BASE, "--workers", "2", "--time", "120",
+                             "--checkpoint-every", "1", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 90
+    while passes_in(ckpt) < 5:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    n = json.loads((tmp_path / "g.json").read_text())["passes"]
+    assert slc(*BASE, "--spp", n, "--out", tmp_path / "s.exr") == 0
+    assert np.array_equal(io.read_exr(str(out)), io.read_exr(str(tmp_path / "s.exr")))
+
+
+def passes_in(ckpt):
+    try:
+        with np.load(ckpt) as z:
+            return int(z["passes"])
+    except (OSError, ValueError, KeyError):  # not written yet
+        return 0

@@ -187,13 +187,16 @@ def render_pass(scene, integrator, seed, index, spp_per_pass):
 
 
 def render_passes(scene, integrator, seed, indices, spp_per_pass=1):
-    """The passes ``indices`` (no signals, no progress bar: a worker's block); -> Accumulation."""
+    """The passes ``indices`` (a worker's block: no progress bar, and the driver decides when to
+    stop, so a pass Mitsuba cancelled on a Ctrl-C to the whole terminal is rendered again)."""
     acc = Accumulation()
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     dr.kernel_history()  # clear
     for index in indices:
         t0 = time.perf_counter()
         img = render_pass(scene, integrator, seed, index, spp_per_pass)
+        while integrator.should_stop():
+            img = render_pass(scene, integrator, seed, index, spp_per_pass)
         acc.add(img, spp_per_pass, time.perf_counter() - t0, _compiled_kernels())
     return acc
 
