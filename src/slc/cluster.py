@@ -51,9 +51,9 @@ class Cluster:
         if workers:
             threads = max(1, (os.cpu_count() or 1) // workers)
             # One task at a time per worker (Dr.Jit parallelizes a pass); no memory limit, which would
-            # pause or restart a worker holding a large scene; no dashboard port.
-            self._local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       scheduler_kwargs={"dashboard": False}, memory_limit=0,
+            # pause or restart a worker holding a large scene; no dashboard (its HTTP port is any free one).
+            self._local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, memory_limit=0,
+                                       scheduler_kwargs={"dashboard": False, "dashboard_address": ":0"},
                                        silence_logs=logging.ERROR if quiet else logging.INFO,
                                        env={"SLC_THREADS": str(threads)})
             self.client = Client(self._local)
