@@ -69,7 +69,8 @@ def main():
     small = job(args.overhead_scene, args.overhead_res, args.sampler, clusters[1])
     b, p, q = args.big_block, args.passes, args.overhead_passes
     runs = {name: (j, p, {}) for name, j in main_jobs.items()}
-    runs.update({"overhead, blocks of 1": (small, q, {"block": 1}), f"overhead, blocks of {b}": (small, q, {"block": b})})
+    runs.update({"overhead, blocks of 1": (small, q, {"block": 1}),
+                 f"overhead, blocks of {b}": (small, q, {"block": b})})
     for j, _, kw in runs.values():  # warm-up: every worker loads the scene and compiles its kernels
         timed(j, 4 * (j.cluster.workers if j.cluster else 1), **kw)
     seconds = {name: [] for name in runs}

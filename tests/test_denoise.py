@@ -23,7 +23,8 @@ def slc(command, *argv):
 
 def test_aovs_are_first_hit_albedo_and_normal_of_the_same_samples():
     """One pass, box filter, one sample per pixel: each pixel's albedo is one of tiny's diffuse
-    colours (lights are black) and its normal has unit length (both 0 on a miss); the radiance is slc_path's, bit for bit."""
+    colours (lights are black) and its normal has unit length (both 0 on a miss); the radiance is
+    slc_path's, bit for bit."""
     scene = render_cmd.Job(cli._build_parser().parse_args(["render", *BASE])).scene
     imgs = {}
     for kind in ("slc_path", "slc_path_aov"):

@@ -3,8 +3,8 @@
 A checkpoint is an ``.npz``: the float64 running sum, the per-pixel kept-pass counts, passes,
 samples, seconds, the non-finite count, every pass seed used, each pass's image mean (for the
 pass swing), and a fingerprint of each parameter that changes the image. It is written atomically
-(temporary file + rename), so a crash while writing leaves the previous checkpoint whole. Resuming from a checkpoint whose
-fingerprint differs is refused: the sum would mix two different images.
+(temporary file + rename), so a crash while writing leaves the previous checkpoint whole. Resuming
+from a checkpoint whose fingerprint differs is refused: the sum would mix two different images.
 
 File scenes are fingerprinted by their content (SHA-256), not their path or time stamp; files an
 XML scene refers to are not hashed.
