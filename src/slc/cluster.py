@@ -106,18 +106,25 @@ class Cluster:
         acc.interrupted = stop["stop"]
         return acc
 
-
     def _prepare_workers(self, spec):
         """Each worker present loads the scene before the clock starts (as the single process
-        does); workers that join later load it with their first block."""
-        futures = [self.client.submit(_prepare, spec, workers=[w], allow_other_workers=False, pure=False)
-                   for w in self.client.nthreads()]
-        for fut in futures:
+        does); workers that join later load it with their first block, and one that leaves
+        meanwhile is not waited for."""
+        from distributed import wait
+        pending = {self.client.submit(_prepare, spec, workers=[w], allow_other_workers=False, pure=False): w
+                   for w in self.client.nthreads()}
+        while pending:
             try:
-                fut.result()
-            except Exception as e:  # noqa: BLE001 - a lost worker is no error here; a bad job is
-                if not _worker_lost(e):
-                    raise
+                wait(list(pending), timeout=1.0, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                pass
+            alive = set(self.client.nthreads())
+            for fut, worker in list(pending.items()):
+                if fut.status == "error" and not _worker_lost(fut.exception()):
+                    fut.result()  # a job the workers cannot load: its error, one line for an InputError
+                if fut.done() or worker not in alive:
+                    fut.cancel()
+                    del pending[fut]
 
 
 class _Run:
@@ -132,7 +139,7 @@ class _Run:
         self.in_flight = {}       # future -> (indices, resubmits)
         self.done = {}            # first index -> finished block not yet merged
         self.per_pass = None      # worker seconds per pass, from the last block
-        self.workers, self.workers_checked = cluster.workers, self.start
+        self.workers, self.workers_checked = max(1, cluster.workers), self.start  # none yet: wait for one
 
     def elapsed(self):
         return time.perf_counter() - self.start
@@ -156,14 +163,15 @@ class _Run:
                 left = self.seconds - self.elapsed()
                 n = min(n, max(1, int(left / (IN_FLIGHT * max(self.per_pass, 1e-6)))))
         if self.target is not None:  # the tail is shared among the workers
-            n = min(n, self.target - self.next_index, max(1, math.ceil((self.target - self.next_index) / self.workers)))
+            left = self.target - self.next_index
+            n = min(n, left, max(1, math.ceil(left / self.workers)))
         return n
 
     def step(self):
         """Hand out blocks up to the in-flight limit; False when nothing is left to wait for."""
         if time.perf_counter() - self.workers_checked > 2.0:  # workers may come and go
             self.workers, self.workers_checked = max(1, self.cluster._count_workers()), time.perf_counter()
-        while len(self.in_flight) < IN_FLIGHT * max(self.workers, 1) and (self.retry or self._open()):
+        while len(self.in_flight) < IN_FLIGHT * self.workers and (self.retry or self._open()):
             if self.retry:
                 indices, resubmits = self.retry.popleft()
             else:

@@ -1,0 +1,88 @@
+"""Does denoising narrow or widen the gaps between light samplers at low spp? ``slc render
+--denoise`` of building-5k and room-5k with each sampler at a few low sample counts.
+
+Equal samples per pixel, not equal time: at a few seconds per sampler the first pass's JIT
+compilation dominates an equal-time run, and the machine this ran on was shared, so wall-clock
+time is noisy (each render's seconds are recorded beside). For each scene, spp and sampler: the
+RMSE of the noisy and of the OIDN-denoised image against a power-sampler reference, and each
+one's ratio to the best sampler's at that spp (the gap). The reference is the mean of two
+independent halves A, B of ``--reference-spp`` samples; its own RMSE, about |A - B| / 2, is
+reported: a denoised RMSE near it is limited by the reference. Emitters are hidden from the
+camera (their pixel-coverage noise is the same for every sampler). Halves already in ``--work``
+are reused.
+
+    .venv/bin/python benchmarks/denoise_gaps.py [--out benchmarks/results/denoise_gaps.json]
+"""
+import argparse
+import json
+import os
+
+import numpy as np
+
+from slc import cli, io, metrics
+
+SAMPLERS = ("uniform", "power", "bvh", "slc")
+
+
+def render(scene, res, sampler, spp, seed, out, denoise=False):
+    argv = ["render", scene, "--res", res, "--hide-emitters", "--sampler", sampler, "--spp", str(spp),
+            "--seed", str(seed), "--quiet", "--out", out] + (["--denoise"] if denoise else [])
+    assert (cli.main(argv) or 0) == 0
+    with open(os.path.splitext(out)[0] + ".json") as f:
+        return json.load(f)
+
+
+def reference(scene, res, spp, work):
+    """(A + B) / 2 of two independent power-sampler halves, and its RMSE estimate |A - B| / 2."""
+    halves = []
+    for s in (1, 2):
+        path = os.path.join(work, f"half{s}.exr")
+        if not os.path.isfile(path):
+            render(scene, res, "power", spp // 2, 1000 * s, path)
+        halves.append(io.read_exr(path).astype(np.float64))
+    a, b = halves
+    return (a + b) / 2, float(np.sqrt(np.mean((a - b) ** 2)) / 2)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", default="building-5k,room-5k")
+    ap.add_argument("--res", default="160x90")
+    ap.add_argument("--spp", default="4,16", help="samples per pixel, comma-separated")
+    ap.add_argument("--reference-spp", type=int, default=1024)
+    ap.add_argument("--work", default="out/denoise_gaps")
+    ap.add_argument("--out", default="benchmarks/results/denoise_gaps.json")
+    args = ap.parse_args()
+    result = {"res": args.res, "samplers": list(SAMPLERS), "reference_spp": args.reference_spp,
+              "hide_emitters": True, "max_depth": 5, "scenes": {},
+              "note": "equal spp; seconds measured on a machine shared with other jobs"}
+    for scene in args.scenes.split(","):
+        work = os.path.join(args.work, scene)
+        ref, ref_rmse = reference(scene, args.res, args.reference_spp, work)
+        rows = {"reference_rmse_estimate": ref_rmse, "spp": {}}
+        for spp in args.spp.split(","):
+            row = {}
+            for name in SAMPLERS:
+                out = os.path.join(work, f"{name}-{spp}.exr")
+                stats = render(scene, args.res, name, int(spp), 0, out, denoise=True)
+                row[name] = {"seconds": stats["seconds"],
+                             "rmse": metrics.rmse(io.read_exr(out), ref),
+                             "rmse_denoised": metrics.rmse(io.read_exr(stats["denoised"]), ref)}
+            for key in ("rmse", "rmse_denoised"):
+                best = min(r[key] for r in row.values())
+                for r in row.values():
+                    r["gap" if key == "rmse" else "gap_denoised"] = r[key] / best
+            for name, r in row.items():
+                print(f"{scene} {spp:>3s} spp {name:8s} RMSE {r['rmse']:.5f} (x{r['gap']:.2f})  "
+                      f"denoised {r['rmse_denoised']:.5f} (x{r['gap_denoised']:.2f})  {r['seconds']:.1f} s")
+            rows["spp"][spp] = row
+        result["scenes"][scene] = rows
+        print(f"{scene}: reference RMSE about {ref_rmse:.5f}")
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=2)
+        f.write("\n")
+
+
+if __name__ == "__main__":
+    main()
