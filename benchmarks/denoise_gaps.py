@@ -44,6 +44,16 @@ def reference(scene, res, spp, work):
     return (a + b) / 2, float(np.sqrt(np.mean((a - b) ** 2)) / 2)
 
 
+def figure(work, spp, ref, path):
+    """Rows: samplers; columns: noisy, denoised, reference (tonemapped, exposure 1)."""
+    rows = [np.concatenate([io.tonemap(io.read_exr(os.path.join(work, f"{name}-{spp}{tag}.exr")))
+                            for tag in ("", "-denoised")] + [io.tonemap(ref)], axis=1) for name in SAMPLERS]
+    from slc.backend import mi
+    img = np.ascontiguousarray(np.concatenate(rows, axis=0))
+    io.ensure_writable_dir(path)
+    mi.Bitmap(img, pixel_format=mi.Bitmap.PixelFormat.RGB).write(path)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", default="building-5k,room-5k")
@@ -52,6 +62,7 @@ def main():
     ap.add_argument("--reference-spp", type=int, default=1024)
     ap.add_argument("--work", default="out/denoise_gaps")
     ap.add_argument("--out", default="benchmarks/results/denoise_gaps.json")
+    ap.add_argument("--figures", default="docs/img")
     args = ap.parse_args()
     result = {"res": args.res, "samplers": list(SAMPLERS), "reference_spp": args.reference_spp,
               "hide_emitters": True, "max_depth": 5, "scenes": {},
@@ -77,6 +88,8 @@ def main():
                       f"denoised {r['rmse_denoised']:.5f} (x{r['gap_denoised']:.2f})  {r['seconds']:.1f} s")
             rows["spp"][spp] = row
         result["scenes"][scene] = rows
+        low = args.spp.split(",")[0]
+        figure(work, low, ref, os.path.join(args.figures, f"denoise_{scene}_{low}spp.png"))
         print(f"{scene}: reference RMSE about {ref_rmse:.5f}")
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w") as f:

@@ -97,15 +97,16 @@ def main():
         "relative_to_single_process": {k: v / rates["single process"] for k, v in rates.items()},
         "overhead_scene": f"{args.overhead_scene} {args.overhead_res}, {q} passes on 1 worker",
         "overhead_per_block_ms": 1000 * (one - big) / (q - blocks[f"overhead, blocks of {b}"]),
-        "wall_outside_passes_per_block_ms": {k: 1000 * (med[k] - statistics.median(inside[k])) / n
-                                             for k, n in blocks.items()},
+        # Wall time in which the worker was not inside a pass, per pass: the per-pass bookkeeping
+        # (finite check, sum, kernel history) plus whatever per-block cost the pipelining does not hide.
+        "wall_outside_passes_ms_per_pass": {k: 1000 * (med[k] - statistics.median(inside[k])) / q for k in blocks},
         "seconds_per_round": seconds, "seconds_inside_passes_per_round": inside,
         "note": "median of rounds; the machine was shared with other jobs (see load_average_at_end)",
     }
     for k, v in rates.items():
         print(f"{k:16s} {v:7.1f} passes/s ({v / rates['single process']:.2f}x single process)")
-    print(f"overhead per block: {result['overhead_per_block_ms']:.2f} ms; wall outside passes per block: "
-          + ", ".join(f"{k} {v:.2f} ms" for k, v in result["wall_outside_passes_per_block_ms"].items()))
+    print(f"overhead per block: {result['overhead_per_block_ms']:.2f} ms; wall outside passes per pass: "
+          + ", ".join(f"{k} {v:.2f} ms" for k, v in result["wall_outside_passes_ms_per_pass"].items()))
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)
