@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import os
+import threading
 import time
 from collections import deque
 from contextlib import nullcontext
@@ -36,8 +37,9 @@ IN_FLIGHT = 2
 #: A block that killed this many rounds of Dask retries is given up (it crashes workers).
 MAX_RESUBMITS = 2
 
-_CACHE = {}  # in a worker process: fingerprint -> (Job, integrator)
+_CACHE = {}  # in a worker process: job fingerprint without the sampler -> (Job, {sampler: integrator})
 _CACHE_SIZE = 2
+_LOCK = threading.Lock()
 
 
 class Cluster:
@@ -254,12 +256,15 @@ def _worker_job(spec):
 
 def _prepare(spec):
     """Runs on a worker before a render's clock starts: load the scene, build the sampler."""
-    _worker_job(spec)
+    with _LOCK:
+        _worker_job(spec)
 
 
 def _render_block(spec, indices):
-    """Runs on a worker: -> (worker name, Accumulation of the passes ``indices``)."""
+    """Runs on a worker: -> (worker name, Accumulation of the passes ``indices``). One block at a
+    time per process (a worker started with several threads would share the integrator)."""
     from distributed import get_worker
-    job, integ = _worker_job(spec)
-    acc = render.render_passes(job.scene, integ, spec["fingerprint"]["seed"], indices, job.args.spp_per_pass)
+    with _LOCK:
+        job, integ = _worker_job(spec)
+        acc = render.render_passes(job.scene, integ, spec["fingerprint"]["seed"], indices, job.args.spp_per_pass)
     return str(get_worker().name), acc
