@@ -9,7 +9,7 @@ import sys
 import time
 
 import dask
-import distributed  # noqa: F401 - loads its config defaults before dask.config.set below
+import distributed  # imported before dask.config.set below, which needs its defaults
 import numpy as np
 import pytest
 
@@ -119,3 +119,14 @@ def passes_in(ckpt):
             return int(z["passes"])
     except (OSError, ValueError, KeyError):  # not written yet
         return 0
+
+
+def test_running_cluster_by_address(tmp_path):
+    """``--scheduler``: the passes of a cluster started elsewhere, the same image as one process."""
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                  env={"SLC_THREADS": "1"}) as lc:
+        assert slc(*BASE, "--scheduler", lc.scheduler_address, "--spp", 6, "--out", tmp_path / "r.exr") == 0
+    stats = json.loads((tmp_path / "r.json").read_text())
+    assert stats["workers"] == 1 and sum(stats["passes_per_worker"].values()) == 6
+    assert slc(*BASE, "--spp", 6, "--out", tmp_path / "s.exr") == 0
+    assert np.array_equal(io.read_exr(str(tmp_path / "r.exr")), io.read_exr(str(tmp_path / "s.exr")))
