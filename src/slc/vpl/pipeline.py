@@ -39,6 +39,7 @@ class Settings:
     min_distance: float = None    # None: MIN_DISTANCE_FRACTION of the scene's bounding-box diagonal
     clamp_scale: float = None     # None: matched to slc's expected lights per pixel
     denoise: bool = True
+    denoiser: str = "separable"   # or "full": the 81-tap filter (denoise.MODES)
     xi: str = "independent"       # or "dithered": a rotated dither lattice over the RSM
     resample: bool = False        # draw the VPLs from a 4x finer RSM by camera importance
 
@@ -192,7 +193,7 @@ class Renderer:
         raw = interleave.reorder_back(acc, il)
         dr.eval(raw)
         clock.lap("reorder")
-        filtered = denoise.denoise(raw, gb) if s.denoise else raw
+        filtered = denoise.denoise(raw, gb, mode=s.denoiser) if s.denoise else raw
         clock.lap("denoise")
         final = direct + gb.albedo * filtered
         dr.eval(final)
