@@ -139,7 +139,8 @@ def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
     """Frames of every labelled (renderer, method): one untimed warm-up each (JIT compilation),
     then ``frames`` frames with new xi, round-robin, so that a change of machine load hits every
     method alike. -> {label: (first timed Frame, stats)}: median stage timings, mean RMSE of the
-    final image x exposure against ``reference``, lights and list entries per pixel."""
+    final image x exposure against ``reference``, flicker (``pipeline.flicker``: the scene is
+    static), lights and list entries per pixel."""
     runs = {label: [] for label in runs_by_label}
     for k in [None] + list(range(frames)):  # None: the warm-up frame
         for label, (r, method) in runs_by_label.items():
@@ -154,6 +155,7 @@ def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
         out[label] = (fs[0], {
             "timings_ms": {s: float(np.median([f.timings_ms[s] for f in fs])) for s in fs[0].timings_ms},
             "rmse": float(np.mean(errs)), "rmse_per_frame": errs,
+            "flicker": pipeline.flicker([f.final for f in fs], exposure),
             "lights_per_pixel": float(np.mean([f.lights_per_pixel for f in fs])),
             "list_entries_per_pixel": float(np.mean([f.list_per_pixel for f in fs])),
             "vpls": fs[0].vpls, "clamp_scale": fs[0].clamp_scale})

@@ -8,13 +8,14 @@ spot light sweeps and ``animation.gif`` shows the frames, each with new xi (and 
 import argparse
 import io as _bytes_io
 import math
+import os
 
 import numpy as np
 
 from slc import args as A
 from slc import io, ranges, scenes
 from slc.errors import InputError
-from slc.vpl import pipeline, rsm
+from slc.vpl import denoise, pipeline, rsm
 
 #: Rough bytes per pixel of all frame buffers (G-buffer, reordered copies, images, reference).
 BYTES_PER_PIXEL = 600
@@ -38,6 +39,9 @@ def add_arguments(p):
     p.add_argument("--seed", type=A.seed, default=d.seed, help="seed of the per-frame xi")
     p.add_argument("--no-interleave", action="store_true", help="switch 8x8 interleaved sampling off")
     p.add_argument("--no-denoise", action="store_true", help="switch the geometry-aware filter off")
+    p.add_argument("--denoiser", choices=denoise.MODES, default=d.denoiser,
+                   help="separable: a horizontal and a vertical 9-tap pass with edge-avoiding path weights; "
+                        "full: the 9x9 (81-tap) cross-bilateral filter (8x slower, about the same error)")
     p.add_argument("--vpl-shadows", action="store_true",
                    help="trace a shadow ray per shaded VPL (off: VPLs unoccluded, as in the talk's real-time demo)")
     p.add_argument("--tile", type=A.positive_int, default=d.tile, help="tile size in sub-image pixels (tiled culling)")
@@ -45,9 +49,9 @@ def add_arguments(p):
                    help="tile size in sub-image pixels of a cluster (clustered culling)")
     p.add_argument("--slices", type=A.positive_int, default=d.slices, help="view-space depth slices (clustered culling)")
     p.add_argument("--xi", choices=pipeline.XI, default=d.xi,
-                   help="independent: one uniform xi per VPL (the paper); dithered: each xi uniform, but laid "
-                        "on a rotated dither lattice over the RSM so that the survivors among neighbouring VPLs "
-                        "are stratified (still unbiased, lower error)")
+                   help="dithered: each xi uniform, but laid on a rotated dither lattice over the RSM so that "
+                        "the survivors among neighbouring VPLs are stratified (unbiased, lower error at the same "
+                        "cost); independent: one independent uniform xi per VPL (the paper's)")
     p.add_argument("--resample", action="store_true",
                    help="importance resampling: draw the VPLs from an RSM with 4x the texels in proportion to "
                         "what the camera sees of each (the reference is then the finer RSM's exact sum)")
@@ -58,8 +62,11 @@ def add_arguments(p):
                    help="VPL distance clamp l_min of the 1/l^2 term, scene units (default: "
                         f"{pipeline.MIN_DISTANCE_FRACTION} x the scene's bounding-box diagonal)")
     p.add_argument("--frames", type=A.positive_int, default=1,
-                   help="frames; more than 1 sweeps the spot light and writes animation.gif")
-    p.add_argument("--sweep", type=float, default=25.0, help="animation: spot light sweep amplitude in degrees")
+                   help="frames (new xi each); more than 1 sweeps the spot light by --sweep, writes animation.gif "
+                        "and reports flicker (mean |change of the final image| from frame to frame)")
+    p.add_argument("--sweep", type=float, default=25.0,
+                   help="animation: spot light sweep amplitude in degrees (0: a static scene, so that flicker "
+                        "is the change that new xi alone makes)")
     p.add_argument("--warmup", type=A.nonnegative_int, default=1,
                    help="untimed frames first, so timings exclude JIT compilation")
     p.add_argument("--no-reference", action="store_true",
@@ -73,7 +80,7 @@ def _settings(args):
         vpls=args.vpls, method=args.method, culling=args.culling, interleave=not args.no_interleave,
         tile=args.tile, cluster_tile=args.cluster_tile, slices=args.slices, tolerance=args.tolerance,
         exposure=args.exposure, seed=args.seed, vpl_shadows=args.vpl_shadows, min_distance=args.min_distance,
-        clamp_scale=args.clamp_scale, denoise=not args.no_denoise, xi=args.xi,
+        clamp_scale=args.clamp_scale, denoise=not args.no_denoise, denoiser=args.denoiser, xi=args.xi,
         resample=args.resample)
 
 
@@ -91,6 +98,16 @@ def _gif(frames, exposure, fps=10):
     return buf.getvalue()
 
 
+def _check_memory(renderer, vpls):
+    """Refuse a VPL count that cannot fit in memory at this resolution, before rendering anything."""
+    w, h = renderer.width, renderer.height
+    need = w * h * BYTES_PER_PIXEL + pipeline.memory_bytes(w, h, renderer.s)
+    have = int(os.environ.get("SLC_MEMORY_LIMIT", 0)) or A.available_memory()  # env: for tests
+    if need > have:
+        raise InputError(f"--vpls {vpls} at {w}x{h} needs about {need / 2**30:.1f} GiB for this VPL render "
+                         f"but only {have / 2**30:.1f} GiB is available")
+
+
 def run(args):
     from tqdm import tqdm
     rsm.rsm_resolution(args.vpls)  # validates --vpls before any work
@@ -105,6 +122,7 @@ def run(args):
     scene = scenes.load(args.scene, args.res)
     renderer = pipeline.Renderer(scene, _settings(args))
     A.check_resolution(renderer.width, renderer.height, BYTES_PER_PIXEL, "VPL render")
+    _check_memory(renderer, args.vpls)
     out = args.out.rstrip("/") or "."
     io.check_writable(f"{out}/vpl.json")
     exposure = args.exposure
@@ -152,12 +170,15 @@ def run(args):
         "scene": args.scene, "vpls": records[0]["vpls"], "rsm_resolution": renderer.rsm_res,
         "candidate_rsm_resolution": renderer.candidate_rsm_res if args.resample else None,
         "method": args.method, "culling": args.culling, "interleave": not args.no_interleave,
-        "denoise": not args.no_denoise, "vpl_shadows": args.vpl_shadows, "xi": args.xi,
+        "denoise": not args.no_denoise, "denoiser": args.denoiser, "vpl_shadows": args.vpl_shadows, "xi": args.xi,
         "resample": args.resample,
         "width": renderer.width, "height": renderer.height, "tolerance": args.tolerance, "exposure": exposure,
         "seed": args.seed, "min_distance": renderer.min_distance_value, "clamp_scale": f.clamp_scale,
         "timings_ms": timings, "rmse": mean("rmse"), "rmse_of": "final image x exposure vs the exact VPL sum",
         "lights_per_pixel": mean("lights_per_pixel"), "list_entries_per_pixel": mean("list_entries_per_pixel"),
+        "flicker": pipeline.flicker(finals, exposure),
+        "flicker_of": "mean |final_k - final_(k-1)| x exposure" + ("" if args.sweep == 0 else
+                                                                     ", includes the spot light's motion (--sweep)"),
         "frames": records if args.frames > 1 else None, "images": images,
     })
 

@@ -4,7 +4,9 @@ Pixel (x, y) belongs to phase s = (y mod 8) * 8 + (x mod 8) and shades only VPL 
 64). Shading pixels in phase order, each phase a contiguous sub-image at (x // 8, y // 8), makes
 neighbouring SIMD lanes use the same lights (the GPU motivation is the same: no divergence), and
 lets light culling work on tiles of a sub-image, whose pixels all share one light subset.
-``size=1`` switches interleaving off: one sub-image, the whole image, every light.
+``size=1`` switches interleaving off: one sub-image, the whole image, every light. Within a
+sub-image the pixels go block by block (``block`` x ``block`` sub-image pixels, the culling tile),
+so that neighbouring SIMD lanes also share one light list.
 """
 from dataclasses import dataclass
 
@@ -37,11 +39,13 @@ class Interleave:
         return -(-self.height // self.size)
 
 
-def make(width, height, size=8):
-    """The permutation that groups pixels by phase, then row and column within the sub-image."""
+def make(width, height, size=8, block=1):
+    """The permutation that groups pixels by phase, then by block of the sub-image, then row and
+    column within the block."""
     y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)
     phase = (y % size) * size + (x % size)
-    order = np.lexsort((x // size, y // size, phase))
+    sx, sy = x // size, y // size
+    order = np.lexsort((sx, sy, sx // block, sy // block, phase))
     inverse = np.empty_like(order)
     inverse[order] = np.arange(len(order))
     return Interleave(size, width, height, mi.UInt32(order.astype(np.uint32)), mi.UInt32(inverse.astype(np.uint32)),

@@ -18,7 +18,7 @@ from slc.vpl import denoise, gbuffer, interleave, resample, rsm, shade, tiles
 
 METHODS = ("slc", "none", "clamp")
 CULLING = ("tiled", "clustered", "brute")
-XI = ("independent", "dithered")
+XI = ("dithered", "independent")
 #: Pixel x light pairs used to choose the clamped range (enough for a stable mean count).
 CALIBRATION_PAIRS = 1 << 22
 
@@ -40,11 +40,15 @@ class Settings:
     clamp_scale: float = None     # None: matched to slc's expected lights per pixel
     denoise: bool = True
     denoiser: str = "separable"   # or "full": the 81-tap filter (denoise.MODES)
-    xi: str = "independent"       # or "dithered": a rotated dither lattice over the RSM
+    xi: str = "dithered"          # a rotated dither lattice over the RSM; "independent": the paper's
     resample: bool = False        # draw the VPLs from a 4x finer RSM by camera importance
 
 
 MIN_DISTANCE_FRACTION = 0.01
+#: Peak bytes per RSM texel: the rays' surface interactions and the VPL arrays (124 measured).
+BYTES_PER_TEXEL = 256
+#: Bytes per culling lane (a bin x a chunk of its candidates: indices, counts, bounds).
+BYTES_PER_LANE = 64
 
 
 @dataclass
@@ -134,7 +138,7 @@ class Renderer:
         self.rsm_res = rsm.rsm_resolution(settings.vpls)
         film = scene.sensors()[0].film().crop_size()
         self.width, self.height = int(film[0]), int(film[1])
-        self.il = interleave.make(self.width, self.height, 8 if settings.interleave else 1)
+        self.il = interleave.make(self.width, self.height, 8 if settings.interleave else 1, settings.tile)
         self.tile_bins = tiles.tiles(self.il, settings.tile)
         self.rng = np.random.default_rng(settings.seed)
         self._clamp_scale = settings.clamp_scale
@@ -172,7 +176,8 @@ class Renderer:
         direct = gbuffer.direct_light(self.scene, gb, spot)
         clock.lap("direct")
 
-        pos, nrm, mask, depth = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask, gb.depth))
+        pos, nrm, mask = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask))
+        depth = interleave.reorder(gb.depth, il) if s.culling == "clustered" else None  # only clusters use it
         dr.eval(pos, nrm, mask, depth)
         clock.lap("reorder")
         order, start, count = interleave.light_subsets(v.texel, il)
@@ -231,6 +236,26 @@ class Renderer:
                                       self.scene if self.s.vpl_shadows else None, gb.scale)
         final = direct + gb.albedo * acc
         return _image(acc, gb.width, gb.height), _image(final, gb.width, gb.height)
+
+
+def memory_bytes(width, height, settings):
+    """Rough peak bytes of one frame's RSM and light culling: texels x BYTES_PER_TEXEL, plus
+    BYTES_PER_LANE x the most culling lanes (bins x chunks of one subset's lights)."""
+    texels = rsm.rsm_resolution(settings.vpls) ** 2 * (resample.CANDIDATES if settings.resample else 1)
+    size = 8 if settings.interleave else 1
+    tile = settings.cluster_tile if settings.culling == "clustered" else settings.tile
+    bins = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
+    bins *= settings.slices if settings.culling == "clustered" else 1
+    chunks = -(-texels // (size * size * tiles.CHUNK))
+    return texels * BYTES_PER_TEXEL + bins * chunks * BYTES_PER_LANE
+
+
+def flicker(finals, exposure=1.0):
+    """Mean |final_k - final_(k-1)| x exposure over pixels, channels and consecutive frames: in a
+    static scene the frame-to-frame change that new xi alone makes (0 for deterministic methods)."""
+    if len(finals) < 2:
+        return None
+    return float(np.mean([np.mean(np.abs(np.asarray(b, np.float64) - a)) for a, b in zip(finals, finals[1:])]) * exposure)
 
 
 def rmse(image, reference, exposure=1.0):
