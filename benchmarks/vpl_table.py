@@ -1,15 +1,19 @@
-"""The talk's VPL results table: shading time and RMSE of none / slc / clamp, and equal-time images.
+"""The talk's VPL results table on both built-in VPL scenes: stage times, RMSE and flicker of none /
+slc / clamp, with the default (dithered) and the paper's (independent) xi, and both denoisers.
 
-For each VPL count: the exact VPL sum (every VPL, no culling, no interleaving) is the reference;
-each method renders a warm-up frame (JIT compilation) and then --frames timed frames with new xi;
-the JSON holds median stage timings, RMSE of the final image (mean over frames) and lights per pixel,
-and the ratios the talk reports. clamp's range is calibrated so that it shades as many lights per
-pixel as slc (equal work); its measured shading time is in the JSON next to slc's. A tolerance
-sweep at the largest count shows the speed / error trade-off of epsilon_max for both xi modes.
+Per scene and VPL count: the exact VPL sum (every VPL, no culling, no interleaving) is the
+reference; every row renders a warm-up frame (JIT compilation) and then --frames timed frames with
+new xi, all rows round-robin, frame by frame (``experiments.vpl_frames``), so that a change of
+machine load hits every row alike: compare rows within one run. The JSON holds median stage
+timings, the RMSE of the final image (mean over frames), flicker (mean |change| of the final image
+from frame to frame; the scene is static, so it is what new xi alone does), lights per pixel, and
+the ratios of the issue's goals. clamp's range is calibrated so that it shades as many lights per
+pixel as slc with the paper's xi (equal work). ``--sweep`` adds slc rows at other tolerances.
 
     .venv/bin/python benchmarks/vpl_table.py --res 1920x1152 --out benchmarks/results/vpl_table.json
 """
 import argparse
+import os
 import sys
 import time
 from dataclasses import replace
@@ -20,72 +24,90 @@ from slc.backend import dr, mi
 from slc.scenes import load
 from slc.vpl import pipeline
 
+#: Rows beside experiments.VPL_METHODS: label -> (method, xi, denoiser); the talk's rows use the
+#: separable denoiser (the default), these the 81-tap one, to measure its error next to its time.
+FULL_DENOISER_ROWS = {"none_full_denoiser": ("none", "dithered", "full"),
+                      "slc_dithered_full_denoiser": ("slc", "dithered", "full")}
+
+
+def ratios(M):
+    """The issue's goals per row: speed-ups over none, RMSE over none's, clamp's RMSE over it."""
+    def sh(k):
+        return M[k]["timings_ms"]["shading"]
+
+    def tot(k):
+        return M[k]["timings_ms"]["total"]
+
+    def err(k):
+        return M[k]["rmse"]
+    out = {}
+    for label in ("slc_dithered", "slc"):  # the default, then the paper's xi
+        out[label] = {"shading_none_over_this": sh("none") / sh(label), "total_none_over_this": tot("none") / tot(label),
+                      "rmse_this_over_none": err(label) / err("none"), "rmse_clamp_over_this": err("clamp") / err(label),
+                      "culling_ms": M[label]["timings_ms"]["culling"], "denoise_ms": M[label]["timings_ms"]["denoise"]}
+    if "slc_dithered_full_denoiser" in M:
+        out["full_denoiser"] = {f"{k}_{q}_full_over_separable": f(f"{k}_full_denoiser") / f(k)
+                                for k in ("none", "slc_dithered")
+                                for q, f in (("rmse", err), ("denoise_ms", lambda x: M[x]["timings_ms"]["denoise"]))}
+    return out
+
+
+def measure(scene_name, a):
+    scene = load(scene_name, a.res)
+    out = {"scene": scene_name, "counts": []}
+    for n in [int(x) for x in a.vpls.split(",")]:
+        base = pipeline.Settings(vpls=n, tolerance=a.tolerance)
+        t = time.perf_counter()
+        _, ref_final = pipeline.Renderer(scene, base).exact()
+        entry = {"vpls_requested": n, "reference_seconds": time.perf_counter() - t, "methods": {}}
+        print(f"{scene_name} {n} VPLs: reference {entry['reference_seconds']:.1f} s", file=sys.stderr, flush=True)
+        rows = {label: (method, xi, "separable") for label, (method, xi) in experiments.VPL_METHODS.items()}
+        rows.update(FULL_DENOISER_ROWS if a.denoisers else {})
+        for tol in [float(x) for x in a.sweep.split(",") if x]:  # clamp recalibrated to each tolerance
+            rows.update({f"slc_{xi}_eps{tol:g}": ("slc", xi, "separable") for xi in pipeline.XI})
+            rows[f"clamp_eps{tol:g}"] = ("clamp", "dithered", "separable")
+        runs = {}
+        for label, (method, xi, den) in rows.items():
+            tol = float(label.split("_eps")[1]) if "_eps" in label else a.tolerance
+            runs[label] = (pipeline.Renderer(scene, replace(base, xi=xi, denoiser=den, tolerance=tol)), method)
+        measured = experiments.vpl_frames(runs, a.frames, ref_final, base.exposure)
+        for label, (first, m) in measured.items():
+            entry["methods"][label] = m
+            print(f"  {label:28s} shading {m['timings_ms']['shading']:8.1f}  culling {m['timings_ms']['culling']:6.1f}"
+                  f"  denoise {m['timings_ms']['denoise']:6.1f}  total {m['timings_ms']['total']:8.1f} ms"
+                  f"  rmse {m['rmse']:.5f}  flicker {m['flicker'] or 0:.2e}  lights/px {m['lights_per_pixel']:.1f}",
+                  file=sys.stderr, flush=True)
+            if a.images and label in experiments.VPL_METHODS:
+                d = os.path.join(a.images, scene_name)
+                io.write_png(f"{d}/final_{n}_{label}.png", first.final)
+                io.write_png(f"{d}/indirect_raw_{n}_{label}.png", first.raw)
+                io.write_png(f"{d}/indirect_filtered_{n}_{label}.png", first.filtered)
+        if a.images:
+            io.write_png(os.path.join(a.images, scene_name, f"final_{n}_reference.png"), ref_final)
+        entry["ratios"] = ratios(entry["methods"])
+        out["counts"].append(entry)
+    return out
+
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene", default="vpl-room")
+    ap.add_argument("--scenes", default="vpl-room,vpl-house")
     ap.add_argument("--res", type=resolution, default=(1920, 1152))
-    ap.add_argument("--vpls", default="1024,4096,16384,65536")
-    ap.add_argument("--frames", type=int, default=3, help="timed frames per method (new xi each)")
-    ap.add_argument("--tolerance", type=float, default=0.0005)
-    ap.add_argument("--sweep", default="0.002,0.0002,0.0001", help="extra tolerances at the largest count")
+    ap.add_argument("--vpls", default="65536", help="RSM texel counts, comma-separated")
+    ap.add_argument("--frames", type=int, default=3, help="timed frames per row (new xi each)")
+    ap.add_argument("--tolerance", type=float, default=pipeline.Settings().tolerance)
+    ap.add_argument("--sweep", default="0.0003", help="extra tolerances for slc rows (both xi), comma-separated")
+    ap.add_argument("--no-denoisers", dest="denoisers", action="store_false",
+                    help="skip the rows with the 81-tap denoiser")
     ap.add_argument("--out", default="benchmarks/results/vpl_table.json")
-    ap.add_argument("--images", default="out/vpl-images",
-                    help="PNG directory for benchmarks/vpl_figures.py ('' for none)")
+    ap.add_argument("--images", default="out/vpl-images", help="PNG directory for benchmarks/vpl_figures.py ('' for none)")
     a = ap.parse_args()
-    scene = load(a.scene, a.res)
-    counts = [int(x) for x in a.vpls.split(",")]
-    result = {"scene": a.scene, "width": a.res[0], "height": a.res[1], "tolerance": a.tolerance,
-              "threads": dr.thread_count(), "variant": mi.variant(), "frames": a.frames, "counts": []}
-    for n in counts:
-        base = pipeline.Settings(vpls=n, tolerance=a.tolerance)
-        r = pipeline.Renderer(scene, base)
-        t = time.perf_counter()
-        ref_indirect, ref_final = r.exact()
-        entry = {"vpls_requested": n, "reference_seconds": time.perf_counter() - t, "methods": {}}
-        print(f"{n} VPLs: reference {entry['reference_seconds']:.1f} s", file=sys.stderr, flush=True)
-        imgs = {"reference": ref_final}
-        runs = {label: (pipeline.Renderer(scene, replace(base, xi=xi)), method)
-                for label, (method, xi) in experiments.VPL_METHODS.items()}
-        for label, (first, m) in experiments.vpl_frames(runs, a.frames, ref_final, base.exposure).items():
-            entry["methods"][label] = m
-            imgs[label] = first
-            print(f"  {label:15s} shading {m['timings_ms']['shading']:8.1f} ms  total {m['timings_ms']['total']:8.1f} ms"
-                  f"  rmse {m['rmse']:.5f}  lights/px {m['lights_per_pixel']:.1f}", file=sys.stderr, flush=True)
-        M = entry["methods"]
-        entry["ratios"] = {
-            "shading_none_over_slc": M["none"]["timings_ms"]["shading"] / M["slc"]["timings_ms"]["shading"],
-            "rmse_slc_over_none": M["slc"]["rmse"] / M["none"]["rmse"],
-            "rmse_slc_dithered_over_none": M["slc_dithered"]["rmse"] / M["none"]["rmse"],
-            "rmse_clamp_over_slc": M["clamp"]["rmse"] / M["slc"]["rmse"],
-            "rmse_clamp_over_slc_dithered": M["clamp"]["rmse"] / M["slc_dithered"]["rmse"],
-            "shading_clamp_over_slc": M["clamp"]["timings_ms"]["shading"] / M["slc"]["timings_ms"]["shading"],
-        }
-        tols = [float(x) for x in a.sweep.split(",") if x]
-        if n == counts[-1] and tols:
-            sweep = []
-            runs = {(tol, xi): (pipeline.Renderer(scene, replace(base, tolerance=tol, xi=xi)), "slc")
-                    for tol in tols for xi in pipeline.XI}
-            runs["none"] = (pipeline.Renderer(scene, base), "none")  # same-load timing baseline
-            measured = experiments.vpl_frames(runs, a.frames, ref_final, base.exposure)
-            none_ms = measured.pop("none")[1]["timings_ms"]["shading"]
-            for (tol, xi), (_, m) in measured.items():
-                sweep.append({"tolerance": tol, "xi": xi, **m,
-                              "shading_none_over_slc": none_ms / m["timings_ms"]["shading"],
-                              "rmse_slc_over_none": m["rmse"] / M["none"]["rmse"]})
-                print(f"  tol {tol} {xi}: shading {m['timings_ms']['shading']:.1f} ms rmse {m['rmse']:.5f}",
-                      file=sys.stderr, flush=True)
-            entry["tolerance_sweep"] = sweep
-        result["counts"].append(entry)
-        if a.images:
-            d = a.images
-            io.write_png(f"{d}/final_{n}_reference.png", imgs["reference"])
-            for label in experiments.VPL_METHODS:
-                io.write_png(f"{d}/final_{n}_{label}.png", imgs[label].final)
-                if n == counts[-1]:
-                    io.write_png(f"{d}/indirect_raw_{n}_{label}.png", imgs[label].raw)
-                    io.write_png(f"{d}/indirect_filtered_{n}_{label}.png", imgs[label].filtered)
-        io.write_json(a.out, result)  # after every count: a partial table survives an interruption
+    result = {"width": a.res[0], "height": a.res[1], "tolerance": a.tolerance, "threads": dr.thread_count(),
+              "variant": mi.variant(), "frames": a.frames, "load_average_start": os.getloadavg(), "scenes": []}
+    for name in a.scenes.split(","):
+        result["scenes"].append(measure(name, a))
+        result["load_average_end"] = os.getloadavg()
+        io.write_json(a.out, result)  # after every scene: a partial table survives an interruption
     print(f"wrote {a.out}", file=sys.stderr)
 
 

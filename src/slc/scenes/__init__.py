@@ -10,7 +10,7 @@ from typing import Callable
 
 from slc.backend import mi
 from slc.errors import InputError
-from slc.scenes import builtin, vpl_room
+from slc.scenes import builtin, vpl_house, vpl_room
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,8 @@ BUILTINS = {
                        lambda res: builtin.room(5000, res), (320, 320)),
     "vpl-room": Builtin("indoor room lit by one spot light, colour bleeding (for slc vpl)",
                         lambda res: vpl_room.scene(res), (640, 384)),
+    "vpl-house": Builtin("two furnished rooms lit by one spot light through a doorway (for slc vpl)",
+                         lambda res: vpl_house.scene(res), (640, 384)),
     "tiny": Builtin("1 m box with 48 ceiling lights, for tests", lambda res: builtin.tiny(res), (32, 32)),
 }
 
