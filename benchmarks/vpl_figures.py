@@ -1,4 +1,5 @@
-"""Compose the PNGs written by vpl_table.py into the three figures of docs/vpl.md (JPEG, half size).
+"""Compose the PNGs written by vpl_table.py into the figures of docs/vpl.md (JPEG, half size): per
+scene, the indirect light before and after filtering and the final image of every method.
 
     .venv/bin/python benchmarks/vpl_figures.py --images out/vpl-images --out docs/img/vpl
 """
@@ -31,20 +32,21 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--images", default="out/vpl-images")
     ap.add_argument("--out", default="docs/img/vpl")
-    ap.add_argument("--counts", default="1024,4096,16384,65536")
+    ap.add_argument("--scenes", default="vpl-room,vpl-house")
+    ap.add_argument("--vpls", default="65536")
     a = ap.parse_args()
-    counts = a.counts.split(",")
-    n, d = counts[-1], a.images
     os.makedirs(a.out, exist_ok=True)
     methods = ("none", "slc", "slc_dithered", "clamp")
-    stack([row([f"{d}/indirect_raw_{n}_{m}.png" for m in methods], [f"{m}: indirect, before filtering" for m in methods]),
-           row([f"{d}/indirect_filtered_{n}_{m}.png" for m in methods], [f"{m}: after filtering" for m in methods]),
-           row([f"{d}/final_{n}_{m}.png" for m in methods], [f"{m}: final" for m in methods])]
-          ).save(f"{a.out}/results_{n}.jpg", quality=88)
-    stack([row([f"{d}/final_{c}_{m}.png" for m in ("slc", "slc_dithered", "clamp", "reference")],
-               [f"{c} VPLs: slc", f"{c} VPLs: slc, dithered xi", f"{c} VPLs: clamp (equal lights/pixel)",
-                f"{c} VPLs: exact sum"], 0.25)
-           for c in counts]).save(f"{a.out}/equal_time.jpg", quality=88)
+    names = {"none": "none", "slc": "slc, independent xi (paper)", "slc_dithered": "slc, dithered xi (default)",
+             "clamp": "clamp"}
+    n = a.vpls
+    for scene in a.scenes.split(","):
+        d = os.path.join(a.images, scene)
+        stack([row([f"{d}/indirect_raw_{n}_{m}.png" for m in methods], [f"{names[m]}: indirect, before filtering"
+                                                                       for m in methods]),
+               row([f"{d}/indirect_filtered_{n}_{m}.png" for m in methods], [f"{names[m]}: after filtering" for m in methods]),
+               row([f"{d}/final_{n}_{m}.png" for m in methods], [f"{names[m]}: final" for m in methods])]
+              ).save(f"{a.out}/results_{scene}_{n}.jpg", quality=88)
 
 
 if __name__ == "__main__":

@@ -34,3 +34,15 @@ def test_light_subsets_partition_by_rsm_phase():
     phase = (texel[:, 1] % 8) * 8 + texel[:, 0] % 8
     for s in range(64):
         assert np.all(phase[order[start[s]:start[s] + count[s]]] == s)
+
+
+@pytest.mark.parametrize("w,h,block", [(64, 40, 4), (37, 23, 3)])
+def test_blocks_of_a_sub_image_are_contiguous(w, h, block):
+    """With ``block``, the pixels of each block x block block of a sub-image (one culling tile)
+    are consecutive in the reordered layout, so neighbouring lanes share a light list."""
+    il = interleave.make(w, h, 8, block)
+    assert np.array_equal(np.sort(np.asarray(il.order)), np.arange(w * h))
+    key = (il.phase * 10_000 + il.sub_y // block) * 10_000 + il.sub_x // block
+    starts = np.flatnonzero(np.diff(key)) + 1
+    assert len(np.unique(key)) == len(starts) + 1  # each block is one run
+    assert np.all(np.diff(il.phase) >= 0)

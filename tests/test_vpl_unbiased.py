@@ -106,3 +106,16 @@ def test_resampling_pmf_keeps_every_lit_candidate(scene, monkeypatch):
     assert np.all(q > 0) and abs(q.sum() - 1) < 1e-9
     power = v.flux.astype(np.float64) @ rsm.LUMINANCE
     assert np.allclose(q[1::2], resample.FLUX_SHARE * power[1::2] / power.sum())
+
+
+def test_slc_is_unbiased_in_the_second_scene():
+    """vpl-house (light through a doorway, VPLs mostly behind walls from the camera): the default
+    settings (dithered xi, interleaved, clustered culling) average to interleaved ``none``."""
+    from slc.scenes import vpl_house
+    r = pipeline.Renderer(mi.load_dict(vpl_house.scene((48, 32))), pipeline.Settings(vpls=1024, denoise=False,
+                                                                                     culling="clustered"))
+    target = r.frame(method="none").raw
+    assert target.max() > 0
+    raw = _frames(r)
+    assert_unbiased(block_means(raw, BLOCK), block_means(target[None], BLOCK)[0], what="slc in vpl-house")
+    assert np.std(raw, axis=0).max() > 0
