@@ -54,7 +54,7 @@ def test_culled_lists_have_brute_force_survivors(setup, interleaved, method):
     assert len(expected) > 0
     acc0, n0, visited0 = shade.shade(pos, nrm, mask, flat.pixel_bin, brute, lights, float(il.phases), 0.05)
     for bins in (tiles.tiles(il, 4), tiles.tiles(il, 3), tiles.clusters(il, depth, mask, 4, 8)):
-        lists = tiles.cull(tiles.bounds(bins, pos, mask), lights, start, count, chunk=7)
+        lists = tiles.cull(tiles.bounds(bins, pos, mask), lights, start, count)
         got = _survivors(lists, bins.pixel_bin, pos, nrm, mask, lights)
         assert np.array_equal(got, expected)
         acc, n, visited = shade.shade(pos, nrm, mask, bins.pixel_bin, lists, lights, float(il.phases), 0.05)

@@ -47,8 +47,8 @@ class Settings:
 MIN_DISTANCE_FRACTION = 0.01
 #: Peak bytes per RSM texel: the rays' surface interactions and the VPL arrays (124 measured).
 BYTES_PER_TEXEL = 256
-#: Bytes per culling lane (a bin x a chunk of its candidates: indices, counts, bounds).
-BYTES_PER_LANE = 64
+#: Bytes per light-list slot (a uint32 light index; a bin has a slot per candidate).
+BYTES_PER_SLOT = 4
 
 
 @dataclass
@@ -239,15 +239,14 @@ class Renderer:
 
 
 def memory_bytes(width, height, settings):
-    """Rough peak bytes of one frame's RSM and light culling: texels x BYTES_PER_TEXEL, plus
-    BYTES_PER_LANE x the most culling lanes (bins x chunks of one subset's lights)."""
+    """Rough peak bytes of one frame's RSM and light lists: texels x BYTES_PER_TEXEL, plus
+    BYTES_PER_SLOT x the most list slots (every bin and coarse bin with every light of its subset)."""
     texels = rsm.rsm_resolution(settings.vpls) ** 2 * (resample.CANDIDATES if settings.resample else 1)
     size = 8 if settings.interleave else 1
     tile = settings.cluster_tile if settings.culling == "clustered" else settings.tile
-    bins = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
-    bins *= settings.slices if settings.culling == "clustered" else 1
-    chunks = -(-texels // (size * size * tiles.CHUNK))
-    return texels * BYTES_PER_TEXEL + bins * chunks * BYTES_PER_LANE
+    tiles_ = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
+    bins = tiles_ * (1 + settings.slices) if settings.culling == "clustered" else tiles_ * 2  # bins + coarse bins
+    return texels * BYTES_PER_TEXEL + bins * -(-texels // (size * size)) * BYTES_PER_SLOT
 
 
 def flicker(finals, exposure=1.0):

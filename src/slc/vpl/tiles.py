@@ -6,14 +6,15 @@ the axis-aligned box of its G-buffer positions, so empty space between foregroun
 does not enlarge it. A light goes into a bin's list when its range sphere overlaps the box and the
 box is not entirely behind the light's emitting hemisphere (a VPL emits a cosine lobe).
 
-The lists are built like on a GPU, in two data-parallel passes over (bin, chunk of candidates)
-lanes: count the overlaps, exclusive prefix sum for the offsets, then write the light indices
-(stream compaction). Two levels: coarse bins (COARSE x COARSE tiles, or for clusters their tile)
-first test every light of their subset, then each bin tests only its coarse bin's list, so a light
-far from a region costs one test per coarse bin rather than one per bin. Random ranges change every
-frame, so the lists are rebuilt every frame. Culling is conservative (a margin on the tests, and
-tests that are monotone in the box, so a light that meets a bin meets its coarse bin); the
-per-pixel test in shading decides survival exactly.
+The lists are built like on a GPU, data-parallel, one lane per bin and one pass: bin b owns as
+many slots as it has candidates, starting at the exclusive prefix sum of the candidate counts (a
+list never outgrows its candidates), and writes the candidates that overlap into its slots in
+order (stream compaction without a counting pass). Two levels: coarse bins (COARSE x COARSE tiles,
+or for clusters their tile) first test every light of their subset, then each bin tests only its
+coarse bin's list, so a light far from a region costs one test per coarse bin rather than one per
+bin. Random ranges change every frame, so the lists are rebuilt every frame. Culling is
+conservative (a margin on the tests, and tests that are monotone in the box, so a light that
+meets a bin meets its coarse bin); the per-pixel test in shading decides survival exactly.
 """
 import math
 from dataclasses import dataclass
@@ -28,8 +29,6 @@ MARGIN = 1e-4
 
 #: Tiles per coarse tile along each axis (the first culling level).
 COARSE = 4
-#: Candidates one culling lane tests (more: fewer lanes, less parallelism).
-CHUNK = 128
 
 
 @dataclass
@@ -47,7 +46,7 @@ class Bins:
 class LightLists:
     offset: mi.UInt32      # per bin: first entry in ``index``
     count: mi.UInt32       # per bin: number of entries
-    index: mi.UInt32       # concatenated light indices
+    index: mi.UInt32       # light indices (each bin's entries contiguous; unused slots between bins)
 
 
 def _tile_ids(il, tile):
@@ -124,60 +123,35 @@ def overlaps(center, normal, radius, lo, hi):
     return near & front & (lo.x <= hi.x)
 
 
-def _scan(lights, candidates, start, end, lo, hi, out=None, base=None):
-    """Loop over candidates[start, end) of each lane: count overlaps, or write them at base + k."""
+def _lists(bins, lights, cand):
+    """Per-bin lists of the candidates (``cand``: LightLists per bin) whose range meets the bin:
+    one lane per bin loops over its candidates and writes each hit into its own next slot."""
+    slots = dr.prefix_sum(cand.count)  # exclusive: bin b's first slot
+    index = dr.zeros(mi.UInt32, max(int(dr.sum(cand.count)[0]) if bins.count else 0, 1))
+    end = cand.offset + dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no loop
+
     def body(k, n):
-        i = dr.gather(mi.UInt32, candidates, k)
+        i = dr.gather(mi.UInt32, cand.index, k)
         hit = overlaps(dr.gather(mi.Point3f, lights.position, i), dr.gather(mi.Vector3f, lights.normal, i),
-                       dr.gather(mi.Float, lights.range, i), lo, hi)
-        if out is not None:
-            dr.scatter(out, i, base + n, hit)
+                       dr.gather(mi.Float, lights.range, i), bins.lo, bins.hi)
+        dr.scatter(index, i, slots + n, hit)
         return k + 1, n + dr.select(hit, 1, 0)
-    _, n = dr.while_loop((mi.UInt32(start), mi.UInt32(0)), lambda k, n: k < end, body)
-    return n
-
-
-def _lists(bins, lights, cand, chunk):
-    """Per-bin lists of the candidates (``cand``: LightLists per bin) whose range meets the bin.
-
-    Lane (c, b) scans chunk c of bin b's candidates. Lanes go chunk-major, so neighbouring SIMD
-    lanes are neighbouring bins, which share most candidates and loop as long; the counts are
-    then put bin-major for the prefix sum, so each bin's entries are contiguous."""
-    nb = bins.count
-    nc = max(1, -(-int(dr.max(cand.count)[0]) // chunk)) if nb else 1
-    lane = dr.arange(mi.UInt32, nb * nc)
-    c, b = lane // nb, lane % nb
-    first = dr.gather(mi.UInt32, cand.offset, b)
-    start = first + c * chunk
-    end = dr.minimum(start + chunk, first + dr.gather(mi.UInt32, cand.count, b))
-    lo, hi = dr.gather(mi.Point3f, bins.lo, b), dr.gather(mi.Point3f, bins.hi, b)
-    end = dr.select((lo.x <= hi.x) & (start < end), end, start)  # empty bins and chunks: no loop
-    n = _scan(lights, cand.index, start, end, lo, hi)
-    bin_major = (lane % nc) * nb + lane // nc  # lane (b, c) of the bin-major order -> its chunk-major lane
-    n_bm = dr.gather(mi.UInt32, n, bin_major)
-    base_bm = dr.prefix_sum(n_bm)  # exclusive
-    dr.eval(n_bm, base_bm)
-    total = int(dr.sum(n_bm)[0]) if len(n_bm) else 0
-    index = dr.zeros(mi.UInt32, max(total, 1))
-    base = dr.zeros(mi.UInt32, nb * nc)
-    dr.scatter(base, base_bm, bin_major)
-    _scan(lights, cand.index, start, end, lo, hi, index, base)
-    first_lane = dr.arange(mi.UInt32, nb) * nc
-    lists = LightLists(dr.gather(mi.UInt32, base_bm, first_lane), dr.block_sum(n_bm, nc), index)
+    _, n = dr.while_loop((mi.UInt32(cand.offset), mi.UInt32(0)), lambda k, n: k < end, body)
+    lists = LightLists(slots, n, index)
     dr.eval(lists.offset, lists.count, lists.index)
     return lists
 
 
-def cull(bins, lights, subset_start, subset_count, chunk=CHUNK):
+def cull(bins, lights, subset_start, subset_count):
     """Per-bin light lists of the lights (of the bin's subset) whose range overlaps the bin:
     first for the coarse bins from every light of their subset, then for the bins from their
     coarse bin's list (or, with one level, from the subset)."""
     top = bins.coarse if bins.coarse is not None else bins
-    lists = _lists(top, lights, every_light(top, subset_start, subset_count), chunk)
+    lists = _lists(top, lights, every_light(top, subset_start, subset_count))
     if bins.coarse is None:
         return lists
     return _lists(bins, lights, LightLists(dr.gather(mi.UInt32, lists.offset, bins.parent),
-                                           dr.gather(mi.UInt32, lists.count, bins.parent), lists.index), chunk)
+                                           dr.gather(mi.UInt32, lists.count, bins.parent), lists.index))
 
 
 def every_light(bins, subset_start, subset_count):
