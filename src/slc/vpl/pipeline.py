@@ -244,8 +244,8 @@ def memory_bytes(width, height, settings):
     texels = rsm.rsm_resolution(settings.vpls) ** 2 * (resample.CANDIDATES if settings.resample else 1)
     size = 8 if settings.interleave else 1
     tile = settings.cluster_tile if settings.culling == "clustered" else settings.tile
-    tiles_ = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
-    bins = tiles_ * (1 + settings.slices) if settings.culling == "clustered" else tiles_ * 2  # bins + coarse bins
+    n_tiles = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
+    bins = n_tiles * (1 + settings.slices) if settings.culling == "clustered" else n_tiles * 2  # bins + coarse bins
     return texels * BYTES_PER_TEXEL + bins * -(-texels // (size * size)) * BYTES_PER_SLOT
 
 
