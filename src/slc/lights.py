@@ -10,7 +10,18 @@ Per light: centre c and bounding radius R (the conservative sphere of DESIGN sec
 area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
 normal) and power. Numpy copies (``np_*``) serve one-time CPU work such as building trees;
 Dr.Jit copies serve kernels.
+
+Point sampling and its density live here side by side (pbrt-v4 keeps ``Sample`` and ``PMF`` of a
+light together): ``sample_point`` draws y on light j for a shading point x with density q(y) per
+unit solid angle at x, and ``pdf_point`` returns that same q for a point a ray happened to hit,
+which MIS needs. On a triangle of area A, y is uniform in area, so
+
+    q(y) = |y - x|^2 / (cos_y A),   cos_y = -n_j . (y - x) / |y - x|   (0 where cos_y <= 0);
+
+other emitters use Mitsuba's own ``sample_direction`` / ``pdf_direction``.
 """
+from __future__ import annotations
+
 import logging
 import math
 from dataclasses import dataclass
@@ -26,7 +37,8 @@ TRIANGLE, EMITTER = 0, 1   # light kinds
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
-def luminance(rgb):
+def luminance(rgb) -> np.ndarray:
+    """Rec. 709 luminance of RGB values (last axis)."""
     return np.asarray(rgb, np.float64) @ LUMA
 
 
@@ -101,10 +113,22 @@ def _single(emitter, index, name):
     return _Part(one, one, one, L[None], np.array([I]), np.array([power]), EMITTER, index, one, np.array([R]))
 
 
+@dataclass
+class PointSample:
+    """A point y drawn on one light for a shading point x (``LightSet.sample_point``)."""
+    d: mi.Vector3f       # unit direction x -> y
+    p: mi.Point3f        # y, the end of the shadow ray
+    pdf: mi.Float        # q(y), per unit solid angle at x
+    weight: mi.Color3f   # Le(y -> x) / q(y)
+    delta: mi.Bool       # a point or spot light: q is a Dirac delta, so no MIS
+    ok: mi.Bool          # a usable sample (the light faces x, q > 0)
+
+
 class LightSet:
     """All finite lights of a scene, in a fixed order (mesh triangles keep their face order)."""
 
-    def __init__(self, scene):
+    def __init__(self, scene: mi.Scene):
+        self._scene = scene  # Mitsuba's emitters sample and evaluate their own pdfs
         parts, self.infinite = [], []
         emitters = scene.emitters()
         ids = np.array(dr.reinterpret_array(mi.UInt32, scene.emitters_dr()), np.int64)
@@ -174,17 +198,63 @@ class LightSet:
         dr.eval(self.p0, self.p1, self.p2, self.center, self.radius, self.normal, self.area,
                 self.radiance, self.intensity, self.power, self.kind, self.emitter, self._first, self._is_mesh)
 
-    def __len__(self):
+    def __len__(self) -> int:
         return self.num_lights
 
-    def hit_index(self, si, emitter, active):
+    # -- point sampling and its density, in one place -------------------------------------------
+    def _triangle_pdf(self, j: mi.UInt32, dv: mi.Vector3f, active: mi.Bool):
+        """-> (direction, q, cos_y) for the point at the end of dv = y - x on triangle j (module
+        docstring); q is not a density where cos_y <= 0."""
+        dist2 = dr.squared_norm(dv)
+        d = dv * dr.rsqrt(dist2)
+        cos_l = -dr.dot(dr.gather(mi.Vector3f, self.normal, j, active), d)
+        return d, dist2 / (cos_l * dr.gather(mi.Float, self.area, j, active)), cos_l
+
+    def _emitter(self, j: mi.UInt32, active: mi.Bool):
+        """-> (Mitsuba emitter of light j, mask of the lanes where light j is one)."""
+        is_em = active & (dr.gather(mi.UInt32, self.kind, j, active) == EMITTER)
+        return dr.gather(mi.EmitterPtr, self._scene.emitters_dr(),
+                         dr.gather(mi.UInt32, self.emitter, j, is_em), is_em), is_em
+
+    def sample_point(self, j: mi.UInt32, si: mi.SurfaceInteraction3f, u: mi.Point2f,
+                     active: mi.Bool) -> PointSample:
+        """A point on light j for the shading point ``si`` from the uniforms u: uniform in area
+        on a triangle (sqrt-warped barycentrics), Mitsuba's ``sample_direction`` otherwise."""
+        su = dr.sqrt(u.x)
+        y = (dr.gather(mi.Point3f, self.p0, j, active) * (1.0 - su)
+             + dr.gather(mi.Point3f, self.p1, j, active) * (su * (1.0 - u.y))
+             + dr.gather(mi.Point3f, self.p2, j, active) * (su * u.y))
+        d, q, cos_l = self._triangle_pdf(j, y - si.p, active)
+        s = PointSample(d, y, q, dr.gather(mi.Color3f, self.radiance, j, active) / q, mi.Bool(False),
+                        active & (cos_l > 0))
+        if self.has_emitter_lights:
+            em, is_em = self._emitter(j, active)
+            ds, w = em.sample_direction(si, u, is_em)
+            s = PointSample(dr.select(is_em, ds.d, s.d), dr.select(is_em, ds.p, s.p),
+                            dr.select(is_em, ds.pdf, s.pdf), dr.select(is_em, w, s.weight),
+                            is_em & ds.delta, dr.select(is_em, ds.pdf > 0, s.ok))
+        return s
+
+    def pdf_point(self, j: mi.UInt32, prev_si: mi.Interaction3f, si: mi.SurfaceInteraction3f,
+                  active: mi.Bool) -> mi.Float:
+        """q of the point ``si`` on light j (a ray hit) seen from ``prev_si``: the density with
+        which ``sample_point`` at ``prev_si`` draws it (0 on the back of a triangle)."""
+        _, q, cos_l = self._triangle_pdf(j, si.p - prev_si.p, active)
+        q = dr.select(active & (cos_l > 0), q, 0.0)
+        if self.has_emitter_lights:
+            em, is_em = self._emitter(j, active)
+            ds = mi.DirectionSample3f(self._scene, si, prev_si)
+            q = dr.select(is_em, em.pdf_direction(prev_si, ds, is_em), q)
+        return q
+
+    def hit_index(self, si: mi.SurfaceInteraction3f, emitter: mi.EmitterPtr, active: mi.Bool) -> mi.UInt32:
         """Light index of a ray hit on ``emitter``: the mesh's first light + primitive index."""
         eid = dr.reinterpret_array(mi.UInt32, emitter)
         first = dr.gather(mi.UInt32, self._first, eid, active)
         mesh = dr.gather(mi.Bool, self._is_mesh, eid, active)
         return first + dr.select(mesh, si.prim_index, 0)
 
-    def summary(self):
+    def summary(self) -> dict[str, int]:
         kinds = np.bincount(self.np_kind, minlength=2) if self.num_lights else np.zeros(2, int)
         return {"lights": int(self.num_lights), "triangle_lights": int(kinds[TRIANGLE]),
                 "emitter_lights": int(kinds[EMITTER]), "infinite_lights": len(self.infinite),

@@ -97,32 +97,11 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
     # -- light connections ----------------------------------------------------------------------
     def _connect(self, scene, si, bsdf, choice, u, active):
         """One explicit connection to light ``choice.index``: its MIS-weighted contribution."""
-        L, j = self.lights, choice.index
-        act = active & choice.active
-        # Triangle: uniform area sample, converted to solid angle.
-        su = dr.sqrt(u.x)
-        y = (dr.gather(mi.Point3f, L.p0, j, act) * (1.0 - su)
-             + dr.gather(mi.Point3f, L.p1, j, act) * (su * (1.0 - u.y))
-             + dr.gather(mi.Point3f, L.p2, j, act) * (su * u.y))
-        dv = y - si.p
-        dist2 = dr.squared_norm(dv)
-        wdir = dv * dr.rsqrt(dist2)
-        cos_l = -dr.dot(dr.gather(mi.Vector3f, L.normal, j, act), wdir)
-        q = dist2 / (cos_l * dr.gather(mi.Float, L.area, j, act))
-        Le_over_q = dr.gather(mi.Color3f, L.radiance, j, act) / q
-        ok = act & (cos_l > 0)
-        target, delta = y, mi.Bool(False)
-        if L.has_emitter_lights:
-            is_em = act & (dr.gather(mi.UInt32, L.kind, j, act) == EMITTER)
-            em = dr.gather(mi.EmitterPtr, scene.emitters_dr(), dr.gather(mi.UInt32, L.emitter, j, is_em), is_em)
-            ds, w = em.sample_direction(si, u, is_em)
-            wdir, q, Le_over_q = dr.select(is_em, ds.d, wdir), dr.select(is_em, ds.pdf, q), dr.select(is_em, w, Le_over_q)
-            target, delta = dr.select(is_em, ds.p, y), is_em & ds.delta
-            ok = dr.select(is_em, ds.pdf > 0, ok)
-        ok &= ~scene.ray_test(si.spawn_ray_to(target), ok)
-        f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(wdir), ok)
-        w_mis = dr.select(delta, 1.0, power_heuristic(choice.mass * q, pf))
-        return dr.select(ok, f * Le_over_q * (choice.weight * w_mis), 0.0)
+        y = self.lights.sample_point(choice.index, si, u, active & choice.active)
+        ok = y.ok & ~scene.ray_test(si.spawn_ray_to(y.p), y.ok)
+        f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(y.d), ok)
+        w_mis = dr.select(y.delta, 1.0, power_heuristic(choice.mass * y.pdf, pf))
+        return dr.select(ok, f * y.weight * (choice.weight * w_mis), 0.0)
 
     def _infinite_nee(self, scene, emitter, si, bsdf, sampler, active):
         """One sample of an infinite emitter's own ``sample_direction`` (mass 1)."""
@@ -150,23 +129,19 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         hit = active & (em != None)  # noqa: E711 - Dr.Jit pointer comparison
         Le = em.eval(si, hit)
         surface = hit & si.is_valid()
-        q = mi.Float(0.0)
-        m = mi.Float(0.0)
-        if L.has_emitter_lights or scene.environment() is not None:
-            ds = mi.DirectionSample3f(scene, si, prev_si)  # for Mitsuba's own emitter pdfs
+        q = mi.Float(0.0)  # density of the light strategy (sample_point) for this hit
+        m = mi.Float(0.0)  # and the light sampler's mass
         if L.num_lights:
             j = L.hit_index(si, em, surface)
-            cos_l = -dr.dot(si.n, ray.d)
+            # Triangle lights use the stored radiance on the side they face, as sample_point does.
             tri = surface & (dr.gather(mi.UInt32, L.kind, j, surface) != EMITTER)
-            # Triangle lights use the stored radiance and the geometric side, exactly as _connect.
-            Le = dr.select(tri, dr.select(cos_l > 0, dr.gather(mi.Color3f, L.radiance, j, tri), 0.0), Le)
-            q = dr.select(tri, dr.square(si.t) / (dr.abs(cos_l) * dr.gather(mi.Float, L.area, j, tri)), q)
-            if L.has_emitter_lights:
-                q = dr.select(surface & ~tri, em.pdf_direction(prev_si, ds, surface & ~tri), q)
+            Le = dr.select(tri, dr.select(dr.dot(si.n, ray.d) < 0, dr.gather(mi.Color3f, L.radiance, j, tri), 0.0), Le)
+            q = L.pdf_point(j, prev_si, si, surface)
             if self.light_sampler is not None:
                 m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface), 0.0)
         if scene.environment() is not None:  # the one infinite emitter a ray can hit
             miss = hit & ~si.is_valid()
+            ds = mi.DirectionSample3f(scene, si, prev_si)
             q = dr.select(miss, scene.environment().pdf_direction(prev_si, ds, miss), q)
             m = dr.select(miss, 1.0, m)
         w = dr.select(first | prev_delta, 1.0, power_heuristic(prev_pdf, m * q))
