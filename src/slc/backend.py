@@ -11,7 +11,7 @@ import mitsuba as mi
 _CANDIDATES = ("cuda_ad_rgb", "llvm_ad_rgb")
 
 
-def _try(variant):
+def _try(variant: str) -> bool:
     try:
         mi.set_variant(variant)
         # A variant can be selected while its JIT backend is unusable: force one kernel.
@@ -21,7 +21,7 @@ def _try(variant):
         return False
 
 
-def init(variant=None, threads=None):
+def init(variant: str | None = None, threads: int | str | None = None) -> str:
     """Select the variant (once) and return its name."""
     if mi.variant() is not None and variant in (None, mi.variant()):
         return mi.variant()
@@ -35,10 +35,6 @@ def init(variant=None, threads=None):
     if threads:
         dr.set_thread_count(int(threads))
     return mi.variant()
-
-
-def is_cuda():
-    return mi.variant().startswith("cuda")
 
 
 init()

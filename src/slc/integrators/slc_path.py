@@ -5,9 +5,9 @@ At every path vertex x with BSDF f and throughput beta, the estimate adds
     beta * sum_j weight_j * w_L * f(x, y_j) L(y_j) G / q(y_j)                (next-event estimation)
     beta * w_B * L(hit)          for BSDF-sampled rays that hit a light     (implicit connection)
 
-with y_j drawn on the chosen light j with density q (uniform area on triangles, Mitsuba's own
-``sample_direction`` for other emitters), the sampler's weights (see ``samplers.base``) and the
-power heuristic w_L = (m q)^2 / ((m q)^2 + p_f^2), w_B = 1 - w_L, where m = m_i(x) is the
+with y_j drawn on the chosen light j with density q per solid angle (``LightSet.sample_point``;
+BSDF hits read the same q from ``LightSet.pdf_point``), the sampler's weights (``samplers.base``)
+and the power heuristic w_L = (m q)^2 / ((m q)^2 + p_f^2), w_B = 1 - w_L, where m = m_i(x) is the
 sampler's deterministic selection mass and p_f the BSDF density (both per solid angle). Infinite
 lights (environment, constant, directional) are estimated separately, each with one sample of its
 own ``sample_direction`` per vertex and mass 1, MIS-weighted the same way (a directional light is
@@ -151,29 +151,43 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
     @dr.syntax
     def sample(self, scene, sampler, ray, medium=None, active=True):
         ctx = mi.BSDFContext()
-        ray = mi.Ray3f(ray)
-        active = mi.Bool(active) & (self.max_depth > 0)
-        result, beta = mi.Spectrum(0.0), mi.Spectrum(1.0)
-        depth = mi.UInt32(0)
-        prev_si = dr.zeros(mi.Interaction3f)
-        prev_n = mi.Normal3f(0.0, 0.0, 1.0)
-        prev_pdf, prev_delta = mi.Float(1.0), mi.Bool(True)
+        # --------------------- Configure loop state ----------------------
+        ray = mi.Ray3f(ray)                          # Current ray (a copy: the caller's is not changed)
+        active = mi.Bool(active) & (self.max_depth > 0)  # Active SIMD lanes
+        result = mi.Spectrum(0.0)                    # Radiance accumulator
+        beta = mi.Spectrum(1.0)                      # Path throughput weight
+        depth = mi.UInt32(0)                         # Depth of the current vertex
+        # What the previous vertex leaves for the MIS weight of an emitter the ray hits
+        prev_si = dr.zeros(mi.Interaction3f)         # The previous vertex x (camera: unused)
+        prev_n = mi.Normal3f(0.0, 0.0, 1.0)          # Its shading normal, for the light sampler's mass
+        prev_pdf = mi.Float(1.0)                     # BSDF density of the ray's direction at x
+        prev_delta = mi.Bool(True)                   # A delta BSDF lobe (or the camera): no MIS
         while dr.hint(active, max_iterations=self.max_depth, label="slc_path"):
             si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=(depth == 0), active=active)
+
+            # ---------------------- Direct emission ----------------------
             seen = active & ~((depth == 0) & self.hide_emitters)
             result += beta * self._hit_light(scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta,
                                              depth == 0, seen)
+
+            # ---------------------- Emitter sampling ----------------------
             active_next = active & si.is_valid() & (depth + 1 < self.max_depth)
             bsdf = si.bsdf(ray)
             smooth = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
             result += beta * self._nee(scene, sampler, si, bsdf, smooth)
+
+            # ------------------------ BSDF sampling ------------------------
             bs, bw = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
+
+            # ---- Update loop variables based on current interaction -----
             beta *= bw
             prev_si, prev_n = mi.Interaction3f(si), si.sh_frame.n
             prev_pdf = bs.pdf
             prev_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             ray = si.spawn_ray(si.to_world(bs.wo))
             depth += 1
+
+            # -------------------- Stopping criterion ---------------------
             # Russian roulette: survive with q = min(max(beta) * eta^2, 0.95) after rr_depth.
             rr_q = dr.minimum(dr.max(beta) * dr.square(bs.eta), 0.95)
             use_rr = depth >= self.rr_depth

@@ -17,16 +17,22 @@ weight w_L) and the BSDF term (unbiased with w_B) add up to the full integrand. 
 depended on the realised survivors (|S| or S) would make w_L + w_B != 1 in expectation: a bias
 (DESIGN section 3). A better-matched mass only lowers the variance.
 """
+from __future__ import annotations
+
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable
 
 from slc.backend import mi
+
+if TYPE_CHECKING:
+    from slc.lights import LightSet
 
 
 #: Bits of the fixed-point uniform ``fixed_point`` builds from two float32 uniforms.
 FIXED_BITS = 46
 
 
-def fixed_point(u1, u2):
+def fixed_point(u1: mi.Float, u2: mi.Float) -> mi.UInt64:
     """a 2^23 + b from two uniforms u1 = a / 2^23, u2 = b / 2^23 (a float32 uniform of Mitsuba's
     samplers has 23 random bits): uniform on the integers [0, 2^46), so ``fixed_point < T`` is a
     coin of probability exactly T / 2^46 (one float32 uniform could not tell 1e-9 from 0)."""
@@ -34,7 +40,7 @@ def fixed_point(u1, u2):
     return (a << 23) | b
 
 
-def uniform_index(u1, u2, n):
+def uniform_index(u1: mi.Float, u2: mi.Float, n: int) -> mi.UInt32:
     """A uniform integer in [0, n) from two uniforms, exact to n / 2^46.
 
     One float32 uniform has only 2^23 values, so floor(u * n) favours some of 59k lights by
@@ -53,6 +59,10 @@ class LightChoice:
     active: mi.Bool
 
 
+#: ``connect(choice, u)``: the integrator's contribution of one choice, with two uniforms u.
+Connect = Callable[[LightChoice, mi.Point2f], mi.Spectrum]
+
+
 class LightSampler:
     """Base class. Subclasses set ``name`` and implement ``sample`` and ``mass``."""
 
@@ -60,17 +70,18 @@ class LightSampler:
     slots = 1          # choices returned per shading point
     OPTIONS = ()       # keyword options of __init__ that the CLI may pass (e.g. "k", "tolerance")
 
-    def __init__(self, lights):
+    def __init__(self, lights: LightSet):
         self.lights = lights
 
-    def begin_pass(self, seed, pass_index):
+    def begin_pass(self, seed: int, pass_index: int) -> None:
         """Per-pass state (stochastic light culling draws new ranges here). Default: none."""
 
-    def sample(self, x, n, sampler, active):
+    def sample(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool) -> list[LightChoice]:
         """-> list of ``slots`` LightChoice for shading points x with normals n."""
         raise NotImplementedError
 
-    def estimate(self, x, n, sampler, active, connect):
+    def estimate(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool,
+                 connect: Connect) -> mi.Spectrum:
         """Next-event estimate: the sum of ``connect(choice, u2)`` over the sampled choices.
 
         Samplers that connect to a number of lights not known in advance override this.
@@ -80,10 +91,10 @@ class LightSampler:
             total += connect(choice, sampler.next_2d(active))
         return total
 
-    def mass(self, x, n, index, active):
+    def mass(self, x: mi.Point3f, n: mi.Normal3f, index: mi.UInt32, active: mi.Bool) -> mi.Float:
         """Deterministic m_i(x) of light ``index`` at x, for the MIS weight of BSDF-sampled hits."""
         raise NotImplementedError
 
-    def stats(self):
+    def stats(self) -> dict[str, Any]:
         """Sampler-specific numbers for the JSON report (e.g. nodes visited)."""
         return {}
