@@ -9,7 +9,7 @@
    ``estimate``; not stochastic light culling, whose mass is the survival probability p_i(x)):
    the frequency of ``sample`` choosing light i at x is ``mass(x, n, i)``, binomial SE.
 
-Negative controls register deliberately wrong samplers and expect checks 1 and 3 to fail.
+Negative controls register deliberately wrong samplers and expect each check to fail.
 """
 import math
 
@@ -101,7 +101,8 @@ def _mass_gap(s, x, n, smp):
     """Largest |choice.mass - mass(x, n, index)| / mass over the choices of one estimate."""
     def connect(choice, u):
         m = s.mass(x, n, choice.index, choice.active)
-        return mi.Spectrum(dr.select(choice.active & (m > 0), dr.abs(choice.mass - m) / m, 0.0))
+        big = dr.maximum(m, choice.mass)
+        return mi.Spectrum(dr.select(choice.active & (big > 0), dr.abs(choice.mass - m) / big, 0.0))
     return float(np.array(s.estimate(x, n, smp, mi.Bool(True), connect)).max())
 
 
@@ -126,8 +127,11 @@ def check_frequency_is_mass(name, lights):
     smp = mi.load_dict({"type": "independent"})
     smp.seed(3, P * FREQ_SAMPLES)
     (c,) = s.sample(x, n, smp, mi.Bool(True))
-    idx = np.array(c.index).reshape(P, FREQ_SAMPLES)
-    counts = np.stack([np.bincount(row, minlength=N)[:N] for row in idx])
+    index = np.array(c.index)
+    active = np.broadcast_to(np.array(c.active), index.shape)
+    assert np.all(index[active] < N), f"{name}: light index out of range"
+    idx = np.where(active, index, N).reshape(P, FREQ_SAMPLES)  # N: no light chosen
+    counts = np.stack([np.bincount(row, minlength=N + 1)[:N] for row in idx])
     xs, ns = points(1)
     mass = np.stack([np.array(s.mass(xs, ns, mi.UInt32(i), mi.Bool(True))) for i in range(N)], 1).astype(np.float64)
     assert np.all(mass > 0), f"{name}: a light that can contribute has mass 0"
@@ -181,6 +185,13 @@ class ClaimsUniformMass(PowerSampler):
         return mi.Float(1.0 / self.lights.num_lights)
 
 
+class HitMassDoubled(PowerSampler):
+    """Right choices, but BSDF hits would see twice the mass the light side used."""
+
+    def mass(self, x, n, index, active):
+        return 2.0 * super().mass(x, n, index, active)
+
+
 def test_negative_control_biased_selection_fails(lights, monkeypatch):
     monkeypatch.setitem(SAMPLERS, "skips_last", SkipsLastLight)
     with pytest.raises(AssertionError, match="biased"):
@@ -193,3 +204,9 @@ def test_negative_control_mass_not_frequency_fails(lights, monkeypatch):
     check_unbiased_selection("claims_uniform", lights, runs=24)  # the weights are right
     with pytest.raises(AssertionError, match="off its mass"):
         check_frequency_is_mass("claims_uniform", lights)
+
+
+def test_negative_control_inconsistent_mass_fails(lights, monkeypatch):
+    monkeypatch.setitem(SAMPLERS, "hit_mass_doubled", HitMassDoubled)
+    with pytest.raises(AssertionError, match="differs from mass"):
+        check_unbiased_selection("hit_mass_doubled", lights, runs=24)

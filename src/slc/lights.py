@@ -37,7 +37,7 @@ TRIANGLE, EMITTER = 0, 1   # light kinds
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
-def luminance(rgb) -> np.ndarray:
+def luminance(rgb: np.typing.ArrayLike) -> np.ndarray:
     """Rec. 709 luminance of RGB values (last axis)."""
     return np.asarray(rgb, np.float64) @ LUMA
 
