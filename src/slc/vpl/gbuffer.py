@@ -24,9 +24,6 @@ class GBuffer:
     mask: mi.Bool
     scale: float          # scene bounding-box diagonal, for scale-aware epsilons
 
-    def arrays(self):
-        return self.position, self.normal, self.albedo, self.depth, self.mask
-
 
 def render_gbuffer(scene):
     """Primary hits of the scene's first sensor at its film resolution."""

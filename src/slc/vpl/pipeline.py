@@ -8,7 +8,7 @@ Every stage ends with ``dr.eval`` + ``dr.sync_thread`` so its time in ``timings_
 """
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,7 +61,6 @@ class Frame:
     list_per_pixel: float       # list entries visited per covered pixel
     vpls: int
     clamp_scale: float = None
-    extra: dict = field(default_factory=dict)
 
 
 class _Clock:
