@@ -1,0 +1,1 @@
+"""Scene export to other renderers: ``description`` (Mitsuba side) and ``blender`` (bpy side)."""
