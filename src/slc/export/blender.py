@@ -200,7 +200,8 @@ def render(exr: str, light_tree: bool, seed: int, seconds: float = None, samples
     done = [int(m.group(1)) for s in stats for m in [re.search(r"Sample (\d+)/", s)] if m]
     times = [_seconds(m.group(1)) for s in stats for m in [re.search(r"Time: ?([\d:.]+)", s)] if m]
     return {"samples": max(done) if done else samples, "seconds": max(times) if times else wall,
-            "wall_seconds": wall}
+            "wall_seconds": wall, "blender": bpy.app.version_string, "sampling_pattern": c.sampling_pattern,
+            "light_sampling_threshold": c.light_sampling_threshold}
 
 
 def _seconds(text: str) -> float:

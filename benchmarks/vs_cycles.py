@@ -1,0 +1,187 @@
+"""Side by side with Blender Cycles' light tree: equal-time RMSE on the same scene, machine and threads.
+
+Per scene (a built-in name or a file): the scene is converted for Blender (``slc.export``); Cycles
+renders it with its light tree on and off, and our ``slc_path`` with each light sampler, each for
+``--seconds`` with ``--threads`` threads, one renderer after the other. Each image's RMSE is taken
+against its own renderer's long reference (our ``--reference-sampler``; Cycles with the light tree),
+``--reference-factor`` times as long as an equal-time run (ours: that many times the passes our
+reference sampler reached in ``--seconds``; Cycles: that many times the time limit), rendered as two
+halves A, B with other seeds: ``rmse_estimate`` = RMS(A - B) / 2 estimates its own error,
+which the measured RMSEs include in quadrature. How exact the conversion is shows in
+``references_rmse`` (our reference against Cycles') and in the two references' mean RGB.
+
+    python benchmarks/vs_cycles.py --blender-python /path/to/bpy-venv/bin/python
+
+Cycles' time limit excludes its scene synchronisation; our timed runs follow one untimed warm-up
+pass (JIT compilation). Cycles' sample count is read from its progress report, which lags (a lower bound, for information only).
+bpy (Blender 5.0.1) cannot share slc's environment (it pins numpy < 2): it runs in a subprocess
+of the interpreter given by ``--blender-python`` or $SLC_BLENDER_PYTHON; without one the benchmark
+says so in one line and exits 2. Emitters are hidden from the camera, as in slc_equal_time.py.
+"""
+import argparse
+import os
+import sys
+import tempfile
+
+import numpy as np
+from tqdm import tqdm
+
+from slc import experiments, io, metrics
+from slc import scenes as slc_scenes
+from slc.backend import dr, mi
+from slc.commands.render import Job
+from slc.errors import InputError
+from slc.export import cycles, description
+from slc.samplers import SAMPLERS, slc as slc_sampler
+
+SCENES = "building-5k,building-59k,room-5k,city"
+
+
+def _mean(img):
+    return [float(v) for v in np.asarray(img, np.float64)[..., :3].reshape(-1, 3).mean(axis=0)]
+
+
+def ours(job, samplers, seconds, factor, reference_sampler, work, bar):
+    """Our samplers for ``seconds`` each, then our reference. -> (reference, its error, rows)."""
+    runs = {}
+    for name in samplers:
+        bar.set_postfix_str(f"slc_path {name}")
+        job.render(name, spp=1, progress=False)  # warm-up: compile the kernels outside the timing
+        acc, _ = job.render(name, seconds=seconds, progress=False)
+        runs[name] = acc
+        bar.update(1)
+    passes = factor * runs[reference_sampler].passes
+    bar.set_postfix_str(f"our reference ({reference_sampler}, {passes} passes)")
+    ref, ref_err = experiments.reference(job, reference_sampler, passes, os.path.join(work, "ours-reference"),
+                                         progress=False)
+    bar.update(1)
+    rows = [{"renderer": f"slc_path {n}", "sampler": n, "passes": a.passes, "seconds": a.seconds,
+             "rmse": metrics.rmse(a.mean(), ref)} for n, a in runs.items()]
+    return ref, ref_err, {"sampler": reference_sampler, "passes": 2 * max(passes // 2, 1), "rmse_estimate": ref_err}, rows
+
+
+def cycles_runs(python, npz, seconds, factor, threads, work, bar):
+    """Cycles with the light tree on and off for ``seconds``, then its reference (light tree on)."""
+    bar.set_postfix_str("Cycles, light tree on / off")
+    timed = cycles.run(python, npz, [
+        {"exr": os.path.join(work, f"cycles-{tag}.exr"), "light_tree": tree, "seed": 0, "seconds": seconds,
+         "threads": threads} for tag, tree in (("tree", True), ("notree", False))], log=os.path.join(work, "cycles.log"))
+    bar.update(2)
+    half = factor * seconds / 2
+    bar.set_postfix_str(f"Cycles reference ({2 * half:g} s)")
+    halves = cycles.run(python, npz, [{"exr": os.path.join(work, f"cycles-ref{s}.exr"), "light_tree": True, "seed": s,
+                                       "seconds": half, "threads": threads} for s in (1000, 2000)],
+                        log=os.path.join(work, "cycles.log"))
+    bar.update(1)
+    a, b = (io.read_exr(os.path.join(work, f"cycles-ref{s}.exr"))[..., :3] for s in (1000, 2000))
+    ref, ref_err = 0.5 * (a + b), float(np.sqrt(np.mean((a - b) ** 2)) / 2)
+    rows = [{"renderer": f"Cycles, light tree {tag}", "light_tree": tree, "samples_reported": r["samples"],
+             "seconds": r["seconds"],
+             "rmse": metrics.rmse(io.read_exr(os.path.join(work, f"cycles-{name}.exr")), ref)}
+            for (tag, tree, name), r in zip((("on", True, "tree"), ("off", False, "notree")), timed)]
+    info = {"seconds": sum(h["seconds"] for h in halves), "samples_reported": sum(h["samples"] for h in halves),
+            "rmse_estimate": ref_err}
+    return ref, ref_err, info, rows
+
+
+def compare(scene, a, python, work, bar):
+    """One scene's row: every renderer's equal-time RMSE, both references and the ratios."""
+    job = Job(experiments.job_args(scene, a.res, a.max_depth))
+    npz = os.path.join(work, "scene.npz")
+    description.write(npz, job.scene, a.max_depth, hide_emitters=True)
+    ref_o, _, ref_o_info, rows_o = ours(job, a.samplers, a.seconds, a.reference_factor, a.reference_sampler, work, bar)
+    ref_c, _, ref_c_info, rows_c = cycles_runs(python, npz, a.seconds, a.reference_factor, a.threads, work, bar)
+    io.write_png(os.path.join(a.images, f"{os.path.basename(scene)}-cycles-reference.png"), ref_c)
+    io.write_png(os.path.join(a.images, f"{os.path.basename(scene)}-ours-reference.png"), ref_o)
+    mo, mc = _mean(ref_o), _mean(ref_c)
+    by = {r["renderer"]: r["rmse"] for r in rows_o + rows_c}
+    tree = by["Cycles, light tree on"]
+    row = {"scene": scene, "lights": job.lights.num_lights, "width": job.size[0], "height": job.size[1],
+           "our_reference": ref_o_info, "cycles_reference": ref_c_info,
+           "references_rmse": metrics.rmse(ref_o, ref_c),
+           "mean_rgb": {"ours": mo, "cycles": mc},
+           "mean_relative_difference": float(np.mean(mc) / np.mean(mo) - 1.0),
+           "results": rows_c + rows_o,
+           "ratio_to_cycles_light_tree": {r["renderer"]: r["rmse"] / tree for r in rows_o + rows_c}}
+    for r in rows_c + rows_o:
+        n = f"{r['passes']} passes" if "passes" in r else f">= {r['samples_reported']} samples"
+        tqdm.write(f"{scene:13s} {r['renderer']:24s} {n:>14s} {r['seconds']:6.1f} s  RMSE {r['rmse']:.5f}"
+                   f"  ({r['rmse'] / tree:.2f}x Cycles light tree)")
+    tqdm.write(f"{scene:13s} references: RMSE between them {row['references_rmse']:.5f}, mean RGB ours "
+               f"{np.round(mo, 5).tolist()} Cycles {np.round(mc, 5).tolist()} ({100 * row['mean_relative_difference']:+.2f} %)")
+    return row
+
+
+def markdown(rows):
+    """The docs/cycles.md table: RMSE per renderer and the ratios to Cycles' light tree."""
+    names = [r["renderer"] for r in rows[0]["results"]]
+    out = ["| scene | lights | " + " | ".join(names) + " | slc / Cycles tree | bvh / Cycles tree | means (Cycles / ours) |",
+           "|---|---:|" + "---:|" * (len(names) + 3)]
+    for row in rows:
+        rm = {r["renderer"]: r["rmse"] for r in row["results"]}
+        ratio = row["ratio_to_cycles_light_tree"]
+        out.append(f"| {row['scene']} | {row['lights']} | " + " | ".join(f"{rm[n]:.5f}" for n in names)
+                   + f" | {ratio.get('slc_path slc', float('nan')):.2f} | {ratio.get('slc_path bvh', float('nan')):.2f}"
+                   + f" | {100 * row['mean_relative_difference']:+.2f} % |")
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", default=SCENES, help="comma-separated built-in names or files (default: %(default)s)")
+    ap.add_argument("--samplers", default="uniform,power,bvh,slc", help="our light samplers (default: %(default)s)")
+    ap.add_argument("--res", default="160x90", help="image size WxH (default: %(default)s)")
+    ap.add_argument("--seconds", type=float, default=12.0, help="render time per renderer (default: %(default)s)")
+    ap.add_argument("--threads", type=int, default=2, help="CPU threads of every renderer (default: %(default)s)")
+    ap.add_argument("--max-depth", type=int, default=5,
+                    help="Mitsuba path depth; Cycles gets max_bounces = depth - 2 (default: %(default)s)")
+    ap.add_argument("--reference-factor", type=int, default=16,
+                    help="a reference renders this many times as long as an equal-time run (default: %(default)s)")
+    ap.add_argument("--reference-sampler", default="bvh", help="our reference's light sampler (default: %(default)s)")
+    ap.add_argument("--blender-python", default=None,
+                    help="a Python with bpy 5.0.1 (default: $SLC_BLENDER_PYTHON, else this interpreter)")
+    ap.add_argument("--out", default="benchmarks/results/vs_cycles.json", help="JSON output (default: %(default)s)")
+    ap.add_argument("--markdown", default=None, help="also write the Markdown table here (default: none)")
+    ap.add_argument("--images", default="docs/img/cycles", help="reference PNGs go here (default: %(default)s)")
+    a = ap.parse_args(argv)
+    try:
+        a.res = tuple(int(v) for v in a.res.lower().split("x"))
+        a.samplers = [s for s in a.samplers.split(",") if s]
+        unknown = [s for s in a.samplers + [a.reference_sampler] if s not in SAMPLERS]
+        if unknown or len(a.res) != 2 or min(a.res) <= 0 or a.seconds <= 0 or a.threads <= 0 or a.reference_factor < 2:
+            raise InputError(f"bad arguments: unknown sampler {unknown}" if unknown else
+                             "bad arguments: need --res WxH > 0, --seconds > 0, --threads > 0, --reference-factor >= 2")
+        if a.reference_sampler not in a.samplers:
+            raise InputError(f"--reference-sampler {a.reference_sampler} must be one of --samplers")
+        io.check_writable(a.out)
+        python = cycles.find_python(a.blender_python)
+        dr.set_thread_count(a.threads)
+        scenes = a.scenes.split(",")
+        for scene in scenes:  # fail now, not after the first scene's hour
+            if not (slc_scenes.is_builtin(scene) or os.path.exists(scene)):
+                raise InputError(slc_scenes.unknown_scene_message(scene))
+        bar = tqdm(total=len(scenes) * (len(a.samplers) + 4), desc="vs Cycles", unit="run")
+        rows = []
+        for scene in scenes:
+            with tempfile.TemporaryDirectory() as work:
+                rows.append(compare(scene, a, python, work, bar))
+            io.write_json(a.out, {
+                "res": list(a.res), "seconds_per_renderer": a.seconds, "threads": a.threads,
+                "max_depth": a.max_depth, "cycles_max_bounces": a.max_depth - 2, "hide_emitters": True,
+                "reference_factor": a.reference_factor, "variant": mi.variant(),
+                "slc_defaults": {"k": slc_sampler.DEFAULT_K, "tolerance": slc_sampler.DEFAULT_TOLERANCE},
+                "blender_python": python, "note": "one renderer after the other on one shared machine",
+                "scenes": rows})
+        bar.close()
+    except InputError as e:
+        sys.stderr.write(f"vs_cycles: {e}\n")
+        return 2
+    table = markdown(rows)
+    print(table)
+    if a.markdown:
+        io.write_bytes(a.markdown, table.encode(), suffix=".md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
