@@ -22,6 +22,7 @@ import argparse
 import os
 import sys
 import tempfile
+import time
 
 import numpy as np
 from tqdm import tqdm
@@ -41,47 +42,59 @@ def _mean(img):
     return [float(v) for v in np.asarray(img, np.float64)[..., :3].reshape(-1, 3).mean(axis=0)]
 
 
+def _row(renderer, img, ref, ref_err, spp, seconds, cpu_seconds, target_seconds, **extra):
+    """Errors of one equal-time image. ``rmse``: against the reference as measured; ``rmse_corrected``:
+    the reference's own error taken out in quadrature; ``rmse_equal_time``: that, scaled by
+    sqrt(seconds / target) to exactly the target time (variance ~ 1 / time); ``rmse_1spp``: that,
+    scaled by sqrt(spp) to one sample per pixel (the light sampling's quality, speed aside)."""
+    rmse = metrics.rmse(img, ref)
+    corrected = float(np.sqrt(max(rmse ** 2 - ref_err ** 2, 0.0)))
+    return {"renderer": renderer, **extra, "spp": spp, "seconds": seconds, "cpu_seconds": cpu_seconds,
+            "rmse": rmse, "rmse_corrected": corrected,
+            "rmse_equal_time": corrected * float(np.sqrt(seconds / target_seconds)),
+            "rmse_1spp": corrected * float(np.sqrt(spp))}
+
+
 def ours(job, samplers, seconds, factor, reference_sampler, work, bar):
-    """Our samplers for ``seconds`` each, then our reference. -> (reference, its error, rows)."""
+    """Our samplers for ``seconds`` each, then our reference. -> (reference, its info, rows)."""
     runs = {}
     for name in samplers:
         bar.set_postfix_str(f"slc_path {name}")
         job.render(name, spp=1, progress=False)  # warm-up: compile the kernels outside the timing
+        cpu = time.process_time()
         acc, _ = job.render(name, seconds=seconds, progress=False)
-        runs[name] = acc
+        runs[name] = (acc, time.process_time() - cpu)
         bar.update(1)
-    passes = factor * runs[reference_sampler].passes
+    passes = factor * runs[reference_sampler][0].passes
     bar.set_postfix_str(f"our reference ({reference_sampler}, {passes} passes)")
     ref, ref_err = experiments.reference(job, reference_sampler, passes, os.path.join(work, "ours-reference"),
                                          progress=False)
     bar.update(1)
-    rows = [{"renderer": f"slc_path {n}", "sampler": n, "passes": a.passes, "seconds": a.seconds,
-             "rmse": metrics.rmse(a.mean(), ref)} for n, a in runs.items()]
-    return ref, ref_err, {"sampler": reference_sampler, "passes": 2 * max(passes // 2, 1), "rmse_estimate": ref_err}, rows
+    rows = [_row(f"slc_path {n}", a.mean(), ref, ref_err, a.spp, a.seconds, cpu, seconds, sampler=n)
+            for n, (a, cpu) in runs.items()]
+    return ref, {"sampler": reference_sampler, "spp": 2 * max(passes // 2, 1), "rmse_estimate": ref_err}, rows
 
 
 def cycles_runs(python, npz, seconds, factor, threads, work, bar):
     """Cycles with the light tree on and off for ``seconds``, then its reference (light tree on)."""
+    log = os.path.join(work, "cycles.log")
     bar.set_postfix_str("Cycles, light tree on / off")
-    timed = cycles.run(python, npz, [
-        {"exr": os.path.join(work, f"cycles-{tag}.exr"), "light_tree": tree, "seed": 0, "seconds": seconds,
-         "threads": threads} for tag, tree in (("tree", True), ("notree", False))], log=os.path.join(work, "cycles.log"))
+    configs = (("on", True), ("off", False))
+    timed = cycles.run(python, npz, [{"exr": os.path.join(work, f"cycles-{tag}.exr"), "light_tree": tree, "seed": 0,
+                                      "seconds": seconds, "threads": threads} for tag, tree in configs], log=log)
     bar.update(2)
-    half = factor * seconds / 2
-    bar.set_postfix_str(f"Cycles reference ({2 * half:g} s)")
-    halves = cycles.run(python, npz, [{"exr": os.path.join(work, f"cycles-ref{s}.exr"), "light_tree": True, "seed": s,
-                                       "seconds": half, "threads": threads} for s in (1000, 2000)],
-                        log=os.path.join(work, "cycles.log"))
+    half = max(factor * timed[0]["samples"] // 2, 1)
+    bar.set_postfix_str(f"Cycles reference ({2 * half} spp)")
+    cycles.run(python, npz, [{"exr": os.path.join(work, f"cycles-ref{s}.exr"), "light_tree": True, "seed": s,
+                              "samples": half, "threads": threads} for s in (1000, 2000)], log=log)
     bar.update(1)
     a, b = (io.read_exr(os.path.join(work, f"cycles-ref{s}.exr"))[..., :3] for s in (1000, 2000))
     ref, ref_err = 0.5 * (a + b), float(np.sqrt(np.mean((a - b) ** 2)) / 2)
-    rows = [{"renderer": f"Cycles, light tree {tag}", "light_tree": tree, "samples_reported": r["samples"],
-             "seconds": r["seconds"],
-             "rmse": metrics.rmse(io.read_exr(os.path.join(work, f"cycles-{name}.exr")), ref)}
-            for (tag, tree, name), r in zip((("on", True, "tree"), ("off", False, "notree")), timed)]
-    info = {"seconds": sum(h["seconds"] for h in halves), "samples_reported": sum(h["samples"] for h in halves),
-            "rmse_estimate": ref_err}
-    return ref, ref_err, info, rows
+    rows = [_row(f"Cycles, light tree {tag}", io.read_exr(os.path.join(work, f"cycles-{tag}.exr")), ref, ref_err,
+                 r["samples"], r["seconds"], r["cpu_seconds"], seconds, light_tree=tree)
+            for (tag, tree), r in zip(configs, timed)]
+    settings = {k: timed[0][k] for k in ("blender", "sampling_pattern", "light_sampling_threshold")}
+    return ref, {"spp": 2 * half, "rmse_estimate": ref_err, **settings}, rows
 
 
 def compare(scene, a, python, work, bar):
@@ -89,39 +102,47 @@ def compare(scene, a, python, work, bar):
     job = Job(experiments.job_args(scene, a.res, a.max_depth))
     npz = os.path.join(work, "scene.npz")
     description.write(npz, job.scene, a.max_depth, hide_emitters=True)
-    ref_o, _, ref_o_info, rows_o = ours(job, a.samplers, a.seconds, a.reference_factor, a.reference_sampler, work, bar)
-    ref_c, _, ref_c_info, rows_c = cycles_runs(python, npz, a.seconds, a.reference_factor, a.threads, work, bar)
-    io.write_png(os.path.join(a.images, f"{os.path.basename(scene)}-cycles-reference.png"), ref_c)
-    io.write_png(os.path.join(a.images, f"{os.path.basename(scene)}-ours-reference.png"), ref_o)
+    ref_o, ref_o_info, rows_o = ours(job, a.samplers, a.seconds, a.reference_factor, a.reference_sampler, work, bar)
+    ref_c, ref_c_info, rows_c = cycles_runs(python, npz, a.seconds, a.reference_factor, a.threads, work, bar)
+    stem = os.path.join(a.images, os.path.splitext(os.path.basename(scene))[0])
+    io.write_png(stem + "-cycles-reference.png", ref_c)
+    io.write_png(stem + "-ours-reference.png", ref_o)
     mo, mc = _mean(ref_o), _mean(ref_c)
-    by = {r["renderer"]: r["rmse"] for r in rows_o + rows_c}
-    tree = by["Cycles, light tree on"]
+    rows = rows_c + rows_o
+    tree = rows[0]
     row = {"scene": scene, "lights": job.lights.num_lights, "width": job.size[0], "height": job.size[1],
            "our_reference": ref_o_info, "cycles_reference": ref_c_info,
            "references_rmse": metrics.rmse(ref_o, ref_c),
+           "references_rmse_expected": float(np.hypot(ref_o_info["rmse_estimate"], ref_c_info["rmse_estimate"])),
            "mean_rgb": {"ours": mo, "cycles": mc},
            "mean_relative_difference": float(np.mean(mc) / np.mean(mo) - 1.0),
-           "results": rows_c + rows_o,
-           "ratio_to_cycles_light_tree": {r["renderer"]: r["rmse"] / tree for r in rows_o + rows_c}}
-    for r in rows_c + rows_o:
-        n = f"{r['passes']} passes" if "passes" in r else f">= {r['samples_reported']} samples"
-        tqdm.write(f"{scene:13s} {r['renderer']:24s} {n:>14s} {r['seconds']:6.1f} s  RMSE {r['rmse']:.5f}"
-                   f"  ({r['rmse'] / tree:.2f}x Cycles light tree)")
-    tqdm.write(f"{scene:13s} references: RMSE between them {row['references_rmse']:.5f}, mean RGB ours "
-               f"{np.round(mo, 5).tolist()} Cycles {np.round(mc, 5).tolist()} ({100 * row['mean_relative_difference']:+.2f} %)")
+           "results": rows,
+           "equal_time_ratio_to_cycles_light_tree": {r["renderer"]: r["rmse_equal_time"] / tree["rmse_equal_time"]
+                                                     for r in rows},
+           "per_sample_ratio_to_cycles_light_tree": {r["renderer"]: r["rmse_1spp"] / tree["rmse_1spp"] for r in rows}}
+    for r in rows:
+        tqdm.write(f"{scene:13s} {r['renderer']:24s} {r['spp']:6d} spp {r['seconds']:6.1f} s ({r['cpu_seconds']:5.1f} "
+                   f"CPU s)  RMSE {r['rmse']:.5f}, at {a.seconds:g} s {r['rmse_equal_time']:.5f} "
+                   f"({row['equal_time_ratio_to_cycles_light_tree'][r['renderer']]:.2f}x Cycles tree), "
+                   f"per sample {row['per_sample_ratio_to_cycles_light_tree'][r['renderer']]:.2f}x")
+    tqdm.write(f"{scene:13s} references: RMSE between them {row['references_rmse']:.5f} (their own errors: "
+               f"{row['references_rmse_expected']:.5f}), mean RGB ours {np.round(mo, 5).tolist()} "
+               f"Cycles {np.round(mc, 5).tolist()} ({100 * row['mean_relative_difference']:+.2f} %)")
     return row
 
 
-def markdown(rows):
-    """The docs/cycles.md table: RMSE per renderer and the ratios to Cycles' light tree."""
+def markdown(rows, seconds):
+    """The docs/cycles.md tables: equal-time RMSE per renderer, ratios to Cycles' light tree."""
     names = [r["renderer"] for r in rows[0]["results"]]
-    out = ["| scene | lights | " + " | ".join(names) + " | slc / Cycles tree | bvh / Cycles tree | means (Cycles / ours) |",
-           "|---|---:|" + "---:|" * (len(names) + 3)]
+    head = "| scene | lights | " + " | ".join(names)
+    out = [f"Equal-time RMSE at {seconds:g} s (reference error removed):", "",
+           head + " | slc / Cycles tree | bvh / Cycles tree | per sample: slc / tree | bvh / tree | mean Cycles / ours |",
+           "|---|---:|" + "---:|" * (len(names) + 5)]
     for row in rows:
-        rm = {r["renderer"]: r["rmse"] for r in row["results"]}
-        ratio = row["ratio_to_cycles_light_tree"]
-        out.append(f"| {row['scene']} | {row['lights']} | " + " | ".join(f"{rm[n]:.5f}" for n in names)
-                   + f" | {ratio.get('slc_path slc', float('nan')):.2f} | {ratio.get('slc_path bvh', float('nan')):.2f}"
+        rm = {r["renderer"]: r["rmse_equal_time"] for r in row["results"]}
+        et, ps = row["equal_time_ratio_to_cycles_light_tree"], row["per_sample_ratio_to_cycles_light_tree"]
+        out.append(f"| {row['scene']} | {row['lights']} | " + " | ".join(f"{rm[n]:.4f}" for n in names)
+                   + "".join(f" | {d.get(k, float('nan')):.2f}" for d in (et, ps) for k in ("slc_path slc", "slc_path bvh"))
                    + f" | {100 * row['mean_relative_difference']:+.2f} % |")
     return "\n".join(out) + "\n"
 
@@ -176,7 +197,7 @@ def main(argv=None):
     except InputError as e:
         sys.stderr.write(f"vs_cycles: {e}\n")
         return 2
-    table = markdown(rows)
+    table = markdown(rows, a.seconds)
     print(table)
     if a.markdown:
         io.write_bytes(a.markdown, table.encode(), suffix=".md")

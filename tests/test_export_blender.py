@@ -56,8 +56,8 @@ def _xml_scene(tmp_path):
     and one facing up (one-sided: it must add nothing below it)."""
     floor = trimesh.Trimesh([[-2, 0, -2], [2, 0, -2], [2, 0, 2], [-2, 0, 2]], [[0, 2, 1], [0, 3, 2]], process=False)
     floor.export(tmp_path / "floor.obj", include_normals=False)
-    sphere = trimesh.creation.icosphere(2, 0.35)
-    sphere.apply_translation([0.5, 0.35, 0.2])
+    sphere = trimesh.creation.icosphere(1, 0.6)  # coarse: flat shading would show its facets
+    sphere.apply_translation([0.2, 0.6, -0.2])
     sphere.export(tmp_path / "sphere.obj", include_normals=False)
     _quad(tmp_path / "down.obj", 1.5, True)
     _quad(tmp_path / "up.obj", 1.2, False)
@@ -66,7 +66,7 @@ def _xml_scene(tmp_path):
     lamp = '<emitter type="area"><rgb name="radiance" value="{}"/></emitter>'
     xml = ('<scene version="3.0.0"><integrator type="path"><integer name="max_depth" value="3"/></integrator>'
            '<sensor type="perspective"><float name="fov" value="45"/>'
-           '<transform name="to_world"><lookat origin="0, 1.6, -3" target="0, 0.2, 0" up="0, 1, 0"/></transform>'
+           '<transform name="to_world"><lookat origin="0, 1.3, -2.2" target="0.1, 0.5, 0" up="0, 1, 0"/></transform>'
            '<film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="36"/>'
            '<rfilter type="box"/></film></sensor>'
            + shape.format("floor", "0.6 0.5 0.4", "") + shape.format("sphere", "0.3 0.6 0.3", "")

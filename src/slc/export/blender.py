@@ -5,8 +5,8 @@ Runs in an interpreter that has ``bpy`` (Blender 5.0.1 as a Python module): it i
 
     python -m slc.export.blender DESC.npz JOBS.json RESULTS.json    (bpy's interpreter, PYTHONPATH=src)
 
-JOBS.json is a list of renders {"exr", "light_tree", "seed", and "seconds" or "samples"};
-RESULTS.json gets one {"samples", "seconds", "wall_seconds"} per job.
+JOBS.json is a list of renders {"exr", "light_tree", "seed", and "samples" or "seconds" (as many
+samples as fit, see ``equal_time``)}; RESULTS.json gets one {"samples", "seconds", ...} per job.
 
 Each setting below makes Cycles compute what Mitsuba's ``path`` (and ``slc_path``) computes; the
 comments say the Mitsuba behaviour it matches. Mitsuba's diffuse BSDF is black seen from below its
@@ -16,7 +16,6 @@ emitters sample their front only. Emission strength 1 x colour is Mitsuba's radi
 """
 import json
 import math
-import re
 import sys
 import time
 
@@ -178,38 +177,37 @@ def build(path: str, threads: int = 2) -> dict:
     return meta
 
 
-def render(exr: str, light_tree: bool, seed: int, seconds: float = None, samples: int = None) -> dict:
-    """One Cycles render to ``exr``: ``samples`` spp, or as many as ``seconds`` allow (Cycles'
-    time limit, which excludes scene sync). -> {"samples", "seconds", "wall_seconds"}."""
+def render(exr: str, light_tree: bool, seed: int, samples: int) -> dict:
+    """One Cycles render of ``samples`` spp to ``exr``. -> {"samples", "seconds" (from the first
+    path-tracing progress report to the end: scene sync excluded), "cpu_seconds" (this process,
+    all threads, sync included), "wall_seconds"}."""
     scene = bpy.context.scene
     c = scene.cycles
-    c.use_light_tree = light_tree
-    c.seed = seed
-    c.samples = samples if samples else 1 << 24
-    c.time_limit = seconds or 0.0
-    stats = []
-    handler = lambda s: stats.append(s)  # noqa: E731 - "... | Sample 37/16777216 ..." lines
+    c.use_light_tree, c.seed, c.samples, c.time_limit = light_tree, seed, int(samples), 0.0
+    started = []
+    handler = lambda s: started or ("Sample" in s and started.append(time.perf_counter()))  # noqa: E731
     bpy.app.handlers.render_stats.append(handler)
     scene.render.filepath = exr
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     try:
         bpy.ops.render.render(write_still=True)
     finally:
         bpy.app.handlers.render_stats.remove(handler)
-    wall = time.perf_counter() - t
-    done = [int(m.group(1)) for s in stats for m in [re.search(r"Sample (\d+)/", s)] if m]
-    times = [_seconds(m.group(1)) for s in stats for m in [re.search(r"Time: ?([\d:.]+)", s)] if m]
-    return {"samples": max(done) if done else samples, "seconds": max(times) if times else wall,
-            "wall_seconds": wall, "blender": bpy.app.version_string, "sampling_pattern": c.sampling_pattern,
-            "light_sampling_threshold": c.light_sampling_threshold}
+    end = time.perf_counter()
+    return {"samples": int(samples), "seconds": end - (started[0] if started else t), "wall_seconds": end - t,
+            "cpu_seconds": time.process_time() - cpu, "blender": bpy.app.version_string,
+            "sampling_pattern": c.sampling_pattern, "light_sampling_threshold": c.light_sampling_threshold}
 
 
-def _seconds(text: str) -> float:
-    """Blender's "MM:SS.ss" or "HH:MM:SS.ss" -> seconds."""
-    out = 0.0
-    for part in text.split(":"):
-        out = 60.0 * out + float(part)
-    return out
+def equal_time(exr: str, light_tree: bool, seed: int, seconds: float) -> dict:
+    """As many samples as fit in ``seconds``, measured rather than cut by Cycles' time limit (which
+    does not say how many samples it finished): time 4 samples, then a third of the budget, then
+    render the count that the second rate predicts."""
+    n = 4
+    for share in (1 / 3, 1.0):
+        r = render(exr, light_tree, seed, n)
+        n = max(1, int(round(share * seconds * r["samples"] / max(r["seconds"], 1e-3))))
+    return render(exr, light_tree, seed, n)
 
 
 def main(argv=None):
@@ -219,7 +217,10 @@ def main(argv=None):
     build(desc, threads=jobs[0].get("threads", 2) if jobs else 2)
     results = []
     for job in jobs:
-        results.append(render(job["exr"], job["light_tree"], job["seed"], job.get("seconds"), job.get("samples")))
+        if "seconds" in job:
+            results.append(equal_time(job["exr"], job["light_tree"], job["seed"], job["seconds"]))
+        else:
+            results.append(render(job["exr"], job["light_tree"], job["seed"], job["samples"]))
         with open(results_path, "w") as f:
             json.dump(results, f)
 
