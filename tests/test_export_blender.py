@@ -6,6 +6,7 @@ without one.
 """
 import json
 import os
+import subprocess
 
 import numpy as np
 import pytest
@@ -94,6 +95,31 @@ def test_cycles_converged_mean_equals_mitsuba(tmp_path):
     m = _halves_mean_and_se(*(np.array(mi.render(scene, integrator=integ, spp=256, seed=s)) for s in (1, 2)))
     assert c[0] > 0.01
     assert abs(c[0] - m[0]) < 4 * np.hypot(c[1], m[1]), (c, m)
+
+
+def test_blender_mesh_gets_mitsubas_vertex_normals(tmp_path):
+    """Smooth shading uses the description's normals, not Blender's own: they are tilted here so
+    that Blender's would differ."""
+    python = _bpy_python()
+    description.write(str(tmp_path / "d.npz"), _xml_scene(tmp_path), 3, False)
+    data = dict(np.load(tmp_path / "d.npz"))
+    for k in [k for k in data if k.startswith("N")]:
+        tilted = data[k] + np.array([0.4, 0.0, 0.0], np.float32)
+        data[k] = tilted / np.linalg.norm(tilted, axis=1, keepdims=True)
+    np.savez(tmp_path / "d.npz", **data)
+    code = ("import sys, json, numpy as np, bpy\n"
+            "from slc.export import blender\n"
+            "meta = blender.build(sys.argv[1]); d = np.load(sys.argv[1]); out = []\n"
+            "for s in meta['shapes']:\n"
+            "    m = bpy.data.objects[s['name']].data\n"
+            "    cn = np.array([v.vector[:] for v in m.corner_normals])\n"
+            "    vi = np.array([l.vertex_index for l in m.loops])\n"
+            "    out.append(float(np.abs(cn - d['N%d' % s['index']][vi]).max()))\n"
+            "print(json.dumps(out))\n")
+    p = subprocess.run([python, "-c", code, str(tmp_path / "d.npz")], capture_output=True, text=True,
+                       env=dict(os.environ, PYTHONPATH=cycles.SRC))
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert max(json.loads(p.stdout.strip().splitlines()[-1])) < 1e-3
 
 
 def test_cycles_renders_tiny(tmp_path):
