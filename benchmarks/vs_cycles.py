@@ -4,16 +4,19 @@ Per scene (a built-in name or a file): the scene is converted for Blender (``slc
 renders it with its light tree on and off, and our ``slc_path`` with each light sampler, each for
 ``--seconds`` with ``--threads`` threads, one renderer after the other. Each image's RMSE is taken
 against its own renderer's long reference (our ``--reference-sampler``; Cycles with the light tree),
-``--reference-factor`` times as long as an equal-time run (ours: that many times the passes our
-reference sampler reached in ``--seconds``; Cycles: that many times the time limit), rendered as two
-halves A, B with other seeds: ``rmse_estimate`` = RMS(A - B) / 2 estimates its own error,
+``--reference-factor`` times the samples of an equal-time run (ours: of the reference sampler's run;
+Cycles: of the light-tree run), rendered as two halves A, B with other seeds: ``rmse_estimate`` = RMS(A - B) / 2 estimates its own error,
 which the measured RMSEs include in quadrature. How exact the conversion is shows in
 ``references_rmse`` (our reference against Cycles') and in the two references' mean RGB.
 
     python benchmarks/vs_cycles.py --blender-python /path/to/bpy-venv/bin/python
 
-Cycles' time limit excludes its scene synchronisation; our timed runs follow one untimed warm-up
-pass (JIT compilation). Cycles' sample count is read from its progress report, which lags (a lower bound, for information only).
+Our timed runs follow one untimed warm-up pass (JIT compilation). Cycles' own time limit does not
+say how many samples it finished, so its equal-time run is a measured sample count that fits the
+time (``slc.export.blender.equal_time``; scene sync excluded). Reported per run: spp, seconds, CPU
+seconds, ``rmse`` as measured, ``rmse_corrected`` (reference error removed in quadrature),
+``rmse_equal_time`` (scaled by sqrt(seconds / --seconds)) and ``rmse_1spp`` (scaled to one sample
+per pixel: the light sampling's quality, speed aside); ratios to Cycles' light tree for both.
 bpy (Blender 5.0.1) cannot share slc's environment (it pins numpy < 2): it runs in a subprocess
 of the interpreter given by ``--blender-python`` or $SLC_BLENDER_PYTHON; without one the benchmark
 says so in one line and exits 2. Emitters are hidden from the camera, as in slc_equal_time.py.

@@ -45,7 +45,7 @@ def _black_where(tree, diffuse_below_normal: bool, camera_rays: bool):
         dot.operation = "DOT_PRODUCT"
         tree.links.new(geo.outputs["Incoming"], dot.inputs[0])
         tree.links.new(geo.outputs["Normal"], dot.inputs[1])
-        below = _node(tree, "ShaderNodeMath", **{})
+        below = tree.nodes.new("ShaderNodeMath")
         below.operation = "LESS_THAN"
         tree.links.new(dot.outputs["Value"], below.inputs[0])
         below.inputs[1].default_value = 0.0
