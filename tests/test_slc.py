@@ -19,16 +19,21 @@ def tiny():
     return scene, LightSet(scene)
 
 
-def passes(scene, lights, name, opts, n, spp, max_depth=2, seed=0, begin_pass=True):
+def passes(scene, lights, name, opts, n, spp, max_depth=2, seed=0, begin_pass=True, group=1):
+    """Block means of ``n`` passes; with ``group`` > 1 the means of ``n // group`` independent runs
+    (seeds seed, seed + 1, ...) of ``group`` passes each: rqmc's passes within a run are not
+    independent, its runs are."""
     ls = samplers.make(name, lights, **opts)
     integ = mi.load_dict({"type": "slc_path", "max_depth": max_depth, "light_sampler": name})
     integ.prepare(scene, light_sampler=ls, lights=lights)
     out = []
     for p in range(n):
+        run_seed, p_in_run = seed + p // group, p % group
         if begin_pass:
-            integ.begin_pass(seed, p)
+            integ.begin_pass(run_seed, p_in_run)
         out.append(np.array(mi.render(scene, integrator=integ, spp=spp, seed=pass_seed(seed, p))))
-    return block_means(out, BLOCK), ls
+    est = block_means(out, BLOCK)
+    return est.reshape(n // group, group, -1).mean(axis=1), ls
 
 
 @pytest.fixture(scope="module")
@@ -38,18 +43,23 @@ def exhaustive(tiny):
 
 
 CASES = {
-    "naive": {"culling": "naive", "k": 4},
-    "tree": {"culling": "tree", "k": 4},
-    "reservoir_k1": {"k": 1},
-    "reservoir_k2": {"k": 2},
-    "weighted": {"reservoir": "weighted"},
+    "naive": {"culling": "naive", "k": 4, "xi": "independent"},
+    "tree": {"culling": "tree", "k": 4, "xi": "independent"},
+    "reservoir_k1": {"k": 1, "xi": "independent"},
+    "reservoir_k2": {"k": 2, "xi": "independent"},
+    "weighted": {"reservoir": "weighted", "xi": "independent"},
+    "rqmc_tree": {"k": 2, "xi": "rqmc"},
+    "hierarchical_naive": {"culling": "naive", "k": 4, "xi": "hierarchical"},
+    "hierarchical_tree": {"k": 4, "xi": "hierarchical"},
+    "hierarchical_k1": {"k": 1, "xi": "hierarchical"},
+    "hierarchical_weighted": {"reservoir": "weighted", "xi": "hierarchical"},
 }
 
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_slc_unbiased_against_exhaustive(tiny, exhaustive, case):
     opts = dict(CASES[case], tolerance=0.05)
-    est, ls = passes(*tiny, "slc", opts, 150, 4)
+    est, ls = passes(*tiny, "slc", opts, 150, 4, group=5 if opts["xi"] == "rqmc" else 1)
     # The case must really cull: some lights have p < 1 at most points of the box.
     assert np.mean(ls.np_rt) < 0.5
     assert_unbiased(est, exhaustive[0], exact_se=exhaustive[1], what=f"slc {case}")
@@ -58,9 +68,24 @@ def test_slc_unbiased_against_exhaustive(tiny, exhaustive, case):
 def test_slc_with_indirect_light_unbiased(tiny, exhaustive):
     """Three-vertex paths: NEE at a secondary vertex and MIS hits there too."""
     ref, _ = passes(*tiny, "exhaustive", {}, 30, 32, max_depth=3, seed=7)
-    est, _ = passes(*tiny, "slc", {"tolerance": 0.05, "k": 2}, 150, 4, max_depth=3)
-    assert_unbiased(est, ref.mean(axis=0), exact_se=ref.std(axis=0, ddof=1) / np.sqrt(len(ref)),
-                    what="slc depth 3")
+    for xi in ("independent", "hierarchical"):
+        est, _ = passes(*tiny, "slc", {"tolerance": 0.05, "k": 2, "xi": xi}, 150, 4, max_depth=3)
+        assert_unbiased(est, ref.mean(axis=0), exact_se=ref.std(axis=0, ddof=1) / np.sqrt(len(ref)),
+                        what=f"slc depth 3, xi {xi}")
+
+
+def test_fixed_xi_fails_the_same_check(tiny, exhaustive):
+    """Negative control: one xi for every pass (ranges never redrawn) is biased, and the check
+    that the cases above pass must see it."""
+    scene, lights = tiny
+    ls = samplers.make("slc", lights, tolerance=0.05, k=4, xi="independent")
+    ls.begin_pass(0, 3)
+    ls.begin_pass = lambda seed, pass_index: None  # the mistake
+    integ = mi.load_dict({"type": "slc_path", "max_depth": 2, "light_sampler": "slc"})
+    integ.prepare(scene, light_sampler=ls, lights=lights)
+    out = [np.array(mi.render(scene, integrator=integ, spp=4, seed=pass_seed(0, p))) for p in range(150)]
+    with pytest.raises(AssertionError, match="biased"):
+        assert_unbiased(block_means(out, BLOCK), exhaustive[0], exact_se=exhaustive[1], what="fixed xi")
 
 
 def test_plain_mitsuba_render_loop_unbiased(tiny, exhaustive):
@@ -78,7 +103,7 @@ def test_tree_and_naive_cull_the_same(tiny):
     xp = mi.Point3f(*(mi.Float(x[:, i]) for i in range(3)))
     counts = []
     for culling in ("tree", "naive"):
-        ls = samplers.make("slc", lights, culling=culling, tolerance=0.05)
+        ls = samplers.make("slc", lights, culling=culling, tolerance=0.05, xi="independent")
         ls.begin_pass(3, 11)
         smp = mi.load_dict({"type": "independent"})
         smp.seed(0, len(x))

@@ -14,6 +14,11 @@ def positive_float(text):
     return v
 
 
+def tolerance(text):
+    """slc's epsilon_max: 'auto' (chosen by a pilot) or a positive number."""
+    return "auto" if text.strip().lower() == "auto" else positive_float(text)
+
+
 def _integer(text, lo, hi, rule):
     try:
         v = int(text)

@@ -26,7 +26,7 @@ VERSION = 1
 
 #: Parameters that change the image, in the order a mismatch reports them.
 PARAMETERS = ("scene", "sampler", "width", "height", "max_depth", "rr_depth", "hide_emitters", "spp_per_pass",
-              "k", "tolerance", "exposure", "seed")
+              "k", "tolerance", "xi", "exposure", "seed")
 
 
 #: What ``save`` writes and ``load`` needs.
@@ -50,7 +50,8 @@ def fingerprint(args, sampler, size):
     return {"scene": scene_identity(args.scene), "sampler": sampler, "width": w, "height": h,
             "max_depth": args.max_depth, "rr_depth": args.rr_depth, "hide_emitters": args.hide_emitters,
             "spp_per_pass": args.spp_per_pass,
-            "k": args.k, "tolerance": args.tolerance, "exposure": args.exposure, "seed": args.seed}
+            "k": args.k, "tolerance": args.tolerance, "xi": getattr(args, "xi", None), "exposure": args.exposure,
+            "seed": args.seed}
 
 
 def save(path, acc, fp):

@@ -39,8 +39,14 @@ def _add_render_options(p):
                         "pixel-coverage noise of small visible lights, which no light sampler affects")
     p.add_argument("--k", type=A.positive_int, default=slc_sampler.DEFAULT_K,
                    help="slc: most lights kept per shading point by the reservoir")
-    p.add_argument("--tolerance", type=A.positive_float, default=slc_sampler.DEFAULT_TOLERANCE,
-                   help="slc: largest error one light may add, epsilon_max, in display units after --exposure")
+    p.add_argument("--tolerance", type=A.tolerance, default=slc_sampler.DEFAULT_TOLERANCE,
+                   help="slc: largest error one light may add, epsilon_max, in display units after --exposure; "
+                        f"'auto': chosen by a pilot at the camera's first hits so that a typical point keeps "
+                        f"about {slc_sampler.AUTO_TARGET:g} lights (the value used is in the JSON)")
+    p.add_argument("--xi", choices=slc_sampler.XI_MODES, default=slc_sampler.DEFAULT_XI,
+                   help="slc: how survival is drawn: independent (the paper's: one xi per light per pass, "
+                        "shared by every pixel), rqmc (the same, xi on a golden-ratio sequence over passes), "
+                        "hierarchical (per-point Russian roulette down a static tree: no shared decision)")
     p.add_argument("--exposure", type=A.positive_float, default=1.0,
                    help="camera exposure E: scales the PNG and, for slc, the light ranges")
     p.add_argument("--seed", type=A.seed, default=0, help="random seed (passes and light ranges)")

@@ -29,11 +29,12 @@ VPL_METHODS = {"none": ("none", "independent"), "slc": ("slc", "independent"),
 EQUAL_TIME_IMAGES = ("final_slc", "final_slc_dithered", "final_clamp")
 
 
-def job_args(scene, res, max_depth, seed=0):
+def job_args(scene, res, max_depth, seed=0, k=None, tolerance=None, xi=None):
     """Job arguments for an equal-time run; emitters are hidden from the camera because the
-    pixel-coverage noise of small visible lights is the same for every light sampler."""
+    pixel-coverage noise of small visible lights is the same for every light sampler. Unset slc
+    options (None) keep the sampler's defaults."""
     return SimpleNamespace(scene=scene, res=res, max_depth=max_depth, rr_depth=5, hide_emitters=True,
-                           k=None, tolerance=None, exposure=1.0, seed=seed, spp_per_pass=1)
+                           k=k, tolerance=tolerance, xi=xi, exposure=1.0, seed=seed, spp_per_pass=1)
 
 
 def _save(stem, img, exr, exposure=1.0):
@@ -90,13 +91,14 @@ def walk_stats(job, sampler):
 
 
 def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, images,
-                  reference_sampler="slc", exr=True, progress=True):
+                  reference_sampler="slc", exr=True, progress=True, slc_options=None):
     """Every sampler renders ``scene`` for ``seconds`` in this process; RMSE against a long reference.
+    ``slc_options`` (k, tolerance, xi) override slc's defaults (reproduce: the paper's method).
 
     The building scenes' reference uses ``reference_sampler``, other scenes use power sampling.
     Writes ``images/SCENE-{reference,SAMPLER}.png`` (and .exr with ``exr``) and
     ``images/SCENE-convergence.png``; returns the scene's row, with SLC's tree-walk statistics."""
-    job = Job(job_args(scene, res, max_depth))
+    job = Job(job_args(scene, res, max_depth, **(slc_options or {})))
     ref_sampler = reference_sampler if scene.startswith("building") else "power"
     ref_steps = 2 * max(reference_passes // 2, 1)
     bar = tqdm(total=ref_steps + len(samplers), desc=f"PT {scene}", unit="step", disable=not progress)

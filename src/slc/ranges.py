@@ -61,6 +61,86 @@ def draw_xi(num_lights, seed, pass_index):
     return rng.random(num_lights, dtype=np.float32)
 
 
+#: Golden-ratio conjugate (sqrt(5) - 1) / 2: the pass step of the rank-1 lattice in ``one_minus_xi``.
+GOLDEN = 0.6180339887498949
+#: How the per-light uniforms of the path tracer's SLC are drawn (``one_minus_xi``).
+XI_MODES = ("independent", "rqmc")
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def one_minus_xi(num_lights, seed, pass_index, mode="independent"):
+    """v_i = 1 - xi_i in (0, 1], float64, one per light for one pass (the path tracer's ranges).
+
+    float64 matters: a float32 xi moves in steps of 2^-24, which caps every range at 4096 r_t
+    and quantises survival (E[1{survive}/p] = (ceil(p 2^24) - 1) / (p 2^24), -4 % at p = 1e-6).
+    With numpy's 53-bit uniforms v has steps of 2^-53.
+
+    * ``independent`` (the paper's): a new uniform per light per pass, seeded by (seed, pass).
+    * ``rqmc``: xi_i,pass = frac(phi_i + pass g), phi_i uniform per light (seeded by ``seed``
+      alone), g the golden-ratio conjugate. Each pass's xi_i is exactly uniform (a rotation of a
+      uniform), so each pass stays unbiased; over N passes each light's xi fill [0, 1) like a
+      rank-1 lattice, so its survival count at any x stays within a few of N p_i(x).
+    """
+    if mode == "independent":
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 64])
+        u = rng.random(num_lights)
+    elif mode == "rqmc":
+        phi = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9E37]).random(num_lights)
+        # Any fixed shift of phi keeps each xi uniform; pass * g mod 1 is that shift here.
+        u = np.mod(phi + math.fmod(int(pass_index) * GOLDEN, 1.0), 1.0)
+    else:
+        raise ValueError(f"xi mode must be one of {XI_MODES}, got {mode!r}")
+    return 1.0 - u  # u in [0, 1) -> v in (0, 1]
+
+
+def range_from_survival(r_t, v):
+    """r = r_t / sqrt(v), v = 1 - xi in (0, 1], in float64, clamped to float32's largest value
+    (the walk compares in float32; a clamped range still contains every finite point)."""
+    return np.minimum(np.asarray(r_t, np.float64) / np.sqrt(np.asarray(v, np.float64)), _FLOAT32_MAX)
+
+
+def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=2.0, chunk=64):
+    """The eps at which the median of ``points`` expects ``target`` survivors (the pilot's rule).
+
+    With r_t,i^2 = E I_i / (2 pi eps), the expected number of survivors at x is
+    N_x(eps) = sum_i min(1, a_i(x) / eps), a_i = E I_i / (2 pi d_i(x)^2), d_i the distance to
+    light i's sphere: continuous and decreasing in eps. Per point, eps_x solves N_x(eps_x) = T
+    exactly (with the m largest a_i clamped, eps = (sum of the others) / (T - m)), and
+    median_x N_x(eps) = T at eps = median_x eps_x. T is capped at 0.9 n for n lights; points
+    with at least T lights at distance 0 are satisfied by any eps and are left out.
+    """
+    pts, c = np.asarray(points, np.float64), np.asarray(centers, np.float64)
+    R, I = np.asarray(radii, np.float64), np.asarray(intensity, np.float64)
+    live = I > 0
+    c, R, I = c[live], R[live], I[live]
+    T = min(float(target), 0.9 * len(I))
+    K = min(int(math.ceil(T)) + 1, len(I))
+    scale = exposure * I / (2.0 * math.pi)
+    eps = []
+    for s in range(0, len(pts), chunk):
+        d = np.maximum(np.linalg.norm(pts[s:s + chunk, None, :] - c[None], axis=2) - R, 0.0)
+        with np.errstate(divide="ignore"):
+            a = scale / (d * d)
+        top = -np.sort(-np.partition(a, len(I) - K, axis=1)[:, len(I) - K:], axis=1)  # K largest
+        inf = np.isinf(top)
+        total = np.where(np.isinf(a), 0.0, a).sum(axis=1)
+        best = np.full(len(a), np.nan)
+        clamped = np.zeros(len(a))  # sum of the finite a among the m largest
+        for m in range(K):
+            if m > 0:
+                clamped += np.where(inf[:, m - 1], 0.0, top[:, m - 1])
+            if m >= T:
+                break
+            e = (total - clamped) / (T - m)
+            upper = top[:, m - 1] if m else np.inf  # the m clamped lights have a >= eps
+            ok = np.isnan(best) & ~inf[:, m] & (top[:, m] <= e) & (e <= upper)
+            best[ok] = e[ok]
+        eps.append(best)
+    eps = np.concatenate(eps) if eps else np.zeros(0)
+    eps = eps[np.isfinite(eps) & (eps > 0)]
+    return float(np.median(eps)) if len(eps) else None
+
+
 def survival_probability(dist, r_t):
     """p(d) = min(r_t^2 / d^2, 1) (``computeRrPdf``). d = 0 gives 1."""
     lib = _lib(dist)

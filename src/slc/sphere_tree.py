@@ -12,6 +12,10 @@ so the left child of node i is i + 1 and a subtree of n leaves has 2n - 1 nodes;
 node after i's subtree, which makes the walk stackless: ``node = inside ? node + 1 : skip[node]``.
 Leaves hold one light and are tested with the exact per-light test (``survives``), the same
 expression brute force uses, so the tree returns exactly the brute-force survivors.
+
+``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
+test: the random-range test of this module (``walk``) or the per-point roulette of
+``hierarchical_rr``.
 """
 import time
 
@@ -20,9 +24,11 @@ import numpy as np
 from slc.backend import dr, mi
 
 NO_LIGHT = 0xFFFFFFFF
-# Node spheres are inflated by this relative and absolute margin so that float32 rounding in the
-# merge can never make a node exclude a point that a child (or light) contains.
-_REL, _ABS = 1e-5, 1e-6
+# Node spheres are inflated so that float32 rounding in the merge can never make a node exclude a
+# point that a child (or light) contains: relative to the radius (the distance test's own
+# rounding), absolute, and relative to the centre's coordinates (|c|_1 * 2^-21, 16 half-ulps: the
+# merged centre is rounded to float32, an error that grows with |c|, not with the radius).
+_REL, _ABS, _COORD = 1e-5, 1e-6, 2.0 ** -21
 
 
 def morton_codes(points):
@@ -72,6 +78,7 @@ class SphereTree:
         skip = np.zeros(M, np.uint32)
         depth = np.zeros(M, np.int32)
         right = np.zeros(M, np.uint32)
+        parent = np.zeros(M, np.uint32)  # the root's parent is itself (0)
         stack, nid = [(0, n, 0)], 0
         while stack:
             lo, hi, d = stack.pop()
@@ -84,12 +91,14 @@ class SphereTree:
                 continue
             mid = _split(codes, lo, hi)
             right[i] = i + 2 * (mid - lo)
+            parent[i + 1] = parent[right[i]] = i
             stack.append((mid, hi, d + 1))  # popped after the whole left subtree
             stack.append((lo, mid, d + 1))
         self.num_nodes, self.num_lights = M, n
         self.np_light, self.np_skip, self.np_depth = light, skip, depth
+        self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
         self.depth = int(depth.max())
-        self.node_light, self.node_skip = mi.UInt32(light), mi.UInt32(skip)
+        self.node_light, self.node_skip, self.node_parent = mi.UInt32(light), mi.UInt32(skip), mi.UInt32(parent)
         leaves = np.nonzero(light != NO_LIGHT)[0]
         self._leaf_node, self._leaf_light = mi.UInt32(leaves.astype(np.uint32)), mi.UInt32(light[leaves])
         self._levels = []  # deepest first: (internal nodes, left children, right children)
@@ -126,37 +135,49 @@ class SphereTree:
             cm = dr.select(one_holds_two, c1, dr.select(two_holds_one, c2, cm))
             rm = dr.select(one_holds_two, r1, dr.select(two_holds_one, r2, rm))
             dr.scatter(c, cm, idx)
-            dr.scatter(r, rm * (1 + _REL) + _ABS, idx)
+            coord = dr.abs(cm.x) + dr.abs(cm.y) + dr.abs(cm.z)
+            dr.scatter(r, rm * (1 + _REL) + _ABS + _COORD * coord, idx)
             dr.eval(c, r)
         self.node_center, self.node_radius = c, r
 
-    def walk(self, x, lc, lb, lr, visit, state, active):
-        """Stackless walk from the root for points x; lights' centres, bounds R and ranges r.
+    def traverse(self, x, test, visit, state, active):
+        """The stackless walk from the root for points x, entering the nodes that ``test`` passes.
 
-        Calls ``state = visit(state, light, survived, dist)`` once per node visited (``survived``
-        is false except at leaves whose light's sphere contains x; ``dist`` = |x - c_light| there);
-        ``state`` is the caller's loop state (a tuple of Dr.Jit arrays). Returns (state, nodes
-        visited per lane).
+        ``enter, dist, state = test(node, light, leaf, state)`` decides per lane (``light`` is
+        NO_LIGHT at inner nodes; ``dist`` = |x - c_light| at leaves); then
+        ``state = visit(state, light, leaf & enter, dist)`` is called once per node visited.
+        An entered node continues at node + 1 (its left child, or for a leaf the next node, which
+        is its skip), any other at its skip. ``state`` is the caller's loop state (a tuple of
+        Dr.Jit arrays). Returns (state, nodes visited per lane).
         """
         tree, M = self, self.num_nodes
-
-        def cond(node, visited, state):
-            return node < M
 
         def body(node, visited, state):
             lid = dr.gather(mi.UInt32, tree.node_light, node)
             leaf = lid != NO_LIGHT
+            enter, dist, state = test(node, lid, leaf, state)
+            state = visit(state, lid, leaf & enter, dist)
+            node = dr.select(enter, node + 1, dr.gather(mi.UInt32, tree.node_skip, node))
+            return node, visited + 1, state
+
+        node0 = dr.select(active, mi.UInt32(0), mi.UInt32(M))
+        _, visited, state = dr.while_loop(state=(node0, mi.UInt32(0), state), cond=lambda node, v, s: node < M,
+                                          body=body, labels=("node", "visited", "state"), label="sphere_tree_walk")
+        return state, visited
+
+    def walk(self, x, lc, lb, lr, visit, state, active):
+        """``traverse`` with the random-range test: enter an inner node whose refit sphere holds
+        x, and a leaf whose light's random sphere does (``survives``, as brute force); lights'
+        centres ``lc``, bounds R ``lb`` and ranges r ``lr``."""
+        tree = self
+
+        def test(node, lid, leaf, state):
             inner = ~leaf
             c = dr.gather(mi.Point3f, tree.node_center, node, inner)
             r = dr.gather(mi.Float, tree.node_radius, node, inner)
             inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
             dist = dr.norm(x - dr.gather(mi.Point3f, lc, lid, leaf))
             hit = leaf & survives(dist, dr.gather(mi.Float, lb, lid, leaf), dr.gather(mi.Float, lr, lid, leaf))
-            state = visit(state, lid, hit, dist)
-            node = dr.select(inside, node + 1, dr.gather(mi.UInt32, tree.node_skip, node))
-            return node, visited + 1, state
+            return inside | hit, dist, state
 
-        node0 = dr.select(active, mi.UInt32(0), mi.UInt32(M))
-        _, visited, state = dr.while_loop(state=(node0, mi.UInt32(0), state), cond=cond, body=body,
-                                          labels=("node", "visited", "state"), label="sphere_tree_walk")
-        return state, visited
+        return self.traverse(x, test, visit, state, active)

@@ -26,7 +26,7 @@ BYTES_PER_PIXEL = 2 * 3 * 8 + 4 + 4 * 4
 
 def sampler_options(args):
     """The light-sampler options the user gave (unset ones keep each sampler's default)."""
-    opts = {"k": args.k, "tolerance": args.tolerance, "exposure": args.exposure}
+    opts = {"k": args.k, "tolerance": args.tolerance, "exposure": args.exposure, "xi": getattr(args, "xi", None)}
     return {k: v for k, v in opts.items() if v is not None}
 
 
@@ -48,7 +48,7 @@ class Job:
 
     def integrator(self, sampler_name):
         try:
-            ls = samplers.make(sampler_name, self.lights, **sampler_options(self.args))
+            ls = samplers.make(sampler_name, self.lights, scene=self.scene, **sampler_options(self.args))
         except ValueError as e:
             raise InputError(str(e)) from None
         integ = mi.load_dict({"type": "slc_path", "max_depth": self.args.max_depth,

@@ -113,12 +113,13 @@ def run(args):
                                 png_width=PNG_WIDTH)
     t1 = time.perf_counter()
     pt = [experiments.pt_equal_time(scene, PT_SAMPLERS, cfg.pt_res, cfg.pt_seconds, PT_MAX_DEPTH,
-                                    cfg.reference_passes, out, exr=False) for scene in TALK_PT]
+                                    cfg.reference_passes, out, exr=False, slc_options=slc_sampler.PAPER)
+          for scene in TALK_PT]
     t2 = time.perf_counter()
     load["end"] = os.getloadavg()[0]
     results = {"config": vars(cfg), "machine": machine(), "date": started.isoformat(timespec="seconds"),
                "load_average_1min": load, "seconds": {"vpl": t1 - t0, "pt": t2 - t1, "total": t2 - t0},
-               "slc_defaults": {"k": slc_sampler.DEFAULT_K, "tolerance": slc_sampler.DEFAULT_TOLERANCE},
+               "slc_defaults": dict(slc_sampler.PAPER),  # the talk's rows: the paper's method
                "pt_max_depth": PT_MAX_DEPTH, "vpl": vpl, "pt": pt}
     io.write_json(os.path.join(out, "results.json"), results)
     io.write_bytes(os.path.join(out, "report.md"), report(results).encode(), ".md")

@@ -15,7 +15,12 @@ SAMPLERS = {
 }
 
 
-def make(name, lights, **options):
-    """Build sampler ``name`` for a LightSet, passing it the options it declares in ``OPTIONS``."""
+def make(name, lights, scene=None, **options):
+    """Build sampler ``name`` for a LightSet, passing it the options it declares in ``OPTIONS``.
+
+    ``scene`` (the Mitsuba scene) goes to samplers that declare it: slc's automatic tolerance
+    runs its pilot at the camera's first hits."""
     cls = SAMPLERS[name]
+    if scene is not None:
+        options = dict(options, scene=scene)
     return cls(lights, **{k: v for k, v in options.items() if k in cls.OPTIONS})

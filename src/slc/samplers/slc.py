@@ -1,63 +1,111 @@
 """Stochastic light culling (Tokuyoshi & Harada 2016) as a light sampler for path tracing.
 
-Each pass draws one xi per light (shared by all shading points) and so a random range
-r_i = r_t,i / sqrt(1 - xi_i); light i *survives* at x iff |x - c_i| - R_i < r_i, which happens
-with probability p_i(x) = min(1, r_t,i^2 / d_i^2), d_i = max(|x - c_i| - R_i, 0). Survivors S are
-found by a walk of the bounding-sphere tree (``culling='tree'``) or by testing every light
-(``culling='naive'``, the talk's unoptimised version and the tree's reference), and offered to a
-reservoir. The next-event estimate is
+Light i *survives* at x with probability p_i(x) = min(1, r_t,i^2 / d_i^2), d_i = max(|x - c_i| -
+R_i, 0); survivors S are offered to a reservoir, and the next-event estimate is
 
     sum_{j kept}  c_j / p_j(x) * w_L f(x, y_j) L G / q(y_j),
 
 with c_j = max(1, |S|/k) for the uniform reservoir of k lights, or c_j = W / w_j for the weighted
-one; its expectation over xi and the reservoir is the sum over all lights. For MIS the light
-strategy's mass is p_i(x): deterministic, independent of the realised survivors.
+one; its expectation is the sum over all lights. For MIS the light strategy's mass is p_i(x):
+deterministic, independent of the realised survivors. How survival is decided (``xi``):
+
+* ``independent`` (the paper's): one xi per light per pass, shared by every shading point, gives a
+  random range r_i = r_t,i / sqrt(1 - xi_i); survive iff |x - c_i| - R_i < r_i. Found by a walk of
+  the bounding-sphere tree refit every pass (``culling='tree'``) or by testing every light
+  (``culling='naive'``, the talk's unoptimised version and the tree's reference).
+* ``rqmc``: the same with xi_i,pass = frac(phi_i + pass g) (``ranges.one_minus_xi``).
+* ``hierarchical``: per-point roulette down a static tree (``hierarchical_rr``); ``naive`` then
+  plays each light's roulette with the point's own uniform.
+
+Tolerance eps (display units; r_t,i^2 = E I_i / (2 pi eps)): a number, or ``'auto'``: the pilot
+(``ranges.calibrate_tolerance`` at camera first hits, when the sampler is given the scene) picks
+the eps at which the median point expects ``AUTO_TARGET`` survivors.
 """
 import numpy as np
 
 from slc import ranges
 from slc import reservoir as reservoirs
 from slc.backend import dr, mi
+from slc.hierarchical_rr import HierarchicalRR
 from slc.samplers.base import LightChoice, LightSampler
 from slc.sphere_tree import SphereTree, survives
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
 DEFAULT_K = 2
-DEFAULT_TOLERANCE = 1.0
+DEFAULT_TOLERANCE = "auto"
+DEFAULT_XI = "hierarchical"
+#: The paper's method as this project first measured it: ``slc reproduce``'s talk rows use it.
+PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2}
+XI_MODES = ranges.XI_MODES + ("hierarchical",)
+#: Expected survivors at the median pilot point for ``tolerance='auto'`` (docs/slc.md).
+AUTO_TARGET = 2.0
+#: Camera first hits of the pilot, and the tolerance used when the pilot sees nothing.
+PILOT_POINTS, FALLBACK_TOLERANCE = 2048, 1.0
+
+
+def pilot_points(scene, count=PILOT_POINTS):
+    """Camera first hits through a grid of about ``count`` pixel centres (numpy (n, 3))."""
+    sensor = scene.sensors()[0]
+    w, h = (int(v) for v in sensor.film().crop_size())
+    gw = max(1, int(round(np.sqrt(count * w / h))))
+    gh = max(1, int(round(count / gw)))
+    idx = dr.arange(mi.UInt32, gw * gh)
+    pos = mi.Point2f((mi.Float(idx % gw) + 0.5) / gw, (mi.Float(idx // gw) + 0.5) / gh)
+    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    si = scene.ray_intersect(ray)
+    ok = np.array(si.is_valid())
+    return np.stack([np.array(v) for v in (si.p.x, si.p.y, si.p.z)], 1)[ok].astype(np.float64)
 
 
 class SLCSampler(LightSampler):
     name = "slc"
-    OPTIONS = ("k", "tolerance", "exposure", "culling", "reservoir")
+    OPTIONS = ("k", "tolerance", "exposure", "culling", "reservoir", "xi", "scene")
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
-                 culling="tree", reservoir="uniform"):
+                 culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None):
         super().__init__(lights)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
         if culling not in ("tree", "naive"):
             raise ValueError(f"culling must be 'tree' or 'naive', got {culling!r}")
+        if xi not in XI_MODES:
+            raise ValueError(f"xi must be one of {', '.join(XI_MODES)}, got {xi!r}")
+        if reservoir not in ("uniform", "weighted"):
+            raise ValueError(f"reservoir must be 'uniform' or 'weighted', got {reservoir!r}")
         I = lights.np_intensity
         self.np_live = np.nonzero(I > 0)[0].astype(np.uint32)
         if len(self.np_live) == 0:
             raise ValueError("stochastic light culling needs at least one light with positive intensity")
-        alpha = ranges.alpha_from_tolerance(I, tolerance, exposure)
+        self.tolerance_rule, self.pilot_size = ("auto", 0) if tolerance == "auto" else ("given", None)
+        if tolerance == "auto":
+            pts = pilot_points(scene) if scene is not None else np.zeros((0, 3))
+            self.pilot_size = len(pts)
+            eps = ranges.calibrate_tolerance(pts, lights.np_center, lights.np_radius, I, exposure, AUTO_TARGET)
+            tolerance = FALLBACK_TOLERANCE if eps is None else eps
+        self.tolerance = float(tolerance)
+        alpha = ranges.alpha_from_tolerance(I, self.tolerance, exposure)
         with np.errstate(divide="ignore"):
             self.np_rt = np.where(I > 0, ranges.threshold_range(alpha), 0.0)
         self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
-        if reservoir not in ("uniform", "weighted"):
-            raise ValueError(f"reservoir must be 'uniform' or 'weighted', got {reservoir!r}")
         self.res = reservoirs.Uniform(k) if reservoir == "uniform" else reservoirs.Weighted()
         self.slots = self.res.slots
-        self.culling = culling
-        self.tree = SphereTree(lights.np_center, self.np_live) if culling == "tree" else None
+        self.culling, self.xi = culling, xi
+        self.tree = self.hrr = None
+        if culling == "tree":
+            self.tree = SphereTree(lights.np_center, self.np_live)
+            if xi == "hierarchical":
+                self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt)
+        self.range = None
         self.begin_pass(0, 0)
 
     def begin_pass(self, seed, pass_index):
-        """New xi for every light, new random ranges, refit the tree."""
-        xi = ranges.draw_xi(len(self.np_rt), seed, pass_index)
-        self.range = mi.Float(ranges.random_range(self.np_rt, xi.astype(np.float64)).astype(np.float32))
+        """Shared-xi modes: new xi for every light, new random ranges, refit the tree.
+        Hierarchical roulette has no per-pass state (its uniforms are the points' own)."""
+        if self.xi == "hierarchical":
+            return
+        v = ranges.one_minus_xi(len(self.np_rt), seed, pass_index, self.xi)
+        self.range = mi.Float(ranges.range_from_survival(self.np_rt, v).astype(np.float32))
         if self.tree is not None:
             self.tree.refit(self.lights.center, self.lights.radius + self.range)
 
@@ -87,7 +135,9 @@ class SLCSampler(LightSampler):
             return res.offer(state[:-1], light, hit, w, smp.next_1d()) + (smp,)
 
         state = res.initial() + (sampler,)
-        if self.tree is not None:
+        if self.hrr is not None:
+            state, visited = self.hrr.walk(x, L.center, L.radius, self.r_t, visit, state, active)
+        elif self.tree is not None:
             state, visited = self.tree.walk(x, L.center, L.radius, self.range, visit, state, active)
         else:
             state, visited = self._naive(x, visit, state, active)
@@ -99,7 +149,13 @@ class SLCSampler(LightSampler):
         def body(i, state):
             lid = dr.gather(mi.UInt32, live, i)
             dist = dr.norm(x - dr.gather(mi.Point3f, L.center, lid))
-            hit = survives(dist, dr.gather(mi.Float, L.radius, lid), dr.gather(mi.Float, self.range, lid))
+            if self.xi == "hierarchical":  # this point's own roulette per light, 46-bit uniform
+                smp = state[-1]
+                u = mi.Float64(smp.next_1d()) + mi.Float64(smp.next_1d()) * 2.0 ** -23
+                hit = u < mi.Float64(self.survival(x, lid, mi.Bool(True), dist))
+                state = state[:-1] + (smp,)
+            else:
+                hit = survives(dist, dr.gather(mi.Float, L.radius, lid), dr.gather(mi.Float, self.range, lid))
             return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),
@@ -122,7 +178,10 @@ class SLCSampler(LightSampler):
 
     def stats(self):
         s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
+             "xi": self.xi, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}
+        if self.tolerance_rule == "auto":
+            s.update(pilot_points=self.pilot_size, auto_target_survivors=AUTO_TARGET)
         if self.tree is not None:
             s.update(tree_nodes=self.tree.num_nodes, tree_depth=self.tree.depth,
                      tree_build_seconds=self.tree.build_seconds)
