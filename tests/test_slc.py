@@ -53,6 +53,9 @@ CASES = {
     "hierarchical_tree": {"k": 4, "xi": "hierarchical"},
     "hierarchical_k1": {"k": 1, "xi": "hierarchical"},
     "hierarchical_weighted": {"reservoir": "weighted", "xi": "hierarchical"},
+    "poisson_tree": {"k": 4, "xi": "poisson"},
+    "poisson_k1": {"k": 1, "xi": "poisson"},
+    "poisson_weighted": {"reservoir": "weighted", "xi": "poisson"},
 }
 
 

@@ -42,11 +42,12 @@ def brute_survivors(x, centers, bounds, rng):
     return np.array(mi.UInt32(hit)).reshape(n_pts, n_lights)
 
 
-def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0):
+def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0, x=None):
     rng_np = np.random.default_rng(seed)
     lo, hi = centers.min(0) - 1, centers.max(0) + 1
-    x = rng_np.uniform(lo, hi, (n_pts, 3))
-    x[: n_pts // 4] = centers[rng_np.integers(0, len(centers), n_pts // 4)]  # points at the lights too
+    if x is None:
+        x = rng_np.uniform(lo, hi, (n_pts, 3))
+        x[: n_pts // 4] = centers[rng_np.integers(0, len(centers), n_pts // 4)]  # points at the lights too
     tree = SphereTree(centers)
     total = 0
     for p in range(passes):
@@ -98,3 +99,54 @@ def test_refit_follows_new_ranges():
     got, _ = tree_survivors(tree, x, c, b, small)
     assert np.array_equal(got, brute_survivors(x, c, b, small))
     assert got.sum() < 10
+
+
+def _far_lights(offset, n=400, seed=6):
+    """Lights far from the origin, and points just inside their first pass's random spheres
+    (where a node sphere that is too small loses survivors)."""
+    rng = np.random.default_rng(seed)
+    c, b, r_t = offset + rng.uniform(-3, 3, (n, 3)), rng.uniform(0, 1e-3, n), rng.uniform(1e-3, 0.05, n)
+    r = ranges.random_range(r_t, ranges.draw_xi(n, 0, 0))
+    u = rng.normal(size=(n, 3))
+    x = c + u / np.linalg.norm(u, axis=1, keepdims=True) * ((b + r) * (1 - 1e-4))[:, None]
+    return c, b, r_t, np.concatenate([x, rng.uniform(c.min(0), c.max(0), (100, 3))])
+
+
+@pytest.mark.parametrize("offset", [1e3, 1e4])
+def test_far_coordinates_small_radii_equal_brute_force(offset):
+    """Coordinates of 10^3-10^4 with radii of 10^-3: the merged centres' float32 rounding grows
+    with |c|, and the margin must cover it (issue #12 item 6)."""
+    c, b, r_t, x = _far_lights(offset)
+    assert check(c, b, r_t, passes=1, x=x) > 0
+
+
+def _contained_shortfall(offset):
+    """Largest amount (float64) by which a refit node sphere misses a light sphere below it."""
+    from slc.sphere_tree import NO_LIGHT
+    c, b, r_t, _ = _far_lights(offset)
+    r = ranges.random_range(r_t, ranges.draw_xi(len(c), 0, 0)).astype(np.float32)
+    tree = SphereTree(c)
+    radii = (b.astype(np.float32) + r).astype(np.float32)
+    tree.refit(_p(c), _f(radii))
+    nc = np.stack([np.array(v, np.float64) for v in (tree.node_center.x, tree.node_center.y, tree.node_center.z)], 1)
+    nr = np.array(tree.node_radius, np.float64)
+    c32 = c.astype(np.float32).astype(np.float64)
+    worst = -np.inf
+    for i in range(tree.num_nodes):
+        below = tree.np_light[i:tree.np_skip[i]]
+        below = below[below != NO_LIGHT]
+        worst = max(worst, float(np.max(np.linalg.norm(c32[below] - nc[i], axis=1) + radii[below] - nr[i])))
+    return worst
+
+
+@pytest.mark.parametrize("offset", [1e3, 1e4])
+def test_far_node_spheres_hold_their_lights(offset):
+    assert _contained_shortfall(offset) <= 0
+
+
+def test_far_node_spheres_miss_lights_without_the_coordinate_margin(monkeypatch):
+    """Negative control: with the margin relative to the radius only (the old one), node spheres
+    at 10^4 miss their lights' spheres."""
+    from slc import sphere_tree
+    monkeypatch.setattr(sphere_tree, "_COORD", 0.0)
+    assert _contained_shortfall(1e4) > 0

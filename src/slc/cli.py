@@ -46,7 +46,9 @@ def _add_render_options(p):
     p.add_argument("--xi", choices=slc_sampler.XI_MODES, default=slc_sampler.DEFAULT_XI,
                    help="slc: how survival is drawn: independent (the paper's: one xi per light per pass, "
                         "shared by every pixel), rqmc (the same, xi on a golden-ratio sequence over passes), "
-                        "hierarchical (per-point Russian roulette down a static tree: no shared decision)")
+                        "hierarchical (per-point Russian roulette down a static tree, TOG 2019: no shared decision, "
+                        "but lights of one subtree survive together), poisson (the same walk, every light "
+                        "survives independently)")
     p.add_argument("--exposure", type=A.positive_float, default=1.0,
                    help="camera exposure E: scales the PNG and, for slc, the light ranges")
     p.add_argument("--seed", type=A.seed, default=0, help="random seed (passes and light ranges)")

@@ -17,10 +17,29 @@ So the SLC estimate sum_{reached} f_i / p_i(x) keeps its weights, the reservoir 
 p_i(x) are unchanged, no two shading points share a decision, and the tree needs no refit per
 pass (its spheres do not hold random ranges). The expected work is sum_N p_N(x).
 
+``mode='poisson'`` (ours): the same per-point walk, but the lights below a node no longer share
+one decision. The TOG walk makes survival of lights in one subtree all-or-none (measured:
+room-5k's points see either no survivor or dozens), which multiplies the per-pixel variance.
+Here light i gets a Poisson process of rate lambda_i = -ln(1 - p_i(x)) and survives iff it has a
+point: P = p_i(x), and lights are *independent*, exactly as with the paper's independent xi per
+light but per point. The tree samples these processes top-down by Poisson splitting and thinning:
+at node N each light's rate is bounded by lambda_N,i = r_t,i^2 g_N, g_N = 1 / (d_N^2 -
+r_t,N^2) (infinite when d_N <= r_t,N), so the count below a node C at N's level is Poisson with
+mean S_C g_N, S_C = sum of r_t^2 below C. With O(C, N) = 1 - exp(-S_C g_N) and E(C) = O(C, C)
+(E(leaf) = p_i), a walk that has entered parent P (it holds >= 1 point at its own level):
+
+* left child L: occupied at P's level with probability O(L, P) / E(P), entered (>= 1 point
+  left after thinning to L's level) with probability E(L) / E(P); whether L was occupied decides
+  the right sibling's state, kept as one bit per depth in a 64-bit word;
+* right child R: if L was not occupied, P's point is in the rest of P (rate (S_P - S_L) g_P,
+  which holds R's S_R g_P: S_P is raised a little over the sum of its children, a spare region
+  without lights): enter with E(R) / (1 - exp(-(S_P - S_L) g_P)); otherwise R is unconditioned:
+  enter with E(R).
+
 Float32: the node spheres are merged in float64, then rounded outward (the centre's rounding is
 added to the radius, plus a margin relative to the radius and to the centre's coordinates), and
 the inner nodes' r_t are raised by a relative 1e-5, more than the relative rounding of a float32
-distance, so the computed p_child <= p_parent also in float32 (tests/test_hierarchical_rr.py
+distance, so the computed p_child <= p_parent (and g_child <= g_parent) also in float32 (tests/test_hierarchical_rr.py
 checks it with coordinates of 10^4 and small radii). The uniforms carry 46 bits (two sampler draws,
 compared in float64), so a light with p_i(x) = 1e-9 is still reached with frequency p_i(x).
 """
@@ -46,70 +65,128 @@ def _merge(c1, r1, c2, r2):
 
 
 def node_bounds(tree, centers, radii, r_t):
-    """Static node spheres and r_t,N (float64 inputs per light, as the walk sees them) ->
-    float32 (centre (M, 3), radius (M,), r_t (M,)), rounded outward as the module says."""
+    """Static node spheres, r_t,N, S_N = sum of r_t^2 below N and, for right children, the rate
+    ``rest`` = S_parent - S_left sibling; float64 inputs per light (the float32 values the walk
+    sees) -> float32 arrays. Built bottom-up from the children's *rounded* values, so each
+    rounded node sphere holds its rounded children's, r_t,N >= theirs (raised by 1e-5) and
+    S_N >= their sum (raised by 1e-6: a node's spare rate is a region without lights)."""
     M = tree.num_nodes
-    c, R, rt = np.zeros((M, 3)), np.zeros(M), np.zeros(M)
+    f32 = lambda v: np.asarray(v, np.float32).astype(np.float64)  # noqa: E731
+    up = lambda v: np.nextafter(np.asarray(v, np.float32), np.float32(np.inf)).astype(np.float64)  # noqa: E731
+    c, R, rt, S = np.zeros((M, 3)), np.zeros(M), np.zeros(M), np.zeros(M)
     leaf = tree.np_light != NO_LIGHT
     lid = tree.np_light[leaf].astype(np.int64)
-    c[leaf], R[leaf], rt[leaf] = centers[lid], radii[lid], r_t[lid]
+    # Leaves keep their lights' own float32 values: their p_N is then bit-identical to the
+    # sampler's survival p_i(x) (the same expression on the same numbers).
+    c[leaf], R[leaf], rt[leaf] = f32(centers[lid]), f32(radii[lid]), f32(r_t[lid])
+    S[leaf] = up(np.square(rt[leaf]) * (1 + 1e-6))
+    rest = np.zeros(M)
     for d in range(tree.depth, -1, -1):
         idx = np.nonzero((tree.np_depth == d) & ~leaf)[0]
         if len(idx):
             a, b = idx + 1, tree.np_right[idx]
-            c[idx], R[idx] = _merge(c[a], R[a], c[b], R[b])
-            rt[idx] = np.maximum(rt[a], rt[b])
-    c32 = c.astype(np.float32)
-    shift = np.linalg.norm(c32.astype(np.float64) - c, axis=1)
-    margin = np.where(leaf, 0.0, _REL * R + _ABS + _COORD * np.abs(c).sum(axis=1))
-    up = lambda v: np.nextafter(v.astype(np.float32), np.float32(np.inf))  # noqa: E731
-    # Leaves' entries are the lights' own values (the walk reads those from the light arrays).
-    R32 = np.where(leaf, R.astype(np.float32), up(R + shift + margin))
-    rt32 = np.where(leaf, rt.astype(np.float32), up(rt * (1 + _RT_REL)))
-    return c32, R32, rt32
+            cm, rm = _merge(c[a], R[a], c[b], R[b])
+            c[idx] = f32(cm)
+            margin = np.linalg.norm(c[idx] - cm, axis=1) + _REL * rm + _ABS + _COORD * np.abs(cm).sum(axis=1)
+            R[idx] = up(rm + margin)
+            rt[idx] = up(np.maximum(rt[a], rt[b]) * (1 + _RT_REL))
+            S[idx] = up((S[a] + S[b]) * (1 + 1e-6))
+            rest[b] = f32(S[idx] - S[a])
+    return (c.astype(np.float32), R.astype(np.float32), rt.astype(np.float32), S.astype(np.float32),
+            rest.astype(np.float32))
+
+
+def _occupied(mean):
+    """1 - exp(-mean) (float32), by its series below 0.1 (no expm1 in Dr.Jit): relative error
+    below 1e-6 for every mean, 1 at inf."""
+    series = mean * (1.0 - 0.5 * mean * (1.0 - mean / 3.0 * (1.0 - 0.25 * mean)))
+    return dr.select(mean < 0.1, series, 1.0 - dr.exp(-mean))
 
 
 class HierarchicalRR:
     """Per-point roulette down a static ``SphereTree`` over lights with centres, bounding radii
-    and threshold ranges r_t (numpy, one per light of the caller's arrays)."""
+    and threshold ranges r_t (numpy, one per light of the caller's arrays); ``mode`` 'tog' (the
+    TOG 2019 walk) or 'poisson' (independent survival per light), see the module docstring."""
 
-    def __init__(self, tree: SphereTree, centers, radii, r_t):
-        self.tree = tree
-        c, R, rt = node_bounds(tree, np.asarray(centers, np.float32).astype(np.float64),
-                               np.asarray(radii, np.float32).astype(np.float64),
-                               np.asarray(r_t, np.float32).astype(np.float64))
-        self.np_center, self.np_radius, self.np_rt = c, R, rt
+    MODES = ("tog", "poisson")
+
+    def __init__(self, tree: SphereTree, centers, radii, r_t, mode="tog"):
+        if mode not in self.MODES:
+            raise ValueError(f"mode must be one of {self.MODES}, got {mode!r}")
+        if tree.depth >= 64:
+            raise ValueError(f"the light tree is {tree.depth} levels deep: the walk keeps one bit per level in 64")
+        self.tree, self.mode = tree, mode
+        c, R, rt, S, rest = node_bounds(tree, np.asarray(centers, np.float64), np.asarray(radii, np.float64),
+                                        np.asarray(r_t, np.float64))
+        self.np_center, self.np_radius, self.np_rt, self.np_sum = c, R, rt, S
         self.center = mi.Point3f(*(mi.Float(np.ascontiguousarray(c[:, i])) for i in range(3)))
-        self.radius, self.rt = mi.Float(R), mi.Float(rt)
+        self.radius, self.rt, self.sum, self.rest = mi.Float(R), mi.Float(rt), mi.Float(S), mi.Float(rest)
+        self.depth = mi.UInt32(tree.np_depth.astype(np.uint32))
 
-    def node_probability(self, x, node, lc, lb, lrt, active):
-        """p_N(x) of ``node`` and, at leaves, |x - c_light| (the light's own arrays there)."""
-        t = self.tree
-        lid = dr.gather(mi.UInt32, t.node_light, node, active)
-        leaf = active & (lid != NO_LIGHT)
-        inner = active & ~leaf
-        c = dr.select(leaf, dr.gather(mi.Point3f, lc, lid, leaf), dr.gather(mi.Point3f, self.center, node, inner))
-        R = dr.select(leaf, dr.gather(mi.Float, lb, lid, leaf), dr.gather(mi.Float, self.radius, node, inner))
-        rt = dr.select(leaf, dr.gather(mi.Float, lrt, lid, leaf), dr.gather(mi.Float, self.rt, node, inner))
-        dist = dr.norm(x - c)
-        return survival_probability(sphere_distance(dist, R), rt), dist
+    def node_bound(self, x, node, active):
+        """-> (p_N(x), d_N(x), r_t,N, |x - c_N|) of ``node`` (at a leaf: exactly p_i(x))."""
+        dist = dr.norm(x - dr.gather(mi.Point3f, self.center, node, active))
+        rt = dr.gather(mi.Float, self.rt, node, active)
+        d = sphere_distance(dist, dr.gather(mi.Float, self.radius, node, active))
+        return survival_probability(d, rt), d, rt, dist
 
-    def walk(self, x, lc, lb, lrt, visit, state, active):
-        """``SphereTree.traverse`` with the roulette test: enter node N with probability
-        p_N / p_parent(N) (p_parent(root) = 1). ``state[-1]`` must be the Mitsuba sampler that
-        gives this point its uniforms. ``visit`` sees ``hit`` at reached leaves."""
-        t = self.tree
+    @staticmethod
+    def _rate_bound(d, rt):
+        """g_N = 1 / (d_N^2 - r_t,N^2), inf when d_N <= r_t,N."""
+        gap = dr.square(d) - dr.square(rt)
+        return dr.select(gap > 0, 1.0 / gap, dr.inf)
 
-        def test(node, lid, leaf, state):
-            smp = state[-1]
-            p, dist = self.node_probability(x, node, lc, lb, lrt, mi.Bool(True))
+    @staticmethod
+    def _uniform(smp):
+        """46 bits: two float32 draws (multiples of 2^-23), kept below 1, in float64; compared
+        with float32 probabilities (relative precision 6e-8 at any size)."""
+        u = mi.Float64(smp.next_1d()) + mi.Float64(smp.next_1d()) * 2.0 ** -23
+        return dr.minimum(u, 1.0 - 2.0 ** -52)
+
+    @staticmethod
+    def _tog_step(u, p, p_parent, root):
+        """TOG 2019: enter with p_N / p_parent (p_parent(root) = 1)."""
+        return (p > 0) & (u < mi.Float64(p / dr.select(root, 1.0, p_parent)))
+
+    @staticmethod
+    def _poisson_step(u, root, left, forced, e_node, e_par, o_node, o_rest):
+        """-> (enter, empty): enter with E(N) / E(P) (left child), E(N) / O_rest (right child
+        whose left sibling was empty: ``forced``; P's points are then in the rest of P, rate
+        (S_P - S_left) g_P), E(N) (any other); ``empty``: a left child without a point at P's
+        level (u >= O(N, P) / E(P)), which forces its sibling."""
+        denom = dr.select(root, 1.0, dr.select(left, e_par, dr.select(forced, o_rest, 1.0)))
+        return u < mi.Float64(e_node / denom), left & ~(u < mi.Float64(o_node / denom))
+
+    def walk(self, x, visit, state, active):
+        """``SphereTree.traverse`` with this mode's roulette. ``state[-1]`` must be the Mitsuba
+        sampler that gives this point its uniforms; ``visit`` sees ``hit`` at reached leaves."""
+        t, poisson = self.tree, self.mode == "poisson"
+
+        def test(node, lid, leaf, st):
+            bits, smp = st[0], st[-1]
+            p, d, rt, dist = self.node_bound(x, node, mi.Bool(True))
+            root = node == 0
             par = dr.gather(mi.UInt32, t.node_parent, node)
-            pp, _ = self.node_probability(x, par, lc, lb, lrt, node != 0)
-            pp = dr.select(node == 0, 1.0, pp)
-            # 46 bits: two float32 draws (multiples of 2^-23), kept below 1.
-            u = mi.Float64(smp.next_1d()) + mi.Float64(smp.next_1d()) * 2.0 ** -23
-            u = dr.minimum(u, 1.0 - 2.0 ** -52)
-            enter = (p > 0) & (u * mi.Float64(pp) < mi.Float64(p))
-            return enter, dist, state[:-1] + (smp,)
+            pp, dp, rtp, _ = self.node_bound(x, par, ~root)
+            u = self._uniform(smp)
+            if not poisson:
+                return self._tog_step(u, p, pp, root), dist, st[:-1] + (smp,)
+            s_node = dr.gather(mi.Float, self.sum, node)
+            e_node = dr.select(leaf, p, _occupied(s_node * self._rate_bound(d, rt)))
+            g_par = self._rate_bound(dp, rtp)
+            e_par = _occupied(dr.gather(mi.Float, self.sum, par, ~root) * g_par)
+            o_node = _occupied(s_node * g_par)
+            left = ~root & (par + 1 == node)
+            depth = mi.UInt64(dr.gather(mi.UInt32, self.depth, node))
+            forced = ~left & (((bits >> depth) & 1) == 1)
+            o_rest = _occupied(dr.gather(mi.Float, self.rest, node, forced) * g_par)
+            enter, empty = self._poisson_step(u, root, left, forced, e_node, e_par, o_node, o_rest)
+            bit = mi.UInt64(1) << depth
+            bits = dr.select(left, dr.select(empty, bits | bit, bits & ~bit), bits)
+            return enter, dist, (bits,) + st[1:-1] + (smp,)
 
-        return t.traverse(x, test, visit, state, active)
+        def visit_w(st, light, hit, dist):
+            return (st[0],) + visit(st[1:], light, hit, dist)
+
+        st, visited = t.traverse(x, test, visit_w, (mi.UInt64(0),) + tuple(state), active)
+        return st[1:], visited

@@ -14,8 +14,11 @@ deterministic, independent of the realised survivors. How survival is decided (`
   the bounding-sphere tree refit every pass (``culling='tree'``) or by testing every light
   (``culling='naive'``, the talk's unoptimised version and the tree's reference).
 * ``rqmc``: the same with xi_i,pass = frac(phi_i + pass g) (``ranges.one_minus_xi``).
-* ``hierarchical``: per-point roulette down a static tree (``hierarchical_rr``); ``naive`` then
-  plays each light's roulette with the point's own uniform.
+* ``hierarchical``: per-point roulette down a static tree (``hierarchical_rr``, TOG 2019): no
+  decision is shared between points, but lights of one subtree survive together;
+* ``poisson``: per-point roulette down the same tree in which every light survives independently
+  (Poisson splitting, ``hierarchical_rr``). ``naive`` with either plays each light's roulette
+  with the point's own uniform.
 
 Tolerance eps (display units; r_t,i^2 = E I_i / (2 pi eps)): a number, or ``'auto'``: the pilot
 (``ranges.calibrate_tolerance`` at camera first hits, when the sampler is given the scene) picks
@@ -36,7 +39,9 @@ DEFAULT_TOLERANCE = "auto"
 DEFAULT_XI = "hierarchical"
 #: The paper's method as this project first measured it: ``slc reproduce``'s talk rows use it.
 PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2}
-XI_MODES = ranges.XI_MODES + ("hierarchical",)
+#: Per-point modes -> their ``HierarchicalRR`` walk.
+PER_POINT = {"hierarchical": "tog", "poisson": "poisson"}
+XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
 #: Expected survivors at the median pilot point for ``tolerance='auto'`` (docs/slc.md).
 AUTO_TARGET = 2.0
 #: Camera first hits of the pilot, and the tolerance used when the pilot sees nothing.
@@ -94,15 +99,15 @@ class SLCSampler(LightSampler):
         self.tree = self.hrr = None
         if culling == "tree":
             self.tree = SphereTree(lights.np_center, self.np_live)
-            if xi == "hierarchical":
-                self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt)
+            if xi in PER_POINT:
+                self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
         self.range = None
         self.begin_pass(0, 0)
 
     def begin_pass(self, seed, pass_index):
         """Shared-xi modes: new xi for every light, new random ranges, refit the tree.
-        Hierarchical roulette has no per-pass state (its uniforms are the points' own)."""
-        if self.xi == "hierarchical":
+        Per-point roulette has no per-pass state (its uniforms are the points' own)."""
+        if self.xi in PER_POINT:
             return
         v = ranges.one_minus_xi(len(self.np_rt), seed, pass_index, self.xi)
         self.range = mi.Float(ranges.range_from_survival(self.np_rt, v).astype(np.float32))
@@ -136,7 +141,7 @@ class SLCSampler(LightSampler):
 
         state = res.initial() + (sampler,)
         if self.hrr is not None:
-            state, visited = self.hrr.walk(x, L.center, L.radius, self.r_t, visit, state, active)
+            state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
             state, visited = self.tree.walk(x, L.center, L.radius, self.range, visit, state, active)
         else:
@@ -149,7 +154,7 @@ class SLCSampler(LightSampler):
         def body(i, state):
             lid = dr.gather(mi.UInt32, live, i)
             dist = dr.norm(x - dr.gather(mi.Point3f, L.center, lid))
-            if self.xi == "hierarchical":  # this point's own roulette per light, 46-bit uniform
+            if self.xi in PER_POINT:  # this point's own roulette per light, 46-bit uniform
                 smp = state[-1]
                 u = mi.Float64(smp.next_1d()) + mi.Float64(smp.next_1d()) * 2.0 ** -23
                 hit = u < mi.Float64(self.survival(x, lid, mi.Bool(True), dist))

@@ -1,0 +1,200 @@
+"""Per-point roulette down the static sphere tree (``hierarchical_rr``): light i is reached with
+frequency p_i(x) (within the measured standard error), independently of the other lights in
+'poisson' mode, and the node bounds nest in float32 (p_child <= p_parent, g_child <= g_parent)
+even at coordinates of 10^4 with small radii. Negative controls: deliberately broken walks fail."""
+import numpy as np
+import pytest
+
+from slc import ranges
+from slc.backend import dr, mi
+from slc.hierarchical_rr import HierarchicalRR
+from slc.sphere_tree import SphereTree
+from stattest import assert_unbiased
+
+RUNS, LANES = 32, 4096  # per point: RUNS independent frequency estimates of LANES walks each
+
+
+def assert_frequencies(freq, p, what):
+    """Frequencies of events with probabilities p: the SE floor is the binomial one under the
+    hypothesis (the measured SE of a rare event's few hits is too small to trust)."""
+    assert_unbiased(freq, p, min_se=np.sqrt(p * (1 - p) / (RUNS * LANES)), what=what)
+
+
+def _lights(offset, n=48, seed=0):
+    rng = np.random.default_rng(seed)
+    c = offset + rng.uniform(-3, 3, (n, 3))
+    radii = rng.uniform(0, 0.05 if offset == 0 else 2e-3, n)
+    r_t = rng.uniform(0.05, 0.8, n)
+    return c, radii, r_t
+
+
+def _points(c, k, seed=1):
+    rng = np.random.default_rng(seed)
+    x = c.mean(0) + rng.uniform(-4, 4, (k, 3))
+    x[: k // 2] = c[rng.integers(0, len(c), k // 2)] + rng.normal(0, 0.3, (k // 2, 3))  # near lights
+    return x.astype(np.float32)
+
+
+def _exact(x, c, radii, r_t):
+    """p_i(x) in float64 from the float32 values the walk sees."""
+    f = lambda a: np.asarray(a, np.float32).astype(np.float64)  # noqa: E731
+    d = np.maximum(np.linalg.norm(f(x)[:, None] - f(c)[None], axis=2) - f(radii), 0)
+    return np.minimum(1.0, f(r_t) ** 2 / np.maximum(d * d, 1e-30))
+
+
+def _walk(hrr, x, n_lights, pairs=None):
+    """-> (per-run frequencies (RUNS, points * lights), per-run joint frequencies of ``pairs``)."""
+    P = len(x)
+    lanes = P * RUNS * LANES
+    idx = dr.arange(mi.UInt32, lanes)
+    point = idx // (RUNS * LANES)
+    run = (idx // LANES) % RUNS
+    xp = mi.Point3f(*(dr.gather(mi.Float, mi.Float(np.ascontiguousarray(x[:, i])), point) for i in range(3)))
+    counts = dr.zeros(mi.UInt32, RUNS * P * n_lights)
+    smp = mi.load_dict({"type": "independent"})
+    smp.seed(7, lanes)
+    hit_mask = [dr.zeros(mi.Bool, lanes) for _ in range(2)] if pairs else None
+
+    def visit(state, light, hit, dist):
+        dr.scatter_add(counts, mi.UInt32(1), (run * P + point) * n_lights + light, hit)
+        if pairs:
+            a, b = state[0], state[1]
+            a |= hit & (light == pairs[0])
+            b |= hit & (light == pairs[1])
+            return (a, b) + state[2:]
+        return state
+
+    state = (dr.zeros(mi.Bool, lanes), dr.zeros(mi.Bool, lanes), smp) if pairs else (smp,)
+    state, _ = hrr.walk(xp, visit, state, mi.Bool(True))
+    freq = np.array(counts).reshape(RUNS, P * n_lights) / LANES
+    joint = None
+    if pairs:
+        both = np.array(state[0] & state[1]).reshape(P, RUNS, LANES).mean(axis=2)
+        joint = both.T  # (RUNS, P)
+    return freq, joint
+
+
+def _hrr(c, radii, r_t, mode, cls=HierarchicalRR):
+    return cls(SphereTree(c), c, radii, r_t, mode)
+
+
+@pytest.mark.parametrize("mode", HierarchicalRR.MODES)
+@pytest.mark.parametrize("offset", [0.0, 1e4])
+def test_every_light_reached_with_its_survival_probability(mode, offset):
+    c, radii, r_t = _lights(offset)
+    x = _points(c, 6)
+    freq, _ = _walk(_hrr(c, radii, r_t, mode), x, len(c))
+    exact = _exact(x, c, radii, r_t).ravel()
+    assert np.any((exact > 0.01) & (exact < 0.9)) and np.any(exact == 1)  # real roulette happens
+    assert_frequencies(freq, exact, f"{mode} reach frequency at offset {offset:g}")
+
+
+class _NoForcedSibling(HierarchicalRR):
+    """Broken: a right child never learns that its left sibling was empty."""
+
+    @staticmethod
+    def _poisson_step(u, root, left, forced, e_node, e_par, o_node, o_rest):
+        return HierarchicalRR._poisson_step(u, root, left, forced & False, e_node, e_par, o_node, o_rest)
+
+
+class _Unconditional(HierarchicalRR):
+    """Broken: enter with p_N instead of p_N / p_parent."""
+
+    @staticmethod
+    def _tog_step(u, p, p_parent, root):
+        return HierarchicalRR._tog_step(u, p, p_parent * 0 + 1, root)
+
+
+@pytest.mark.parametrize("mode,cls", [("poisson", _NoForcedSibling), ("tog", _Unconditional)])
+def test_broken_walks_fail_the_same_check(mode, cls):
+    c, radii, r_t = _lights(0.0)
+    x = _points(c, 6)
+    freq, _ = _walk(_hrr(c, radii, r_t, mode, cls), x, len(c))
+    with pytest.raises(AssertionError, match="biased"):
+        assert_frequencies(freq, _exact(x, c, radii, r_t).ravel(), f"broken {mode}")
+
+
+def test_poisson_survivals_are_independent_tog_are_not():
+    """Two neighbouring lights: joint frequency p_i p_j in 'poisson' mode; the TOG walk, where
+    lights of one subtree survive together, fails the same check."""
+    c, radii, r_t = _lights(0.0)
+    tree = SphereTree(c)
+    lt = tree.np_light
+    pairs = [(int(lt[n + 1]), int(lt[tree.np_right[n]])) for n in range(tree.num_nodes)
+             if lt[n] == 0xFFFFFFFF and lt[n + 1] != 0xFFFFFFFF and lt[tree.np_right[n]] != 0xFFFFFFFF]
+    i, j = max(pairs, key=lambda ij: min(r_t[ij[0]], r_t[ij[1]]))  # sibling leaves
+    h = 2 * max(r_t[i], r_t[j]) + np.linalg.norm(c[i] - c[j])  # far enough that both have p < 1
+    x = np.repeat(((c[i] + c[j]) / 2 + np.array([0, h, 0]))[None], 4, axis=0)
+    x = (x + np.random.default_rng(3).normal(0, 0.1 * h, x.shape)).astype(np.float32)
+    p = _exact(x, c, radii, r_t)
+    want = p[:, i] * p[:, j]
+    assert np.all((want > 1e-3) & (want < 0.5)), want
+    for mode in HierarchicalRR.MODES:
+        _, joint = _walk(HierarchicalRR(tree, c, radii, r_t, mode), x, len(c), pairs=(i, j))
+        if mode == "poisson":
+            assert_frequencies(joint, want, "poisson joint survival")
+        else:
+            with pytest.raises(AssertionError, match="biased"):
+                assert_frequencies(joint, want, "tog joint survival")
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e3, 1e4])
+def test_node_bounds_nest_in_float32(offset):
+    """At every (point, node): computed p_child <= p_parent and g_child <= g_parent (float32),
+    with coordinates of 10^4 and radii of 10^-3 (the walk's correctness needs exactly this)."""
+    rng = np.random.default_rng(4)
+    n = 300
+    c = offset + rng.uniform(-2, 2, (n, 3))
+    radii = rng.uniform(0, 1e-3, n)
+    r_t = rng.uniform(1e-3, 0.5, n)
+    hrr = HierarchicalRR(SphereTree(c), c, radii, r_t, "poisson")
+    t = hrr.tree
+    x = np.concatenate([c[rng.integers(0, n, 200)] + rng.normal(0, 0.01, (200, 3)),
+                        c.mean(0) + rng.uniform(-3, 3, (200, 3))]).astype(np.float32)
+    child = np.arange(1, t.num_nodes)
+    P, C = len(x), len(child)
+    k = dr.arange(mi.UInt32, P * C)
+    xp = mi.Point3f(*(dr.gather(mi.Float, mi.Float(np.ascontiguousarray(x[:, i])), k // C) for i in range(3)))
+    node = dr.gather(mi.UInt32, mi.UInt32(child.astype(np.uint32)), k % C)
+    par = dr.gather(mi.UInt32, t.node_parent, node)
+    pc, dc, rc, _ = hrr.node_bound(xp, node, mi.Bool(True))
+    pp, dp, rp, _ = hrr.node_bound(xp, par, mi.Bool(True))
+    gc, gp = hrr._rate_bound(dc, rc), hrr._rate_bound(dp, rp)
+    pc, pp, gc, gp = (np.array(v) for v in (pc, pp, gc, gp))
+    assert np.all(pc <= pp), f"{np.sum(pc > pp)} (point, node) pairs with p_child > p_parent"
+    assert np.all(gc <= gp), f"{np.sum(gc > gp)} (point, node) pairs with g_child > g_parent"
+    assert np.any(pc < 1)
+    # The float64 spheres hold their children's spheres (before rounding outward).
+    nc, nr = hrr.np_center.astype(np.float64), hrr.np_radius.astype(np.float64)
+    reach = np.linalg.norm(nc[child] - nc[t.np_parent[child]], axis=1) + nr[child]
+    assert np.all(reach <= nr[t.np_parent[child]])
+
+
+def test_ranges_survive_beyond_the_float32_xi_cap():
+    """1 - xi in float64: survival is v < p for p far below 2^-24 (a float32 xi caps every range
+    at 4096 r_t, so a light at 10^4 r_t would never survive)."""
+    r_t = 0.5
+    for p in (1e-6, 1e-9, 1e-12):
+        d = np.float32(r_t / np.sqrt(p))
+        for rel in (-1e-4, -1e-6, 1e-6, 1e-4):
+            v = p * (1 + rel)
+            r = ranges.range_from_survival(r_t, v).astype(np.float32)
+            assert (d < r) == (v < p), (p, rel)
+    v = ranges.one_minus_xi(1 << 16, 3, 5)
+    assert v.dtype == np.float64 and v.min() > 0 and v.max() <= 1
+    assert len(np.unique(v)) == len(v)  # 53-bit values, no 2^-24 grid
+    assert ranges.range_from_survival(1.0, 1e-300) == np.finfo(np.float32).max  # clamped, finite
+
+
+def test_rqmc_xi_is_uniform_each_pass_and_stratified_over_passes():
+    """Each pass's xi_i = frac(phi_i + pass g) is uniform over lights; over passes one light's xi
+    fill [0, 1) evenly (gaps of a golden-ratio sequence), unlike independent draws."""
+    n, passes = 4096, 89
+    v = np.stack([ranges.one_minus_xi(n, 11, p, "rqmc") for p in range(passes)])
+    for p in (0, 1, 40):
+        counts = np.histogram(1 - v[p], bins=16, range=(0, 1))[0]
+        assert np.all(np.abs(counts - n / 16) < 5 * np.sqrt(n / 16))
+    gaps = np.diff(np.sort(1 - v, axis=0), axis=0).max(axis=0)
+    assert gaps.max() < 2.7 / passes  # three-gap theorem: at most ~phi^2 / N
+    ind = np.stack([ranges.one_minus_xi(n, 11, p) for p in range(passes)])
+    assert np.diff(np.sort(1 - ind, axis=0), axis=0).max(axis=0).mean() > 3 / passes
