@@ -164,10 +164,14 @@ def test_node_bounds_nest_in_float32(offset):
     assert np.all(pc <= pp), f"{np.sum(pc > pp)} (point, node) pairs with p_child > p_parent"
     assert np.all(gc <= gp), f"{np.sum(gc > gp)} (point, node) pairs with g_child > g_parent"
     assert np.any(pc < 1)
-    # The float64 spheres hold their children's spheres (before rounding outward).
-    nc, nr = hrr.np_center.astype(np.float64), hrr.np_radius.astype(np.float64)
-    reach = np.linalg.norm(nc[child] - nc[t.np_parent[child]], axis=1) + nr[child]
-    assert np.all(reach <= nr[t.np_parent[child]])
+    # Inner boxes hold their children's boxes, leaf boxes their light's sphere (float64 check).
+    lo, hi = hrr.np_lo.astype(np.float64), hrr.np_hi.astype(np.float64)
+    pa = t.np_parent[child]
+    assert np.all(lo[pa] <= lo[child]) and np.all(hi[child] <= hi[pa])
+    leaf = t.np_light != 0xFFFFFFFF
+    c32, r32 = c.astype(np.float32).astype(np.float64), radii.astype(np.float32).astype(np.float64)
+    lid = t.np_light[leaf].astype(np.int64)
+    assert np.all(lo[leaf] < c32[lid] - r32[lid, None]) and np.all(c32[lid] + r32[lid, None] < hi[leaf])
 
 
 def test_ranges_survive_beyond_the_float32_xi_cap():

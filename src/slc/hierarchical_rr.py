@@ -1,46 +1,45 @@
-"""Hierarchical Russian roulette (Tokuyoshi & Harada, TOG 38(4), 2019) over the bounding-sphere tree.
+"""Hierarchical Russian roulette (Tokuyoshi & Harada, TOG 38(4), 2019) over the light tree.
 
 Stochastic light culling's survival test, played per shading point instead of with one xi per
-light per pass. Every node N of a *static* sphere tree gets the bound
+light per pass, down the ``SphereTree`` topology with *static* bounds (no refit per pass: nothing
+random is stored in the tree). Every node N gets the bound
 
-    p_N(x) = min(1, r_t,N^2 / d_N(x)^2),   d_N(x) = max(|x - c_N| - R_N, 0),
+    p_N(x) = min(1, r_t,N^2 / d_N(x)^2),
 
-with r_t,N the largest threshold range of the lights below N and (c_N, R_N) a sphere that holds
-its children's spheres; a leaf's bound is its light's own p_i(x) (the same float32 expression as
-the sampler's ``survival``). Then p_child <= p_parent, and a walk that enters the root with
-probability p_root and every child of an entered node with probability p_child / p_parent, using
-this point's own uniforms, reaches light i with probability
+with r_t,N the largest threshold range of the lights below N and d_N the distance from x to the
+node's box, which holds its lights' bounding spheres (boxes, not spheres: the lights of a facade
+or a ceiling lie in a plane, and the box is much tighter there; measured: 28-50 % fewer nodes
+visited); a leaf's bound is its light's own p_i(x) (the sampler's float32 expression on the same
+numbers). Then p_child <= p_parent.
 
-    prod_{path} p_child / p_parent = p_i(x).
+``mode='tog'`` (the paper's walk): enter the root with probability p_root and every child of an
+entered node with probability p_child / p_parent, using this point's own uniforms: light i is
+reached with probability prod p_child / p_parent = p_i(x). Weights 1/p_i(x), the reservoir and
+the MIS mass p_i(x) are unchanged, and no two points share a decision; but lights of one subtree
+survive together (measured on room-5k: 85 % of points see no survivor, the others dozens),
+which multiplies the per-pixel variance.
 
-So the SLC estimate sum_{reached} f_i / p_i(x) keeps its weights, the reservoir and the MIS mass
-p_i(x) are unchanged, no two shading points share a decision, and the tree needs no refit per
-pass (its spheres do not hold random ranges). The expected work is sum_N p_N(x).
+``mode='poisson'`` (ours): the same walk, but every light survives *independently* with p_i(x),
+as with the paper's independent xi per light, only per point. Light i gets a Poisson process of
+rate lambda_i = -ln(1 - p_i(x)) and survives iff it has a point. At node N each light's rate is
+bounded by r_t,i^2 g_N, g_N = 1 / (d_N^2 - r_t,N^2) (infinite when d_N <= r_t,N), so the count
+below a node C at N's level is Poisson with mean S_C g_N, S_C = sum of r_t^2 below C. With
+O(C, N) = 1 - exp(-S_C g_N) and E(C) = O(C, C) (E(leaf) = p_i), a walk that has entered the
+parent P (P holds >= 1 point at its own level) decides:
 
-``mode='poisson'`` (ours): the same per-point walk, but the lights below a node no longer share
-one decision. The TOG walk makes survival of lights in one subtree all-or-none (measured:
-room-5k's points see either no survivor or dozens), which multiplies the per-pixel variance.
-Here light i gets a Poisson process of rate lambda_i = -ln(1 - p_i(x)) and survives iff it has a
-point: P = p_i(x), and lights are *independent*, exactly as with the paper's independent xi per
-light but per point. The tree samples these processes top-down by Poisson splitting and thinning:
-at node N each light's rate is bounded by lambda_N,i = r_t,i^2 g_N, g_N = 1 / (d_N^2 -
-r_t,N^2) (infinite when d_N <= r_t,N), so the count below a node C at N's level is Poisson with
-mean S_C g_N, S_C = sum of r_t^2 below C. With O(C, N) = 1 - exp(-S_C g_N) and E(C) = O(C, C)
-(E(leaf) = p_i), a walk that has entered parent P (it holds >= 1 point at its own level):
-
-* left child L: occupied at P's level with probability O(L, P) / E(P), entered (>= 1 point
-  left after thinning to L's level) with probability E(L) / E(P); whether L was occupied decides
-  the right sibling's state, kept as one bit per depth in a 64-bit word;
+* left child L: occupied at P's level with probability O(L, P) / E(P), entered (>= 1 point left
+  after thinning to L's level) with probability E(L) / E(P), from one uniform; whether L was
+  occupied decides the right sibling's state, kept as one bit per depth in a 64-bit word;
 * right child R: if L was not occupied, P's point is in the rest of P (rate (S_P - S_L) g_P,
-  which holds R's S_R g_P: S_P is raised a little over the sum of its children, a spare region
+  which holds R's S_R g_P: S_P is raised a little over its children's sum, a spare region
   without lights): enter with E(R) / (1 - exp(-(S_P - S_L) g_P)); otherwise R is unconditioned:
   enter with E(R).
 
-Float32: the node spheres are merged in float64, then rounded outward (the centre's rounding is
-added to the radius, plus a margin relative to the radius and to the centre's coordinates), and
-the inner nodes' r_t are raised by a relative 1e-5, more than the relative rounding of a float32
-distance, so the computed p_child <= p_parent (and g_child <= g_parent) also in float32 (tests/test_hierarchical_rr.py
-checks it with coordinates of 10^4 and small radii). The uniforms carry 46 bits (two sampler draws,
+Float32: leaf boxes hold their light spheres with a margin relative to R and to |c| (the sphere
+distance's rounding), inner boxes are exact unions (min / max do not round, and float32 box
+distances are monotone), inner r_t are raised by 1e-5 over their children's: the computed
+p_child <= p_parent and g_child <= g_parent also in float32 (tests/test_hierarchical_rr.py checks
+it at coordinates of 10^4 with radii of 10^-3). The uniforms carry 46 bits (two sampler draws,
 compared in float64), so a light with p_i(x) = 1e-9 is still reached with frequency p_i(x).
 """
 import numpy as np
@@ -53,47 +52,37 @@ from slc.sphere_tree import _ABS, _COORD, _REL, NO_LIGHT, SphereTree
 _RT_REL = 1e-5
 
 
-def _merge(c1, r1, c2, r2):
-    """Smallest sphere holding spheres (c1, r1) and (c2, r2), in float64, vectorised."""
-    d = np.linalg.norm(c2 - c1, axis=1)
-    one_holds_two, two_holds_one = d + r2 <= r1, d + r1 <= r2
-    rm = 0.5 * (d + r1 + r2)
-    cm = c1 + (c2 - c1) * ((rm - r1) / np.maximum(d, 1e-300))[:, None]
-    cm = np.where(one_holds_two[:, None], c1, np.where(two_holds_one[:, None], c2, cm))
-    rm = np.where(one_holds_two, r1, np.where(two_holds_one, r2, rm))
-    return cm, rm
-
-
 def node_bounds(tree, centers, radii, r_t):
-    """Static node spheres, r_t,N, S_N = sum of r_t^2 below N and, for right children, the rate
-    ``rest`` = S_parent - S_left sibling; float64 inputs per light (the float32 values the walk
-    sees) -> float32 arrays. Built bottom-up from the children's *rounded* values, so each
-    rounded node sphere holds its rounded children's, r_t,N >= theirs (raised by 1e-5) and
-    S_N >= their sum (raised by 1e-6: a node's spare rate is a region without lights)."""
+    """Static node bounds from float64 inputs per light (the float32 values the walk sees) ->
+    float32 arrays: per node a box (lo, hi), r_t,N, S_N = sum of r_t^2 below N, and for right
+    children the rate ``rest`` = S_parent - S_left sibling; leaves also keep their light's own
+    centre and radius. A leaf's box holds its light's sphere with a margin (relative to R and
+    to |c|: the float32 rounding of the sphere distance); an inner box is the union of its
+    children's (min / max are exact, and float32 box distances are monotone: no margin needed);
+    r_t,N is raised by 1e-5 over its children's and S_N by 1e-6 over their sum (a node's spare
+    rate is a region without lights)."""
     M = tree.num_nodes
     f32 = lambda v: np.asarray(v, np.float32).astype(np.float64)  # noqa: E731
     up = lambda v: np.nextafter(np.asarray(v, np.float32), np.float32(np.inf)).astype(np.float64)  # noqa: E731
-    c, R, rt, S = np.zeros((M, 3)), np.zeros(M), np.zeros(M), np.zeros(M)
+    down = lambda v: np.nextafter(np.asarray(v, np.float32), np.float32(-np.inf)).astype(np.float64)  # noqa: E731
+    c, R, rt, S, rest = np.zeros((M, 3)), np.zeros(M), np.zeros(M), np.zeros(M), np.zeros(M)
     leaf = tree.np_light != NO_LIGHT
     lid = tree.np_light[leaf].astype(np.int64)
     # Leaves keep their lights' own float32 values: their p_N is then bit-identical to the
     # sampler's survival p_i(x) (the same expression on the same numbers).
     c[leaf], R[leaf], rt[leaf] = f32(centers[lid]), f32(radii[lid]), f32(r_t[lid])
     S[leaf] = up(np.square(rt[leaf]) * (1 + 1e-6))
-    rest = np.zeros(M)
+    pad = (_REL * R + _ABS + _COORD * np.abs(c).sum(axis=1))[:, None]
+    lo, hi = down(c - R[:, None] - pad), up(c + R[:, None] + pad)
     for d in range(tree.depth, -1, -1):
         idx = np.nonzero((tree.np_depth == d) & ~leaf)[0]
         if len(idx):
             a, b = idx + 1, tree.np_right[idx]
-            cm, rm = _merge(c[a], R[a], c[b], R[b])
-            c[idx] = f32(cm)
-            margin = np.linalg.norm(c[idx] - cm, axis=1) + _REL * rm + _ABS + _COORD * np.abs(cm).sum(axis=1)
-            R[idx] = up(rm + margin)
+            lo[idx], hi[idx] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
             rt[idx] = up(np.maximum(rt[a], rt[b]) * (1 + _RT_REL))
             S[idx] = up((S[a] + S[b]) * (1 + 1e-6))
             rest[b] = f32(S[idx] - S[a])
-    return (c.astype(np.float32), R.astype(np.float32), rt.astype(np.float32), S.astype(np.float32),
-            rest.astype(np.float32))
+    return tuple(v.astype(np.float32) for v in (c, R, rt, S, rest, lo, hi))
 
 
 def _occupied(mean):
@@ -116,18 +105,24 @@ class HierarchicalRR:
         if tree.depth >= 64:
             raise ValueError(f"the light tree is {tree.depth} levels deep: the walk keeps one bit per level in 64")
         self.tree, self.mode = tree, mode
-        c, R, rt, S, rest = node_bounds(tree, np.asarray(centers, np.float64), np.asarray(radii, np.float64),
-                                        np.asarray(r_t, np.float64))
-        self.np_center, self.np_radius, self.np_rt, self.np_sum = c, R, rt, S
-        self.center = mi.Point3f(*(mi.Float(np.ascontiguousarray(c[:, i])) for i in range(3)))
+        c, R, rt, S, rest, lo, hi = node_bounds(tree, np.asarray(centers, np.float64),
+                                                np.asarray(radii, np.float64), np.asarray(r_t, np.float64))
+        self.np_center, self.np_radius, self.np_rt, self.np_sum, self.np_lo, self.np_hi = c, R, rt, S, lo, hi
+        P = lambda a: mi.Point3f(*(mi.Float(np.ascontiguousarray(a[:, i])) for i in range(3)))  # noqa: E731
+        self.center, self.lo, self.hi = P(c), P(lo), P(hi)
         self.radius, self.rt, self.sum, self.rest = mi.Float(R), mi.Float(rt), mi.Float(S), mi.Float(rest)
         self.depth = mi.UInt32(tree.np_depth.astype(np.uint32))
 
     def node_bound(self, x, node, active):
-        """-> (p_N(x), d_N(x), r_t,N, |x - c_N|) of ``node`` (at a leaf: exactly p_i(x))."""
-        dist = dr.norm(x - dr.gather(mi.Point3f, self.center, node, active))
+        """-> (p_N(x), d_N(x), r_t,N, |x - c_light|) of ``node``: d_N is the distance to an
+        inner node's box, to a leaf's light sphere (so a leaf's p_N is exactly p_i(x))."""
+        lid = dr.gather(mi.UInt32, self.tree.node_light, node, active)
+        leaf, inner = active & (lid != NO_LIGHT), active & (lid == NO_LIGHT)
+        dist = dr.norm(x - dr.gather(mi.Point3f, self.center, node, leaf))
+        lo, hi = dr.gather(mi.Point3f, self.lo, node, inner), dr.gather(mi.Point3f, self.hi, node, inner)
+        d = dr.select(leaf, sphere_distance(dist, dr.gather(mi.Float, self.radius, node, leaf)),
+                      dr.norm(dr.maximum(dr.maximum(lo - x, x - hi), 0.0)))
         rt = dr.gather(mi.Float, self.rt, node, active)
-        d = sphere_distance(dist, dr.gather(mi.Float, self.radius, node, active))
         return survival_probability(d, rt), d, rt, dist
 
     @staticmethod
