@@ -156,3 +156,49 @@ def test_degenerate_light_layouts_unbiased(layout):
     assert ls.tree.num_nodes == 2 * len(centers) - 1
     assert_unbiased(est, ref.mean(axis=0), exact_se=ref.std(axis=0, ddof=1) / np.sqrt(len(ref)),
                     what=f"slc on {layout}")
+
+
+def _expected_survivors(x, c, R, I, eps, exposure=1.0):
+    d = np.maximum(np.linalg.norm(x[:, None] - c[None], axis=2) - R, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.minimum(1.0, exposure * I / (2 * np.pi * eps) / (d * d)).sum(axis=1)
+
+
+@pytest.mark.parametrize("target", [1.0, 2.0, 3.5])
+def test_auto_tolerance_keeps_the_target_at_the_median_point(target):
+    """ranges.calibrate_tolerance: at the returned eps the median pilot point expects ``target``
+    survivors (checked by brute force), and eps scales with the scene's brightness and the
+    exposure, so r_t and the survivors do not change (one default for any brightness)."""
+    from slc import ranges
+    rng = np.random.default_rng(8)
+    c, R, I = rng.uniform(-5, 5, (700, 3)), rng.uniform(0, 0.1, 700), rng.uniform(0.1, 3, 700)
+    x = np.concatenate([rng.uniform(-6, 6, (301, 3)), c[:40]])  # some inside light spheres; odd count
+    eps = ranges.calibrate_tolerance(x, c, R, I, 1.0, target)
+    assert np.median(_expected_survivors(x, c, R, I, eps)) == pytest.approx(target, rel=1e-9)
+    assert ranges.calibrate_tolerance(x, c, R, 100 * I, 1.0, target) == pytest.approx(100 * eps, rel=1e-9)
+    assert ranges.calibrate_tolerance(x, c, R, I, 0.01, target) == pytest.approx(0.01 * eps, rel=1e-9)
+
+
+def test_auto_tolerance_with_few_lights_keeps_them_all_likely():
+    """Fewer lights than the target: the target is capped at 0.9 n, so the eps is small and a
+    typical point keeps almost every light (a dim room with one quad light of two triangles)."""
+    from slc import ranges
+    rng = np.random.default_rng(9)
+    c, R, I = np.array([[0, 3.0, 0], [0.2, 3.0, 0]]), np.array([0.3, 0.3]), np.array([0.5, 0.5])
+    x = rng.uniform(-2, 2, (201, 3)) * [1, 0, 1]
+    eps = ranges.calibrate_tolerance(x, c, R, I, 1.0, 2.0)
+    assert np.median(_expected_survivors(x, c, R, I, eps)) == pytest.approx(1.8, rel=1e-9)
+
+
+def test_auto_tolerance_from_the_camera_is_reported(tiny):
+    """With the scene, the pilot runs at camera first hits; stats() reports the eps used. An
+    explicit tolerance wins; without a scene the documented fallback is used."""
+    from slc.samplers import slc as slc_sampler
+    scene, lights = tiny
+    auto = samplers.make("slc", lights, scene=scene)
+    s = auto.stats()
+    assert s["tolerance_rule"] == "auto" and s["pilot_points"] > 1000 and s["tolerance"] > 0
+    assert s["tolerance"] != slc_sampler.FALLBACK_TOLERANCE
+    given = samplers.make("slc", lights, scene=scene, tolerance=0.25).stats()
+    assert (given["tolerance"], given["tolerance_rule"]) == (0.25, "given")
+    assert samplers.make("slc", lights).stats()["tolerance"] == slc_sampler.FALLBACK_TOLERANCE

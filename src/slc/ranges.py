@@ -107,7 +107,8 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
     light i's sphere: continuous and decreasing in eps. Per point, eps_x solves N_x(eps_x) = T
     exactly (with the m largest a_i clamped, eps = (sum of the others) / (T - m)), and
     median_x N_x(eps) = T at eps = median_x eps_x. T is capped at 0.9 n for n lights; points
-    with at least T lights at distance 0 are satisfied by any eps and are left out.
+    with at least T lights at distance 0 are satisfied by any eps (eps_x = inf; when they are
+    the majority, the largest finite eps_x is used). None when no point gives an eps.
     """
     pts, c = np.asarray(points, np.float64), np.asarray(centers, np.float64)
     R, I = np.asarray(radii, np.float64), np.asarray(intensity, np.float64)
@@ -135,10 +136,13 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
             upper = top[:, m - 1] if m else np.inf  # the m clamped lights have a >= eps
             ok = np.isnan(best) & ~inf[:, m] & (top[:, m] <= e) & (e <= upper)
             best[ok] = e[ok]
+        best[np.isnan(best) & (inf.sum(axis=1) >= T)] = np.inf  # satisfied by any eps
         eps.append(best)
     eps = np.concatenate(eps) if eps else np.zeros(0)
-    eps = eps[np.isfinite(eps) & (eps > 0)]
-    return float(np.median(eps)) if len(eps) else None
+    eps = eps[~np.isnan(eps) & (eps > 0)]
+    if not len(eps) or not np.isfinite(eps).any():
+        return None
+    return float(min(np.median(eps), eps[np.isfinite(eps)].max()))
 
 
 def survival_probability(dist, r_t):

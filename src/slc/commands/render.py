@@ -75,6 +75,7 @@ class Job:
             "light_set": self.lights.summary(),
             "max_depth": self.args.max_depth, "seed": self.args.seed, "exposure": self.args.exposure,
             "sampler_options": sampler_options(self.args), "sampler_stats": integ.light_sampler.stats(),
+            "tolerance": integ.light_sampler.stats().get("tolerance"),  # slc: the epsilon used (None otherwise)
             "nonfinite_pixel_passes": acc.nonfinite,
             "nonfinite_samples_dropped": acc.nonfinite * self.args.spp_per_pass,
             "kernels_compiled_first_pass": acc.kernels_compiled[0] if acc.kernels_compiled else 0,

@@ -22,7 +22,7 @@ deterministic, independent of the realised survivors. How survival is decided (`
 
 Tolerance eps (display units; r_t,i^2 = E I_i / (2 pi eps)): a number, or ``'auto'``: the pilot
 (``ranges.calibrate_tolerance`` at camera first hits, when the sampler is given the scene) picks
-the eps at which the median point expects ``AUTO_TARGET`` survivors.
+the eps at which the median point expects ``target_survivors`` (default ``AUTO_TARGET``) survivors.
 """
 import numpy as np
 
@@ -64,10 +64,10 @@ def pilot_points(scene, count=PILOT_POINTS):
 
 class SLCSampler(LightSampler):
     name = "slc"
-    OPTIONS = ("k", "tolerance", "exposure", "culling", "reservoir", "xi", "scene")
+    OPTIONS = ("k", "tolerance", "exposure", "culling", "reservoir", "xi", "scene", "target_survivors")
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
-                 culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None):
+                 culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET):
         super().__init__(lights)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -82,10 +82,11 @@ class SLCSampler(LightSampler):
         if len(self.np_live) == 0:
             raise ValueError("stochastic light culling needs at least one light with positive intensity")
         self.tolerance_rule, self.pilot_size = ("auto", 0) if tolerance == "auto" else ("given", None)
+        self.target_survivors = float(target_survivors)
         if tolerance == "auto":
             pts = pilot_points(scene) if scene is not None else np.zeros((0, 3))
             self.pilot_size = len(pts)
-            eps = ranges.calibrate_tolerance(pts, lights.np_center, lights.np_radius, I, exposure, AUTO_TARGET)
+            eps = ranges.calibrate_tolerance(pts, lights.np_center, lights.np_radius, I, exposure, target_survivors)
             tolerance = FALLBACK_TOLERANCE if eps is None else eps
         self.tolerance = float(tolerance)
         alpha = ranges.alpha_from_tolerance(I, self.tolerance, exposure)
@@ -186,7 +187,7 @@ class SLCSampler(LightSampler):
              "xi": self.xi, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}
         if self.tolerance_rule == "auto":
-            s.update(pilot_points=self.pilot_size, auto_target_survivors=AUTO_TARGET)
+            s.update(pilot_points=self.pilot_size, target_survivors=self.target_survivors)
         if self.tree is not None:
             s.update(tree_nodes=self.tree.num_nodes, tree_depth=self.tree.depth,
                      tree_build_seconds=self.tree.build_seconds)
