@@ -90,6 +90,8 @@ BAD = [  # id, arguments after `slc render` ({i}: input folder, {o}: output fold
     ("tolerance-negative", ["tiny", "--tolerance", "-0.001"], "--tolerance: must be a positive finite number"),
     ("tolerance-nan", ["tiny", "--tolerance", "nan"], "--tolerance: must be a positive finite number"),
     ("tolerance-inf", ["tiny", "--tolerance", "inf"], "--tolerance: must be a positive finite number"),
+    ("tolerance-word", ["tiny", "--tolerance", "automatic"], "--tolerance: expected a number"),
+    ("unknown-xi", ["tiny", "--xi", "magic"], "--xi: invalid choice: 'magic'"),
     ("exposure-zero", ["tiny", "--exposure", "0"], "--exposure: must be a positive finite number"),
     ("exposure-negative", ["tiny", "--exposure", "-2"], "--exposure: must be a positive finite number"),
     ("k-zero", ["tiny", "--k", "0"], "--k: must be a positive integer"),

@@ -179,15 +179,16 @@ def test_auto_tolerance_keeps_the_target_at_the_median_point(target):
     assert ranges.calibrate_tolerance(x, c, R, I, 0.01, target) == pytest.approx(0.01 * eps, rel=1e-9)
 
 
-def test_auto_tolerance_with_few_lights_keeps_them_all_likely():
-    """Fewer lights than the target: the target is capped at 0.9 n, so the eps is small and a
-    typical point keeps almost every light (a dim room with one quad light of two triangles)."""
+def test_auto_tolerance_with_few_lights_keeps_them_all():
+    """No more lights than the target (a dim room lit by one quad of two triangles): culling
+    has nothing to remove, and every pilot point keeps every light with p = 1."""
     from slc import ranges
     rng = np.random.default_rng(9)
     c, R, I = np.array([[0, 3.0, 0], [0.2, 3.0, 0]]), np.array([0.3, 0.3]), np.array([0.5, 0.5])
     x = rng.uniform(-2, 2, (201, 3)) * [1, 0, 1]
     eps = ranges.calibrate_tolerance(x, c, R, I, 1.0, 2.0)
-    assert np.median(_expected_survivors(x, c, R, I, eps)) == pytest.approx(1.8, rel=1e-9)
+    assert np.all(_expected_survivors(x, c, R, I, eps) == 2)
+    assert np.min(_expected_survivors(x, c, R, I, eps * 1.01)) < 2  # the largest such eps
 
 
 def test_auto_tolerance_from_the_camera_is_reported(tiny):

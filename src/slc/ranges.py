@@ -106,15 +106,16 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
     N_x(eps) = sum_i min(1, a_i(x) / eps), a_i = E I_i / (2 pi d_i(x)^2), d_i the distance to
     light i's sphere: continuous and decreasing in eps. Per point, eps_x solves N_x(eps_x) = T
     exactly (with the m largest a_i clamped, eps = (sum of the others) / (T - m)), and
-    median_x N_x(eps) = T at eps = median_x eps_x. T is capped at 0.9 n for n lights; points
-    with at least T lights at distance 0 are satisfied by any eps (eps_x = inf; when they are
-    the majority, the largest finite eps_x is used). None when no point gives an eps.
+    median_x N_x(eps) = T at eps = median_x eps_x. Points with at least T lights at distance 0
+    are satisfied by any eps (eps_x = inf; when they are the majority, the largest finite eps_x
+    is used). With n <= T lights culling has nothing to remove: eps = the smallest a_i(x), so
+    every pilot point keeps every light (p = 1). None when no point gives an eps.
     """
     pts, c = np.asarray(points, np.float64), np.asarray(centers, np.float64)
     R, I = np.asarray(radii, np.float64), np.asarray(intensity, np.float64)
     live = I > 0
     c, R, I = c[live], R[live], I[live]
-    T = min(float(target), 0.9 * len(I))
+    T = float(target)
     K = min(int(math.ceil(T)) + 1, len(I))
     scale = exposure * I / (2.0 * math.pi)
     eps = []
@@ -122,6 +123,9 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
         d = np.maximum(np.linalg.norm(pts[s:s + chunk, None, :] - c[None], axis=2) - R, 0.0)
         with np.errstate(divide="ignore"):
             a = scale / (d * d)
+        if len(I) <= T:
+            eps.append(a.min(axis=1))
+            continue
         top = -np.sort(-np.partition(a, len(I) - K, axis=1)[:, len(I) - K:], axis=1)  # K largest
         inf = np.isinf(top)
         total = np.where(np.isinf(a), 0.0, a).sum(axis=1)
@@ -140,6 +144,8 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
         eps.append(best)
     eps = np.concatenate(eps) if eps else np.zeros(0)
     eps = eps[~np.isnan(eps) & (eps > 0)]
+    if len(I) <= T and len(eps):
+        return float(eps.min()) if np.isfinite(eps).any() else None
     if not len(eps) or not np.isfinite(eps).any():
         return None
     return float(min(np.median(eps), eps[np.isfinite(eps)].max()))
