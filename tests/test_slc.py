@@ -198,7 +198,7 @@ def test_auto_tolerance_from_the_camera_is_reported(tiny):
     scene, lights = tiny
     auto = samplers.make("slc", lights, scene=scene)
     s = auto.stats()
-    assert s["tolerance_rule"] == "auto" and s["pilot_points"] > 1000 and s["tolerance"] > 0
+    assert s["tolerance_rule"] == "auto" and s["pilot_points"] > 300 and s["tolerance"] > 0
     assert s["tolerance"] != slc_sampler.FALLBACK_TOLERANCE
     given = samplers.make("slc", lights, scene=scene, tolerance=0.25).stats()
     assert (given["tolerance"], given["tolerance_rule"]) == (0.25, "given")

@@ -1,4 +1,5 @@
 """Light samplers, by name. Each lives in its own module and implements ``base.LightSampler``."""
+from slc.samplers.auto import AutoSampler
 from slc.samplers.base import LightChoice, LightSampler  # noqa: F401
 from slc.samplers.bvh import BVHSampler
 from slc.samplers.exhaustive import ExhaustiveSampler
@@ -12,6 +13,7 @@ SAMPLERS = {
     "slc": SLCSampler,
     "exhaustive": ExhaustiveSampler,
     "bvh": BVHSampler,
+    "auto": AutoSampler,
 }
 
 

@@ -45,7 +45,7 @@ XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
 #: Expected survivors at the median pilot point for ``tolerance='auto'`` (docs/slc.md).
 AUTO_TARGET = 2.0
 #: Camera first hits of the pilot, and the tolerance used when the pilot sees nothing.
-PILOT_POINTS, FALLBACK_TOLERANCE = 2048, 1.0
+PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
 
 
 def pilot_points(scene, count=PILOT_POINTS):

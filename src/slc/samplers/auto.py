@@ -1,0 +1,81 @@
+"""``auto``: stochastic light culling where it pays, the light BVH where it does not.
+
+SLC wins where a few near lights dominate each point (buildings, a city at night) and loses where
+every light matters about as much everywhere (a room under 5,000 similar ceiling lights) or
+where there are only a handful of lights (measured: docs/slc.md). The pilot of SLC's automatic
+tolerance (camera first hits) tells the two apart. At pilot point x, with unshadowed
+contributions a_i(x) = I_i / d_i(x)^2 and A = sum_i a_i, the relative variance of one
+next-event estimate is, for power sampling (q_i = Phi_i / sum Phi; the BVH does no worse),
+
+    V_pow(x) = sum_i a_i^2 / q_i / A^2 - 1,
+
+and for SLC with independent survival p_i(x) (every survivor shaded)
+
+    V_slc(x) = sum_i a_i^2 (1 - p_i) / p_i / A^2.
+
+Counting the rest of the path as a relative variance of 1 and SLC's pass as ``SLC_COST`` times a
+BVH pass (measured), ``auto`` takes SLC iff median_x (1 + V_slc) SLC_COST < median_x (1 + V_pow),
+else the light BVH. Both are unbiased, so the choice only moves the error. Visibility is ignored.
+"""
+import numpy as np
+
+from slc.samplers.base import LightSampler
+from slc.samplers.bvh import BVHSampler
+from slc.samplers.slc import SLCSampler, pilot_points
+
+#: SLC's pass time over a BVH pass (slc poisson, k 4, against bvh: 1.3-3x in docs/slc.md).
+SLC_COST = 2.0
+#: Pilot points used for the variance proxies (numpy, n lights x points).
+PROXY_POINTS = 256
+
+
+def variance_proxies(points, centers, radii, intensity, power, r_t, chunk=64):
+    """-> (V_slc(x), V_pow(x)) per point (the module docstring), numpy."""
+    live = intensity > 0
+    c, R, I, q, rt2 = centers[live], radii[live], intensity[live], power[live], np.square(r_t[live])
+    q = q / q.sum()
+    v_slc, v_pow = [], []
+    for s in range(0, len(points), chunk):
+        d = np.maximum(np.linalg.norm(points[s:s + chunk, None] - c[None], axis=2) - R, 0.0)
+        d2 = np.maximum(d * d, 1e-12)
+        a = I / d2
+        A2 = np.square(a.sum(axis=1))
+        p = np.minimum(1.0, rt2 / d2)
+        v_slc.append((np.square(a) * (1 - p) / p).sum(axis=1) / A2)
+        v_pow.append((np.square(a) / np.maximum(q, 1e-300)).sum(axis=1) / A2 - 1)
+    return np.concatenate(v_slc), np.concatenate(v_pow)
+
+
+class AutoSampler(LightSampler):
+    name = "auto"
+    OPTIONS = SLCSampler.OPTIONS
+
+    def __init__(self, lights, scene=None, **slc_options):
+        super().__init__(lights)
+        slc = SLCSampler(lights, scene=scene, **slc_options)
+        pts = pilot_points(scene, PROXY_POINTS) if scene is not None else np.zeros((0, 3))
+        self.v_slc = self.v_pow = None
+        use_slc = True
+        if len(pts):
+            v_slc, v_pow = variance_proxies(pts, lights.np_center, lights.np_radius, lights.np_intensity,
+                                            lights.np_power, slc.np_rt)
+            self.v_slc, self.v_pow = float(np.median(v_slc)), float(np.median(v_pow))
+            use_slc = (1 + self.v_slc) * SLC_COST < 1 + self.v_pow
+        self.inner = slc if use_slc else BVHSampler(lights)
+        self.slots = self.inner.slots
+
+    def begin_pass(self, seed, pass_index):
+        self.inner.begin_pass(seed, pass_index)
+
+    def sample(self, x, n, sampler, active):
+        return self.inner.sample(x, n, sampler, active)
+
+    def estimate(self, x, n, sampler, active, connect):
+        return self.inner.estimate(x, n, sampler, active, connect)
+
+    def mass(self, x, n, index, active):
+        return self.inner.mass(x, n, index, active)
+
+    def stats(self):
+        return dict(self.inner.stats(), chosen=self.inner.name, median_relative_variance_slc=self.v_slc,
+                    median_relative_variance_power=self.v_pow, slc_cost=SLC_COST)
