@@ -62,7 +62,7 @@ def walk_profile(scene, ls, passes=4):
             dr.eval(ls.tree.node_center, ls.tree.node_radius)
         dr.sync_thread()
         t1 = time.perf_counter()
-        smp.seed(p, len(pts))
+        smp.seed(dr.opaque(mi.UInt32, p), len(pts))  # opaque: a literal seed would recompile the walk
         state, visited = ls.survivors(x, smp, mi.Bool(True))
         dr.eval(state[0], visited)
         dr.sync_thread()

@@ -22,12 +22,12 @@ def test_variance_proxies_of_one_light():
 
 def test_auto_chooses_by_scene_kind():
     """building-5k (facades of windows: near lights dominate) -> slc; dim-room (one quad light)
-    and room-5k (5,000 similar ceiling lights) -> bvh."""
+    -> power; room-5k (5,000 similar ceiling lights) -> bvh."""
     chosen = {}
     for name in ("building-5k", "dim-room", "room-5k"):
         scene = scenes.load(name, (32, 18))
         chosen[name] = samplers.make("auto", LightSet(scene), scene=scene).stats()["chosen"]
-    assert chosen == {"building-5k": "slc", "dim-room": "bvh", "room-5k": "bvh"}
+    assert chosen == {"building-5k": "slc", "dim-room": "power", "room-5k": "bvh"}
 
 
 def test_auto_renders_as_its_choice():

@@ -68,8 +68,9 @@ def _build_parser():
     p = sub.add_parser("render", help="progressive path tracing of one scene with one light sampler",
                        formatter_class=_HELP)
     _add_render_options(p)
-    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="slc",
-                   help="light sampler for next-event estimation (slc: stochastic light culling)")
+    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="auto",
+                   help="light sampler for next-event estimation (slc: stochastic light culling; auto: slc "
+                        "where a pilot at the camera's first hits says culling pays, else the light BVH)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--spp", type=A.positive_int, default=None, help="samples per pixel (default 16 when --time is not given)")
     g.add_argument("--time", type=A.positive_float, default=None, help="render for this many seconds instead of --spp")

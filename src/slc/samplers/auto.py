@@ -1,4 +1,4 @@
-"""``auto``: stochastic light culling where it pays, the light BVH where it does not.
+"""``auto``: stochastic light culling where it pays, the light BVH (or power sampling) where not.
 
 SLC wins where a few near lights dominate each point (buildings, a city at night) and loses where
 every light matters about as much everywhere (a room under 5,000 similar ceiling lights) or
@@ -14,17 +14,22 @@ and for SLC with independent survival p_i(x) (every survivor shaded)
     V_slc(x) = sum_i a_i^2 (1 - p_i) / p_i / A^2.
 
 Counting the rest of the path as a relative variance of 1 and SLC's pass as ``SLC_COST`` times a
-BVH pass (measured), ``auto`` takes SLC iff median_x (1 + V_slc) SLC_COST < median_x (1 + V_pow),
-else the light BVH. Both are unbiased, so the choice only moves the error. Visibility is ignored.
+BVH pass (measured), ``auto`` takes SLC iff median_x (1 + V_slc) SLC_COST < median_x (1 + V_pow);
+else power sampling when median V_pow < ``POWER_ENOUGH`` (a few lights, such as one quad: nothing
+left for a BVH to gain, and its pass costs more), else the light BVH. All are unbiased, so the
+choice only moves the error. Visibility is ignored.
 """
 import numpy as np
 
 from slc.samplers.base import LightSampler
 from slc.samplers.bvh import BVHSampler
+from slc.samplers.power import PowerSampler
 from slc.samplers.slc import SLCSampler, pilot_points
 
 #: SLC's pass time over a BVH pass (slc poisson, k 4, against bvh: 1.3-3x in docs/slc.md).
 SLC_COST = 2.0
+#: Below this median V_pow power sampling is as good as it gets (dim-room: 0.009; room-5k: 0.24).
+POWER_ENOUGH = 0.05
 #: Pilot points used for the variance proxies (numpy, n lights x points).
 PROXY_POINTS = 256
 
@@ -61,7 +66,10 @@ class AutoSampler(LightSampler):
                                             lights.np_power, slc.np_rt)
             self.v_slc, self.v_pow = float(np.median(v_slc)), float(np.median(v_pow))
             use_slc = (1 + self.v_slc) * SLC_COST < 1 + self.v_pow
-        self.inner = slc if use_slc else BVHSampler(lights)
+        if use_slc:
+            self.inner = slc
+        else:
+            self.inner = PowerSampler(lights) if self.v_pow < POWER_ENOUGH else BVHSampler(lights)
         self.slots = self.inner.slots
 
     def begin_pass(self, seed, pass_index):
@@ -78,4 +86,4 @@ class AutoSampler(LightSampler):
 
     def stats(self):
         return dict(self.inner.stats(), chosen=self.inner.name, median_relative_variance_slc=self.v_slc,
-                    median_relative_variance_power=self.v_pow, slc_cost=SLC_COST)
+                    median_relative_variance_power=self.v_pow, slc_cost=SLC_COST, power_enough=POWER_ENOUGH)

@@ -34,16 +34,16 @@ from slc.samplers.base import LightChoice, LightSampler
 from slc.sphere_tree import SphereTree, survives
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
-DEFAULT_K = 2
+DEFAULT_K = 4
 DEFAULT_TOLERANCE = "auto"
-DEFAULT_XI = "hierarchical"
+DEFAULT_XI = "poisson"
 #: The paper's method as this project first measured it: ``slc reproduce``'s talk rows use it.
 PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2}
 #: Per-point modes -> their ``HierarchicalRR`` walk.
 PER_POINT = {"hierarchical": "tog", "poisson": "poisson"}
 XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
 #: Expected survivors at the median pilot point for ``tolerance='auto'`` (docs/slc.md).
-AUTO_TARGET = 2.0
+AUTO_TARGET = 4.0
 #: Camera first hits of the pilot, and the tolerance used when the pilot sees nothing.
 PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
 
