@@ -52,7 +52,7 @@ def test_resume_past_the_target_keeps_every_pass(tmp_path):
 
 def test_resume_equals_uninterrupted_in_expectation(tmp_path):
     """Runs of 2 + 2 resumed passes against runs of 4 passes with other seeds, 4x4 pixel blocks."""
-    runs, resumed, whole = 20, [], []
+    runs, resumed, whole = 40, [], []  # 20 runs: the normal quantile under-covers the t of an estimated SE
     for s in range(runs):
         out = tmp_path / f"r{s}.exr"
         render(out, "--sampler", "slc", "--spp", 2, "--seed", s)

@@ -70,7 +70,8 @@ def _build_parser():
     _add_render_options(p)
     p.add_argument("--sampler", choices=sorted(SAMPLERS), default="auto",
                    help="light sampler for next-event estimation (slc: stochastic light culling; auto: slc "
-                        "where a pilot at the camera's first hits says culling pays, else the light BVH)")
+                        "where a pilot at the camera's first hits says culling pays, else the light BVH or power "
+                        "sampling)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--spp", type=A.positive_int, default=None, help="samples per pixel (default 16 when --time is not given)")
     g.add_argument("--time", type=A.positive_float, default=None, help="render for this many seconds instead of --spp")
