@@ -41,8 +41,16 @@ def _add_render_options(p):
                         "default: the scene file's integrator hide_emitters, else shown")
     p.add_argument("--k", type=A.positive_int, default=slc_sampler.DEFAULT_K,
                    help="slc: most lights kept per shading point by the reservoir")
-    p.add_argument("--tolerance", type=A.positive_float, default=slc_sampler.DEFAULT_TOLERANCE,
-                   help="slc: largest error one light may add, epsilon_max, in display units after --exposure")
+    p.add_argument("--tolerance", type=A.tolerance, default=slc_sampler.DEFAULT_TOLERANCE,
+                   help="slc: largest error one light may add, epsilon_max, in display units after --exposure; "
+                        f"'auto': chosen by a pilot at the camera's first hits so that a typical point keeps "
+                        f"about {slc_sampler.AUTO_TARGET:g} lights (the value used is in the JSON)")
+    p.add_argument("--xi", choices=slc_sampler.XI_MODES, default=slc_sampler.DEFAULT_XI,
+                   help="slc: how survival is drawn: independent (the paper's: one xi per light per pass, "
+                        "shared by every pixel), rqmc (the same, xi on a golden-ratio sequence over passes), "
+                        "hierarchical (per-point Russian roulette down a static tree, TOG 2019: no shared decision, "
+                        "but lights of one subtree survive together), poisson (the same walk, every light "
+                        "survives independently)")
     p.add_argument("--exposure", type=A.positive_float, default=1.0,
                    help="camera exposure E: scales the PNG and, for slc, the light ranges")
     p.add_argument("--seed", type=A.seed, default=0, help="random seed (passes and light ranges)")
@@ -77,8 +85,10 @@ def _build_parser():
     p = sub.add_parser("render", help="progressive path tracing of one scene with one light sampler",
                        formatter_class=_HELP)
     _add_render_options(p)
-    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="slc",
-                   help="light sampler for next-event estimation (slc: stochastic light culling)")
+    p.add_argument("--sampler", choices=sorted(SAMPLERS), default="auto",
+                   help="light sampler for next-event estimation (slc: stochastic light culling; auto: slc "
+                        "where a pilot at the camera's first hits says culling pays, else the light BVH or power "
+                        "sampling)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--spp", type=A.positive_int, default=None, help="samples per pixel (default 16 when --time is not given)")
     g.add_argument("--time", type=A.positive_float, default=None, help="render for this many seconds instead of --spp")
