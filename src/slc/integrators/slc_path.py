@@ -60,7 +60,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
     def prepare(self, scene, light_sampler=None, lights=None):
         """Extract the scene's lights and build (or adopt) the light sampler."""
         self.lights = lights or LightSet(scene)
-        self.light_sampler = light_sampler or samplers.make(self.sampler_name, self.lights,
+        self.light_sampler = light_sampler or samplers.make(self.sampler_name, self.lights, scene=scene,
                                                             **self.sampler_options)
         self._scene = scene
 
