@@ -86,9 +86,10 @@ def parse_spec(text: str) -> Spec:
     options = {}
     for item in filter(None, rest.split(",")):
         key, eq, value = item.partition("=")
-        if not eq or key not in SAMPLERS[name].OPTIONS:
+        names = [o.name for o in SAMPLERS[name].OPTIONS]
+        if not eq or key not in names:
             raise InputError(f"bad option {item!r} in {text!r}: {name} takes "
-                             f"{', '.join(f'{o}=VALUE' for o in SAMPLERS[name].OPTIONS) or 'no options'}")
+                             f"{', '.join(f'{o}=VALUE' for o in names) or 'no options'}")
         options[key] = parse_value(value)
     return Spec(text, name, options)
 

@@ -64,7 +64,8 @@ def build(name, lights, options=()):
     and 1 (r_t^2 = I / (2 pi eps): a median light at distance 3 would survive with probability
     1/2), so that culling happens and 1/p stays small enough for a sharp test."""
     tol = float(np.median(lights.np_intensity)) / (2 * math.pi * 0.5 * 3.0 ** 2)
-    return samplers.make(name, lights, **{"tolerance": tol, **dict(options)})
+    own = {"tolerance": tol} if "tolerance" in {o.name for o in samplers.options_of(name)} else {}
+    return samplers.make(name, lights, **{**own, **dict(options)})
 
 
 def points(count):

@@ -18,15 +18,16 @@ import zipfile
 import numpy as np
 
 from slc import io as slc_io
-from slc import scenes
+from slc import samplers, scenes
 from slc.errors import InputError
 from slc.render import Accumulation, pass_seed
 
 VERSION = 2  # 2: pass_means, the denoise parameter (AOV channels in the sum)
 
-#: Parameters that change the image, in the order a mismatch reports them.
+#: Parameters that change the image, in the order a mismatch reports them: every sampler option
+#: declared (``samplers.all_options``) is one.
 PARAMETERS = ("scene", "sampler", "width", "height", "max_depth", "rr_depth", "hide_emitters", "spp_per_pass",
-              "k", "tolerance", "xi", "exposure", "seed", "denoise")
+              *samplers.all_options(), "seed", "denoise")
 
 
 #: What ``save`` writes and ``load`` needs.
@@ -51,7 +52,7 @@ def fingerprint(args, sampler, size):
     return {"scene": scene_identity(args.scene), "sampler": sampler, "width": w, "height": h,
             "max_depth": args.max_depth, "rr_depth": args.rr_depth, "hide_emitters": args.hide_emitters,
             "spp_per_pass": args.spp_per_pass,
-            "k": args.k, "tolerance": args.tolerance, "xi": getattr(args, "xi", None), "exposure": args.exposure,
+            **{name: getattr(args, name, None) for name in samplers.all_options()},
             "seed": args.seed, "denoise": bool(getattr(args, "denoise", False))}
 
 

@@ -26,8 +26,7 @@ class _HELP(argparse.ArgumentDefaultsHelpFormatter):
 
 def _add_render_options(p):
     """Options shared by render and compare (one place, so both read them the same way)."""
-    from slc.samplers import SAMPLERS
-    from slc.samplers import slc as slc_sampler
+    from slc.samplers import SAMPLERS, all_options
     p.add_argument("scene", help="built-in scene name (see `slc scenes`) or a Mitsuba XML, OBJ or glTF file")
     p.add_argument("--res", type=A.resolution, default=None,
                    help="image size WIDTHxHEIGHT (default: the scene's own)")
@@ -39,20 +38,9 @@ def _add_render_options(p):
                    help="camera rays that hit a light see black (as Mitsuba's hide_emitters): removes the "
                         "pixel-coverage noise of small visible lights, which no light sampler affects; "
                         "default: the scene file's integrator hide_emitters, else shown")
-    p.add_argument("--k", type=A.positive_int, default=slc_sampler.DEFAULT_K,
-                   help="slc: most lights kept per shading point by the reservoir")
-    p.add_argument("--tolerance", type=A.tolerance, default=slc_sampler.DEFAULT_TOLERANCE,
-                   help="slc: largest error one light may add, epsilon_max, in display units after --exposure; "
-                        f"'auto': chosen by a pilot at the camera's first hits so that a typical point keeps "
-                        f"about {slc_sampler.AUTO_TARGET:g} lights (the value used is in the JSON)")
-    p.add_argument("--xi", choices=slc_sampler.XI_MODES, default=slc_sampler.DEFAULT_XI,
-                   help="slc: how survival is drawn: independent (the paper's: one xi per light per pass, "
-                        "shared by every pixel), rqmc (the same, xi on a golden-ratio sequence over passes), "
-                        "hierarchical (per-point Russian roulette down a static tree, TOG 2019: no shared decision, "
-                        "but lights of one subtree survive together), poisson (the same walk, every light "
-                        "survives independently)")
-    p.add_argument("--exposure", type=A.positive_float, default=1.0,
-                   help="camera exposure E: scales the PNG and, for slc, the light ranges")
+    for opt, owners in all_options().values():  # each sampler's declared options (samplers.base.Option)
+        p.add_argument(opt.flag, type=opt.type, default=opt.default, choices=opt.choices,
+                       help=f"[{', '.join(owners)}] {opt.help}")
     p.add_argument("--seed", type=A.seed, default=0, help="random seed (passes and light ranges)")
     p.add_argument("--spp-per-pass", type=A.positive_int, default=1, help="samples per pixel in one pass")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

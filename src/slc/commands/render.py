@@ -29,9 +29,9 @@ BYTES_PER_SAMPLE = 600
 BYTES_PER_PIXEL = 2 * 3 * 8 + 4 + 4 * 4
 
 
-def sampler_options(args):
-    """The light-sampler options the user gave (unset ones keep each sampler's default)."""
-    opts = {"k": args.k, "tolerance": args.tolerance, "exposure": args.exposure, "xi": getattr(args, "xi", None)}
+def sampler_options(args, sampler_name):
+    """The options of sampler ``sampler_name`` in ``args`` (absent or None ones keep its defaults)."""
+    opts = {o.name: getattr(args, o.name, None) for o in samplers.options_of(sampler_name)}
     return {k: v for k, v in opts.items() if v is not None}
 
 
@@ -64,7 +64,7 @@ class Job:
         """``slc_path`` with sampler ``sampler_name``; ``options`` (sampler keywords) override the args'."""
         try:
             ls = samplers.make(sampler_name, self.lights, scene=self.scene,
-                               **{**sampler_options(self.args), **options})
+                               **{**sampler_options(self.args, sampler_name), **options})
         except ValueError as e:
             raise InputError(str(e)) from None
         integ = mi.load_dict({"type": "slc_path_aov" if self.aovs else "slc_path", "max_depth": self.args.max_depth,
@@ -94,7 +94,7 @@ class Job:
             "light_set": self.lights.summary(),
             "max_depth": self.args.max_depth, "hide_emitters": self.args.hide_emitters,
             "seed": self.args.seed, "exposure": self.args.exposure,
-            "sampler_options": sampler_options(self.args), "sampler_stats": sampler_stats(integ),
+            "sampler_options": sampler_options(self.args, sampler_name), "sampler_stats": sampler_stats(integ),
             "tolerance": sampler_stats(integ).get("tolerance"),  # slc: the epsilon used (None otherwise)
             "nonfinite_pixel_passes": acc.nonfinite,
             "nonfinite_samples_dropped": acc.nonfinite * self.args.spp_per_pass,

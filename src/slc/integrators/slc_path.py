@@ -16,8 +16,9 @@ None) and only those terms. Paths end at ``max_depth`` vertices (-1: no limit, a
 by Russian roulette after ``rr_depth``.
 
 Parameters: ``max_depth`` (5), ``rr_depth`` (5), ``hide_emitters`` (false: as in Mitsuba's
-``path``, camera rays that hit a light return 0), ``light_sampler`` ('power'); every other
-parameter is passed to the light sampler (for example ``k``, ``tolerance``, ``exposure``).
+``path``, camera rays that hit a light return 0), ``light_sampler`` ('power'), and the options that
+light sampler declares (``samplers.options_of``: for example ``k``, ``tolerance``, ``exposure``);
+any other parameter is an error.
 """
 import signal
 import threading
@@ -53,6 +54,10 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         self.hide_emitters = bool(props.get("hide_emitters", False))
         self.sampler_name = props.get("light_sampler", "power")
         self.sampler_options = {k: props[k] for k in props.keys() if k not in _OWN}
+        try:
+            samplers.check_options(self.sampler_name, self.sampler_options)
+        except ValueError as e:
+            raise ValueError(f"slc_path: {e}") from None
         self.lights = self.light_sampler = self._scene = None
         self._pass_ready = self._in_render = False
 

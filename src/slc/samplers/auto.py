@@ -53,11 +53,14 @@ def variance_proxies(points, centers, radii, intensity, power, r_t, chunk=64):
 
 class AutoSampler(LightSampler):
     name = "auto"
-    OPTIONS = SLCSampler.OPTIONS
+    OPTIONS = SLCSampler.OPTIONS + BVHSampler.OPTIONS  # each forwarded to the sampler it belongs to
+    TAKES_SCENE = True
 
-    def __init__(self, lights, scene=None, **slc_options):
+    def __init__(self, lights, scene=None, **options):
         super().__init__(lights)
-        slc = SLCSampler(lights, scene=scene, **slc_options)
+        bvh_names = {o.name for o in BVHSampler.OPTIONS}
+        bvh_options = {k: v for k, v in options.items() if k in bvh_names}
+        slc = SLCSampler(lights, scene=scene, **{k: v for k, v in options.items() if k not in bvh_names})
         pts = pilot_points(scene, PROXY_POINTS) if scene is not None else np.zeros((0, 3))
         self.v_slc = self.v_pow = None
         use_slc = True
@@ -69,7 +72,7 @@ class AutoSampler(LightSampler):
         if use_slc:
             self.inner = slc
         else:
-            self.inner = PowerSampler(lights) if self.v_pow < POWER_ENOUGH else BVHSampler(lights)
+            self.inner = PowerSampler(lights) if self.v_pow < POWER_ENOUGH else BVHSampler(lights, **bvh_options)
         self.slots = self.inner.slots
 
     def begin_pass(self, seed, pass_index):

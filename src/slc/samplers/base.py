@@ -20,7 +20,7 @@ depended on the realised survivors (|S| or S) would make w_L + w_B != 1 in expec
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Optional
 
 from slc.backend import mi
 
@@ -59,6 +59,21 @@ class LightChoice:
     active: mi.Bool
 
 
+@dataclass(frozen=True)
+class Option:
+    """One keyword option of a sampler, declared once: ``slc render`` makes its flag and ``--help``
+    from it, ``slc_path`` accepts it as a property, and the checkpoint fingerprints it."""
+    name: str                      # keyword of the sampler's __init__, property of slc_path
+    type: Callable[[str], Any]     # parses the flag's text (an ``slc.args`` type); rejects bad values
+    default: Any
+    help: str
+    choices: Optional[tuple] = None
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+
 #: ``connect(choice, u)``: the integrator's contribution of one choice, with two uniforms u.
 Connect = Callable[[LightChoice, mi.Point2f], mi.Spectrum]
 
@@ -68,7 +83,8 @@ class LightSampler:
 
     name = "base"
     slots = 1          # choices returned per shading point
-    OPTIONS = ()       # keyword options of __init__ that the CLI may pass (e.g. "k", "tolerance")
+    OPTIONS: tuple[Option, ...] = ()  # the keyword options of __init__ (see ``Option``)
+    TAKES_SCENE = False               # __init__ takes ``scene`` (the Mitsuba scene; not a user option)
 
     def __init__(self, lights: LightSet):
         self.lights = lights

@@ -36,7 +36,8 @@ import numpy as np
 from slc.backend import dr, mi
 from slc.light_bounds import (BoundsTable, cone_union, light_bounds, orientation_measure,
                               union_segments)
-from slc.samplers.base import LightChoice, LightSampler
+from slc import args as A
+from slc.samplers.base import LightChoice, LightSampler, Option
 
 BUCKETS = 12
 NONE = np.uint32(0xFFFFFFFF)
@@ -194,7 +195,8 @@ class LightTree:
 
 class BVHSampler(LightSampler):
     name = "bvh"
-    OPTIONS = ("leaf_size",)
+    OPTIONS = (Option("leaf_size", A.positive_int, 1, "most lights in one leaf of the light BVH (a leaf of several "
+                                                      "chooses among them by importance)"),)
 
     def __init__(self, lights, leaf_size=1):
         super().__init__(lights)

@@ -26,11 +26,12 @@ the eps at which the median point expects ``target_survivors`` (default ``AUTO_T
 """
 import numpy as np
 
+from slc import args as A
 from slc import ranges
 from slc import reservoir as reservoirs
 from slc.backend import dr, mi
 from slc.hierarchical_rr import HierarchicalRR
-from slc.samplers.base import LightChoice, LightSampler
+from slc.samplers.base import LightChoice, LightSampler, Option
 from slc.sphere_tree import SphereTree, survives
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
@@ -62,9 +63,33 @@ def pilot_points(scene, count=PILOT_POINTS):
     return np.stack([np.array(v) for v in (si.p.x, si.p.y, si.p.z)], 1)[ok].astype(np.float64)
 
 
+OPTIONS = (
+    Option("k", A.positive_int, DEFAULT_K, "most lights kept per shading point by the reservoir"),
+    Option("tolerance", A.tolerance, DEFAULT_TOLERANCE,
+           "largest error one light may add, epsilon_max, in display units after --exposure; 'auto': chosen by "
+           "a pilot at the camera's first hits so that a typical point keeps about --target-survivors lights "
+           "(the value used is in the JSON)"),
+    Option("target_survivors", A.positive_float, AUTO_TARGET,
+           "expected survivors at the median pilot point when --tolerance is auto"),
+    Option("xi", str, DEFAULT_XI,
+           "how survival is drawn: independent (the paper's: one xi per light per pass, shared by every pixel), "
+           "rqmc (the same, xi on a golden-ratio sequence over passes), hierarchical (per-point Russian roulette "
+           "down a static tree, TOG 2019: no shared decision, but lights of one subtree survive together), "
+           "poisson (the same walk, every light survives independently)", XI_MODES),
+    Option("culling", str, "tree",
+           "how survivors are found: tree (a walk of the bounding-sphere tree) or naive (every light tested; "
+           "the tree's reference)", ("tree", "naive")),
+    Option("reservoir", str, "uniform",
+           "how the reservoir keeps survivors: uniform (k of them, each weighted max(1, |S|/k)) or "
+           "weighted (one, chosen in proportion to its target weight w_j, weighted W / w_j)", ("uniform", "weighted")),
+    Option("exposure", A.positive_float, 1.0, "camera exposure E: scales the PNG and, for slc, the light ranges"),
+)
+
+
 class SLCSampler(LightSampler):
     name = "slc"
-    OPTIONS = ("k", "tolerance", "exposure", "culling", "reservoir", "xi", "scene", "target_survivors")
+    OPTIONS = OPTIONS
+    TAKES_SCENE = True
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET):
