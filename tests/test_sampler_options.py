@@ -32,6 +32,9 @@ def test_unknown_option_raises_in_slc_path():
         mi.load_dict({"type": "slc_path", "light_sampler": "slc", "tolerence": 1})
     with pytest.raises(Exception, match="unknown light sampler 'slcc'"):
         mi.load_dict({"type": "slc_path", "light_sampler": "slcc"})
+    # Mitsuba's own integrator properties stay Mitsuba's; the sampler's go to the sampler.
+    integ = mi.load_dict({"type": "slc_path", "light_sampler": "slc", "timeout": 5.0, "k": 3})
+    assert integ.sampler_options == {"k": 3}
 
 
 def test_declared_options_reach_the_sampler(tiny):

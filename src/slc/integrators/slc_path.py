@@ -27,7 +27,8 @@ from slc.backend import dr, mi
 from slc.lights import EMITTER, LightSet
 from slc import samplers
 
-_OWN = ("max_depth", "rr_depth", "hide_emitters", "light_sampler")
+#: Ours, and those Mitsuba's ``SamplingIntegrator`` reads itself; the rest go to the light sampler.
+_OWN = ("max_depth", "rr_depth", "hide_emitters", "light_sampler", "block_size", "samples_per_pass", "timeout")
 DEFAULT_MAX_DEPTH = 5
 
 
