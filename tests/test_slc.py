@@ -5,6 +5,7 @@ import pytest
 
 from slc import integrators  # noqa: F401
 from slc import samplers, scenes
+from slc.samplers import slc as slc_sampler
 from slc.backend import mi
 from slc.lights import LightSet
 from slc.render import pass_seed
@@ -56,6 +57,8 @@ CASES = {
     "poisson_tree": {"k": 4, "xi": "poisson"},
     "poisson_k1": {"k": 1, "xi": "poisson"},
     "poisson_weighted": {"reservoir": "weighted", "xi": "poisson"},
+    "weighted_cone": {"reservoir": "weighted", "xi": "independent", "target": "cone"},
+    "poisson_weighted_cone": {"reservoir": "weighted", "xi": "poisson", "target": "cone"},
 }
 
 
@@ -89,6 +92,43 @@ def test_fixed_xi_fails_the_same_check(tiny, exhaustive):
     out = [np.array(mi.render(scene, integrator=integ, spp=4, seed=pass_seed(0, p))) for p in range(150)]
     with pytest.raises(AssertionError, match="biased"):
         assert_unbiased(block_means(out, BLOCK), exhaustive[0], exact_se=exhaustive[1], what="fixed xi")
+
+
+def test_weighted_target_zero_for_a_contributing_light_fails(tiny, exhaustive, monkeypatch):
+    """Negative control for the weighted reservoir: a target that is 0 for every odd light
+    (lights that do light the box) drops them, and the check the cone target passes must see it."""
+    from slc.backend import dr
+    cone = slc_sampler.SLCSampler._target
+
+    def broken(self, x, n, index, dist, active):
+        return dr.select(index % 2 == 1, 0.0, cone(self, x, n, index, dist, active))
+
+    monkeypatch.setattr(slc_sampler.SLCSampler, "_target", broken)
+    est, _ = passes(*tiny, "slc", {"tolerance": 0.05, "reservoir": "weighted", "target": "cone"}, 150, 4)
+    with pytest.raises(AssertionError, match="biased"):
+        assert_unbiased(est, exhaustive[0], exact_se=exhaustive[1], what="target 0 for odd lights")
+
+
+def test_cone_target_culls_only_lights_that_cannot_reach(tiny):
+    """The cone target is 0 behind a one-sided triangle (where it cannot emit) and > 0 in front of
+    it; the distance target is > 0 on both sides."""
+    scene, lights = tiny
+    j = int(np.argmax(lights.np_area))
+    c, nrm, R = lights.np_center[j], lights.np_normal[j], lights.np_radius[j]
+    rng = np.random.default_rng(8)
+    dirs = rng.normal(size=(512, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    front = np.sign(dirs @ nrm)
+    x = c + (3 + 2 * rng.uniform(size=(512, 1))) * R * dirs
+    keep = np.abs(dirs @ nrm) > 0.5  # clear of the bounding sphere's grazing band
+    x, front = x[keep], front[keep]
+    xp = mi.Point3f(*(mi.Float(x[:, i].astype(np.float32)) for i in range(3)))
+    dist = mi.Float(np.linalg.norm(x - c, axis=1).astype(np.float32))
+    idx, n = mi.UInt32(np.full(len(x), j, np.uint32)), mi.Normal3f(0, 1, 0)
+    w = {t: np.array(samplers.make("slc", lights, tolerance=0.05, reservoir="weighted", target=t)
+                     ._target(xp, n, idx, dist, mi.Bool(True))) for t in ("cone", "distance")}
+    assert np.all(w["cone"][front > 0] > 0) and np.all(w["cone"][front < 0] == 0)
+    assert np.all(w["distance"] > 0)
 
 
 def test_plain_mitsuba_render_loop_unbiased(tiny, exhaustive):

@@ -78,7 +78,7 @@ def walk_stats(job, sampler):
         dr.eval(sampler.tree.node_center, sampler.tree.node_radius)
         dr.sync_thread()
         refit.append(time.perf_counter() - t0)
-        state, nodes = sampler.survivors(si.p, smp, si.is_valid())
+        state, nodes = sampler.survivors(si.p, smp, si.is_valid(), si.sh_frame.n)
         dr.eval(state[0], nodes)
         counts.append(np.array(state[0])[valid])
         visited.append(np.array(nodes)[valid])

@@ -6,7 +6,10 @@ R_i, 0); survivors S are offered to a reservoir, and the next-event estimate is
     sum_{j kept}  c_j / p_j(x) * w_L f(x, y_j) L G / q(y_j),
 
 with c_j = max(1, |S|/k) for the uniform reservoir of k lights, or c_j = W / w_j for the weighted
-one; its expectation is the sum over all lights. For MIS the light strategy's mass is p_i(x):
+one; its expectation is the sum over all lights. The weighted reservoir's target w_j (``target``):
+``distance`` I_j / d_j^2 / p_j, or ``cone`` I_j(x, n) / p_j with I_j(x, n) the light BVH's
+importance of the light alone (``light_bounds``: emitter and receiver cosines at their most
+favourable angle over the light's bounding sphere, so it is 0 only where light j cannot reach x). For MIS the light strategy's mass is p_i(x):
 deterministic, independent of the realised survivors. How survival is decided (``xi``):
 
 * ``independent`` (the paper's): one xi per light per pass, shared by every shading point, gives a
@@ -30,6 +33,7 @@ from slc import ranges
 from slc import reservoir as reservoirs
 from slc.backend import dr, mi
 from slc.hierarchical_rr import HierarchicalRR
+from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LightChoice, LightSampler
 from slc.sphere_tree import SphereTree, survives
 
@@ -46,6 +50,8 @@ XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
 AUTO_TARGET = 4.0
 #: Camera first hits of the pilot, and the tolerance used when the pilot sees nothing.
 PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
+#: The weighted reservoir's targets (module docstring).
+TARGETS = ("distance", "cone")
 
 
 def pilot_points(scene, count=PILOT_POINTS):
@@ -64,10 +70,12 @@ def pilot_points(scene, count=PILOT_POINTS):
 
 class SLCSampler(LightSampler):
     name = "slc"
-    OPTIONS = ("k", "tolerance", "exposure", "culling", "reservoir", "xi", "scene", "target_survivors")
+    OPTIONS = ("k", "tolerance", "exposure", "culling", "reservoir", "xi", "scene", "target_survivors",
+               "target")
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
-                 culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET):
+                 culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
+                 target="distance"):
         super().__init__(lights)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -77,6 +85,8 @@ class SLCSampler(LightSampler):
             raise ValueError(f"xi must be one of {', '.join(XI_MODES)}, got {xi!r}")
         if reservoir not in ("uniform", "weighted"):
             raise ValueError(f"reservoir must be 'uniform' or 'weighted', got {reservoir!r}")
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
         I = lights.np_intensity
         self.np_live = np.nonzero(I > 0)[0].astype(np.uint32)
         if len(self.np_live) == 0:
@@ -96,6 +106,8 @@ class SLCSampler(LightSampler):
         self.live = mi.UInt32(self.np_live)
         self.res = reservoirs.Uniform(k) if reservoir == "uniform" else reservoirs.Weighted()
         self.slots = self.res.slots
+        self.target = target
+        self.cones = BoundsTable(light_bounds(lights)) if reservoir == "weighted" and target == "cone" else None
         self.culling, self.xi = culling, xi
         self.tree = self.hrr = None
         if culling == "tree":
@@ -124,20 +136,25 @@ class SLCSampler(LightSampler):
         d = ranges.sphere_distance(dist, dr.gather(mi.Float, L.radius, index, active))
         return ranges.survival_probability(d, dr.gather(mi.Float, self.r_t, index, active))
 
-    def _target(self, x, index, dist, active):
-        """Weighted reservoir's w_j: unshadowed I_j / dist^2 over p_j (> 0 for every live light)."""
+    def _target(self, x, n, index, dist, active):
+        """Weighted reservoir's w_j over p_j: unshadowed I_j / dist^2 (``distance``), or the light's
+        cone-bounded importance at (x, n) (``cone``); either is > 0 wherever light j can contribute."""
+        p = self.survival(x, index, active, dist)
+        if self.cones is not None:
+            return self.cones.importance(index, x, n, active) / p
         L = self.lights
         d2 = dr.maximum(dr.square(dist), dr.square(dr.gather(mi.Float, L.radius, index, active)) + 1e-12)
-        return dr.gather(mi.Float, L.intensity, index, active) / d2 / self.survival(x, index, active, dist)
+        return dr.gather(mi.Float, L.intensity, index, active) / d2 / p
 
-    def survivors(self, x, sampler, active):
-        """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited)."""
+    def survivors(self, x, sampler, active, n=None):
+        """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited);
+        ``n``, the shading normal, is needed by the ``cone`` target only."""
         L, res = self.lights, self.res
         weighted = isinstance(res, reservoirs.Weighted)
 
         def visit(state, light, hit, dist):
             smp = state[-1]
-            w = self._target(x, light, dist, hit) if weighted else None
+            w = self._target(x, n, light, dist, hit) if weighted else None
             return res.offer(state[:-1], light, hit, w, smp.next_1d()) + (smp,)
 
         state = res.initial() + (sampler,)
@@ -171,7 +188,7 @@ class SLCSampler(LightSampler):
 
     # -- the sampler interface ------------------------------------------------------------------
     def sample(self, x, n, sampler, active):
-        state, _ = self.survivors(x, sampler, active)
+        state, _ = self.survivors(x, sampler, active, n)
         out = []
         for light, c, ok in self.res.kept(state):
             ok = active & ok
@@ -184,6 +201,7 @@ class SLCSampler(LightSampler):
 
     def stats(self):
         s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
+             "target": self.target,
              "xi": self.xi, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}
         if self.tolerance_rule == "auto":
