@@ -58,6 +58,7 @@ CASES = {
     "poisson_k1": {"k": 1, "xi": "poisson"},
     "poisson_weighted": {"reservoir": "weighted", "xi": "poisson"},
     "weighted_cone": {"reservoir": "weighted", "xi": "independent", "target": "cone"},
+    "uniform_cone": {"k": 2, "xi": "independent", "target": "cone"},
     "poisson_weighted_cone": {"reservoir": "weighted", "xi": "poisson", "target": "cone"},
 }
 

@@ -9,7 +9,9 @@ with c_j = max(1, |S|/k) for the uniform reservoir of k lights, or c_j = W / w_j
 one; its expectation is the sum over all lights. The weighted reservoir's target w_j (``target``):
 ``distance`` I_j / d_j^2 / p_j, or ``cone`` I_j(x, n) / p_j with I_j(x, n) the light BVH's
 importance of the light alone (``light_bounds``: emitter and receiver cosines at their most
-favourable angle over the light's bounding sphere, so it is 0 only where light j cannot reach x). For MIS the light strategy's mass is p_i(x):
+favourable angle over the light's bounding sphere, so it is 0 only where light j cannot reach x).
+With ``cone`` the uniform reservoir is offered only the survivors whose bound is > 0 (S is then
+the set of those), so no slot goes to a light facing away from x. For MIS the light strategy's mass is p_i(x):
 deterministic, independent of the realised survivors. How survival is decided (``xi``):
 
 * ``independent`` (the paper's): one xi per light per pass, shared by every shading point, gives a
@@ -107,7 +109,7 @@ class SLCSampler(LightSampler):
         self.res = reservoirs.Uniform(k) if reservoir == "uniform" else reservoirs.Weighted()
         self.slots = self.res.slots
         self.target = target
-        self.cones = BoundsTable(light_bounds(lights)) if reservoir == "weighted" and target == "cone" else None
+        self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
         self.culling, self.xi = culling, xi
         self.tree = self.hrr = None
         if culling == "tree":
@@ -154,7 +156,9 @@ class SLCSampler(LightSampler):
 
         def visit(state, light, hit, dist):
             smp = state[-1]
-            w = self._target(x, n, light, dist, hit) if weighted else None
+            w = self._target(x, n, light, dist, hit) if weighted or self.cones is not None else None
+            if not weighted and w is not None:
+                hit = hit & (w > 0)  # the uniform reservoir offers only lights that can reach x
             return res.offer(state[:-1], light, hit, w, smp.next_1d()) + (smp,)
 
         state = res.initial() + (sampler,)
