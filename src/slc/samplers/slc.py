@@ -11,8 +11,8 @@ one; its expectation is the sum over all lights. The weighted reservoir's target
 importance of the light alone (``light_bounds``: emitter and receiver cosines at their most
 favourable angle over the light's bounding sphere, so it is 0 only where light j cannot reach x).
 With ``cone`` the uniform reservoir is offered only the survivors whose bound is > 0 (S is then
-the set of those), so no slot goes to a light facing away from x. For MIS the light strategy's mass is p_i(x):
-deterministic, independent of the realised survivors. How survival is decided (``xi``):
+the set of those), so no slot goes to a light facing away from x. For MIS the light strategy's
+mass is p_i(x): deterministic, independent of the realised survivors. How survival is decided (``xi``):
 
 * ``independent`` (the paper's): one xi per light per pass, shared by every shading point, gives a
   random range r_i = r_t,i / sqrt(1 - xi_i); survive iff |x - c_i| - R_i < r_i. Found by a walk of
@@ -52,7 +52,7 @@ XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
 AUTO_TARGET = 4.0
 #: Camera first hits of the pilot, and the tolerance used when the pilot sees nothing.
 PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
-#: The weighted reservoir's targets (module docstring).
+#: Targets of the choice among survivors (module docstring).
 TARGETS = ("distance", "cone")
 
 
