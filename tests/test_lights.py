@@ -275,16 +275,7 @@ def test_cli_bad_input(tmp_path, files, argv, words):
 # --- flip_normals and infinite lights -----------------------------------------------------------
 
 def flipped(name, V, F, emitter):
-    props = mi.Properties()
-    props["flip_normals"] = True
-    props["bsdf"] = mi.load_dict(GREY)
-    props["emitter"] = mi.load_dict(emitter)
-    m = mi.Mesh(name, len(V), len(F), props=props)
-    p = mi.traverse(m)
-    p["vertex_positions"] = mi.Float(np.ascontiguousarray(V, np.float32).ravel())
-    p["faces"] = mi.UInt32(np.ascontiguousarray(F, np.uint32).ravel())
-    p.update()
-    return m
+    return mesh(name, V, F, GREY, emitter, flip_normals=True)
 
 
 def test_flip_normals_light_faces_where_mitsuba_emits():

@@ -32,16 +32,7 @@ up = lambda x, y, z, s: mi.ScalarTransform4f().translate([x, y, z]).rotate([1, 0
 
 def flipped_mesh(name, V, F, bsdf, emitter):
     """An in-memory mesh with ``flip_normals``: it emits against its winding."""
-    props = mi.Properties()
-    props["flip_normals"] = True
-    props["bsdf"] = mi.load_dict(bsdf)
-    props["emitter"] = mi.load_dict(emitter)
-    m = mi.Mesh(name, len(V), len(F), props=props)
-    p = mi.traverse(m)
-    p["vertex_positions"] = mi.Float(np.ascontiguousarray(V, np.float32).ravel())
-    p["faces"] = mi.UInt32(np.ascontiguousarray(F, np.uint32).ravel())
-    p.update()
-    return m
+    return mesh(name, V, F, bsdf, emitter, flip_normals=True)
 
 
 def mixed_scene():

@@ -54,9 +54,12 @@ def ceiling_triangles(centers, sizes, rng, y_down=True):
     return facing_triangles(centers, sizes, rng, [1.0, 0, 0], [0, 0, 1.0], [0, -1.0 if y_down else 1.0, 0])
 
 
-def mesh(name, V, F, bsdf, emitter=None):
-    """An in-memory Mitsuba mesh (no file on disk) with the given BSDF and optional emitter dict."""
+def mesh(name, V, F, bsdf, emitter=None, flip_normals=False):
+    """An in-memory Mitsuba mesh (no file on disk) with the given BSDF and optional emitter dict;
+    with ``flip_normals`` its normals (and so its emission) point against the winding."""
     props = mi.Properties()
+    if flip_normals:
+        props["flip_normals"] = True
     props["bsdf"] = mi.load_dict(bsdf)
     if emitter is not None:
         props["emitter"] = mi.load_dict(emitter)
