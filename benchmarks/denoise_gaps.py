@@ -91,10 +91,7 @@ def main():
         low = args.spp.split(",")[0]
         figure(work, low, ref, os.path.join(args.figures, f"denoise_{scene}_{low}spp.png"))
         print(f"{scene}: reference RMSE about {ref_rmse:.5f}")
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(result, f, indent=2)
-        f.write("\n")
+    io.write_json(args.out, result)
 
 
 if __name__ == "__main__":

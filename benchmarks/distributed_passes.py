@@ -19,14 +19,13 @@ Dr.Jit threads, so on a 2-core machine 2 workers use the same cores as one proce
 (Not named distributed.py: run as a script, that name would shadow the distributed package.)
 """
 import argparse
-import json
 import math
 import os
 import platform
 import statistics
 import time
 
-from slc import cli
+from slc import cli, io
 from slc.cluster import Cluster
 from slc.commands.render import Job
 
@@ -107,10 +106,7 @@ def main():
         print(f"{k:16s} {v:7.1f} passes/s ({v / rates['single process']:.2f}x single process)")
     print(f"overhead per block: {result['overhead_per_block_ms']:.2f} ms; wall outside passes per pass: "
           + ", ".join(f"{k} {v:.2f} ms" for k, v in result["wall_outside_passes_ms_per_pass"].items()))
-    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump(result, f, indent=2)
-        f.write("\n")
+    io.write_json(args.out, result)
 
 
 if __name__ == "__main__":

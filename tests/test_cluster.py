@@ -15,6 +15,7 @@ import pytest
 
 from slc import cli, cluster, io
 from slc.commands import render as render_cmd
+from ckpt_helpers import passes_in
 
 BASE = ["tiny", "--res", "8x8", "--max-depth", "2", "--quiet"]
 
@@ -111,14 +112,6 @@ def test_ctrl_c_to_the_whole_terminal_keeps_exact_passes(tmp_path):
     n = json.loads((tmp_path / "g.json").read_text())["passes"]
     assert slc(*BASE, "--spp", n, "--out", tmp_path / "s.exr") == 0
     assert np.array_equal(io.read_exr(str(out)), io.read_exr(str(tmp_path / "s.exr")))
-
-
-def passes_in(ckpt):
-    try:
-        with np.load(ckpt) as z:
-            return int(z["passes"])
-    except (OSError, ValueError, KeyError):  # not written yet
-        return 0
 
 
 def test_running_cluster_by_address(tmp_path):

@@ -82,9 +82,10 @@ def camera_hits(scene, w=32, h=18):
     return float(np.mean(np.array(scene.ray_intersect(ray).is_valid())))
 
 
-def test_city_camera_looks_down_a_lit_street():
+@pytest.mark.parametrize("name", ["city", "street"])
+def test_camera_looks_down_a_lit_street(name):
     """Most of the view is street and facades (not night sky), and the street is lit."""
-    sc = scenes.load("city", (32, 18))
+    sc = scenes.load(name, (32, 18))
     assert camera_hits(sc) > 0.6
     img = np.array(mi.render(sc, integrator=mi.load_dict({"type": "path", "max_depth": 2, "hide_emitters": True}),
                              spp=16, seed=0))
@@ -186,14 +187,6 @@ def test_street_sees_many_more_lights_than_city():
     csc, CL = loaded("city")
     city_share = visible(csc, CL, np.array([2.5 * city.PERIOD, 1.7, 2 * city.PERIOD])).mean()
     assert share > 0.2 and share > 2 * city_share
-
-
-def test_street_camera_looks_along_a_lit_avenue():
-    sc = scenes.load("street", (32, 18))
-    assert camera_hits(sc) > 0.6
-    img = np.array(mi.render(sc, integrator=mi.load_dict({"type": "path", "max_depth": 2, "hide_emitters": True}),
-                             spp=16, seed=0))
-    assert img[9:].mean() > 0.01, "the lower half (the street) is lit"
 
 
 def test_street_deterministic():

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from slc import io
+from ckpt_helpers import passes_in
 
 ARGS = ["render", "tiny", "--res", "8x8", "--max-depth", "2", "--quiet", "--checkpoint-every", "1"]
 
@@ -19,14 +20,6 @@ def start(out):
     """A render that would take two minutes, with a checkpoint after every pass."""
     return subprocess.Popen([sys.executable, "-m", "slc.cli", *ARGS, "--time", "120", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def passes_in(ckpt):
-    try:
-        with np.load(ckpt) as z:
-            return int(z["passes"])
-    except (OSError, ValueError, KeyError):  # not written yet
-        return 0
 
 
 def wait_for_passes(proc, ckpt, n):
