@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from slc import cli, io, render
+from slc import cli, fileio, render
 from slc.backend import dr, mi
 from slc.commands.render import Job
 from slc.lights import LightSet
@@ -119,8 +119,8 @@ def main():
         report["scenes"][scene] = entry
     report["machine"]["load_average_end"] = os.getloadavg()
     report["finished"] = time.strftime("%Y-%m-%d %H:%M:%S")
-    io.ensure_writable_dir(OUT)
-    io.write_json(OUT, report)
+    fileio.ensure_writable_dir(OUT)
+    fileio.write_json(OUT, report)
     print(f"wrote {OUT}")
 
 

@@ -19,7 +19,7 @@ import os
 
 import numpy as np
 
-from slc import cli, io, metrics
+from slc import cli, fileio, metrics
 
 SAMPLERS = ("uniform", "power", "bvh", "slc")
 
@@ -39,18 +39,18 @@ def reference(scene, res, spp, work):
         path = os.path.join(work, f"half{s}.exr")
         if not os.path.isfile(path):
             render(scene, res, "power", spp // 2, 1000 * s, path)
-        halves.append(io.read_exr(path).astype(np.float64))
+        halves.append(fileio.read_exr(path).astype(np.float64))
     a, b = halves
     return (a + b) / 2, float(np.sqrt(np.mean((a - b) ** 2)) / 2)
 
 
 def figure(work, spp, ref, path):
     """Rows: samplers; columns: noisy, denoised, reference (tonemapped, exposure 1)."""
-    rows = [np.concatenate([io.tonemap(io.read_exr(os.path.join(work, f"{name}-{spp}{tag}.exr")))
-                            for tag in ("", "-denoised")] + [io.tonemap(ref)], axis=1) for name in SAMPLERS]
+    rows = [np.concatenate([fileio.tonemap(fileio.read_exr(os.path.join(work, f"{name}-{spp}{tag}.exr")))
+                            for tag in ("", "-denoised")] + [fileio.tonemap(ref)], axis=1) for name in SAMPLERS]
     from slc.backend import mi
     img = np.ascontiguousarray(np.concatenate(rows, axis=0))
-    io.ensure_writable_dir(path)
+    fileio.ensure_writable_dir(path)
     mi.Bitmap(img, pixel_format=mi.Bitmap.PixelFormat.RGB).write(path)
 
 
@@ -77,8 +77,8 @@ def main():
                 out = os.path.join(work, f"{name}-{spp}.exr")
                 stats = render(scene, args.res, name, int(spp), 0, out, denoise=True)
                 row[name] = {"seconds": stats["seconds"],
-                             "rmse": metrics.rmse(io.read_exr(out), ref),
-                             "rmse_denoised": metrics.rmse(io.read_exr(stats["denoised"]), ref)}
+                             "rmse": metrics.rmse(fileio.read_exr(out), ref),
+                             "rmse_denoised": metrics.rmse(fileio.read_exr(stats["denoised"]), ref)}
             for key in ("rmse", "rmse_denoised"):
                 best = min(r[key] for r in row.values())
                 for r in row.values():
@@ -91,7 +91,7 @@ def main():
         low = args.spp.split(",")[0]
         figure(work, low, ref, os.path.join(args.figures, f"denoise_{scene}_{low}spp.png"))
         print(f"{scene}: reference RMSE about {ref_rmse:.5f}")
-    io.write_json(args.out, result)
+    fileio.write_json(args.out, result)
 
 
 if __name__ == "__main__":

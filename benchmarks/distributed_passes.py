@@ -25,7 +25,7 @@ import platform
 import statistics
 import time
 
-from slc import cli, io
+from slc import cli, fileio
 from slc.cluster import Cluster
 from slc.commands.render import Job
 
@@ -106,7 +106,7 @@ def main():
         print(f"{k:16s} {v:7.1f} passes/s ({v / rates['single process']:.2f}x single process)")
     print(f"overhead per block: {result['overhead_per_block_ms']:.2f} ms; wall outside passes per pass: "
           + ", ".join(f"{k} {v:.2f} ms" for k, v in result["wall_outside_passes_ms_per_pass"].items()))
-    io.write_json(args.out, result)
+    fileio.write_json(args.out, result)
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from slc import experiments, io, metrics, render, scenes
+from slc import experiments, fileio, metrics, render, scenes
 from slc.backend import dr, mi
 from slc.commands.render import Job
 from slc.errors import InputError
@@ -128,7 +128,7 @@ def reference(job: Job, spp: int, refs_dir: str = REFS, progress: bool = True):
     stem = os.path.join(refs_dir, f"{scene_key(a.scene)}-{w}x{h}-d{a.max_depth}-path-{spp}spp")
     if os.path.exists(stem + ".exr") and os.path.exists(stem + ".json"):
         with open(stem + ".json") as f:
-            return io.read_exr(stem + ".exr"), {**json.load(f), "cached": True}
+            return fileio.read_exr(stem + ".exr"), {**json.load(f), "cached": True}
     integ = mi.load_dict({"type": "path", "max_depth": a.max_depth, "rr_depth": a.rr_depth,
                           "hide_emitters": a.hide_emitters})
     chunk = max(1, min(spp // 2, LANES // (w * h)))
@@ -143,8 +143,8 @@ def reference(job: Job, spp: int, refs_dir: str = REFS, progress: bool = True):
     var_of_mean = np.maximum(s2 - s1 ** 2 / n, 0.0) / (n - 1) / n
     info = {"integrator": "path", "spp": n * chunk, "chunks": n, "seconds": time.perf_counter() - t0,
             "rmse": float(np.sqrt(var_of_mean[..., :3].mean())), "image": stem + ".exr"}
-    io.write_exr(stem + ".exr", mean)
-    io.write_json(stem + ".json", info)
+    fileio.write_exr(stem + ".exr", mean)
+    fileio.write_json(stem + ".json", info)
     return mean, {**info, "cached": False}
 
 
@@ -285,17 +285,17 @@ def main(argv=None):
     rows_todo = [parse_scene(s, a.max_depth) for s in a.scenes]
     for scene, _ in rows_todo:
         check_scene(scene)
-    io.check_writable(out)
+    fileio.check_writable(out)
     head = {"res": list(res), "seconds_per_sampler": seconds, "min_passes": passes, "warmup_passes": WARMUP,
             "reference_spp": ref_spp, "hide_emitters": True, "variant": mi.variant(),
             "threads": dr.thread_count(), "samplers": [s.text for s in specs]}
     rows = []
     for scene, depth in tqdm(rows_todo, desc="scenes", unit="scene"):
         rows.append(measure_scene(scene, depth, specs, res, seconds, passes, ref_spp, a.refs))
-        io.write_json(out, {**head, "scenes": rows})
+        fileio.write_json(out, {**head, "scenes": rows})
         tqdm.write(table(rows[-1:]))
     md = table(rows)
-    io.write_bytes(os.path.splitext(out)[0] + ".md", (md + "\n").encode())
+    fileio.write_bytes(os.path.splitext(out)[0] + ".md", (md + "\n").encode())
     print(md)
 
 

@@ -20,8 +20,8 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from slc import integrators  # noqa: F401
-from slc import io, samplers, scenes
+from slc import integrators# noqa: F401
+from slc import fileio, samplers, scenes
 from slc.backend import dr, mi
 from slc.lights import LightSet
 from slc.render import pass_seed
@@ -153,7 +153,7 @@ def main():
     rows = []
     for name in a.scenes.split(","):
         rows.append(measure_scene(name, res, specs, a.seconds, a.max_depth))
-        io.write_json(a.out, {"res": list(res), "max_depth": a.max_depth, "seconds_per_spec": a.seconds,
+        fileio.write_json(a.out, {"res": list(res), "max_depth": a.max_depth, "seconds_per_spec": a.seconds,
                               "variant": mi.variant(), "threads": dr.thread_count(), "scenes": rows})
 
 

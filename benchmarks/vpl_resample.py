@@ -15,7 +15,7 @@ import sys
 import time
 from dataclasses import replace
 
-from slc import experiments, io
+from slc import experiments, fileio
 from slc.args import resolution
 from slc.backend import dr, mi
 from slc.scenes import load
@@ -51,7 +51,7 @@ def main():
         M = entry["methods"]
         entry["rmse_resampled_over_plain"] = {k: M[f"{k}_resampled"]["rmse"] / M[k]["rmse"] for k in labels}
         result["counts"].append(entry)
-        io.write_json(a.out, result)  # after every count: a partial table survives an interruption
+        fileio.write_json(a.out, result)  # after every count: a partial table survives an interruption
     print(f"wrote {a.out}", file=sys.stderr)
 
 

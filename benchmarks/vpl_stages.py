@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from slc import io
+from slc import fileio
 from slc.args import resolution
 from slc.backend import dr, mi
 from slc.scenes import load
@@ -36,12 +36,12 @@ def culling_parts(r, frames):
     v = r.vpls(r.spot, gb, 0)
     pos, nrm, mask = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask))
     order, start, count = interleave.light_subsets(v.texel, il)
-    rng, r_t = pipeline.light_ranges("slc", pipeline.threshold_ranges(v, s), pipeline.draw_xi(v, s, 0))
+    rng, r_t = pipeline.light_ranges("slc", pipeline.threshold_ranges(v, s), pipeline.frame_xi(v, s, 0))
     lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], r_t[order])
     bins, top = r.tile_bins, r.tile_bins.coarse
     ms = {k: [] for k in ("xi", "bounds", "coarse_lists", "lists", "shading")}
     for _ in range(frames + 1):  # the first: warm-up
-        ms["xi"].append(_timed(lambda: pipeline.draw_xi(v, s, 1))[1])
+        ms["xi"].append(_timed(lambda: pipeline.frame_xi(v, s, 1))[1])
         ms["bounds"].append(_timed(lambda: tiles.bounds(bins, pos, mask))[1])
         coarse, t = _timed(lambda: tiles._lists(top, lights, tiles.every_light(top, start, count)))
         ms["coarse_lists"].append(t)
@@ -81,7 +81,7 @@ def main():
               {k: round(v, 1) for k, v in entry["culling_parts_ms"].items()}, flush=True)
         result["scenes"].append(entry)
         result["load_average_end"] = os.getloadavg()
-        io.write_json(a.out, result)
+        fileio.write_json(a.out, result)
 
 
 if __name__ == "__main__":

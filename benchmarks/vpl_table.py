@@ -18,7 +18,7 @@ import sys
 import time
 from dataclasses import replace
 
-from slc import experiments, io
+from slc import experiments, fileio
 from slc.args import resolution
 from slc.backend import dr, mi
 from slc.scenes import load
@@ -79,11 +79,11 @@ def measure(scene_name, a):
                   file=sys.stderr, flush=True)
             if a.images and label in experiments.VPL_METHODS:
                 d = os.path.join(a.images, scene_name)
-                io.write_png(f"{d}/final_{n}_{label}.png", first.final)
-                io.write_png(f"{d}/indirect_raw_{n}_{label}.png", first.raw)
-                io.write_png(f"{d}/indirect_filtered_{n}_{label}.png", first.filtered)
+                fileio.write_png(f"{d}/final_{n}_{label}.png", first.final)
+                fileio.write_png(f"{d}/indirect_raw_{n}_{label}.png", first.raw)
+                fileio.write_png(f"{d}/indirect_filtered_{n}_{label}.png", first.filtered)
         if a.images:
-            io.write_png(os.path.join(a.images, scene_name, f"final_{n}_reference.png"), ref_final)
+            fileio.write_png(os.path.join(a.images, scene_name, f"final_{n}_reference.png"), ref_final)
         entry["ratios"] = ratios(entry["methods"])
         out["counts"].append(entry)
     return out
@@ -107,7 +107,7 @@ def main():
     for name in a.scenes.split(","):
         result["scenes"].append(measure(name, a))
         result["load_average_end"] = os.getloadavg()
-        io.write_json(a.out, result)  # after every scene: a partial table survives an interruption
+        fileio.write_json(a.out, result)  # after every scene: a partial table survives an interruption
     print(f"wrote {a.out}", file=sys.stderr)
 
 

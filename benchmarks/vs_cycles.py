@@ -30,7 +30,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from slc import experiments, io, metrics
+from slc import experiments, fileio, metrics
 from slc import scenes as slc_scenes
 from slc.backend import dr, mi
 from slc.commands.render import Job
@@ -91,9 +91,9 @@ def cycles_runs(python, npz, seconds, factor, threads, work, bar):
     cycles.run(python, npz, [{"exr": os.path.join(work, f"cycles-ref{s}.exr"), "light_tree": True, "seed": s,
                               "samples": half, "threads": threads} for s in (1000, 2000)], log=log)
     bar.update(1)
-    a, b = (io.read_exr(os.path.join(work, f"cycles-ref{s}.exr"))[..., :3] for s in (1000, 2000))
+    a, b = (fileio.read_exr(os.path.join(work, f"cycles-ref{s}.exr"))[..., :3] for s in (1000, 2000))
     ref, ref_err = 0.5 * (a + b), float(np.sqrt(np.mean((a - b) ** 2)) / 2)
-    rows = [_row(f"Cycles, light tree {tag}", io.read_exr(os.path.join(work, f"cycles-{tag}.exr")), ref, ref_err,
+    rows = [_row(f"Cycles, light tree {tag}", fileio.read_exr(os.path.join(work, f"cycles-{tag}.exr")), ref, ref_err,
                  r["samples"], r["seconds"], r["cpu_seconds"], seconds, light_tree=tree)
             for (tag, tree), r in zip(configs, timed)]
     settings = {k: timed[0][k] for k in ("blender", "sampling_pattern", "light_sampling_threshold")}
@@ -108,8 +108,8 @@ def compare(scene, a, python, work, bar):
     ref_o, ref_o_info, rows_o = ours(job, a.samplers, a.seconds, a.reference_factor, a.reference_sampler, work, bar)
     ref_c, ref_c_info, rows_c = cycles_runs(python, npz, a.seconds, a.reference_factor, a.threads, work, bar)
     stem = os.path.join(a.images, os.path.splitext(os.path.basename(scene))[0])
-    io.write_png(stem + "-cycles-reference.png", ref_c)
-    io.write_png(stem + "-ours-reference.png", ref_o)
+    fileio.write_png(stem + "-cycles-reference.png", ref_c)
+    fileio.write_png(stem + "-ours-reference.png", ref_o)
     mo, mc = _mean(ref_o), _mean(ref_c)
     rows = rows_c + rows_o
     tree = rows[0]
@@ -177,7 +177,7 @@ def main(argv=None):
                              "bad arguments: need --res WxH > 0, --seconds > 0, --threads > 0, --reference-factor >= 2")
         if a.reference_sampler not in a.samplers:
             raise InputError(f"--reference-sampler {a.reference_sampler} must be one of --samplers")
-        io.check_writable(a.out)
+        fileio.check_writable(a.out)
         python = cycles.find_python(a.blender_python)
         dr.set_thread_count(a.threads)
         scenes = a.scenes.split(",")
@@ -189,7 +189,7 @@ def main(argv=None):
         for scene in scenes:
             with tempfile.TemporaryDirectory() as work:
                 rows.append(compare(scene, a, python, work, bar))
-            io.write_json(a.out, {
+            fileio.write_json(a.out, {
                 "res": list(a.res), "seconds_per_renderer": a.seconds, "threads": a.threads,
                 "max_depth": a.max_depth, "cycles_max_bounces": a.max_depth - 2, "hide_emitters": True,
                 "reference_factor": a.reference_factor, "variant": mi.variant(),
@@ -203,7 +203,7 @@ def main(argv=None):
     table = markdown(rows, a.seconds)
     print(table)
     if a.markdown:
-        io.write_bytes(a.markdown, table.encode(), suffix=".md")
+        fileio.write_bytes(a.markdown, table.encode(), suffix=".md")
     return 0
 
 

@@ -13,7 +13,7 @@ import distributed  # imported before dask.config.set below, which needs its def
 import numpy as np
 import pytest
 
-from slc import cli, cluster, io
+from slc import cli, cluster, fileio
 from slc.commands import render as render_cmd
 from ckpt_helpers import passes_in
 
@@ -71,10 +71,10 @@ def test_cluster_checkpoint_resumes_in_one_process(tmp_path):
     n = stats["passes"]
     assert stats["workers"] == 1 and sum(stats["passes_per_worker"].values()) == n
     assert slc(*BASE, "--spp", n, "--out", tmp_path / "s.exr") == 0
-    assert np.array_equal(io.read_exr(str(out)), io.read_exr(str(tmp_path / "s.exr")))
+    assert np.array_equal(fileio.read_exr(str(out)), fileio.read_exr(str(tmp_path / "s.exr")))
     assert slc(*BASE, "--spp", n + 3, "--out", out, "--resume") == 0
     assert slc(*BASE, "--spp", n + 3, "--out", tmp_path / "w.exr") == 0
-    assert np.array_equal(io.read_exr(str(out)), io.read_exr(str(tmp_path / "w.exr")))
+    assert np.array_equal(fileio.read_exr(str(out)), fileio.read_exr(str(tmp_path / "w.exr")))
     with np.load(tmp_path / "c.ckpt.npz") as a, np.load(tmp_path / "w.ckpt.npz") as b:
         assert np.array_equal(a["pass_means"], b["pass_means"]) and len(a["pass_means"]) == n + 3
 
@@ -111,7 +111,7 @@ def test_ctrl_c_to_the_whole_terminal_keeps_exact_passes(tmp_path):
     assert proc.returncode == 130, err
     n = json.loads((tmp_path / "g.json").read_text())["passes"]
     assert slc(*BASE, "--spp", n, "--out", tmp_path / "s.exr") == 0
-    assert np.array_equal(io.read_exr(str(out)), io.read_exr(str(tmp_path / "s.exr")))
+    assert np.array_equal(fileio.read_exr(str(out)), fileio.read_exr(str(tmp_path / "s.exr")))
 
 
 def test_running_cluster_by_address(tmp_path):
@@ -122,4 +122,4 @@ def test_running_cluster_by_address(tmp_path):
     stats = json.loads((tmp_path / "r.json").read_text())
     assert stats["workers"] == 1 and sum(stats["passes_per_worker"].values()) == 6
     assert slc(*BASE, "--spp", 6, "--out", tmp_path / "s.exr") == 0
-    assert np.array_equal(io.read_exr(str(tmp_path / "r.exr")), io.read_exr(str(tmp_path / "s.exr")))
+    assert np.array_equal(fileio.read_exr(str(tmp_path / "r.exr")), fileio.read_exr(str(tmp_path / "s.exr")))

@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-from slc import io
+from slc import fileio
 
 
 def test_compare_outputs(tmp_path):
@@ -19,11 +19,11 @@ def test_compare_outputs(tmp_path):
     assert data["reference"] == str(out / "reference.exr")
     assert (data["max_depth"], data["hide_emitters"]) == (5, False)  # the values used (no flag, built-in)
     assert [row["sampler"] for row in data["results"]] == ["uniform", "slc"]
-    ref = io.read_exr(data["reference"])
+    ref = fileio.read_exr(data["reference"])
     for row in data["results"]:
         assert row["spp"] > 0 and row["seconds"] > 0
         assert (out / f"{row['sampler']}.png").is_file()
-        img = io.read_exr(str(out / f"{row['sampler']}.exr"))
+        img = fileio.read_exr(str(out / f"{row['sampler']}.exr"))
         assert np.isclose(row["rmse"], np.sqrt(np.mean((img.astype(np.float64) - ref) ** 2)), rtol=1e-4)
         assert all(e > 0 for _, e in row["curve"])
     assert (out / "convergence.png").stat().st_size > 1000

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from slc import cli, integrators, io, metrics, oidn, render  # noqa: F401 - integrators registers slc_path_aov
+from slc import cli, fileio, integrators, metrics, oidn, render# noqa: F401 - integrators registers slc_path_aov
 from slc.backend import mi
 from slc.commands import render as render_cmd
 
@@ -48,12 +48,12 @@ def test_denoised_render_beside_the_unchanged_noisy_one(tmp_path):
     assert slc("render", *BASE, "--sampler", "power", "--spp", 4, "--out", tmp_path / "d.exr", "--denoise") == 0
     assert slc("render", *BASE, "--sampler", "power", "--spp", 4, "--out", tmp_path / "n.exr") == 0
     assert slc("render", *BASE, "--sampler", "power", "--spp", 256, "--seed", 9, "--out", tmp_path / "r.exr") == 0
-    noisy = io.read_exr(str(tmp_path / "d.exr"))
-    assert np.array_equal(noisy, io.read_exr(str(tmp_path / "n.exr")))
+    noisy = fileio.read_exr(str(tmp_path / "d.exr"))
+    assert np.array_equal(noisy, fileio.read_exr(str(tmp_path / "n.exr")))
     assert (tmp_path / "d-denoised.png").is_file()
     stats = json.loads((tmp_path / "d.json").read_text())
     assert stats["denoised"] == str(tmp_path / "d-denoised.exr")
-    ref, den = io.read_exr(str(tmp_path / "r.exr")), io.read_exr(stats["denoised"])
+    ref, den = fileio.read_exr(str(tmp_path / "r.exr")), fileio.read_exr(stats["denoised"])
     assert metrics.rmse(den, ref) < metrics.rmse(noisy, ref)
 
 
@@ -72,9 +72,9 @@ def test_compare_reports_denoised_rmse(tmp_path):
                "--denoise", "--out", out) == 0
     results = json.loads((out / "compare.json").read_text())["results"]
     assert [r["sampler"] for r in results] == ["uniform", "power"]
-    ref = io.read_exr(str(out / "reference.exr"))
+    ref = fileio.read_exr(str(out / "reference.exr"))
     for r in results:
-        den = io.read_exr(str(out / f"{r['sampler']}-denoised.exr"))
+        den = fileio.read_exr(str(out / f"{r['sampler']}-denoised.exr"))
         assert r["rmse_denoised"] == pytest.approx(metrics.rmse(den, ref), rel=1e-5)
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from slc import io, scenes
+from slc import fileio, scenes
 from slc.backend import mi
 from slc.errors import InputError
 from slc.export import cycles, description
@@ -90,7 +90,7 @@ def test_cycles_converged_mean_equals_mitsuba(tmp_path):
     assert [s["normals"] for s in meta["shapes"]] == [True, True, True, True]  # Mitsuba computed them
     jobs = [{"exr": str(tmp_path / f"c{s}.exr"), "light_tree": True, "seed": s, "samples": 256} for s in (1, 2)]
     cycles.run(python, str(tmp_path / "d.npz"), jobs)
-    c = _halves_mean_and_se(*(io.read_exr(j["exr"]) for j in jobs))
+    c = _halves_mean_and_se(*(fileio.read_exr(j["exr"]) for j in jobs))
     integ = mi.load_dict({"type": "path", "max_depth": 3})
     m = _halves_mean_and_se(*(np.array(mi.render(scene, integrator=integ, spp=256, seed=s)) for s in (1, 2)))
     assert c[0] > 0.01
@@ -129,6 +129,6 @@ def test_cycles_renders_tiny(tmp_path):
     description.write(str(tmp_path / "d.npz"), scenes.load("tiny", (24, 16)), 5, True)
     res = cycles.run(python, str(tmp_path / "d.npz"),
                      [{"exr": str(tmp_path / "t.exr"), "light_tree": False, "seed": 0, "samples": 16}])
-    img = io.read_exr(str(tmp_path / "t.exr"))
+    img = fileio.read_exr(str(tmp_path / "t.exr"))
     assert img.shape[:2] == (16, 24) and res[0]["samples"] == 16
     assert 0.05 < img[..., :3].mean() < 0.15

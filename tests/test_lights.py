@@ -328,7 +328,7 @@ def test_scene_without_finite_lights_renders_with_every_sampler(tmp_path, sky):
     image whichever was asked for, lit, with an empty sampler_stats."""
     import json
 
-    from slc import cli, io
+    from slc import cli, fileio
     from slc.samplers import SAMPLERS
     path = tmp_path / "sky.xml"
     path.write_text(SKY_XML.replace("EMITTERS", sky))
@@ -339,7 +339,7 @@ def test_scene_without_finite_lights_renders_with_every_sampler(tmp_path, sky):
         assert (cli.main(argv) or 0) == 0
         stats = json.loads((tmp_path / f"{name}.json").read_text())
         assert stats["sampler_stats"] == {} and stats["light_set"]["infinite_lights"] == (2 if sky else 1)
-        images.append(io.read_exr(str(out)))
+        images.append(fileio.read_exr(str(out)))
     assert images[0].mean() > 0
     for img in images[1:]:
         np.testing.assert_array_equal(img, images[0])

@@ -7,7 +7,7 @@ import pytest
 
 from stattest import assert_unbiased, block_means
 
-from slc import cli, io
+from slc import cli, fileio
 
 BASE = ["--res", "8x8", "--max-depth", "2", "--quiet"]
 
@@ -22,7 +22,7 @@ def slc(*argv):
 
 def render(out, *argv):
     assert slc("tiny", *BASE, "--out", out, *argv) == 0
-    return io.read_exr(str(out))
+    return fileio.read_exr(str(out))
 
 
 @pytest.mark.parametrize("sampler", ["power", "slc"])

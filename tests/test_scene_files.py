@@ -309,7 +309,7 @@ def test_render_uses_the_files_max_depth_and_hide_emitters(tmp_path):
     writes the values used into the JSON; a flag still wins."""
     import json
 
-    from slc import cli, io
+    from slc import cli, fileio
     box = XML_SENSOR.replace("</film>", '<rfilter type="box"/></film>')  # exact: no splatting order
     path = write_xml(tmp_path, box + XML_ROOM + XML_SHAPE)
 
@@ -317,7 +317,7 @@ def test_render_uses_the_files_max_depth_and_hide_emitters(tmp_path):
         out = tmp_path / f"{name}.exr"
         assert (cli.main(["render", path, "--res", "16x12", "--spp", "4", "--quiet", "--out", str(out), *flags])
                 or 0) == 0
-        return io.read_exr(str(out)), json.loads((tmp_path / f"{name}.json").read_text())
+        return fileio.read_exr(str(out)), json.loads((tmp_path / f"{name}.json").read_text())
 
     own, js = run("own")
     assert (js["max_depth"], js["hide_emitters"]) == (3, True)

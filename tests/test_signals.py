@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from slc import io
+from slc import fileio
 from ckpt_helpers import passes_in
 
 ARGS = ["render", "tiny", "--res", "8x8", "--max-depth", "2", "--quiet", "--checkpoint-every", "1"]
@@ -45,14 +45,14 @@ def test_signal_keeps_every_finished_pass(tmp_path, sig):
         passes, mean = int(z["passes"]), z["total"] / z["good"][..., None]
     assert passes >= seen and stats["passes"] == stats["spp"] == passes
     assert stats["interrupted_by"] == sig.name
-    img = io.read_exr(str(out))
+    img = fileio.read_exr(str(out))
     assert np.array_equal(img, mean.astype(np.float32))
     # The same passes rendered without interruption give the same bits: nothing lost, none twice.
     ref = tmp_path / "ref.exr"
     done = subprocess.run([sys.executable, "-m", "slc.cli", *ARGS, "--spp", str(passes), "--out", str(ref)],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    assert np.array_equal(io.read_exr(str(ref)), img)
+    assert np.array_equal(fileio.read_exr(str(ref)), img)
 
 
 def test_second_signal_aborts(tmp_path):

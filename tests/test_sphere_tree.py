@@ -4,7 +4,7 @@ import pytest
 
 from slc import ranges
 from slc.backend import dr, mi
-from slc.sphere_tree import SphereTree, survives
+from slc.sphere_tree import SphereTree, in_range
 
 
 def _f(a):
@@ -38,7 +38,7 @@ def brute_survivors(x, centers, bounds, rng):
     i = dr.arange(mi.UInt32, n_pts * n_lights)
     xp, lid = i // n_lights, i % n_lights
     d = dr.norm(dr.gather(mi.Point3f, _p(x), xp) - dr.gather(mi.Point3f, _p(centers), lid))
-    hit = survives(d, dr.gather(mi.Float, _f(bounds), lid), dr.gather(mi.Float, _f(rng), lid))
+    hit = in_range(d, dr.gather(mi.Float, _f(bounds), lid), dr.gather(mi.Float, _f(rng), lid))
     return np.array(mi.UInt32(hit)).reshape(n_pts, n_lights)
 
 

@@ -29,7 +29,7 @@ def _survivors(lists, pixel_bin, pos, nrm, mask, lights):
     k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
     light = idx[off[pb][pix] + k]
     pi, li = mi.UInt32(pix.astype(np.uint32)), mi.UInt32(light.astype(np.uint32))
-    hit, *_ = shade.survives(dr.gather(mi.Point3f, pos, pi), dr.gather(mi.Vector3f, nrm, pi),
+    hit, *_ = shade.reaches(dr.gather(mi.Point3f, pos, pi), dr.gather(mi.Vector3f, nrm, pi),
                              dr.gather(mi.Point3f, lights.position, li), dr.gather(mi.Vector3f, lights.normal, li),
                              dr.gather(mi.Float, lights.range, li))
     hit = np.asarray(hit)
@@ -44,7 +44,7 @@ def test_culled_lists_have_brute_force_survivors(setup, interleaved, method):
     settings = pipeline.Settings(vpls=1024)
     order, start, count = interleave.light_subsets(v.texel, il)
     r_t = pipeline.threshold_ranges(v, settings)
-    rng, wt = pipeline.light_ranges(method, r_t, pipeline.draw_xi(v, settings, 3), clamp_scale=2.0)
+    rng, wt = pipeline.light_ranges(method, r_t, pipeline.frame_xi(v, settings, 3), clamp_scale=2.0)
     lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], wt[order])
     pos, nrm, mask, depth = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask, gb.depth))
 

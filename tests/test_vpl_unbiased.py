@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from stattest import assert_unbiased, block_means, z_for
+from slc import metrics
 from slc.backend import mi
 from slc.scenes import vpl_room
-from slc.vpl import gbuffer, pipeline, resample, rsm, shade
+from slc.vpl import gbuffer, pipeline, resample, shade
 
 FRAMES = 48
 BLOCK = 4
@@ -104,7 +105,7 @@ def test_resampling_pmf_keeps_every_lit_candidate(scene, monkeypatch):
                         lambda c, g, d: np.where(np.arange(len(c)) % 2 == 0, seen, 0.0))
     q = resample.pmf(v, gb, r.min_distance_value)
     assert np.all(q > 0) and abs(q.sum() - 1) < 1e-9
-    power = v.flux.astype(np.float64) @ rsm.LUMINANCE
+    power = v.flux.astype(np.float64) @ metrics.LUMINANCE
     assert np.allclose(q[1::2], resample.FLUX_SHARE * power[1::2] / power.sum())
 
 

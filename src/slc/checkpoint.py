@@ -17,8 +17,7 @@ import zipfile
 
 import numpy as np
 
-from slc import io as slc_io
-from slc import samplers, scenes
+from slc import fileio, samplers, scenes
 from slc.errors import InputError
 from slc.render import Accumulation, pass_seed
 
@@ -62,7 +61,7 @@ def save(path, acc, fp):
     np.savez(buf, version=VERSION, fingerprint=json.dumps(fp, sort_keys=True), total=acc.total, good=acc.good,
              passes=acc.passes, spp=acc.spp, seconds=acc.seconds, nonfinite=acc.nonfinite, pass_seeds=seeds,
              pass_means=np.array(acc.pass_means, np.float64))
-    slc_io.write_bytes(path, buf.getvalue(), ".npz")
+    fileio.write_bytes(path, buf.getvalue(), ".npz")
 
 
 def load(path, fp):

@@ -13,7 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 from tqdm import tqdm
 
-from slc import io, plots, scenes
+from slc import fileio, metrics, plots, scenes
 from slc.backend import dr, mi
 from slc.commands.compare import equal_time
 from slc.commands.render import Job
@@ -40,8 +40,8 @@ def job_args(scene, res, max_depth, seed=0, k=None, tolerance=None, xi=None):
 def _save(stem, img, exr, exposure=1.0):
     """PNG (tonemapped with ``exposure``) and, when asked, the linear EXR beside it."""
     if exr:
-        io.write_exr(stem + ".exr", img)
-    io.write_png(stem + ".png", img, exposure)
+        fileio.write_exr(stem + ".exr", img)
+    fileio.write_png(stem + ".png", img, exposure)
 
 
 def reference(job, sampler, passes, stem, exr=True, progress=True, on_pass=None):
@@ -153,7 +153,7 @@ def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
                 on_frame(label)
     out = {}
     for label, fs in runs.items():
-        errs = [pipeline.rmse(f.final, reference, exposure) for f in fs]
+        errs = [metrics.rmse(f.final, reference, exposure) for f in fs]
         out[label] = (fs[0], {
             "timings_ms": {s: float(np.median([f.timings_ms[s] for f in fs])) for s in fs[0].timings_ms},
             "rmse": float(np.mean(errs)), "rmse_per_frame": errs,
@@ -181,7 +181,7 @@ def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, pro
 
     def png(name, img):
         path = os.path.join(images, f"{name}.png")
-        io.write_png(path, _downsample(img, png_width or img.shape[1]), exposure)
+        fileio.write_png(path, _downsample(img, png_width or img.shape[1]), exposure)
         return os.path.basename(path)
 
     rows = []

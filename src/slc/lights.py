@@ -30,16 +30,16 @@ import numpy as np
 
 from slc.backend import dr, mi
 from slc.errors import InputError
+from slc.metrics import LUMINANCE
 
 log = logging.getLogger("slc")
 
 TRIANGLE, EMITTER = 0, 1   # light kinds
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
 def luminance(rgb: np.typing.ArrayLike) -> np.ndarray:
     """Rec. 709 luminance of RGB values (last axis)."""
-    return np.asarray(rgb, np.float64) @ LUMA
+    return np.asarray(rgb, np.float64) @ LUMINANCE
 
 
 def _rgb(params, key, what):

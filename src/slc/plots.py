@@ -4,7 +4,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from slc import io  # noqa: E402
+from slc import fileio# noqa: E402
 
 
 def convergence(curves, path, title=""):
@@ -20,5 +20,5 @@ def convergence(curves, path, title=""):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    io.write_figure(path, fig)
+    fileio.write_figure(path, fig)
     plt.close(fig)

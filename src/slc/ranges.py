@@ -16,14 +16,14 @@ import numpy as np
 from slc.backend import dr
 
 #: Largest error one light may add, in display units (the paper's epsilon_max).
-DEFAULT_TOLERANCE = 0.0005
+VPL_TOLERANCE = 0.0005
 
 
 def _lib(x):
     return np if isinstance(x, (np.ndarray, float, int, np.floating)) else dr
 
 
-def alpha_from_tolerance(intensity, tolerance=DEFAULT_TOLERANCE, exposure=1.0):
+def alpha_from_tolerance(intensity, tolerance=VPL_TOLERANCE, exposure=1.0):
     """alpha_i = 2*pi*eps / (E * I_i), so that r_t^2 = E * I_i / (2*pi*eps).
 
     Beyond its threshold range a light's fall-off 1/l^2 is, in expectation, replaced by alpha:

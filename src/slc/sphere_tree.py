@@ -10,7 +10,7 @@ Topology: lights sorted by Morton code, split top-down at the highest Morton bit
 the range (a spatial median, as in an LBVH; the middle when all codes are equal). Layout: preorder,
 so the left child of node i is i + 1 and a subtree of n leaves has 2n - 1 nodes; ``skip[i]`` is the
 node after i's subtree, which makes the walk stackless: ``node = inside ? node + 1 : skip[node]``.
-Leaves hold one light and are tested with the exact per-light test (``survives``), the same
+Leaves hold one light and are tested with the exact per-light test (``in_range``), the same
 expression brute force uses, so the tree returns exactly the brute-force survivors.
 
 ``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
@@ -55,7 +55,7 @@ def _split(codes, lo, hi):
     return int(np.searchsorted(codes[lo:hi], prefix, side="left")) + lo
 
 
-def survives(dist, bound_radius, rng):
+def in_range(dist, bound_radius, rng):
     """The culling test of one light: its random sphere contains x (|x - c| - R < r)."""
     return dist - bound_radius < rng
 
@@ -167,7 +167,7 @@ class SphereTree:
 
     def walk(self, x, lc, lb, lr, visit, state, active):
         """``traverse`` with the random-range test: enter an inner node whose refit sphere holds
-        x, and a leaf whose light's random sphere does (``survives``, as brute force); lights'
+        x, and a leaf whose light's random sphere does (``in_range``, as brute force); lights'
         centres ``lc``, bounds R ``lb`` and ranges r ``lr``."""
         tree = self
 
@@ -177,7 +177,7 @@ class SphereTree:
             r = dr.gather(mi.Float, tree.node_radius, node, inner)
             inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
             dist = dr.norm(x - dr.gather(mi.Point3f, lc, lid, leaf))
-            hit = leaf & survives(dist, dr.gather(mi.Float, lb, lid, leaf), dr.gather(mi.Float, lr, lid, leaf))
+            hit = leaf & in_range(dist, dr.gather(mi.Float, lb, lid, leaf), dr.gather(mi.Float, lr, lid, leaf))
             return inside | hit, dist, state
 
         return self.traverse(x, test, visit, state, active)

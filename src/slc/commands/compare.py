@@ -9,7 +9,7 @@ workers then share the equal time.
 """
 import os
 
-from slc import io, metrics, oidn, plots
+from slc import fileio, metrics, oidn, plots
 from slc.commands.render import Job, connect, sampler_stats, write_denoised, write_image
 from slc.errors import InputError
 from slc.samplers import SAMPLERS
@@ -26,7 +26,7 @@ def parse_samplers(text):
 def reference(job, args, out_dir):
     """The reference image: read from --reference, or rendered once and saved."""
     if args.reference:
-        ref = io.read_exr(args.reference)
+        ref = fileio.read_exr(args.reference)
         if ref.shape[:2] != job.size[::-1]:
             raise InputError(f"reference {args.reference} is {ref.shape[1]}x{ref.shape[0]}, "
                              f"the render is {job.size[0]}x{job.size[1]}")
@@ -57,7 +57,7 @@ def equal_time(job, name, seconds, ref, progress=True):
 def run(args):
     names = parse_samplers(args.samplers)
     out_dir = args.out
-    io.check_writable(os.path.join(out_dir, "compare.json"))
+    fileio.check_writable(os.path.join(out_dir, "compare.json"))
     if args.denoise:
         oidn.require()
     with connect(args) as cluster:
@@ -87,7 +87,7 @@ def _run(args, names, out_dir, job):
             break
     plots.convergence(curves, os.path.join(out_dir, "convergence.png"),
                       title=f"{args.scene}: RMSE vs time ({job.lights.num_lights} lights)")
-    io.write_json(os.path.join(out_dir, "compare.json"),
+    fileio.write_json(os.path.join(out_dir, "compare.json"),
                   {"scene": args.scene, "reference": ref_path, "width": job.size[0], "height": job.size[1],
                    "max_depth": args.max_depth, "hide_emitters": args.hide_emitters,
                    "lights": job.lights.num_lights, "time_per_sampler": args.time, "denoise": args.denoise,

@@ -15,8 +15,8 @@ import sys
 import numpy as np
 
 from slc import args as A
-from slc import integrators  # noqa: F401 - registers slc_path
-from slc import checkpoint, io, oidn, render, samplers, scenes
+from slc import integrators# noqa: F401 - registers slc_path
+from slc import checkpoint, fileio, oidn, render, samplers, scenes
 from slc.backend import mi
 from slc.errors import InputError
 from slc.integrators.slc_path import DEFAULT_MAX_DEPTH
@@ -114,8 +114,8 @@ def sampler_stats(integ):
 
 def write_image(path, img, exposure):
     """EXR at ``path`` and a tonemapped PNG beside it."""
-    io.write_exr(path, img)
-    io.write_png(os.path.splitext(path)[0] + ".png", img, exposure)
+    fileio.write_exr(path, img)
+    fileio.write_png(os.path.splitext(path)[0] + ".png", img, exposure)
 
 
 def write_denoised(path, mean, exposure):
@@ -145,7 +145,7 @@ def output_paths(args):
     if len({os.path.abspath(p) for p in paths + images}) != len(paths + images):
         raise InputError(f"--out, --json and --checkpoint must be different files (and not {', '.join(images)})")
     for p in paths + images:
-        io.check_writable(p)
+        fileio.check_writable(p)
     return paths
 
 
@@ -182,7 +182,7 @@ def _run(args, out, json_path, ckpt, cluster):
         stats.update({"image": out, "png": os.path.splitext(out)[0] + ".png", "checkpoint": ckpt})
         if args.denoise:
             stats["denoised"] = write_denoised(out, acc.mean(), args.exposure)[1]
-        io.write_json(json_path, stats)
+        fileio.write_json(json_path, stats)
     print(f"{out}: {acc.spp} spp in {acc.seconds:.1f} s, mean {np.round(stats['mean_rgb'], 4).tolist()}"
           + (f" (stopped by {acc.interrupted})" if acc.interrupted else ""))
     return 128 + signal.Signals[acc.interrupted].value if acc.interrupted else 0

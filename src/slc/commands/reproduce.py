@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from slc import args as A
-from slc import experiments, io
+from slc import experiments, fileio
 from slc.backend import dr, mi
 from slc.samplers import slc as slc_sampler
 
@@ -105,7 +105,7 @@ def machine():
 def run(args):
     cfg = config(args)
     out = args.out
-    io.check_writable(os.path.join(out, "report.md"))
+    fileio.check_writable(os.path.join(out, "report.md"))
     started = datetime.datetime.now(datetime.timezone.utc)
     load = {"start": os.getloadavg()[0]}
     t0 = time.perf_counter()
@@ -121,8 +121,8 @@ def run(args):
                "load_average_1min": load, "seconds": {"vpl": t1 - t0, "pt": t2 - t1, "total": t2 - t0},
                "slc_defaults": dict(slc_sampler.PAPER),  # the talk's rows: the paper's method
                "pt_max_depth": PT_MAX_DEPTH, "vpl": vpl, "pt": pt}
-    io.write_json(os.path.join(out, "results.json"), results)
-    io.write_bytes(os.path.join(out, "report.md"), report(results).encode(), ".md")
+    fileio.write_json(os.path.join(out, "results.json"), results)
+    fileio.write_bytes(os.path.join(out, "report.md"), report(results).encode(), ".md")
     print(f"{os.path.join(out, 'report.md')}: {cfg.name} configuration in {(t2 - t0) / 60:.1f} min")
     return 0
 

@@ -130,19 +130,19 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
 
     def _hit_light(self, scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta, first, active):
         """Radiance of an emitter hit by the ray, MIS-weighted against explicit connections."""
-        L = self.lights
+        lights = self.lights
         em = si.emitter(scene, active)
         hit = active & (em != None)  # noqa: E711 - Dr.Jit pointer comparison
         Le = em.eval(si, hit)
         surface = hit & si.is_valid()
         q = mi.Float(0.0)  # density of the light strategy (sample_point) for this hit
         m = mi.Float(0.0)  # and the light sampler's mass
-        if L.num_lights:
-            j = L.hit_index(si, em, surface)
+        if lights.num_lights:
+            j = lights.hit_index(si, em, surface)
             # Triangle lights use the stored radiance on the side they face, as sample_point does.
-            tri = surface & (dr.gather(mi.UInt32, L.kind, j, surface) != EMITTER)
-            Le = dr.select(tri, dr.select(dr.dot(si.n, ray.d) < 0, dr.gather(mi.Color3f, L.radiance, j, tri), 0.0), Le)
-            q = L.pdf_point(j, prev_si, si, surface)
+            tri = surface & (dr.gather(mi.UInt32, lights.kind, j, surface) != EMITTER)
+            Le = dr.select(tri, dr.select(dr.dot(si.n, ray.d) < 0, dr.gather(mi.Color3f, lights.radiance, j, tri), 0.0), Le)
+            q = lights.pdf_point(j, prev_si, si, surface)
             if self.light_sampler is not None:
                 m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface), 0.0)
         if scene.environment() is not None:  # the one infinite emitter a ray can hit

@@ -38,7 +38,7 @@ from slc.backend import dr, mi
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LightChoice, LightSampler, Option
-from slc.sphere_tree import SphereTree, survives
+from slc.sphere_tree import SphereTree, in_range
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
 DEFAULT_K = 4
@@ -160,10 +160,10 @@ class SLCSampler(LightSampler):
     # -- the estimator pieces -------------------------------------------------------------------
     def survival(self, x, index, active, dist=None):
         """p_i(x) for the conservative sphere of light ``index`` (``dist`` = |x - c_i| if known)."""
-        L = self.lights
+        lights = self.lights
         if dist is None:
-            dist = dr.norm(x - dr.gather(mi.Point3f, L.center, index, active))
-        d = ranges.sphere_distance(dist, dr.gather(mi.Float, L.radius, index, active))
+            dist = dr.norm(x - dr.gather(mi.Point3f, lights.center, index, active))
+        d = ranges.sphere_distance(dist, dr.gather(mi.Float, lights.radius, index, active))
         return ranges.survival_probability(d, dr.gather(mi.Float, self.r_t, index, active))
 
     def _target(self, x, n, index, dist, active):
@@ -172,14 +172,14 @@ class SLCSampler(LightSampler):
         p = self.survival(x, index, active, dist)
         if self.cones is not None:
             return self.cones.importance(index, x, n, active) / p
-        L = self.lights
-        d2 = dr.maximum(dr.square(dist), dr.square(dr.gather(mi.Float, L.radius, index, active)) + 1e-12)
-        return dr.gather(mi.Float, L.intensity, index, active) / d2 / p
+        lights = self.lights
+        d2 = dr.maximum(dr.square(dist), dr.square(dr.gather(mi.Float, lights.radius, index, active)) + 1e-12)
+        return dr.gather(mi.Float, lights.intensity, index, active) / d2 / p
 
     def survivors(self, x, sampler, active, n=None):
         """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited);
         ``n``, the shading normal, is needed by the ``cone`` target only."""
-        L, res = self.lights, self.res
+        lights, res = self.lights, self.res
         weighted = isinstance(res, reservoirs.Weighted)
 
         def visit(state, light, hit, dist):
@@ -193,24 +193,24 @@ class SLCSampler(LightSampler):
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
-            state, visited = self.tree.walk(x, L.center, L.radius, self.range, visit, state, active)
+            state, visited = self.tree.walk(x, lights.center, lights.radius, self.range, visit, state, active)
         else:
             state, visited = self._naive(x, visit, state, active)
         return state[:-1], visited
 
     def _naive(self, x, visit, state, active):
-        L, live, n = self.lights, self.live, len(self.np_live)
+        lights, live, n = self.lights, self.live, len(self.np_live)
 
         def body(i, state):
             lid = dr.gather(mi.UInt32, live, i)
-            dist = dr.norm(x - dr.gather(mi.Point3f, L.center, lid))
+            dist = dr.norm(x - dr.gather(mi.Point3f, lights.center, lid))
             if self.xi in PER_POINT:  # this point's own roulette per light, 46-bit uniform
                 smp = state[-1]
                 u = mi.Float64(smp.next_1d()) + mi.Float64(smp.next_1d()) * 2.0 ** -23
                 hit = u < mi.Float64(self.survival(x, lid, mi.Bool(True), dist))
                 state = state[:-1] + (smp,)
             else:
-                hit = survives(dist, dr.gather(mi.Float, L.radius, lid), dr.gather(mi.Float, self.range, lid))
+                hit = in_range(dist, dr.gather(mi.Float, lights.radius, lid), dr.gather(mi.Float, self.range, lid))
             return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),

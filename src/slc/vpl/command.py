@@ -6,14 +6,14 @@ exact VPL sum), each as EXR and PNG, and ``vpl.json`` (DESIGN section 5). With -
 spot light sweeps and ``animation.gif`` shows the frames, each with new xi (and its flicker).
 """
 import argparse
-import io as _bytes_io
+import io
 import math
 import os
 
 import numpy as np
 
 from slc import args as A
-from slc import io, ranges, scenes
+from slc import fileio, metrics, ranges, scenes
 from slc.errors import InputError
 from slc.vpl import denoise, pipeline, rsm
 
@@ -86,15 +86,15 @@ def _settings(args):
 
 
 def _write(out, name, img, exposure):
-    io.write_exr(f"{out}/{name}.exr", img)
-    io.write_png(f"{out}/{name}.png", img, exposure)
+    fileio.write_exr(f"{out}/{name}.exr", img)
+    fileio.write_png(f"{out}/{name}.png", img, exposure)
     return f"{name}.exr"
 
 
 def _gif(frames, exposure, fps=10):
     from PIL import Image
-    ims = [Image.fromarray(io.tonemap(f, exposure)) for f in frames]
-    buf = _bytes_io.BytesIO()
+    ims = [Image.fromarray(fileio.tonemap(f, exposure)) for f in frames]
+    buf = io.BytesIO()
     ims[0].save(buf, format="GIF", save_all=True, append_images=ims[1:], duration=int(1000 / fps), loop=0)
     return buf.getvalue()
 
@@ -125,7 +125,7 @@ def run(args):
     A.check_resolution(renderer.width, renderer.height, BYTES_PER_PIXEL, "VPL render")
     _check_memory(renderer, args.vpls)
     out = args.out.rstrip("/") or "."
-    io.check_writable(f"{out}/vpl.json")
+    fileio.check_writable(f"{out}/vpl.json")
     exposure = args.exposure
 
     def spot_at(k):
@@ -144,7 +144,7 @@ def run(args):
         err = None
         if not args.no_reference:
             ref_indirect, ref_final = renderer.exact(spot_at(k))
-            err = pipeline.rmse(f.final, ref_final, exposure)
+            err = metrics.rmse(f.final, ref_final, exposure)
             bar.update()
         if first is None:
             first = (f, None if args.no_reference else ref_final)
@@ -159,7 +159,7 @@ def run(args):
     if ref_final is not None:
         images["reference"] = _write(out, "reference", ref_final, exposure)
     if args.frames > 1:
-        io.write_bytes(f"{out}/animation.gif", _gif(finals, exposure), ".gif")
+        fileio.write_bytes(f"{out}/animation.gif", _gif(finals, exposure), ".gif")
         images["animation"] = "animation.gif"
 
     def mean(key):
@@ -167,7 +167,7 @@ def run(args):
         return None if any(v is None for v in vals) else float(np.mean(vals))
 
     timings = {k: float(np.mean([r["timings_ms"][k] for r in records])) for k in records[0]["timings_ms"]}
-    io.write_json(f"{out}/vpl.json", {
+    fileio.write_json(f"{out}/vpl.json", {
         "scene": args.scene, "vpls": records[0]["vpls"], "rsm_resolution": renderer.rsm_res,
         "candidate_rsm_resolution": renderer.candidate_rsm_res if args.resample else None,
         "method": args.method, "culling": args.culling, "interleave": not args.no_interleave,

@@ -6,7 +6,6 @@ brute force) -> shading with the survival test and the 1/p weight -> reorder bac
 geometry-aware denoise -> direct + albedo x indirect.
 Every stage ends with ``dr.eval`` + ``dr.sync_thread`` so its time in ``timings_ms`` is its own.
 """
-import math
 import time
 from dataclasses import dataclass
 
@@ -32,7 +31,7 @@ class Settings:
     tile: int = 8
     cluster_tile: int = 32
     slices: int = 16
-    tolerance: float = ranges.DEFAULT_TOLERANCE
+    tolerance: float = ranges.VPL_TOLERANCE
     exposure: float = 1.0
     seed: int = 0
     vpl_shadows: bool = False
@@ -84,7 +83,7 @@ def threshold_ranges(vpls, settings):
     return ranges.threshold_range(alpha).astype(np.float32)
 
 
-def draw_xi(vpls, settings, index):
+def frame_xi(vpls, settings, index):
     """This frame's xi per VPL. ``dithered`` lays them on a rotated dither lattice over the RSM
     texels with the interleave period: the 64 VPLs of an 8 x 8 RSM block (one per subset,
     neighbours that the denoiser averages together) take the 64 strata of width 1/64, and the
@@ -180,7 +179,7 @@ class Renderer:
         dr.eval(pos, nrm, mask, depth)
         clock.lap("reorder")
         order, start, count = interleave.light_subsets(v.texel, il)
-        rng, r_t = light_ranges(method, threshold_ranges(v, s), draw_xi(v, s, index), clamp_scale)
+        rng, r_t = light_ranges(method, threshold_ranges(v, s), frame_xi(v, s, index), clamp_scale)
         lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], r_t[order])
         if s.culling == "clustered":
             bins = tiles.clusters(il, depth, mask, s.cluster_tile, s.slices)
@@ -255,8 +254,3 @@ def flicker(finals, exposure=1.0):
         return None
     return float(np.mean([np.mean(np.abs(np.asarray(b, np.float64) - a)) for a, b in zip(finals, finals[1:])]) * exposure)
 
-
-def rmse(image, reference, exposure=1.0):
-    """RMSE of the exposed linear images over all pixels and channels."""
-    d = (np.asarray(image, np.float64) - np.asarray(reference, np.float64)) * exposure
-    return float(math.sqrt(np.mean(d * d)))

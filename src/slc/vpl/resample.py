@@ -23,7 +23,8 @@ import numpy as np
 
 from slc.backend import dr, mi
 from slc.vpl import shade
-from slc.vpl.rsm import LUMINANCE, VPLs
+from slc.metrics import LUMINANCE
+from slc.vpl.rsm import VPLs
 
 #: Candidate RSM texels per VPL (the candidate RSM is twice the resolution in each axis).
 CANDIDATES = 4

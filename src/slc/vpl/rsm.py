@@ -16,8 +16,7 @@ import numpy as np
 
 from slc.backend import dr, mi
 from slc.errors import InputError
-
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+from slc.metrics import LUMINANCE
 
 
 @dataclass(frozen=True)

@@ -40,11 +40,11 @@ class LightArrays:
         return la
 
 
-def survives(x, nx, light_pos, light_normal, light_range):
+def reaches(x, nx, light_pos, light_normal, light_range):
     """The per-pixel survival test: inside the light's range, and light and pixel face each other.
 
     Shared by shading and the culling tests, so that "same survivors" is the same arithmetic.
-    Returns (survives, unit direction x -> light, distance, distance^2).
+    Returns (reaches, unit direction x -> light, distance, distance^2).
     """
     d = light_pos - x
     d2 = dr.squared_norm(d)
@@ -69,7 +69,7 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
         i = dr.gather(mi.UInt32, lists.index, offset + k)
         lp = dr.gather(mi.Point3f, lights.position, i)
         ln = dr.gather(mi.Vector3f, lights.normal, i)
-        hit, w, dist, d2 = survives(position, normal, lp, ln, dr.gather(mi.Float, lights.range, i))
+        hit, w, dist, d2 = reaches(position, normal, lp, ln, dr.gather(mi.Float, lights.range, i))
         if scene is not None:
             ray = mi.Ray3f(position + normal * eps, w)
             ray.maxt = dist * (1.0 - 1e-3) - eps
