@@ -26,7 +26,8 @@ import numpy as np
 
 from slc import cli, fileio, render
 from slc.backend import dr, mi
-from slc.commands.render import Job
+from slc.commands.render import job_config
+from slc.session import Job
 from slc.lights import LightSet
 from slc.light_bounds import light_bounds
 from slc.samplers.bvh import BVHSampler, LightTree
@@ -42,7 +43,7 @@ def job_for(scene, res, seed, max_depth):
     """A Job with ``slc compare``'s defaults for every option not set here."""
     args = cli._build_parser().parse_args(["compare", scene, "--res", f"{res[0]}x{res[1]}",
                                            "--seed", str(seed), "--max-depth", str(max_depth), "--hide-emitters"])
-    return Job(args)
+    return Job(job_config(args))
 
 
 def integrator(job, name, options):

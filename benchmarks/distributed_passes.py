@@ -27,18 +27,19 @@ import time
 
 from slc import cli, fileio
 from slc.cluster import Cluster
-from slc.commands.render import Job
+from slc.commands.render import job_config
+from slc.session import Job
 
 
 def job(scene, res, sampler, cluster=None):
     argv = ["render", scene, "--res", res, "--sampler", sampler, "--quiet"]
-    return Job(cli._build_parser().parse_args(argv), cluster)
+    return Job(job_config(cli._build_parser().parse_args(argv)), cluster)
 
 
-def timed(j, passes, **kw):
+def timed(j, sampler, passes, **kw):
     """(wall seconds for ``passes`` passes, seconds the workers spent inside passes); the wall time
     is the accumulation's own clock, which excludes the workers' scene loading."""
-    acc, _ = j.render(j.args.sampler, spp=passes, progress=False, **kw)
+    acc, _ = j.render(sampler, spp=passes, progress=False, **kw)
     assert acc.passes == passes
     return acc.seconds, sum(acc.pass_seconds)
 
@@ -71,12 +72,12 @@ def main():
     runs.update({"overhead, blocks of 1": (small, q, {"block": 1}),
                  f"overhead, blocks of {b}": (small, q, {"block": b})})
     for j, _, kw in runs.values():  # warm-up: every worker loads the scene and compiles its kernels
-        timed(j, 4 * (j.cluster.workers if j.cluster else 1), **kw)
+        timed(j, args.sampler, 4 * (j.cluster.workers if j.cluster else 1), **kw)
     seconds = {name: [] for name in runs}
     inside = {name: [] for name in runs}
     for r in range(args.rounds):
         for name, (j, n, kw) in runs.items():
-            wall, work = timed(j, n, **kw)
+            wall, work = timed(j, args.sampler, n, **kw)
             seconds[name].append(wall)
             inside[name].append(work)
         print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in seconds.items()))

@@ -45,7 +45,7 @@ from tqdm import tqdm
 
 from slc import experiments, fileio, metrics, render, scenes
 from slc.backend import dr, mi
-from slc.commands.render import Job
+from slc.session import Job
 from slc.errors import InputError
 from slc.samplers import SAMPLERS
 
@@ -124,7 +124,7 @@ def reference(job: Job, spp: int, refs_dir: str = REFS, progress: bool = True):
 
     Rendered in n >= 2 chunks of independent seeds; the variance of the chunk images over n is the
     variance of their mean, per pixel: ``rmse`` = sqrt(mean over pixels and channels of it)."""
-    a, (w, h) = job.args, job.size
+    a, (w, h) = job.config, job.size
     stem = os.path.join(refs_dir, f"{scene_key(a.scene)}-{w}x{h}-d{a.max_depth}-path-{spp}spp")
     if os.path.exists(stem + ".exr") and os.path.exists(stem + ".json"):
         with open(stem + ".json") as f:
@@ -167,7 +167,7 @@ class Run:
         """One more pass; the pass image is the change of the accumulated sum."""
         acc = self.acc
         before = 0.0 if acc.total is None else acc.total.copy()
-        render.render(self.job.scene, self.integ, spp=acc.spp + 1, seed=self.job.args.seed, progress=False, acc=acc)
+        render.render(self.job.scene, self.integ, spp=acc.spp + 1, seed=self.job.config.seed, progress=False, acc=acc)
         if acc.interrupted:
             raise KeyboardInterrupt
         img = acc.total - before
@@ -213,7 +213,7 @@ def add_ratios(results: list):
 def measure_scene(scene: str, depth: int, specs: list, res: tuple, seconds: float, passes: int,
                   reference_spp: int, refs_dir: str = REFS, progress: bool = True) -> dict:
     """One row of the table: the reference, then every spec measured round robin (see the module doc)."""
-    job = Job(experiments.job_args(scene, res, depth))
+    job = Job(experiments.job_config(scene, res, depth))
     ref, ref_info = reference(job, reference_spp, refs_dir, progress)
     runs = [Run(job, s, ref, seconds, passes) for s in specs]
     bar = tqdm(desc=f"{scene} depth {depth}", unit="pass", disable=not progress, leave=False)

@@ -33,7 +33,7 @@ from tqdm import tqdm
 from slc import experiments, fileio, metrics
 from slc import scenes as slc_scenes
 from slc.backend import dr, mi
-from slc.commands.render import Job
+from slc.session import Job
 from slc.errors import InputError
 from slc.export import cycles, description
 from slc.samplers import SAMPLERS, slc as slc_sampler
@@ -102,7 +102,7 @@ def cycles_runs(python, npz, seconds, factor, threads, work, bar):
 
 def compare(scene, a, python, work, bar):
     """One scene's row: every renderer's equal-time RMSE, both references and the ratios."""
-    job = Job(experiments.job_args(scene, a.res, a.max_depth))
+    job = Job(experiments.job_config(scene, a.res, a.max_depth))
     npz = os.path.join(work, "scene.npz")
     description.write(npz, job.scene, a.max_depth, hide_emitters=True)
     ref_o, ref_o_info, rows_o = ours(job, a.samplers, a.seconds, a.reference_factor, a.reference_sampler, work, bar)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from slc import cli, cluster, fileio
+from slc import session
 from slc.commands import render as render_cmd
 from ckpt_helpers import passes_in
 
@@ -28,7 +29,7 @@ def slc(*argv):
 
 
 def job(seed=3):
-    return render_cmd.Job(cli._build_parser().parse_args(["render", *BASE, "--seed", str(seed)]))
+    return session.Job(render_cmd.job_config(cli._build_parser().parse_args(["render", *BASE, "--seed", str(seed)])))
 
 
 @pytest.mark.parametrize("allowed_failures", [3, 0], ids=["dask-reschedules", "driver-resubmits"])

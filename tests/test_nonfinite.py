@@ -6,7 +6,7 @@ import types
 import numpy as np
 import pytest
 
-from slc import cli, render, samplers
+from slc import cli, render, samplers, session
 from slc.backend import dr, mi
 from slc.commands import render as render_cmd
 
@@ -43,7 +43,7 @@ def test_accumulation_drops_and_counts():
 def test_poisoned_passes_are_dropped(tmp_path, monkeypatch):
     """Through ``slc render``: the image and JSON stay finite, the bad pixel-passes are counted."""
     passes = 40
-    monkeypatch.setattr(render_cmd.Job, "integrator", lambda self, name: mi.load_dict({"type": "poison_test"}))
+    monkeypatch.setattr(session.Job, "integrator", lambda self, name: mi.load_dict({"type": "poison_test"}))
     out = tmp_path / "p.exr"
     assert cli.main(["render", "tiny", "--res", "8x8", "--spp", str(passes), "--quiet", "--out", str(out)]) == 0
     stats = json.loads((tmp_path / "p.json").read_text())
@@ -61,7 +61,7 @@ def test_no_nonfinite_samples_on_tiny(sampler):
     so 10,000 one-sample passes would take minutes). A single NaN or Inf sample makes its pixel's
     pass value non-finite, so a count of zero pixel-passes means zero bad samples."""
     args = cli._build_parser().parse_args(["render", "tiny", "--res", "8x8", "--spp-per-pass", "1000"])
-    job = render_cmd.Job(args)
+    job = session.Job(render_cmd.job_config(args))
     acc, _ = job.render(sampler, spp=10_000, progress=False)
     assert acc.spp == 10_000 and acc.passes == 10
     assert acc.nonfinite == 0

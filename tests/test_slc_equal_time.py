@@ -51,7 +51,7 @@ def test_variance_and_swing_match_the_pass_images(row):
     """The same two uniform passes rendered again (same seeds, no per-pass sampler state): the
     variance of one pass from two is (a - b)^2 / 2, the swing |m_a - m_b| / sqrt(2) / mean."""
     row, _ = row
-    job = bench.Job(bench.experiments.job_args("tiny", (16, 12), 2))
+    job = bench.Job(bench.experiments.job_config("tiny", (16, 12), 2))
     totals = []
     bench.render.render(job.scene, job.integrator("uniform"), spp=2, seed=0, progress=False,
                         on_pass=lambda acc: totals.append(acc.total.copy()))
@@ -65,7 +65,7 @@ def test_variance_and_swing_match_the_pass_images(row):
 
 def test_reference_is_cached(row):
     row, refs = row
-    job = bench.Job(bench.experiments.job_args("tiny", (16, 12), 2))
+    job = bench.Job(bench.experiments.job_config("tiny", (16, 12), 2))
     img, info = bench.reference(job, 16, refs, progress=False)
     assert info["cached"] and not row["reference"]["cached"] and info["rmse"] == row["reference_rmse"]
     assert img.shape == (12, 16, 3) and os.path.basename(info["image"]) == "tiny-16x12-d2-path-16spp.exr"

@@ -45,14 +45,15 @@ def scene_identity(arg):
     return f"file {os.path.basename(arg)} (sha256 {h.hexdigest()[:16]})"
 
 
-def fingerprint(args, sampler, size):
-    """The parameters of ``slc render`` that make its image what it is (not --spp or --time)."""
+def fingerprint(config, sampler, size):
+    """The parameters that make the image of a ``session.JobConfig`` (max_depth and hide_emitters
+    resolved, as ``session.Job.config``) with ``sampler`` at ``size`` what it is (not spp or time)."""
     w, h = size
-    return {"scene": scene_identity(args.scene), "sampler": sampler, "width": w, "height": h,
-            "max_depth": args.max_depth, "rr_depth": args.rr_depth, "hide_emitters": args.hide_emitters,
-            "spp_per_pass": args.spp_per_pass,
-            **{name: getattr(args, name, None) for name in samplers.all_options()},
-            "seed": args.seed, "denoise": bool(getattr(args, "denoise", False))}
+    return {"scene": scene_identity(config.scene), "sampler": sampler, "width": w, "height": h,
+            "max_depth": config.max_depth, "rr_depth": config.rr_depth, "hide_emitters": config.hide_emitters,
+            "spp_per_pass": config.spp_per_pass,
+            **{name: config.options.get(name) for name in samplers.all_options()},
+            "seed": config.seed, "denoise": bool(config.denoise)}
 
 
 def save(path, acc, fp):

@@ -12,7 +12,6 @@ is rendered again, by Dask's own rescheduling or, once Dask gives up on it, resu
 driver; each block is merged once, so nothing is lost and nothing counted twice. With ``--time``
 no block is handed out after the deadline; blocks in flight finish.
 """
-import argparse
 import json
 import logging
 import math
@@ -21,6 +20,7 @@ import threading
 import time
 from collections import deque
 from contextlib import nullcontext
+from dataclasses import replace
 
 import numpy as np
 
@@ -224,13 +224,12 @@ def _worker_lost(exc):
     return isinstance(exc, (KilledWorker, CommClosedError, OSError))
 
 
-def job_spec(args, sampler: str, fingerprint: dict) -> dict:
-    """What a worker needs to rebuild the job: the options (a scene file by absolute path: the
-    workers must see the same file there) and the fingerprint it must reproduce."""
-    args = argparse.Namespace(**vars(args))
-    if not scenes.is_builtin(args.scene):
-        args.scene = os.path.abspath(args.scene)
-    return {"args": args, "sampler": sampler, "fingerprint": fingerprint}
+def job_spec(config, sampler: str, fingerprint: dict) -> dict:
+    """What a worker needs to rebuild the job: its ``session.JobConfig`` (a scene file by absolute
+    path: the workers must see the same file there) and the fingerprint it must reproduce."""
+    if not scenes.is_builtin(config.scene):
+        config = replace(config, scene=os.path.abspath(config.scene))
+    return {"config": config, "sampler": sampler, "fingerprint": fingerprint}
 
 
 def _worker_job(spec):
@@ -239,14 +238,14 @@ def _worker_job(spec):
     fp = spec["fingerprint"]
     key = json.dumps({k: v for k, v in fp.items() if k != "sampler"}, sort_keys=True)
     if key not in _CACHE:
-        from slc.commands.render import Job
+        from slc.session import Job
         while len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = Job(spec["args"]), {}
+        _CACHE[key] = Job(spec["config"]), {}
     job, integrators = _CACHE[key]
     if fp["sampler"] not in integrators:
         from slc import checkpoint
-        mine = checkpoint.fingerprint(spec["args"], fp["sampler"], job.size)
+        mine = checkpoint.fingerprint(job.config, fp["sampler"], job.size)
         if mine != fp:
             diff = "; ".join(f"{k} is {v!r} here" for k, v in mine.items() if fp.get(k) != v)
             raise InputError(f"a worker sees another render than the driver: {diff}")
@@ -266,5 +265,5 @@ def _render_block(spec, indices):
     from distributed import get_worker
     with _LOCK:
         job, integ = _worker_job(spec)
-        acc = render.render_passes(job.scene, integ, spec["fingerprint"]["seed"], indices, job.args.spp_per_pass)
+        acc = render.render_passes(job.scene, integ, spec["fingerprint"]["seed"], indices, job.config.spp_per_pass)
     return str(get_worker().name), acc

@@ -8,15 +8,13 @@ Each experiment shows one progress bar and returns plain dicts (JSON-ready).
 import os
 import time
 from dataclasses import replace
-from types import SimpleNamespace
 
 import numpy as np
 from tqdm import tqdm
 
-from slc import fileio, metrics, plots, scenes
+from slc import fileio, metrics, plots, scenes, session
 from slc.backend import dr, mi
-from slc.commands.compare import equal_time
-from slc.commands.render import Job
+from slc.session import Job, equal_time
 from slc.vpl import pipeline
 
 #: The VPL table's rows, label -> (method, xi): the talk's three methods in its order (every VPL of
@@ -29,12 +27,13 @@ VPL_METHODS = {"none": ("none", "independent"), "slc": ("slc", "independent"),
 EQUAL_TIME_IMAGES = ("final_slc", "final_slc_dithered", "final_clamp")
 
 
-def job_args(scene, res, max_depth, seed=0, k=None, tolerance=None, xi=None):
-    """Job arguments for an equal-time run; emitters are hidden from the camera because the
-    pixel-coverage noise of small visible lights is the same for every light sampler. Unset slc
-    options (None) keep the sampler's defaults."""
-    return SimpleNamespace(scene=scene, res=res, max_depth=max_depth, rr_depth=5, hide_emitters=True,
-                           k=k, tolerance=tolerance, xi=xi, exposure=1.0, seed=seed, spp_per_pass=1)
+def job_config(scene, res, max_depth, seed=0, k=None, tolerance=None, xi=None) -> session.JobConfig:
+    """The job of an equal-time run; emitters are hidden from the camera because the pixel-coverage
+    noise of small visible lights is the same for every light sampler. Unset slc options (None)
+    keep the sampler's defaults."""
+    return session.JobConfig(scene=scene, res=res, max_depth=max_depth, rr_depth=5, hide_emitters=True,
+                             options={"k": k, "tolerance": tolerance, "xi": xi, "exposure": 1.0}, seed=seed,
+                             spp_per_pass=1)
 
 
 def _save(stem, img, exr, exposure=1.0):
@@ -51,10 +50,8 @@ def reference(job, sampler, passes, stem, exr=True, progress=True, on_pass=None)
     error in quadrature."""
     halves = []
     for seed in (1000, 2000):
-        job.args.seed = seed
-        acc, _ = job.render(sampler, spp=max(passes // 2, 1), progress=progress, on_pass=on_pass)
+        acc, _ = job.render(sampler, spp=max(passes // 2, 1), progress=progress, on_pass=on_pass, seed=seed)
         halves.append(acc.mean())
-    job.args.seed = 0
     ref = 0.5 * (halves[0] + halves[1])
     _save(stem, ref, exr)
     return ref, float(np.sqrt(np.mean((halves[0] - halves[1]) ** 2)) / 2)
@@ -98,7 +95,7 @@ def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, im
     The building scenes' reference uses ``reference_sampler``, other scenes use power sampling.
     Writes ``images/SCENE-{reference,SAMPLER}.png`` (and .exr with ``exr``) and
     ``images/SCENE-convergence.png``; returns the scene's row, with SLC's tree-walk statistics."""
-    job = Job(job_args(scene, res, max_depth, **(slc_options or {})))
+    job = Job(job_config(scene, res, max_depth, **(slc_options or {})))
     ref_sampler = reference_sampler if scene.startswith("building") else "power"
     ref_steps = 2 * max(reference_passes // 2, 1)
     bar = tqdm(total=ref_steps + len(samplers), desc=f"PT {scene}", unit="step", disable=not progress)
