@@ -20,6 +20,7 @@ Two modes:
   centre (the filter as first written; the reference the separable one is measured against).
 """
 from slc.backend import dr, mi
+from slc.vpl.interleave import PERIOD
 
 NORMAL_POWER = 32           # applied by five squarings
 PLANE_TOLERANCE = 0.02      # plane distance allowed, as a fraction of the view depth
@@ -90,7 +91,7 @@ def _pass(light, gb, edge, axis, size):
     return out
 
 
-def edge_weights(gb, size=8):
+def edge_weights(gb, size=PERIOD):
     """(e_x, e_y): ``pair_weight`` between each pixel and its right / lower neighbour, with
     size/2 pixels (x) or rows (y) of zeros before and after (``_pass`` reads them unmasked)."""
     plane_offset = dr.dot(gb.normal, gb.position)
@@ -104,7 +105,7 @@ def edge_weights(gb, size=8):
     return edges
 
 
-def denoise(indirect, gb, size=8, mode="separable"):
+def denoise(indirect, gb, size=PERIOD, mode="separable"):
     """Filter ``indirect`` (image order, mi.Color3f) with the G-buffer ``gb`` as guide."""
     if mode not in MODES:
         raise ValueError(f"denoise mode must be one of {MODES}, got {mode!r}")

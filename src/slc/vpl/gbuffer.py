@@ -11,6 +11,8 @@ from slc.backend import dr, mi
 
 #: Shadow rays start this far (relative to the scene size) off the surface.
 RAY_EPSILON = 1e-4
+#: ... and end this fraction of the distance short of the light (a VPL sits on a surface).
+SHADOW_RAY_END = 1e-3
 
 
 @dataclass
@@ -56,7 +58,7 @@ def direct_light(scene, gb, spot):
     eps = RAY_EPSILON * gb.scale
     active = gb.mask & (cos > 0) & (dr.max(spec) > 0)
     ray = mi.Ray3f(gb.position + gb.normal * eps, -w)
-    ray.maxt = dist * (1.0 - 1e-4) - eps
+    ray.maxt = dist * (1.0 - SHADOW_RAY_END) - eps
     visible = active & ~scene.ray_test(ray, active)
     out = dr.select(visible, gb.albedo * spec * cos / math.pi, 0.0)
     dr.eval(out)

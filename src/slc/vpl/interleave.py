@@ -14,6 +14,9 @@ import numpy as np
 
 from slc.backend import dr, mi
 
+#: The interleave period: pixel (x, y) is in phase (y mod PERIOD, x mod PERIOD), PERIOD^2 VPL subsets.
+PERIOD = 8
+
 
 @dataclass
 class Interleave:
@@ -39,7 +42,7 @@ class Interleave:
         return -(-self.height // self.size)
 
 
-def make(width, height, size=8, block=1):
+def make(width, height, size=PERIOD, block=1):
     """The permutation that groups pixels by phase, then by block of the sub-image, then row and
     column within the block."""
     y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)

@@ -78,7 +78,7 @@ def _image(value, w, h):
 
 
 def threshold_ranges(vpls, settings):
-    """r_t,i from the tolerance and the exposure (DESIGN section 3), numpy float32."""
+    """r_t,i from the tolerance and the exposure (docs/vpl.md, "ranges"), numpy float32."""
     alpha = ranges.alpha_from_tolerance(vpls.max_intensity, settings.tolerance, settings.exposure)
     return ranges.threshold_range(alpha).astype(np.float32)
 
@@ -89,7 +89,7 @@ def frame_xi(vpls, settings, index):
     neighbours that the denoiser averages together) take the 64 strata of width 1/64, and the
     VPLs of one subset spread over [0, 1) by their blocks' dither ranks (``ranges.draw_xi_dithered``)."""
     if settings.xi == "dithered":
-        return ranges.draw_xi_dithered(vpls.texel, 8, settings.seed, index)
+        return ranges.draw_xi_dithered(vpls.texel, interleave.PERIOD, settings.seed, index)
     return ranges.draw_xi(len(vpls), settings.seed, index)
 
 
@@ -136,7 +136,7 @@ class Renderer:
         self.rsm_res = rsm.rsm_resolution(settings.vpls)
         film = scene.sensors()[0].film().crop_size()
         self.width, self.height = int(film[0]), int(film[1])
-        self.il = interleave.make(self.width, self.height, 8 if settings.interleave else 1, settings.tile)
+        self.il = interleave.make(self.width, self.height, interleave.PERIOD if settings.interleave else 1, settings.tile)
         self.tile_bins = tiles.tiles(self.il, settings.tile)
         self.rng = np.random.default_rng(settings.seed)
         self._clamp_scale = settings.clamp_scale
@@ -240,7 +240,7 @@ def memory_bytes(width, height, settings):
     """Rough peak bytes of one frame's RSM and light lists: texels x BYTES_PER_TEXEL, plus
     BYTES_PER_SLOT x the most list slots (every bin and coarse bin with every light of its subset)."""
     texels = rsm.rsm_resolution(settings.vpls) ** 2 * (resample.CANDIDATES if settings.resample else 1)
-    size = 8 if settings.interleave else 1
+    size = interleave.PERIOD if settings.interleave else 1
     tile = settings.cluster_tile if settings.culling == "clustered" else settings.tile
     n_tiles = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
     bins = n_tiles * (1 + settings.slices) if settings.culling == "clustered" else n_tiles * 2  # bins + coarse bins

@@ -17,6 +17,7 @@ import numpy as np
 from slc.backend import dr, mi
 from slc.errors import InputError
 from slc.metrics import LUMINANCE
+from slc.vpl.interleave import PERIOD
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,7 @@ class VPLs:
 
     @property
     def max_intensity(self):
-        """max_w I(w) = lum(Phi) / pi for the cosine lobe: the I_i of the tolerance (DESIGN section 3)."""
+        """max_w I(w) = lum(Phi) / pi for the cosine lobe: the I_i of the tolerance (docs/vpl.md, "ranges")."""
         return (self.flux @ LUMINANCE) / math.pi
 
     def subset(self, rows):
@@ -92,8 +93,9 @@ class VPLs:
 def rsm_resolution(num_vpls):
     """N VPLs -> the square RSM side R with R^2 = N (1,024 -> 32, ..., 65,536 -> 256)."""
     r = int(round(math.sqrt(num_vpls)))
-    if r * r != num_vpls or r < 8:
-        raise InputError(f"--vpls must be a square number of at least 64 (the RSM is R x R), got {num_vpls}")
+    if r * r != num_vpls or r < PERIOD:  # at least one VPL per interleaved subset
+        raise InputError(f"--vpls must be a square number of at least {PERIOD * PERIOD} (the RSM is R x R), "
+                         f"got {num_vpls}")
     return r
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from slc.backend import dr, mi
 from slc.ranges import survival_probability
 from slc.vpl import tiles
-from slc.vpl.gbuffer import RAY_EPSILON
+from slc.vpl.gbuffer import RAY_EPSILON, SHADOW_RAY_END
 
 
 @dataclass
@@ -72,7 +72,7 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
         hit, w, dist, d2 = reaches(position, normal, lp, ln, dr.gather(mi.Float, lights.range, i))
         if scene is not None:
             ray = mi.Ray3f(position + normal * eps, w)
-            ray.maxt = dist * (1.0 - 1e-3) - eps
+            ray.maxt = dist * (1.0 - SHADOW_RAY_END) - eps
             hit &= ~scene.ray_test(ray, hit)
         p = survival_probability(dist, dr.gather(mi.Float, lights.r_t, i))
         g = dr.dot(normal, w) * -dr.dot(ln, w) / (dr.maximum(d2, lmin2) * p * (math.pi * math.pi))
