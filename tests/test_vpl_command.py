@@ -1,4 +1,4 @@
-"""``slc vpl``: outputs and vpl.json as in DESIGN section 5; bad input is an InputError, nothing written."""
+"""``slc vpl``: outputs and vpl.json as in docs/vpl.md; bad input is an InputError, nothing written."""
 import argparse
 import json
 
@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from slc.errors import InputError
-from slc.vpl import command, pipeline
+from slc.commands import vpl as command
+from slc.vpl import pipeline
+from slc.vpl import session as vpl_session
 
 
 def _run(*argv):
@@ -76,5 +78,5 @@ def test_a_vpl_count_that_cannot_fit_is_refused(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="--vpls 100000000 at 1920x1152 needs about .* GiB"):
         _run("vpl-room", "--vpls", 100_000_000, "--res", "1920x1152", "--out", out)
     assert not out.exists()
-    assert pipeline.memory_bytes(1920, 1152, pipeline.Settings(vpls=65536)) + 1920 * 1152 * command.BYTES_PER_PIXEL \
+    assert pipeline.memory_bytes(1920, 1152, pipeline.Settings(vpls=65536)) + 1920 * 1152 * vpl_session.BYTES_PER_PIXEL \
         < 4 << 30

@@ -102,14 +102,10 @@ def _build_parser():
     p.add_argument("--reference-spp", type=A.positive_int, default=1024, help="samples per pixel of a rendered reference")
     p.add_argument("--out", default="out/compare", help="output directory")
 
-    try:
-        from slc.vpl import command as vpl_command
-    except ImportError:
-        vpl_command = None
-    if vpl_command is not None:
-        p = sub.add_parser("vpl", help="real-time VPL global illumination with stochastic light culling",
-                           formatter_class=_HELP)
-        vpl_command.add_arguments(p)
+    from slc.commands import vpl as vpl_command
+    p = sub.add_parser("vpl", help="real-time VPL global illumination with stochastic light culling",
+                       formatter_class=_HELP)
+    vpl_command.add_arguments(p)
 
     from slc.commands import reproduce
     p = sub.add_parser("reproduce", help="the talk's result slides measured again, as DIR/report.md",
@@ -140,7 +136,7 @@ def main(argv=None):
             from slc.commands import compare
             return compare.run(args)
         if args.command == "vpl":
-            from slc.vpl import command as vpl_command
+            from slc.commands import vpl as vpl_command
             return vpl_command.run(args)
         if args.command == "reproduce":
             from slc.commands import reproduce

@@ -1,24 +1,14 @@
 """``slc vpl SCENE``: real-time VPL global illumination with stochastic light culling.
 
-Writes to --out: ``indirect_raw`` (indirect light before filtering, the 8 x 8 interleave pattern
-visible), ``indirect_filtered``, ``final`` (direct + albedo x indirect) and ``reference`` (the
-exact VPL sum), each as EXR and PNG, and ``vpl.json`` (DESIGN section 5). With --frames F > 1 the
-spot light sweeps and ``animation.gif`` shows the frames, each with new xi (and its flicker).
+The parsed arguments become a ``vpl.session.VplRun`` (its outputs and vpl.json: docs/vpl.md,
+"Outputs"); ``vpl.session.render_files`` renders and writes them.
 """
 import argparse
-import io
-import math
-import os
-
-import numpy as np
 
 from slc import args as A
-from slc import fileio, metrics, ranges, scenes
 from slc.errors import InputError
-from slc.vpl import denoise, pipeline, rsm
-
-#: Rough bytes per pixel of all frame buffers (G-buffer, reordered copies, images, reference).
-BYTES_PER_PIXEL = 600
+from slc.vpl import denoise, interleave, pipeline
+from slc.vpl import session as vpl_session
 
 
 def add_arguments(p):
@@ -37,7 +27,7 @@ def add_arguments(p):
     p.add_argument("--exposure", type=A.positive_float, default=d.exposure,
                    help="camera exposure E: scales the PNGs and the light ranges")
     p.add_argument("--seed", type=A.seed, default=d.seed, help="seed of the per-frame xi")
-    p.add_argument("--no-interleave", action="store_true", help="switch 8x8 interleaved sampling off")
+    p.add_argument("--no-interleave", action="store_true", help=f"switch {interleave.PERIOD}x{interleave.PERIOD} interleaved sampling off")
     p.add_argument("--no-denoise", action="store_true", help="switch the geometry-aware filter off")
     p.add_argument("--denoiser", choices=denoise.MODES, default=d.denoiser,
                    help="separable: a horizontal and a vertical 9-tap pass with edge-avoiding path weights; "
@@ -76,7 +66,7 @@ def add_arguments(p):
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _settings(args):
+def settings(args) -> pipeline.Settings:
     return pipeline.Settings(
         vpls=args.vpls, method=args.method, culling=args.culling, interleave=not args.no_interleave,
         tile=args.tile, cluster_tile=args.cluster_tile, slices=args.slices, tolerance=args.tolerance,
@@ -85,107 +75,14 @@ def _settings(args):
         resample=args.resample)
 
 
-def _write(out, name, img, exposure):
-    fileio.write_exr(f"{out}/{name}.exr", img)
-    fileio.write_png(f"{out}/{name}.png", img, exposure)
-    return f"{name}.exr"
-
-
-def _gif(frames, exposure, fps=10):
-    from PIL import Image
-    ims = [Image.fromarray(fileio.tonemap(f, exposure)) for f in frames]
-    buf = io.BytesIO()
-    ims[0].save(buf, format="GIF", save_all=True, append_images=ims[1:], duration=int(1000 / fps), loop=0)
-    return buf.getvalue()
-
-
-def _check_memory(renderer, vpls):
-    """Refuse a VPL count that cannot fit in memory at this resolution, before rendering anything."""
-    w, h = renderer.width, renderer.height
-    need = w * h * BYTES_PER_PIXEL + pipeline.memory_bytes(w, h, renderer.s)
-    have = int(os.environ.get("SLC_MEMORY_LIMIT", 0)) or A.available_memory()  # env: for tests
-    if need > have:
-        raise InputError(f"--vpls {vpls} at {w}x{h} needs about {need / 2**30:.1f} GiB for this VPL render "
-                         f"but only {have / 2**30:.1f} GiB is available")
-
-
-def run(args):
-    from tqdm import tqdm
-    rsm.rsm_resolution(args.vpls)  # validates --vpls before any work
-    if not math.isfinite(args.sweep):
-        raise InputError(f"--sweep must be a finite angle in degrees, got {args.sweep}")
-    try:
-        ranges.alpha_from_tolerance(1.0, args.tolerance, args.exposure)
-    except ValueError as e:
-        raise InputError(str(e)) from None
-    if args.res is not None:
-        A.check_resolution(*args.res, BYTES_PER_PIXEL, "VPL render")
-    scene = scenes.load(args.scene, args.res)
-    renderer = pipeline.Renderer(scene, _settings(args))
-    A.check_resolution(renderer.width, renderer.height, BYTES_PER_PIXEL, "VPL render")
-    _check_memory(renderer, args.vpls)
-    out = args.out.rstrip("/") or "."
-    fileio.check_writable(f"{out}/vpl.json")
-    exposure = args.exposure
-
-    def spot_at(k):
-        a = math.radians(args.sweep) * math.sin(2 * math.pi * k / args.frames) if args.frames > 1 else 0.0
-        return renderer.spot.swept(a)
-
-    steps = args.warmup + args.frames * (1 if args.no_reference else 2)
-    bar = tqdm(total=steps, desc=f"vpl {args.method}", unit="step", disable=args.quiet)
-    for k in range(args.warmup):
-        renderer.frame(spot_at(0), index=args.frames + k)
-        bar.update()
-    records, finals, first = [], [], None
-    for k in range(args.frames):
-        f = renderer.frame(spot_at(k), index=k)
-        bar.update()
-        err = None
-        if not args.no_reference:
-            ref_indirect, ref_final = renderer.exact(spot_at(k))
-            err = metrics.rmse(f.final, ref_final, exposure)
-            bar.update()
-        if first is None:
-            first = (f, None if args.no_reference else ref_final)
-        finals.append(f.final)
-        records.append({"frame": k, "timings_ms": f.timings_ms, "rmse": err, "vpls": f.vpls,
-                        "lights_per_pixel": f.lights_per_pixel, "list_entries_per_pixel": f.list_per_pixel})
-    bar.close()
-
-    f, ref_final = first
-    images = {name: _write(out, name, img, exposure)
-              for name, img in (("indirect_raw", f.raw), ("indirect_filtered", f.filtered), ("final", f.final))}
-    if ref_final is not None:
-        images["reference"] = _write(out, "reference", ref_final, exposure)
-    if args.frames > 1:
-        fileio.write_bytes(f"{out}/animation.gif", _gif(finals, exposure), ".gif")
-        images["animation"] = "animation.gif"
-
-    def mean(key):
-        vals = [r[key] for r in records]
-        return None if any(v is None for v in vals) else float(np.mean(vals))
-
-    timings = {k: float(np.mean([r["timings_ms"][k] for r in records])) for k in records[0]["timings_ms"]}
-    fileio.write_json(f"{out}/vpl.json", {
-        "scene": args.scene, "vpls": records[0]["vpls"], "rsm_resolution": renderer.rsm_res,
-        "candidate_rsm_resolution": renderer.candidate_rsm_res if args.resample else None,
-        "method": args.method, "culling": args.culling, "interleave": not args.no_interleave,
-        "denoise": not args.no_denoise, "denoiser": args.denoiser, "vpl_shadows": args.vpl_shadows, "xi": args.xi,
-        "resample": args.resample,
-        "width": renderer.width, "height": renderer.height, "tolerance": args.tolerance, "exposure": exposure,
-        "seed": args.seed, "min_distance": renderer.min_distance_value, "clamp_scale": f.clamp_scale,
-        "timings_ms": timings, "rmse": mean("rmse"), "rmse_of": "final image x exposure vs the exact VPL sum",
-        "lights_per_pixel": mean("lights_per_pixel"), "list_entries_per_pixel": mean("list_entries_per_pixel"),
-        "flicker": pipeline.flicker(finals, exposure),
-        "flicker_of": "mean |final_k - final_(k-1)| x exposure" + ("" if args.sweep == 0 else
-                                                                     ", includes the spot light's motion (--sweep)"),
-        "frames": records if args.frames > 1 else None, "images": images,
-    })
+def run(args) -> None:
+    vpl_session.render_files(vpl_session.VplRun(
+        scene=args.scene, settings=settings(args), out=args.out, res=args.res, frames=args.frames,
+        sweep=args.sweep, warmup=args.warmup, reference=not args.no_reference, progress=not args.quiet))
 
 
 def main(argv=None):
-    """Stand-alone entry (``python -m slc.vpl.command``) with the same one-line error handling."""
+    """Stand-alone entry (``python -m slc.commands.vpl``) with the same one-line error handling."""
     import sys
     p = argparse.ArgumentParser(prog="slc vpl", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     add_arguments(p)
