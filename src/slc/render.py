@@ -9,17 +9,24 @@ seed and ``i``), so continuing an accumulation of P passes from a checkpoint ren
 ... exactly as an uninterrupted run would; ``render_passes`` renders any list of pass indices the
 same way (a Dask worker's block, see ``slc.cluster``), and ``Accumulation.merge`` adds such a block.
 """
+from __future__ import annotations
+
 import math
 import os
 import signal
+import threading
 import time
 from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
+from typing import Callable, Iterator, Optional, Sequence, Union
 
 import numpy as np
 from tqdm import tqdm
 
 from slc.backend import dr, mi
+
+#: ``graceful_stop``'s state: ``stop`` (the first signal's name, or None) and ``in_pass``.
+StopState = dict
 
 
 @dataclass
@@ -33,8 +40,8 @@ class Accumulation:
     ``pass_means`` holds each pass's image mean m_p (over kept pixels and RGB); the pass swing is
     their relative standard deviation s(m) / mean(m). Channels after RGB are AOVs (``--denoise``).
     """
-    total: np.ndarray = None                 # (H, W, C) float64 sum of kept pass values
-    good: np.ndarray = None                  # (H, W) passes kept per pixel
+    total: Optional[np.ndarray] = None       # (H, W, C) float64 sum of kept pass values
+    good: Optional[np.ndarray] = None        # (H, W) passes kept per pixel
     passes: int = 0
     spp: int = 0
     seconds: float = 0.0
@@ -43,9 +50,9 @@ class Accumulation:
     kernels_compiled: list = field(default_factory=list)  # JIT kernels compiled in each pass
     pass_means: list = field(default_factory=list)
     workers: dict = field(default_factory=dict)  # passes per Dask worker in this run (not checkpointed)
-    interrupted: str = None                  # signal name when a signal ended the run
+    interrupted: Optional[str] = None        # signal name when a signal ended the run
 
-    def add(self, img, spp, seconds, compiled):
+    def add(self, img: np.ndarray, spp: int, seconds: float, compiled: int) -> None:
         img = np.asarray(img, np.float64)
         ok = np.all(np.isfinite(img), axis=-1)
         if self.total is None:
@@ -62,7 +69,7 @@ class Accumulation:
         self.kernels_compiled.append(compiled)
         self.pass_means.append(float(img[ok][:, :3].mean()) if ok.any() else 0.0)
 
-    def merge(self, block):
+    def merge(self, block: Accumulation) -> None:
         """Add ``block``, the accumulation of the passes that follow this one's (its ``seconds``
         are not added: with workers in parallel the caller counts wall-clock time)."""
         if self.total is None:
@@ -76,10 +83,10 @@ class Accumulation:
         self.kernels_compiled += block.kernels_compiled
         self.pass_means += block.pass_means
 
-    def mean(self):
+    def mean(self) -> np.ndarray:
         return self.total / np.maximum(self.good, 1)[..., None]
 
-    def pass_mean_rel_std(self):
+    def pass_mean_rel_std(self) -> Optional[float]:
         """s(m) / |mean(m)| over the recorded pass means m_p; None below two passes or at mean 0."""
         m = np.asarray(self.pass_means, np.float64)
         if len(m) < 2 or m.mean() == 0:
@@ -88,7 +95,7 @@ class Accumulation:
 
 
 @contextmanager
-def graceful_stop():
+def graceful_stop() -> Iterator[StopState]:
     """Turn SIGINT / SIGTERM into a flag checked between passes; a second signal aborts.
 
     The abort is a KeyboardInterrupt (atomic writers then remove their temporary files), except
@@ -108,7 +115,7 @@ def graceful_stop():
             signal.signal(s, h)
 
 
-def signal_arrived(state, name):
+def signal_arrived(state: StopState, name: str) -> None:
     """The first signal asks for a stop after the pass in flight; a second one aborts."""
     if state["stop"] is None:
         state["stop"] = name
@@ -126,8 +133,10 @@ def _compiled_kernels():
                if k.get("type") == dr.KernelType.JIT and (not k.get("cache_hit") or k.get("cache_disk")))
 
 
-def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, progress=True,
-           acc=None, on_pass=None, stop=None):
+def render(scene: mi.Scene, integrator: mi.SamplingIntegrator, spp: Optional[int] = None,
+           seconds: Optional[float] = None, seed: int = 0, spp_per_pass: int = 1, progress: bool = True,
+           acc: Optional[Accumulation] = None, on_pass: Optional[Callable[[Accumulation], None]] = None,
+           stop: Optional[StopState] = None) -> Accumulation:
     """Render passes until ``spp`` samples per pixel in all or ``seconds`` more; -> Accumulation.
 
     ``acc`` continues an earlier accumulation (resume: its passes count towards ``spp``);
@@ -164,7 +173,7 @@ def render(scene, integrator, spp=None, seconds=None, seed=0, spp_per_pass=1, pr
     return acc
 
 
-def progress_bar(target, seconds, passes_done, progress=True):
+def progress_bar(target: Optional[int], seconds: Optional[float], passes_done: int, progress: bool = True) -> tqdm:
     """One tqdm bar: passes towards ``target``, or seconds towards ``seconds``."""
     if target is not None:
         return tqdm(total=target, initial=min(passes_done, target), disable=not progress, unit="pass",
@@ -173,20 +182,42 @@ def progress_bar(target, seconds, passes_done, progress=True):
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s {postfix}")
 
 
-def advance(bar, acc, step):
+def advance(bar: tqdm, acc: Accumulation, step: Union[int, float]) -> None:
     """Move ``bar`` by ``step`` passes or seconds (never past its end) and show the samples."""
     bar.update(min(step, max(0, bar.total - bar.n)))
     bar.set_postfix_str(f"{acc.spp} spp", refresh=False)
 
 
-def render_pass(scene, integrator, seed, index, spp_per_pass):
+def render_pass(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, index: int,
+                spp_per_pass: int) -> np.ndarray:
     """Pass ``index``: its light-sampler state and sampler seed depend only on (seed, index)."""
     integrator.begin_pass(seed, index)
-    img = mi.render(scene, integrator=integrator, spp=spp_per_pass, seed=pass_seed(seed, index))
+    with python_sigint(integrator):
+        img = mi.render(scene, integrator=integrator, spp=spp_per_pass, seed=pass_seed(seed, index))
     return np.array(img)  # forces evaluation
 
 
-def render_passes(scene, integrator, seed, indices, spp_per_pass=1):
+@contextmanager
+def python_sigint(integrator: mi.SamplingIntegrator) -> Iterator[None]:
+    """Around one ``mi.render``: afterwards Python's SIGINT handler is back, and a Ctrl-C that
+    Mitsuba caught (it then cancels the pass: ``integrator.should_stop()``) is handed to it.
+
+    ``slc_path.render`` re-enters Mitsuba's render with the Sensor overload, which nests Mitsuba's
+    own Ctrl-C handler; that one then stays installed and would swallow later signals. Only the
+    main thread has signal handlers (a Dask worker's render thread has none to restore)."""
+    main = threading.current_thread() is threading.main_thread()
+    handler = signal.getsignal(signal.SIGINT) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, handler)
+            if integrator.should_stop():
+                signal.raise_signal(signal.SIGINT)
+
+
+def render_passes(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, indices: Sequence[int],
+                  spp_per_pass: int = 1) -> Accumulation:
     """The passes ``indices`` (a worker's block: no progress bar, and the driver decides when to
     stop, so a pass Mitsuba cancelled on a Ctrl-C to the whole terminal is rendered again)."""
     acc = Accumulation()
@@ -201,6 +232,6 @@ def render_passes(scene, integrator, seed, indices, spp_per_pass=1):
     return acc
 
 
-def pass_seed(seed, index):
+def pass_seed(seed: int, index: int) -> int:
     """Distinct sampler seed per (seed, pass); stays a Python int so kernels are reused."""
     return (int(seed) * 1_000_003 + int(index)) & 0x7FFFFFFF

@@ -20,9 +20,6 @@ Parameters: ``max_depth`` (5), ``rr_depth`` (5), ``hide_emitters`` (false: as in
 light sampler declares (``samplers.options_of``: for example ``k``, ``tolerance``, ``exposure``);
 any other parameter is an error.
 """
-import signal
-import threading
-
 from slc.backend import dr, mi
 from slc.lights import EMITTER, LightSet
 from slc import samplers
@@ -88,17 +85,10 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         if not self._pass_ready and self.light_sampler is not None:
             self.light_sampler.begin_pass(int(dr.ravel(seed)[0]) if dr.is_array_v(seed) else int(seed), 0)
         self._pass_ready, self._in_render = False, True
-        python_sigint = signal.getsignal(signal.SIGINT)
         try:
             return super().render(scene, sensor, seed, spp, develop, evaluate)
         finally:
             self._in_render = False
-            # The re-entry above nests Mitsuba's Ctrl-C handler, which then stays installed and
-            # swallows later signals: put Python's back, and hand it a Ctrl-C Mitsuba caught.
-            if threading.current_thread() is threading.main_thread():
-                signal.signal(signal.SIGINT, python_sigint)
-                if self.should_stop():
-                    signal.raise_signal(signal.SIGINT)
 
     # -- light connections ----------------------------------------------------------------------
     def _connect(self, scene, si, bsdf, choice, u, active):
