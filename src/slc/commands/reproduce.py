@@ -18,6 +18,7 @@ from slc import args as A
 from slc import experiments, fileio
 from slc.backend import dr, mi
 from slc.samplers import slc as slc_sampler
+from slc.vpl.interleave import PERIOD
 
 #: The talk's (Tokuyoshi & Harada, CEDEC 2016) figures: 65,536 VPLs, 1920x1152, eps_max 0.0005,
 #: AMD Radeon R9 290X; path tracing on the GPU after 2 min.
@@ -50,6 +51,7 @@ SECTIONS = ("Setup", "VPL global illumination", "Indirect light before and after
             "Equal-time images: SLC and clamped ranges", "Path tracing with many triangle lights",
             "Convergence", "Ours vs the talk", "What differs from the talk")
 
+_PATTERN = f"{PERIOD}×{PERIOD}"  # the interleave pattern, as the report writes it
 METHOD_NAMES = {"none": "no culling", "slc": "stochastic light culling", "slc_dithered": "SLC, dithered ξ (ours)",
                 "clamp": "clamped ranges"}
 
@@ -152,23 +154,28 @@ def _img(path, alt):
     return f"![{alt}]({path})"
 
 
-def report(r):
-    """report.md from the results of one run."""
-    cfg, m, vpl, pt = SimpleNamespace(**r["config"]), r["machine"], r["vpl"], r["pt"]
-    big = vpl["counts"][-1]
+def _ours(big):
+    """Our VPL figures at the largest count, keyed like ``TALK_VPL``."""
     M = big["methods"]
-    ours = {k: {"shading_ms": M[k]["timings_ms"]["shading"], "total_ms": M[k]["timings_ms"]["total"],
-                "rmse": M[k]["rmse"]} for k in experiments.VPL_METHODS}  # keyed like TALK_VPL
-    talk_n = TALK_VPL["vpls"]
-    same_n = big["vpls_requested"] == talk_n
-    pt_scenes = ", ".join(f"`{p['scene']}`" for p in pt)
-    s = ["# Stochastic light culling: the talk's results, measured again\n",
-         f"`slc reproduce{' --quick' if cfg.name == 'quick' else ''}` ({cfg.name} configuration), {r['date']}, "
-         f"{r['seconds']['total'] / 60:.1f} min. Tokuyoshi & Harada, *Stochastic Light Culling*, CEDEC 2016 / "
-         "JCGT 5(1) 2016: the RESULTS slides of the talk, each beside our measurement. Every number not marked "
-         "*talk* was measured by this run (all of them are in `results.json`).\n"]
+    return {k: {"shading_ms": M[k]["timings_ms"]["shading"], "total_ms": M[k]["timings_ms"]["total"],
+                "rmse": M[k]["rmse"]} for k in experiments.VPL_METHODS}
 
-    s.append("## Setup\n")
+
+def _title(r):
+    """The heading and what this run was."""
+    cfg = SimpleNamespace(**r["config"])
+    return ["# Stochastic light culling: the talk's results, measured again\n",
+            f"`slc reproduce{' --quick' if cfg.name == 'quick' else ''}` ({cfg.name} configuration), {r['date']}, "
+            f"{r['seconds']['total'] / 60:.1f} min. Tokuyoshi & Harada, *Stochastic Light Culling*, CEDEC 2016 / "
+            "JCGT 5(1) 2016: the RESULTS slides of the talk, each beside our measurement. Every number not marked "
+            "*talk* was measured by this run (all of them are in `results.json`).\n"]
+
+
+def _setup(r):
+    """The machine, versions, load and every size of this run."""
+    cfg, m, vpl, pt = SimpleNamespace(**r["config"]), r["machine"], r["vpl"], r["pt"]
+    pt_scenes = ", ".join(f"`{p['scene']}`" for p in pt)
+    s = []
     s.append(_table(["", ""], [
         ["CPU", m["cpu"]], ["cores / Dr.Jit threads", f"{m['cores']} / {m['threads']}"],
         ["Mitsuba variant", f"`{m['variant']}`"],
@@ -188,10 +195,17 @@ def report(r):
         ["PT: SLC settings", f"k = {r['slc_defaults']['k']}, tolerance = {r['slc_defaults']['tolerance']}"],
         ["PT: wall time", f"{r['seconds']['pt']:.0f} s"],
     ]))
+    return s
 
-    s.append("## VPL global illumination\n")
-    s.append("One-bounce indirect light from the VPLs of the spot light's reflective shadow map, 8×8 interleaved "
-             "sampling, tiled culling, geometry-aware denoising. RMSE of the final image × exposure against the "
+
+def _vpl(r):
+    """The talk's VPL table beside ours, every VPL count, and where the frame time goes."""
+    vpl, big = r["vpl"], r["vpl"]["counts"][-1]
+    M, ours, talk_n = big["methods"], _ours(big), TALK_VPL["vpls"]
+    same_n = big["vpls_requested"] == talk_n
+    s = []
+    s.append("One-bounce indirect light from the VPLs of the spot light's reflective shadow map, "
+             f"{_PATTERN} interleaved sampling, tiled culling, geometry-aware denoising. RMSE of the final image × exposure against the "
              "exact VPL sum (every VPL at every pixel, no culling, no interleaving, no filtering). Clamped ranges "
              "are calibrated to shade as many lights per pixel as SLC (the talk's \"same time\"). Times are "
              f"medians over {vpl['frames']} frame(s). Ours at {big['vpls_requested']:,} requested VPLs "
@@ -219,11 +233,16 @@ def report(r):
     s.append(_table(["method"] + stages + ["total"],
                     [[METHOD_NAMES[k]] + [_f(M[k]["timings_ms"][st]) for st in stages + ["total"]]
                      for k in experiments.VPL_METHODS]))
+    return s
 
-    im = big["images"]
-    s.append("## Indirect light before and after filtering\n")
+
+def _filtering(r):
+    """The largest count's indirect light before and after filtering, and its final images."""
+    vpl, big = r["vpl"], r["vpl"]["counts"][-1]
+    M, im = big["methods"], big["images"]
+    s = []
     s.append(f"{big['vpls_requested']:,} VPLs, PNG × exposure {vpl['exposure']} (sRGB), shown at most "
-             f"{PNG_WIDTH} pixels wide. Before filtering, the 8×8 interleave pattern is visible; the filter "
+             f"{PNG_WIDTH} pixels wide. Before filtering, the {_PATTERN} interleave pattern is visible; the filter "
              "removes it.\n\n")
     s.append(_table([METHOD_NAMES[k] for k in experiments.VPL_METHODS], [
         [_img(im[f"raw_{k}"], f"raw {k}") + f"<br>before filtering: shading {_f(M[k]['timings_ms']['shading'])} ms"
@@ -233,8 +252,13 @@ def report(r):
          f"{_f(M[k]['timings_ms']['total'])} ms, RMSE {_f(M[k]['rmse'])}" for k in experiments.VPL_METHODS],
     ]))
     s.append(f"\nThe exact VPL sum (reference): {_img(im['reference'], 'reference')}\n")
+    return s
 
-    s.append("## Equal-time images: SLC and clamped ranges\n")
+
+def _equal_time_images(r):
+    """SLC and clamped ranges at equal work, at every VPL count."""
+    vpl = r["vpl"]
+    s = []
     s.append("The clamped range is chosen to shade as many lights per pixel as SLC (equal work, the talk's equal "
              "time); the measured shading times are under the images. Where clamped ranges take longer, it is "
              "because their ranges are all mid-sized and the tiles list more of them, which favours the baseline. "
@@ -245,8 +269,13 @@ def report(r):
         [f"{c['vpls_requested']:,}"] + [_img(c["images"][f"final_{k}"], k) + "<br>shading {} ms, RMSE {}".format(
             _f(c["methods"][k]["timings_ms"]["shading"]), _f(c["methods"][k]["rmse"])) for k in shown]
         for c in vpl["counts"]]))
+    return s
 
-    s.append("## Path tracing with many triangle lights\n")
+
+def _path_tracing(r):
+    """Per scene: every sampler's equal-time RMSE beside the talk's, its images and SLC's tree walk."""
+    cfg, pt = SimpleNamespace(**r["config"]), r["pt"]
+    s = []
     s.append(f"Progressive path tracing (max depth {r['pt_max_depth']}, next-event estimation with one light "
              f"sampler), every sampler for {cfg.pt_seconds:g} s in this process, RMSE in linear radiance against "
              f"the reference, rendered with `{pt[0]['reference_sampler']}` (unbiased: `tests/test_slc.py`) and other "
@@ -280,13 +309,23 @@ def report(r):
                  f"{_f(w['nodes_visited_mean'])} nodes on average (95th percentile {_f(w['nodes_visited_p95'])}) "
                  f"and finds {_f(w['survivors_mean'])} surviving lights "
                  f"({_f(100 * w['survivors_zero_fraction'])} % of points find none).\n")
+    return s
 
-    s.append("## Convergence\n")
+
+def _convergence(r):
+    """The convergence plots."""
+    pt = r["pt"]
+    s = []
     s.append("RMSE of the running mean against the reference over render time (log-log); an unbiased "
              "sampler's curve falls as 1/√t until it meets the reference's own error.\n\n")
     s.append(_table([p["scene"] for p in pt], [[_img(f"{p['scene']}-convergence.png", p["scene"]) for p in pt]]))
+    return s
 
-    s.append("## Ours vs the talk\n")
+
+def _vs_talk(r):
+    """The ratios that are comparable: ours beside the talk's."""
+    pt, ours = r["pt"], _ours(r["vpl"]["counts"][-1])
+    s = []
     s.append("Absolute times and RMSEs are not comparable (other scenes, machine, resolution, render time); "
              "these ratios are what the reproduction is about. *talk* ratios are computed from the talk's figures.\n\n")
     talk_method = {label: method for label, (method, _) in experiments.VPL_METHODS.items()}
@@ -308,8 +347,14 @@ def report(r):
                     [[name, _f(o), _f(t), _f(o / t)] for name, o, t in rows]))
     s.append("\nAt equal time the RMSE of two unbiased estimators falls as 1/√t alike, so their ratio does not "
              "depend on the render time (once both are well past their first passes).\n")
+    return s
 
-    s.append("## What differs from the talk\n")
+
+def _differences(r):
+    """Where this run's set-up differs from the talk's."""
+    cfg, m, vpl, pt = SimpleNamespace(**r["config"]), r["machine"], r["vpl"], r["pt"]
+    big, ours = vpl["counts"][-1], _ours(vpl["counts"][-1])
+    s = []
     s.append("\n".join(f"* {x}" for x in [
         f"Machine: a CPU ({m['cpu']}, {m['threads']} Dr.Jit threads, Mitsuba `{m['variant']}`) instead of an AMD "
         "Radeon R9 290X GPU. **Absolute times are not comparable; ratios are.**",
@@ -328,4 +373,16 @@ def report(r):
         "many lights per pixel as SLC, the talk shows them at equal time: the measured ratio of their shading "
         f"times is {_f(ours['clamp']['shading_ms'] / ours['slc']['shading_ms'])} here (talk: equal).",
     ]) + "\n")
+    return s
+
+
+#: The writer of each section of ``SECTIONS``, in order: (r) -> its blocks of Markdown.
+_WRITERS = (_setup, _vpl, _filtering, _equal_time_images, _path_tracing, _convergence, _vs_talk, _differences)
+
+
+def report(r):
+    """report.md from the results ``r`` of one run: the title, then each section of ``SECTIONS``."""
+    s = _title(r)
+    for heading, write in zip(SECTIONS, _WRITERS):
+        s += [f"## {heading}\n"] + write(r)
     return "\n\n".join(block.strip("\n") for block in s) + "\n"
