@@ -1,5 +1,5 @@
 """Kernels are compiled in the first pass only: per-pass values (seeds, random ranges) must reach
-the kernels as arrays, not as Python scalars baked into the IR (DESIGN section 7)."""
+the kernels as arrays, not as Python scalars baked into the IR (docs/architecture.md, "Dr.Jit and Mitsuba notes")."""
 import json
 import os
 import subprocess

@@ -158,6 +158,11 @@ def test_one_slot_frequency_is_mass(name, lights):
     check_frequency_is_mass(name, lights)
 
 
+def test_name_is_the_registered_name():
+    """``LightSampler.name`` is how auto's stats report its choice (``sampler_stats.chosen``)."""
+    assert {name: cls.name for name, cls in SAMPLERS.items()} == {name: name for name in SAMPLERS}
+
+
 def test_every_one_slot_pmf_sampler_is_checked(lights):
     """The frequency check must not silently cover nothing: uniform, power and bvh are in it."""
     assert {"uniform", "power", "bvh"} <= {name for name in SAMPLERS if pmf_mass(build(name, lights))}

@@ -6,7 +6,7 @@ is sampled through Mitsuba's own emitter methods. Infinite emitters (environment
 directional) are kept apart as ``infinite`` lights, outside any light tree as in pbrt-v4: each is
 sampled once per vertex through its own ``sample_direction``.
 
-Per light: centre c and bounding radius R (the conservative sphere of DESIGN section 3), normal,
+Per light: centre c and bounding radius R (the conservative sphere: docs/slc.md, "One light sample"), normal,
 area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
 normal) and power. Numpy copies (``np_*``) serve one-time CPU work such as building trees;
 Dr.Jit copies serve kernels.

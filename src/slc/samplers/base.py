@@ -15,7 +15,7 @@ w_L = h(m_i q, p_f), w_B = h(p_f, m_i q) stay unbiased for any mass m_i(x) that 
 alone and is used on both sides: each pair sums to one, so the light term (unbiased with any
 weight w_L) and the BSDF term (unbiased with w_B) add up to the full integrand. A mass that
 depended on the realised survivors (|S| or S) would make w_L + w_B != 1 in expectation: a bias
-(DESIGN section 3). A better-matched mass only lowers the variance.
+(docs/architecture.md, "MIS with a light sampler's mass"). A better-matched mass only lowers the variance.
 """
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ Connect = Callable[[LightChoice, mi.Point2f], mi.Spectrum]
 class LightSampler:
     """Base class. Subclasses set ``name`` and implement ``sample`` and ``mass``."""
 
-    name = "base"
+    name = "base"      # the registered name (``samplers.SAMPLERS``): auto's stats report its choice by it
     slots = 1          # choices returned per shading point
     OPTIONS: tuple[Option, ...] = ()  # the keyword options of __init__ (see ``Option``)
     TAKES_SCENE = False               # __init__ takes ``scene`` (the Mitsuba scene; not a user option)
