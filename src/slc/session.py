@@ -19,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable, ContextManager, Optional
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from slc.errors import InputError
 from slc.integrators.slc_path import DEFAULT_MAX_DEPTH
 from slc.lights import LightSet
 from slc.scenes import files
+
+if TYPE_CHECKING:
+    from slc.cluster import Cluster
 
 #: Rough memory per sample of a wavefront pass (ray, interaction, sampler state) plus buffers.
 BYTES_PER_SAMPLE = 600
@@ -110,7 +113,7 @@ class Job:
     ``config`` is the given one with ``max_depth`` and ``hide_emitters`` resolved, so that the
     checkpoint and the JSON hold the values used."""
 
-    def __init__(self, config: JobConfig, cluster=None):
+    def __init__(self, config: JobConfig, cluster: Optional[Cluster] = None):
         self.cluster = cluster  # a slc.cluster.Cluster, or None: passes in this process
         self.scene = scenes.load(config.scene, config.res)
         own = {} if scenes.is_builtin(config.scene) else files.integrator_settings(config.scene)
@@ -198,7 +201,7 @@ def write_denoised(path: str, mean: np.ndarray, exposure: float) -> tuple[np.nda
     return img, oidn.denoised_path(path)
 
 
-def connect(where: Where):
+def connect(where: Where) -> ContextManager[Optional[Cluster]]:
     """The Dask cluster of ``where``, or a do-nothing context for one process."""
     if not (where.workers or where.scheduler):
         return contextlib.nullcontext()
