@@ -25,7 +25,7 @@ import numpy as np
 
 from slc import args as A
 from slc import integrators  # noqa: F401 - registers slc_path
-from slc import checkpoint, fileio, metrics, oidn, plots, render, samplers, scenes
+from slc import checkpoint, fileio, metrics, oidn, render, samplers, scenes
 from slc.backend import mi
 from slc.errors import InputError
 from slc.integrators.slc_path import DEFAULT_MAX_DEPTH
@@ -298,6 +298,7 @@ def compare(run: CompareRun, on_result: Callable[[str], None] = print) -> dict[s
     """``run``'s equal-time comparison: writes OUT/compare.json (returned), OUT/<sampler>.exr/.png,
     OUT/reference.exr (when rendered), OUT/convergence.png and, with denoise, the denoised images.
     ``on_result`` gets one line per sampler as it finishes."""
+    from slc import plots  # matplotlib: only here, so that a render (and a Dask worker) starts without it
     fileio.check_writable(os.path.join(run.out, "compare.json"))
     if run.job.denoise:
         oidn.require()
