@@ -9,6 +9,7 @@ exactly p(l). Dividing the survivor's contribution by p(l) keeps the estimate un
 The functions work on numpy arrays and on Dr.Jit arrays alike (they use only arithmetic and
 ``minimum``/``maximum`` from the module of their argument).
 """
+import functools
 import math
 
 import numpy as np
@@ -167,12 +168,15 @@ def sphere_distance(x_to_center, bound_radius):
     return _lib(x_to_center).maximum(x_to_center - bound_radius, 0.0)
 
 
+@functools.lru_cache(maxsize=None)
 def bayer(levels):
     """The 2^levels x 2^levels Bayer matrix of ranks 0 .. 4^levels - 1 (ordered dither): every
-    aligned 2^j x 2^j window holds ranks spread evenly over the whole range."""
+    aligned 2^j x 2^j window holds ranks spread evenly over the whole range. Cached (it is drawn
+    every frame), so read-only."""
     m = np.zeros((1, 1), np.int64)
     for _ in range(levels):
         m = np.block([[4 * m, 4 * m + 2], [4 * m + 3, 4 * m + 1]])
+    m.flags.writeable = False
     return m
 
 
@@ -188,13 +192,16 @@ def dither_ranks(cell, period, rng):
     fine = bayer(int(round(math.log2(period))))
     if fine.shape[0] != period:
         raise ValueError(f"period must be a power of two, got {period}")
-    blocks = cell // period
-    coarse = bayer(int(np.ceil(np.log2(int(blocks.max()) + 1))))
-    o1, o2 = rng.integers(0, period, 2), rng.integers(0, coarse.shape[0], 2)
-    b = fine[(cell[:, 1] + o1[1]) % period, (cell[:, 0] + o1[0]) % period]
-    B = coarse[(blocks[:, 1] + o2[1]) % coarse.shape[0], (blocks[:, 0] + o2[0]) % coarse.shape[0]]
+    cell = np.asarray(cell, np.int64)
+    shift = int(round(math.log2(period)))  # bit operations: numpy's int64 % and // are slow
+    cx, cy, bx, by = cell[:, 0], cell[:, 1], cell[:, 0] >> shift, cell[:, 1] >> shift
+    coarse = bayer(int(np.ceil(np.log2(int(max(bx.max(), by.max())) + 1))))
+    m = coarse.shape[0]
+    o1, o2 = rng.integers(0, period, 2), rng.integers(0, m, 2)
+    b = fine.ravel()[(((cy + o1[1]) & (period - 1)) << shift) | ((cx + o1[0]) & (period - 1))]
+    B = coarse.ravel()[((by + o2[1]) & (m - 1)) * m + ((bx + o2[0]) & (m - 1))]
     P, n = fine.size, coarse.size
-    return (n * b + (P + 1) * B) % (P * n), P * n
+    return (n * b + (P + 1) * B) & (P * n - 1), P * n
 
 
 def draw_xi_dithered(cell, period, seed, pass_index):
@@ -212,5 +219,6 @@ def draw_xi_dithered(cell, period, seed, pass_index):
         return np.zeros(0, np.float32)
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 2])
     rank, modulus = dither_ranks(cell, period, rng)
-    xi = np.mod(rng.random() + rank / modulus, 1.0)
+    xi = rng.random() + rank / modulus  # in [0, 2): frac without np.mod's division (exact)
+    xi = np.where(xi >= 1.0, xi - 1.0, xi)
     return np.minimum(xi, np.nextafter(np.float32(1), np.float32(0))).astype(np.float32)

@@ -42,6 +42,8 @@ class Interleave:
 def make(width, height, size=8, block=1):
     """The permutation that groups pixels by phase, then by block of the sub-image, then row and
     column within the block."""
+    if size < 1 or size & (size - 1):
+        raise ValueError(f"the interleave size must be a power of two, got {size}")
     y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)
     phase = (y % size) * size + (x % size)
     sx, sy = x // size, y // size
@@ -67,8 +69,9 @@ def light_subsets(texel, il):
 
     Returns (order, start, count): subset s is lights order[start[s] : start[s] + count[s]].
     """
-    phase = (texel[:, 1] % il.size) * il.size + (texel[:, 0] % il.size)
-    order = np.argsort(phase, kind="stable")
+    m = il.size - 1  # the size is a power of two (8 or 1): bit operations, not numpy's slow int64 %
+    phase = ((texel[:, 1] & m) * il.size + (texel[:, 0] & m)).astype(np.uint16)
+    order = np.argsort(phase, kind="stable")  # a radix sort for 16-bit keys
     count = np.bincount(phase, minlength=il.phases)
     start = np.concatenate([[0], np.cumsum(count)[:-1]])
     return order, start.astype(np.uint32), count.astype(np.uint32)

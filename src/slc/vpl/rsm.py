@@ -18,6 +18,11 @@ from slc.backend import dr, mi
 from slc.errors import InputError
 from slc.metrics import LUMINANCE
 
+#: A VPL's cosine lobe is cut off at this grazing cosine (0.06 degrees above its surface): it adds
+#: at most 1e-3 of a VPL's peak, and it lets culling drop a VPL from every bin of its own flat
+#: surface, where exact 0 = cos would otherwise be decided by rounding, pixel by pixel.
+MIN_EMISSION_COS = 1e-3
+
 
 @dataclass(frozen=True)
 class Spot:

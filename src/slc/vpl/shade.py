@@ -20,6 +20,7 @@ from slc.backend import dr, mi
 from slc.ranges import survival_probability
 from slc.vpl import tiles
 from slc.vpl.gbuffer import RAY_EPSILON
+from slc.vpl.rsm import MIN_EMISSION_COS
 
 
 @dataclass
@@ -33,15 +34,17 @@ class LightArrays:
 
     @staticmethod
     def from_numpy(position, normal, flux, rng, r_t):
-        la = LightArrays(mi.Point3f(*np.asarray(position, np.float32).T), mi.Vector3f(*np.asarray(normal, np.float32).T),
-                         mi.Color3f(*np.asarray(flux, np.float32).T), mi.Float(np.asarray(rng, np.float32)),
-                         mi.Float(np.asarray(r_t, np.float32)))
+        # One contiguous row per component: Dr.Jit copies contiguous rows fastest.
+        rows = np.ascontiguousarray(np.column_stack([position, normal, flux, rng, r_t]).T, np.float32)
+        f = [mi.Float(x) for x in rows]
+        la = LightArrays(mi.Point3f(*f[0:3]), mi.Vector3f(*f[3:6]), mi.Color3f(*f[6:9]), f[9], f[10])
         dr.eval(la.position, la.normal, la.flux, la.range, la.r_t)
         return la
 
 
 def reaches(x, nx, light_pos, light_normal, light_range):
-    """The per-pixel survival test: inside the light's range, and light and pixel face each other.
+    """The per-pixel survival test: inside the light's range, the pixel inside the VPL's emission
+    lobe (cos > rsm.MIN_EMISSION_COS) and facing the VPL.
 
     Shared by shading and the culling tests, so that "same survivors" is the same arithmetic.
     Returns (reaches, unit direction x -> light, distance, distance^2).
@@ -50,7 +53,8 @@ def reaches(x, nx, light_pos, light_normal, light_range):
     d2 = dr.squared_norm(d)
     dist = dr.sqrt(d2)
     w = d / dist
-    hit = (d2 < light_range * light_range) & (dr.dot(light_normal, d) < 0.0) & (dr.dot(nx, d) > 0.0)
+    hit = ((d2 < light_range * light_range) & (dr.dot(light_normal, d) < -MIN_EMISSION_COS * dist)
+           & (dr.dot(nx, d) > 0.0))
     return hit, w, dist, d2
 
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slc.backend import dr, mi
+from slc.vpl.rsm import MIN_EMISSION_COS
 
 #: Relative margin that keeps box tests conservative w.r.t. the per-pixel float test.
 MARGIN = 1e-4
@@ -114,12 +115,16 @@ def bounds(bins, position, mask):
 
 
 def overlaps(center, normal, radius, lo, hi):
-    """Sphere (center, radius) meets box [lo, hi], and part of the box is in front of the light."""
+    """Sphere (center, radius) meets box [lo, hi], and part of the box is inside the light's
+    emission lobe (beyond its grazing cut-off, so a VPL lights no bin of its own flat surface)."""
     q = dr.maximum(dr.maximum(lo - center, center - hi), 0.0)
-    near = dr.squared_norm(q) <= radius * radius * (1.0 + MARGIN)
+    q2 = dr.squared_norm(q)
+    near = q2 <= radius * radius * (1.0 + MARGIN)
     mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    # The most any box point x gets of normal . (x - center), against the emission lobe's cut-off
+    # at the box's nearest point (no point of the box is closer): both grow with the box (monotone).
     support = dr.dot(normal, mid - center) + dr.dot(dr.abs(normal), half)
-    front = support >= -MARGIN * dr.norm(dr.abs(mid - center) + half)  # grows with the box: monotone
+    front = support >= MIN_EMISSION_COS * (1.0 - MARGIN) * dr.sqrt(q2) - MARGIN * dr.norm(dr.abs(mid - center) + half)
     return near & front & (lo.x <= hi.x)
 
 
