@@ -50,18 +50,30 @@ class LightLists:
     index: mi.UInt32       # light indices (each bin's entries contiguous; unused slots between bins)
 
 
-def _tile_ids(il, tile):
+def _tile_grid(il, tile):
+    """Each tile's bin number, phase, row and column (tiles in grid order), and the grid's size.
+
+    Bins are numbered coarse bin by coarse bin: the COARSE x COARSE bins that test one coarse
+    list are neighbouring SIMD lanes of list building, so a packet loops over one list, not over
+    the longest of several (this halves the time of the finer level)."""
     tx, ty = -(-il.sub_width // tile), -(-il.sub_height // tile)
-    ids = (il.phase * ty + il.sub_y // tile) * tx + il.sub_x // tile
-    return ids, tx, ty
+    phase, by, bx = np.unravel_index(np.arange(il.phases * ty * tx), (il.phases, ty, tx))
+    number = np.empty(len(phase), np.int64)
+    number[np.lexsort((bx, by, bx // COARSE, by // COARSE, phase))] = np.arange(len(phase))
+    return number, phase, by, bx, tx, ty
+
+
+def _tile_ids(il, tile):
+    number, _, _, _, tx, ty = _tile_grid(il, tile)
+    return number[(il.phase * ty + il.sub_y // tile) * tx + il.sub_x // tile], tx, ty
 
 
 def _coarse(il, tile):
     """Coarse bins of COARSE x COARSE tiles and each tile's coarse bin (bounds come from the tiles)."""
-    _, tx, ty = _tile_ids(il, tile)
+    number, phase, by, bx, tx, ty = _tile_grid(il, tile)
     ctx, cty = -(-tx // COARSE), -(-ty // COARSE)
-    phase, by, bx = np.unravel_index(np.arange(il.phases * ty * tx), (il.phases, ty, tx))
-    parent = (phase * cty + by // COARSE) * ctx + bx // COARSE
+    parent = np.empty(len(number), np.int64)
+    parent[number] = (phase * cty + by // COARSE) * ctx + bx // COARSE
     subset = np.repeat(np.arange(il.phases), ctx * cty)
     return mi.UInt32(parent.astype(np.uint32)), Bins(None, mi.UInt32(subset.astype(np.uint32)), len(subset))
 
