@@ -29,11 +29,10 @@ def _survivors(lists, pixel_bin, pos, nrm, mask, lights):
     k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
     light = idx[off[pb][pix] + k]
     pi, li = mi.UInt32(pix.astype(np.uint32)), mi.UInt32(light.astype(np.uint32))
-    hit, *_ = shade.reaches(dr.gather(mi.Point3f, pos, pi), dr.gather(mi.Vector3f, nrm, pi),
-                             dr.gather(mi.Point3f, lights.position, li), dr.gather(mi.Vector3f, lights.normal, li),
-                             dr.gather(mi.Float, lights.range, li))
+    lp, ln, radius, _ = lights.at(li)
+    hit, *_ = shade.reaches(dr.gather(mi.Point3f, pos, pi), dr.gather(mi.Vector3f, nrm, pi), lp, ln, radius)
     hit = np.asarray(hit)
-    return np.sort(pix[hit] * len(np.asarray(lights.range)) + light[hit])
+    return np.sort(pix[hit] * dr.width(lights.flux) + light[hit])
 
 
 @pytest.mark.parametrize("interleaved", [True, False])

@@ -25,21 +25,26 @@ from slc.vpl.rsm import MIN_EMISSION_COS
 
 @dataclass
 class LightArrays:
-    """VPLs in subset order on the device, with this frame's ranges."""
-    position: mi.Point3f
-    normal: mi.Vector3f
+    """VPLs in subset order on the device, with this frame's ranges, packed four floats a light
+    (position and range; normal and r_t): a light's culling test or shading reads two packets,
+    not eight separate floats."""
+    sphere: mi.Float       # x, y, z, survival test radius per light
+    lobe: mi.Float         # normal x, y, z, threshold range of the 1/p weight (inf: no reweighting)
     flux: mi.Color3f
-    range: mi.Float        # survival test radius
-    r_t: mi.Float          # threshold range of the 1/p weight (inf: no reweighting)
 
     @staticmethod
     def from_numpy(position, normal, flux, rng, r_t):
-        # One contiguous row per component: Dr.Jit copies contiguous rows fastest.
-        rows = np.ascontiguousarray(np.column_stack([position, normal, flux, rng, r_t]).T, np.float32)
-        f = [mi.Float(x) for x in rows]
-        la = LightArrays(mi.Point3f(*f[0:3]), mi.Vector3f(*f[3:6]), mi.Color3f(*f[6:9]), f[9], f[10])
-        dr.eval(la.position, la.normal, la.flux, la.range, la.r_t)
+        def packed(xyz, w):
+            return mi.Float(np.column_stack([xyz, w]).astype(np.float32).ravel())
+        flux = np.ascontiguousarray(np.asarray(flux, np.float32).T)
+        la = LightArrays(packed(position, rng), packed(normal, r_t), mi.Color3f(*(mi.Float(c) for c in flux)))
+        dr.eval(la.sphere, la.lobe, la.flux)
         return la
+
+    def at(self, i, active=True):
+        """(position, normal, survival radius, r_t) of lights ``i``."""
+        s, n = dr.gather(mi.Vector4f, self.sphere, i, active), dr.gather(mi.Vector4f, self.lobe, i, active)
+        return mi.Point3f(s.x, s.y, s.z), mi.Vector3f(n.x, n.y, n.z), s.w, n.w
 
 
 def reaches(x, nx, light_pos, light_normal, light_range):
@@ -71,14 +76,13 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
 
     def body(k, acc, n):
         i = dr.gather(mi.UInt32, lists.index, offset + k)
-        lp = dr.gather(mi.Point3f, lights.position, i)
-        ln = dr.gather(mi.Vector3f, lights.normal, i)
-        hit, w, dist, d2 = reaches(position, normal, lp, ln, dr.gather(mi.Float, lights.range, i))
+        lp, ln, radius, r_t = lights.at(i)
+        hit, w, dist, d2 = reaches(position, normal, lp, ln, radius)
         if scene is not None:
             ray = mi.Ray3f(position + normal * eps, w)
             ray.maxt = dist * (1.0 - 1e-3) - eps
             hit &= ~scene.ray_test(ray, hit)
-        p = survival_probability(dist, dr.gather(mi.Float, lights.r_t, i))
+        p = survival_probability(dist, r_t)
         g = dr.dot(normal, w) * -dr.dot(ln, w) / (dr.maximum(d2, lmin2) * p * (math.pi * math.pi))
         flux = dr.gather(mi.Color3f, lights.flux, i, hit)
         return k + 1, acc + dr.select(hit, flux * g, 0.0), n + dr.select(hit, 1, 0)

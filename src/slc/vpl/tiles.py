@@ -149,8 +149,8 @@ def _lists(bins, lights, cand):
 
     def body(k, n):
         i = dr.gather(mi.UInt32, cand.index, k)
-        hit = overlaps(dr.gather(mi.Point3f, lights.position, i), dr.gather(mi.Vector3f, lights.normal, i),
-                       dr.gather(mi.Float, lights.range, i), bins.lo, bins.hi)
+        position, normal, radius, _ = lights.at(i)
+        hit = overlaps(position, normal, radius, bins.lo, bins.hi)
         dr.scatter(index, i, slots + n, hit)
         return k + 1, n + dr.select(hit, 1, 0)
     _, n = dr.while_loop((mi.UInt32(cand.offset), mi.UInt32(0)), lambda k, n: k < end, body)
