@@ -61,3 +61,40 @@ def test_culled_lists_have_brute_force_survivors(setup, interleaved, method):
         assert np.array_equal(np.asarray(acc), np.asarray(acc0))
         assert np.all(np.asarray(visited) >= np.asarray(n))
         assert np.asarray(visited).sum() < np.asarray(visited0).sum()  # the lists really are culled
+
+
+def test_box_test_is_conservative_and_drops_a_vpl_from_its_own_flat_surface():
+    """``tiles.overlaps`` holds for every box that holds a point the per-pixel test reaches (random
+    lights, boxes and points, many of them grazing), and it drops a VPL lying on a flat floor from
+    the floor's boxes beside it (the emission lobe's cut-off), while a box above the floor keeps it."""
+    rng = np.random.default_rng(4)
+    n = 200_000
+    center = rng.uniform(-1, 1, (n, 3))
+    normal = rng.normal(size=(n, 3))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    lo = rng.uniform(-1, 1, (n, 3))
+    hi = lo + rng.uniform(0, 0.5, (n, 3)) * (rng.random((n, 1)) < 0.7)  # 30 %: flat in every axis
+    t = rng.random((n, 3))
+    x = lo + t * (hi - lo)
+    # Many grazing points: on the light's tangent plane (ties decided by rounding), or just inside
+    # or outside the emission lobe's cut-off.
+    kind = rng.integers(0, 3, n)
+    d = x - center
+    d -= np.sum(d * normal, 1, keepdims=True) * normal  # in the tangent plane
+    cos = rsm.MIN_EMISSION_COS * (1 + rng.uniform(-1e-3, 1e-3, n)) * (kind > 0)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True) * np.sqrt(1 - cos ** 2)[:, None] + cos[:, None] * normal
+    x[kind < 2] = (center + d * rng.uniform(0.01, 1.5, (n, 1)))[kind < 2]
+    lo, hi = np.minimum(lo, x), np.maximum(hi, x)
+    radius = rng.uniform(0, 2, n)
+    f = lambda a: mi.Point3f(*a.astype(np.float32).T)  # noqa: E731
+    nx = mi.Vector3f(*(center - x).astype(np.float32).T)  # the point faces the light
+    hit, *_ = shade.reaches(f(x), nx, f(center), mi.Vector3f(*normal.astype(np.float32).T), mi.Float(radius.astype(np.float32)))
+    ok = tiles.overlaps(f(center), mi.Vector3f(*normal.astype(np.float32).T), mi.Float(radius.astype(np.float32)), f(lo), f(hi))
+    hit, ok = np.asarray(hit), np.asarray(ok)
+    assert hit.sum() > 10_000
+    assert not np.any(hit & ~ok), f"{np.sum(hit & ~ok)} boxes dropped a light that reaches one of their points"
+
+    up = mi.Vector3f(0, 1, 0)
+    floor = tiles.overlaps(mi.Point3f(0, 0, 0), up, mi.Float(10.0), mi.Point3f(0.5, 0, -0.2), mi.Point3f(0.9, 0, 0.2))
+    above = tiles.overlaps(mi.Point3f(0, 0, 0), up, mi.Float(10.0), mi.Point3f(0.5, 0, -0.2), mi.Point3f(0.9, 0.01, 0.2))
+    assert not floor[0] and above[0]
