@@ -50,54 +50,42 @@ class LightLists:
     index: mi.UInt32       # light indices (each bin's entries contiguous; unused slots between bins)
 
 
-def _tile_grid(il, tile):
-    """Each tile's bin number, phase, row and column (tiles in grid order), and the grid's size.
-
-    Bins are numbered coarse bin by coarse bin: the COARSE x COARSE bins that test one coarse
-    list are neighbouring SIMD lanes of list building, so a packet loops over one list, not over
-    the longest of several (this halves the time of the finer level)."""
-    tx, ty = -(-il.sub_width // tile), -(-il.sub_height // tile)
-    phase, by, bx = np.unravel_index(np.arange(il.phases * ty * tx), (il.phases, ty, tx))
-    number = np.empty(len(phase), np.int64)
-    number[np.lexsort((bx, by, bx // COARSE, by // COARSE, phase))] = np.arange(len(phase))
-    return number, phase, by, bx, tx, ty
-
-
 def _tile_ids(il, tile):
-    number, _, _, _, tx, ty = _tile_grid(il, tile)
-    return number[(il.phase * ty + il.sub_y // tile) * tx + il.sub_x // tile], tx, ty
+    """Each reordered pixel's tile number, and how many tile numbers each phase has.
 
-
-def _coarse(il, tile):
-    """Coarse bins of COARSE x COARSE tiles and each tile's coarse bin (bounds come from the tiles)."""
-    number, phase, by, bx, tx, ty = _tile_grid(il, tile)
+    Tiles are numbered coarse bin by coarse bin, COARSE^2 numbers to a coarse bin (at the
+    sub-image's edges some stay empty bins): the bins that test one coarse list then fill whole
+    SIMD packets of list building, so a packet loops over that list, not over the longest of
+    several (lane work of the finer level in vpl-house: 7.0 M lane-tests in grid order, 2.3 M)."""
+    tx, ty = -(-il.sub_width // tile), -(-il.sub_height // tile)
     ctx, cty = -(-tx // COARSE), -(-ty // COARSE)
-    parent = np.empty(len(number), np.int64)
-    parent[number] = (phase * cty + by // COARSE) * ctx + bx // COARSE
-    subset = np.repeat(np.arange(il.phases), ctx * cty)
-    return mi.UInt32(parent.astype(np.uint32)), Bins(None, mi.UInt32(subset.astype(np.uint32)), len(subset))
+    bx, by = il.sub_x // tile, il.sub_y // tile
+    ids = ((il.phase * cty + by // COARSE) * ctx + bx // COARSE) * COARSE ** 2 + (by % COARSE) * COARSE + bx % COARSE
+    return ids, ctx * cty * COARSE ** 2
 
 
 def tiles(il, tile=16):
-    """Screen tiles of ``tile`` x ``tile`` pixels in each sub-image (pixels of one subset)."""
-    ids, tx, ty = _tile_ids(il, tile)
-    subset = np.repeat(np.arange(il.phases), tx * ty)
-    parent, coarse = _coarse(il, tile)
-    return Bins(mi.UInt32(ids.astype(np.uint32)), mi.UInt32(subset.astype(np.uint32)), len(subset),
-                parent=parent, coarse=coarse)
+    """Screen tiles of ``tile`` x ``tile`` pixels in each sub-image (pixels of one subset), and
+    their coarse bins of COARSE x COARSE tiles (bounds come from the tiles)."""
+    ids, per_phase = _tile_ids(il, tile)
+    n = il.phases * per_phase
+    subset = np.repeat(np.arange(il.phases), per_phase)
+    coarse = Bins(None, mi.UInt32(subset[::COARSE ** 2].astype(np.uint32)), n // COARSE ** 2)
+    return Bins(mi.UInt32(ids.astype(np.uint32)), mi.UInt32(subset.astype(np.uint32)), n,
+                parent=mi.UInt32((np.arange(n) // COARSE ** 2).astype(np.uint32)), coarse=coarse)
 
 
 def clusters(il, depth, mask, tile=32, slices=16):
     """Tiles cut into ``slices`` view-space depth slices, exponentially spaced between the nearest
     and farthest visible depth (equal relative thickness, like [Olsson12]); a cluster's coarse bin
     is its tile."""
-    ids, tx, ty = _tile_ids(il, tile)
+    ids, per_phase = _tile_ids(il, tile)
     z = dr.select(mask, depth, dr.nan)
     near = dr.maximum(dr.min(dr.select(mask, depth, dr.inf)), 1e-6)
     far = dr.maximum(dr.max(dr.select(mask, depth, 0.0)), near * (1 + 1e-6))
     s = dr.floor(dr.log(z / near) / dr.log(far / near) * slices)
     s = mi.UInt32(dr.clip(dr.select(mask, s, 0.0), 0, slices - 1))
-    tile_subset = np.repeat(np.arange(il.phases), tx * ty)
+    tile_subset = np.repeat(np.arange(il.phases), per_phase)
     coarse = Bins(None, mi.UInt32(tile_subset.astype(np.uint32)), len(tile_subset))
     parent = np.repeat(np.arange(len(tile_subset)), slices)
     return Bins(mi.UInt32(ids.astype(np.uint32)) * slices + s, mi.UInt32(np.repeat(tile_subset, slices).astype(np.uint32)),
@@ -143,9 +131,10 @@ def overlaps(center, normal, radius, lo, hi):
 def _lists(bins, lights, cand):
     """Per-bin lists of the candidates (``cand``: LightLists per bin) whose range meets the bin:
     one lane per bin loops over its candidates and writes each hit into its own next slot."""
-    slots = dr.prefix_sum(cand.count)  # exclusive: bin b's first slot
-    index = dr.zeros(mi.UInt32, max(int(dr.sum(cand.count)[0]) if bins.count else 0, 1))
-    end = cand.offset + dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no loop
+    count = dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no slots, no loop
+    slots = dr.prefix_sum(count)  # exclusive: bin b's first slot
+    index = dr.zeros(mi.UInt32, max(int(dr.sum(count)[0]) if bins.count else 0, 1))
+    end = cand.offset + count
 
     def body(k, n):
         i = dr.gather(mi.UInt32, cand.index, k)
