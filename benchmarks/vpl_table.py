@@ -96,7 +96,8 @@ def main():
     ap.add_argument("--vpls", default="65536", help="RSM texel counts, comma-separated")
     ap.add_argument("--frames", type=int, default=3, help="timed frames per row (new xi each)")
     ap.add_argument("--tolerance", type=float, default=pipeline.Settings().tolerance)
-    ap.add_argument("--sweep", default="0.0003", help="extra tolerances for slc rows (both xi), comma-separated")
+    ap.add_argument("--sweep", default="0.0005",
+                    help="extra tolerances for slc rows (both xi), comma-separated (default 0.0005: the talk's)")
     ap.add_argument("--no-denoisers", dest="denoisers", action="store_false",
                     help="skip the rows with the 81-tap denoiser")
     ap.add_argument("--out", default="benchmarks/results/vpl_table.json")

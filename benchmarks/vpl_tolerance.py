@@ -7,8 +7,10 @@ Per scene: the exact VPL sum (every VPL, no culling, no interleaving, no filteri
 of the exact sum's cost: the full reference takes many minutes at 1920x1152); then none, and slc
 (dithered xi) and clamp (range calibrated to slc's lights per pixel) at every tolerance, one
 warm-up frame each, then --frames frames with new xi, rows round-robin, so that a change of machine
-load hits every row alike: compare rows within one run (ratios). RMSE: final image x exposure at
-the sampled pixels against the exact sum, mean over frames; times: medians.
+load hits every row alike: compare rows within one run (ratios); none and clamp use no random
+numbers, so they render only --fixed-frames of the rounds. RMSE: final image x exposure at the
+sampled pixels against the exact sum, mean over frames (slc's varies by tens of percent from frame
+to frame, hence its 8 frames); times: medians.
 
     .venv/bin/python benchmarks/vpl_tolerance.py --res 1920x1152 --out benchmarks/results/vpl_tolerance.json
 """
@@ -59,6 +61,8 @@ def measure(name, a):
     got = {k: [] for k in rows}
     for f in [None] + list(range(a.frames)):  # None: the warm-up frame (JIT compilation)
         for k, (method, _) in rows.items():
+            if f is not None and method != "slc" and f >= a.fixed_frames:
+                continue  # none and clamp draw no random numbers: every frame is the same image
             fr = renderers[k].frame(index=10_000 if f is None else f, method=method)
             if f is not None:
                 err = float(np.sqrt(np.mean((fr.final.reshape(-1, 3)[pix] * base.exposure - ref) ** 2)))
@@ -88,13 +92,17 @@ def main():
     ap.add_argument("--tolerances", type=lambda s: [float(x) for x in s.split(",")],
                     default=[0.0005, 0.0004, 0.00035, 0.0003, 0.00025],
                     help="epsilon_max values, comma-separated (default 0.0005,0.0004,0.00035,0.0003,0.00025)")
-    ap.add_argument("--frames", type=int, default=2, help="timed frames per row (default 2)")
+    ap.add_argument("--frames", type=int, default=8,
+                    help="timed frames per slc row, new xi each (default 8: the error changes much from frame to frame)")
+    ap.add_argument("--fixed-frames", type=int, default=2,
+                    help="timed frames of none and clamp, whose image is the same every frame (default 2)")
     ap.add_argument("--sample", type=int, default=16, help="the reference covers 1/SAMPLE of the pixels (default 16)")
     ap.add_argument("--cache", default="", help="directory for the sampled references (default: none)")
     ap.add_argument("--out", default="benchmarks/results/vpl_tolerance.json", help="JSON (default %(default)s)")
     a = ap.parse_args()
     result = {"width": a.res[0], "height": a.res[1], "vpls_requested": a.vpls, "threads": dr.thread_count(),
-              "variant": mi.variant(), "frames": a.frames, "load_average_start": os.getloadavg(), "scenes": []}
+              "variant": mi.variant(), "frames": a.frames, "fixed_frames": a.fixed_frames,
+              "load_average_start": os.getloadavg(), "scenes": []}
     for name in a.scenes.split(","):
         result["scenes"].append(measure(name, a))
         result["load_average_end"] = os.getloadavg()

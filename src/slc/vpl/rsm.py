@@ -4,10 +4,11 @@ The RSM is an R x R perspective image seen from the spot light whose frustum jus
 cone. Each texel whose ray hits a lit surface becomes one VPL at the hit point with the surface
 normal and the flux the texel reflects: Phi = I(w) * dOmega * albedo, where I(w) is the spot's
 intensity (with its cone fall-off) and dOmega the texel's solid angle. A diffuse reflector emits
-that flux with a cosine lobe, I_vpl(w) = Phi / pi * cos where cos > MIN_EMISSION_COS (else 0), so its
-maximum intensity, used for the random range, is lum(Phi) / pi. Texels that miss, or lie outside the cone, carry no flux and
-are dropped (so N is R^2 minus those); each VPL keeps its texel coordinates, which assign it to
-an interleaved-sampling subset (a regular sub-grid of the RSM: every subset covers the whole cone).
+that flux with a cosine lobe, I_vpl(w) = Phi / pi * cos where cos > MIN_EMISSION_COS (else 0), so
+its maximum intensity, used for the random range, is lum(Phi) / pi. Texels that miss, or lie outside
+the cone, carry no flux and are dropped (so N is R^2 minus those); each VPL keeps its texel
+coordinates, which assign it to an interleaved-sampling subset (a regular sub-grid of the RSM:
+every subset covers the whole cone).
 """
 import math
 from dataclasses import dataclass, replace
