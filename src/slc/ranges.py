@@ -17,9 +17,9 @@ import numpy as np
 from slc.backend import dr
 
 #: Largest error one VPL may add, in display units (the paper's epsilon_max): the default of
-#: ``slc vpl``. The talk used 0.0005; 0.0003 keeps SLC's error within 1.5x no culling's in both
+#: ``slc vpl``. The talk used 0.0005; 0.00025 keeps SLC's error within 1.5x no culling's in both
 #: built-in VPL scenes at 65,536 VPLs with shading still > 25x faster (benchmarks/vpl_tolerance.py).
-VPL_TOLERANCE = 0.0003
+VPL_TOLERANCE = 0.00025
 
 
 def _lib(x):
