@@ -74,3 +74,19 @@ def test_room_indirect_light_bleeds_colour():
     assert red_wall.sum() > 0.05 * len(v)
     f = v.flux[red_wall].sum(0)
     assert f[0] > 3 * f[1]
+
+
+@pytest.mark.parametrize("name", ["vpl-room", "vpl-house"])
+def test_emission_cut_off_barely_changes_the_exact_sum(name, monkeypatch):
+    """The VPL lobe's cut-off at cos = MIN_EMISSION_COS drops only grazing light: the exact VPL sum
+    (every VPL at every pixel) moves by less than 1e-4 of itself, per channel, against cos > 0."""
+    from slc.vpl import pipeline, shade
+    r = pipeline.Renderer(load(name, (48, 32)), pipeline.Settings(vpls=1024))
+    cut, _ = r.exact()
+    monkeypatch.setattr(shade, "MIN_EMISSION_COS", 0.0)
+    full, _ = r.exact()
+    total = full.reshape(-1, 3).sum(0)
+    assert np.all(total > 0)
+    change = np.abs(full - cut).reshape(-1, 3).sum(0) / total
+    assert np.all(change < 1e-4), change  # measured: 7e-7 (vpl-room), 2e-8 (vpl-house)
+    assert np.all(cut <= full + 1e-7)  # it only ever removes light
