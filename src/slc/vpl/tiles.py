@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slc.backend import dr, mi
+from slc.vpl.rsm import MIN_EMISSION_COS
 
 #: Relative margin that keeps box tests conservative w.r.t. the per-pixel float test.
 MARGIN = 1e-4
@@ -50,41 +51,41 @@ class LightLists:
 
 
 def _tile_ids(il, tile):
+    """Each reordered pixel's tile number, and how many tile numbers each phase has.
+
+    Tiles are numbered coarse bin by coarse bin, COARSE^2 numbers to a coarse bin (at the
+    sub-image's edges some stay empty bins): the bins that test one coarse list then fill whole
+    SIMD packets of list building, so a packet loops over that list, not over the longest of
+    several (lane work of the finer level in vpl-house: 7.0 M lane-tests in grid order, 2.3 M)."""
     tx, ty = -(-il.sub_width // tile), -(-il.sub_height // tile)
-    ids = (il.phase * ty + il.sub_y // tile) * tx + il.sub_x // tile
-    return ids, tx, ty
-
-
-def _coarse(il, tile):
-    """Coarse bins of COARSE x COARSE tiles and each tile's coarse bin (bounds come from the tiles)."""
-    _, tx, ty = _tile_ids(il, tile)
     ctx, cty = -(-tx // COARSE), -(-ty // COARSE)
-    phase, by, bx = np.unravel_index(np.arange(il.phases * ty * tx), (il.phases, ty, tx))
-    parent = (phase * cty + by // COARSE) * ctx + bx // COARSE
-    subset = np.repeat(np.arange(il.phases), ctx * cty)
-    return mi.UInt32(parent.astype(np.uint32)), Bins(None, mi.UInt32(subset.astype(np.uint32)), len(subset))
+    bx, by = il.sub_x // tile, il.sub_y // tile
+    ids = ((il.phase * cty + by // COARSE) * ctx + bx // COARSE) * COARSE ** 2 + (by % COARSE) * COARSE + bx % COARSE
+    return ids, ctx * cty * COARSE ** 2
 
 
 def tiles(il, tile=16):
-    """Screen tiles of ``tile`` x ``tile`` pixels in each sub-image (pixels of one subset)."""
-    ids, tx, ty = _tile_ids(il, tile)
-    subset = np.repeat(np.arange(il.phases), tx * ty)
-    parent, coarse = _coarse(il, tile)
-    return Bins(mi.UInt32(ids.astype(np.uint32)), mi.UInt32(subset.astype(np.uint32)), len(subset),
-                parent=parent, coarse=coarse)
+    """Screen tiles of ``tile`` x ``tile`` pixels in each sub-image (pixels of one subset), and
+    their coarse bins of COARSE x COARSE tiles (bounds come from the tiles)."""
+    ids, per_phase = _tile_ids(il, tile)
+    n = il.phases * per_phase
+    subset = np.repeat(np.arange(il.phases), per_phase)
+    coarse = Bins(None, mi.UInt32(subset[::COARSE ** 2].astype(np.uint32)), n // COARSE ** 2)
+    return Bins(mi.UInt32(ids.astype(np.uint32)), mi.UInt32(subset.astype(np.uint32)), n,
+                parent=mi.UInt32((np.arange(n) // COARSE ** 2).astype(np.uint32)), coarse=coarse)
 
 
 def clusters(il, depth, mask, tile=32, slices=16):
     """Tiles cut into ``slices`` view-space depth slices, exponentially spaced between the nearest
     and farthest visible depth (equal relative thickness, like [Olsson12]); a cluster's coarse bin
     is its tile."""
-    ids, tx, ty = _tile_ids(il, tile)
+    ids, per_phase = _tile_ids(il, tile)
     z = dr.select(mask, depth, dr.nan)
     near = dr.maximum(dr.min(dr.select(mask, depth, dr.inf)), 1e-6)
     far = dr.maximum(dr.max(dr.select(mask, depth, 0.0)), near * (1 + 1e-6))
     s = dr.floor(dr.log(z / near) / dr.log(far / near) * slices)
     s = mi.UInt32(dr.clip(dr.select(mask, s, 0.0), 0, slices - 1))
-    tile_subset = np.repeat(np.arange(il.phases), tx * ty)
+    tile_subset = np.repeat(np.arange(il.phases), per_phase)
     coarse = Bins(None, mi.UInt32(tile_subset.astype(np.uint32)), len(tile_subset))
     parent = np.repeat(np.arange(len(tile_subset)), slices)
     return Bins(mi.UInt32(ids.astype(np.uint32)) * slices + s, mi.UInt32(np.repeat(tile_subset, slices).astype(np.uint32)),
@@ -114,26 +115,31 @@ def bounds(bins, position, mask):
 
 
 def overlaps(center, normal, radius, lo, hi):
-    """Sphere (center, radius) meets box [lo, hi], and part of the box is in front of the light."""
+    """Sphere (center, radius) meets box [lo, hi], and part of the box is inside the light's
+    emission lobe (beyond its grazing cut-off, so a VPL lights no bin of its own flat surface)."""
     q = dr.maximum(dr.maximum(lo - center, center - hi), 0.0)
-    near = dr.squared_norm(q) <= radius * radius * (1.0 + MARGIN)
+    q2 = dr.squared_norm(q)
+    near = q2 <= radius * radius * (1.0 + MARGIN)
     mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    # The most any box point x gets of normal . (x - center), against the emission lobe's cut-off
+    # at the box's nearest point (no point of the box is closer): both grow with the box (monotone).
     support = dr.dot(normal, mid - center) + dr.dot(dr.abs(normal), half)
-    front = support >= -MARGIN * dr.norm(dr.abs(mid - center) + half)  # grows with the box: monotone
+    front = support >= MIN_EMISSION_COS * (1.0 - MARGIN) * dr.sqrt(q2) - MARGIN * dr.norm(dr.abs(mid - center) + half)
     return near & front & (lo.x <= hi.x)
 
 
 def _lists(bins, lights, cand):
     """Per-bin lists of the candidates (``cand``: LightLists per bin) whose range meets the bin:
     one lane per bin loops over its candidates and writes each hit into its own next slot."""
-    slots = dr.prefix_sum(cand.count)  # exclusive: bin b's first slot
-    index = dr.zeros(mi.UInt32, max(int(dr.sum(cand.count)[0]) if bins.count else 0, 1))
-    end = cand.offset + dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no loop
+    count = dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no slots, no loop
+    slots = dr.prefix_sum(count)  # exclusive: bin b's first slot
+    index = dr.zeros(mi.UInt32, max(int(dr.sum(count)[0]) if bins.count else 0, 1))
+    end = cand.offset + count
 
     def body(k, n):
         i = dr.gather(mi.UInt32, cand.index, k)
-        hit = overlaps(dr.gather(mi.Point3f, lights.position, i), dr.gather(mi.Vector3f, lights.normal, i),
-                       dr.gather(mi.Float, lights.range, i), bins.lo, bins.hi)
+        position, normal, radius, _ = lights.at(i)
+        hit = overlaps(position, normal, radius, bins.lo, bins.hi)
         dr.scatter(index, i, slots + n, hit)
         return k + 1, n + dr.select(hit, 1, 0)
     _, n = dr.while_loop((mi.UInt32(cand.offset), mi.UInt32(0)), lambda k, n: k < end, body)
