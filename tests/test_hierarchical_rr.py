@@ -157,8 +157,8 @@ def test_node_bounds_nest_in_float32(offset):
     xp = mi.Point3f(*(dr.gather(mi.Float, mi.Float(np.ascontiguousarray(x[:, i])), k // C) for i in range(3)))
     node = dr.gather(mi.UInt32, mi.UInt32(child.astype(np.uint32)), k % C)
     par = dr.gather(mi.UInt32, t.node_parent, node)
-    pc, dc, rc, _ = hrr.node_bound(xp, node, mi.Bool(True))
-    pp, dp, rp, _ = hrr.node_bound(xp, par, mi.Bool(True))
+    pc, dc, rc, _, _ = hrr.node_bound(xp, node, mi.Bool(True))
+    pp, dp, rp, _, _ = hrr.node_bound(xp, par, mi.Bool(True), leaf=False)
     gc, gp = hrr._rate_bound(dc, rc), hrr._rate_bound(dp, rp)
     pc, pp, gc, gp = (np.array(v) for v in (pc, pp, gc, gp))
     assert np.all(pc <= pp), f"{np.sum(pc > pp)} (point, node) pairs with p_child > p_parent"
@@ -202,3 +202,33 @@ def test_rqmc_xi_is_uniform_each_pass_and_stratified_over_passes():
     assert gaps.max() < 2.7 / passes  # three-gap theorem: at most ~phi^2 / N
     ind = np.stack([ranges.one_minus_xi(n, 11, p) for p in range(passes)])
     assert np.diff(np.sort(1 - ind, axis=0), axis=0).max(axis=0).mean() > 3 / passes
+
+
+def test_leaf_bound_is_the_lights_survival_probability():
+    """The packed node record: at every leaf, node_bound's p is bit-identical to p_i(x) computed
+    from the light's own float32 centre, radius and r_t (the sampler's expression), and an inner
+    node's bound read with ``leaf=False`` equals the one read with the leaf test."""
+    c, radii, r_t = _lights(1e4, n=64, seed=5)
+    hrr = _hrr(c, radii, r_t, "poisson")
+    t = hrr.tree
+    x = _points(c, 32)
+    leaves = np.nonzero(t.np_light != 0xFFFFFFFF)[0]
+    P, L = len(x), len(leaves)
+    k = dr.arange(mi.UInt32, P * L)
+    xp = mi.Point3f(*(dr.gather(mi.Float, mi.Float(np.ascontiguousarray(x[:, i])), k // L) for i in range(3)))
+    node = dr.gather(mi.UInt32, mi.UInt32(leaves.astype(np.uint32)), k % L)
+    lid = dr.gather(mi.UInt32, t.node_light, node)
+    P3 = lambda a: mi.Point3f(*(mi.Float(np.ascontiguousarray(a[:, i].astype(np.float32))) for i in range(3)))  # noqa: E731
+    dist = dr.norm(xp - dr.gather(mi.Point3f, P3(c), lid))
+    d = ranges.sphere_distance(dist, dr.gather(mi.Float, mi.Float(radii.astype(np.float32)), lid))
+    want = ranges.survival_probability(d, dr.gather(mi.Float, mi.Float(r_t.astype(np.float32)), lid))
+    got = hrr.node_bound(xp, node, mi.Bool(True))[0]
+    assert np.array_equal(np.array(got), np.array(want))
+    assert 0 < np.mean(np.array(want) < 1) < 1
+    inner = np.nonzero(t.np_light == 0xFFFFFFFF)[0].astype(np.uint32)
+    xi = mi.Point3f(*(mi.Float(np.full(len(inner), x[0, i])) for i in range(3)))
+    a = hrr.node_bound(xi, mi.UInt32(inner), mi.Bool(True))
+    b = hrr.node_bound(xi, mi.UInt32(inner), mi.Bool(True), leaf=False)
+    for u, v in zip(a[:3] + a[4:], b[:3] + b[4:]):
+        assert np.array_equal(np.array(u), np.array(v))
+

@@ -108,22 +108,31 @@ class HierarchicalRR:
         c, R, rt, S, rest, lo, hi = node_bounds(tree, np.asarray(centers, np.float64),
                                                 np.asarray(radii, np.float64), np.asarray(r_t, np.float64))
         self.np_center, self.np_radius, self.np_rt, self.np_sum, self.np_lo, self.np_hi = c, R, rt, S, lo, hi
-        P = lambda a: mi.Point3f(*(mi.Float(np.ascontiguousarray(a[:, i])) for i in range(3)))  # noqa: E731
-        self.center, self.lo, self.hi = P(c), P(lo), P(hi)
-        self.radius, self.rt, self.sum, self.rest = mi.Float(R), mi.Float(rt), mi.Float(S), mi.Float(rest)
-        self.depth = mi.UInt32(tree.np_depth.astype(np.uint32))
+        # One 8-float record per node, read by two packet gathers (instead of 11 scalar ones):
+        # inner (lo, r_t, hi, S), leaf (centre, r_t, R, 0, 0, S).
+        leaf = tree.np_light != NO_LIGHT
+        rec = np.zeros((tree.num_nodes, 8), np.float32)
+        rec[:, 0:3] = np.where(leaf[:, None], c, lo)
+        rec[:, 4:7] = np.where(leaf[:, None], np.stack([R, 0 * R, 0 * R], 1), hi)
+        rec[:, 3], rec[:, 7] = rt, S
+        self.record, self.rest = mi.Float(rec.ravel()), mi.Float(rest)
 
-    def node_bound(self, x, node, active):
-        """-> (p_N(x), d_N(x), r_t,N, |x - c_light|) of ``node``: d_N is the distance to an
-        inner node's box, to a leaf's light sphere (so a leaf's p_N is exactly p_i(x))."""
-        lid = dr.gather(mi.UInt32, self.tree.node_light, node, active)
-        leaf, inner = active & (lid != NO_LIGHT), active & (lid == NO_LIGHT)
-        dist = dr.norm(x - dr.gather(mi.Point3f, self.center, node, leaf))
-        lo, hi = dr.gather(mi.Point3f, self.lo, node, inner), dr.gather(mi.Point3f, self.hi, node, inner)
-        d = dr.select(leaf, sphere_distance(dist, dr.gather(mi.Float, self.radius, node, leaf)),
-                      dr.norm(dr.maximum(dr.maximum(lo - x, x - hi), 0.0)))
-        rt = dr.gather(mi.Float, self.rt, node, active)
-        return survival_probability(d, rt), d, rt, dist
+    def node_bound(self, x, node, active, leaf=None):
+        """-> (p_N(x), d_N(x), r_t,N, |x - c_light|, S_N) of ``node``: d_N is the distance to an
+        inner node's box, to a leaf's light sphere (so a leaf's p_N is exactly p_i(x)).
+        ``leaf``: the mask of leaves if known (False: an inner node, such as a parent)."""
+        a = dr.gather(mi.Vector4f, self.record, 2 * node, active)
+        b = dr.gather(mi.Vector4f, self.record, 2 * node + 1, active)
+        corner, far = mi.Point3f(a.x, a.y, a.z), mi.Point3f(b.x, b.y, b.z)
+        box = dr.norm(dr.maximum(dr.maximum(corner - x, x - far), 0.0))
+        if leaf is False:
+            dist, d = mi.Float(0), box
+        else:
+            if leaf is None:
+                leaf = dr.gather(mi.UInt32, self.tree.node_light, node, active) != NO_LIGHT
+            dist = dr.norm(x - corner)
+            d = dr.select(leaf, sphere_distance(dist, b.x), box)
+        return survival_probability(d, a.w), d, a.w, dist, b.w
 
     @staticmethod
     def _rate_bound(d, rt):
@@ -157,22 +166,20 @@ class HierarchicalRR:
         sampler that gives this point its uniforms; ``visit`` sees ``hit`` at reached leaves."""
         t, poisson = self.tree, self.mode == "poisson"
 
-        def test(node, lid, leaf, st):
+        def test(node, topo, leaf, st):
             bits, smp = st[0], st[-1]
-            p, d, rt, dist = self.node_bound(x, node, mi.Bool(True))
-            root = node == 0
-            par = dr.gather(mi.UInt32, t.node_parent, node)
-            pp, dp, rtp, _ = self.node_bound(x, par, ~root)
+            p, d, rt, dist, s_node = self.node_bound(x, node, mi.Bool(True), leaf)
+            root, par = node == 0, topo.z
+            pp, dp, rtp, _, s_par = self.node_bound(x, par, ~root, leaf=False)
             u = self._uniform(smp)
             if not poisson:
                 return self._tog_step(u, p, pp, root), dist, st[:-1] + (smp,)
-            s_node = dr.gather(mi.Float, self.sum, node)
             e_node = dr.select(leaf, p, _occupied(s_node * self._rate_bound(d, rt)))
             g_par = self._rate_bound(dp, rtp)
-            e_par = _occupied(dr.gather(mi.Float, self.sum, par, ~root) * g_par)
+            e_par = _occupied(s_par * g_par)
             o_node = _occupied(s_node * g_par)
             left = ~root & (par + 1 == node)
-            depth = mi.UInt64(dr.gather(mi.UInt32, self.depth, node))
+            depth = mi.UInt64(topo.w)
             forced = ~left & (((bits >> depth) & 1) == 1)
             o_rest = _occupied(dr.gather(mi.Float, self.rest, node, forced) * g_par)
             enter, empty = self._poisson_step(u, root, left, forced, e_node, e_par, o_node, o_rest)

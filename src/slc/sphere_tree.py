@@ -98,7 +98,9 @@ class SphereTree:
         self.np_light, self.np_skip, self.np_depth = light, skip, depth
         self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
         self.depth = int(depth.max())
-        self.node_light, self.node_skip, self.node_parent = mi.UInt32(light), mi.UInt32(skip), mi.UInt32(parent)
+        self.node_light, self.node_parent = mi.UInt32(light), mi.UInt32(parent)
+        # (light, skip, parent, depth) per node: one packet gather per step of the walk.
+        self.node_topology = mi.UInt32(np.stack([light, skip, parent, depth.astype(np.uint32)], 1).ravel())
         leaves = np.nonzero(light != NO_LIGHT)[0]
         self._leaf_node, self._leaf_light = mi.UInt32(leaves.astype(np.uint32)), mi.UInt32(light[leaves])
         self._levels = []  # deepest first: (internal nodes, left children, right children)
@@ -143,8 +145,9 @@ class SphereTree:
     def traverse(self, x, test, visit, state, active):
         """The stackless walk from the root for points x, entering the nodes that ``test`` passes.
 
-        ``enter, dist, state = test(node, light, leaf, state)`` decides per lane (``light`` is
-        NO_LIGHT at inner nodes; ``dist`` = |x - c_light| at leaves); then
+        ``enter, dist, state = test(node, topo, leaf, state)`` decides per lane (``topo`` =
+        (light, skip, parent, depth) of the node, light NO_LIGHT at inner nodes; ``dist`` =
+        |x - c_light| at leaves); then
         ``state = visit(state, light, leaf & enter, dist)`` is called once per node visited.
         An entered node continues at node + 1 (its left child, or for a leaf the next node, which
         is its skip), any other at its skip. ``state`` is the caller's loop state (a tuple of
@@ -153,11 +156,11 @@ class SphereTree:
         tree, M = self, self.num_nodes
 
         def body(node, visited, state):
-            lid = dr.gather(mi.UInt32, tree.node_light, node)
-            leaf = lid != NO_LIGHT
-            enter, dist, state = test(node, lid, leaf, state)
-            state = visit(state, lid, leaf & enter, dist)
-            node = dr.select(enter, node + 1, dr.gather(mi.UInt32, tree.node_skip, node))
+            topo = dr.gather(mi.Vector4u, tree.node_topology, node)
+            leaf = topo.x != NO_LIGHT
+            enter, dist, state = test(node, topo, leaf, state)
+            state = visit(state, topo.x, leaf & enter, dist)
+            node = dr.select(enter, node + 1, topo.y)
             return node, visited + 1, state
 
         node0 = dr.select(active, mi.UInt32(0), mi.UInt32(M))
@@ -171,8 +174,8 @@ class SphereTree:
         centres ``lc``, bounds R ``lb`` and ranges r ``lr``."""
         tree = self
 
-        def test(node, lid, leaf, state):
-            inner = ~leaf
+        def test(node, topo, leaf, state):
+            inner, lid = ~leaf, topo.x
             c = dr.gather(mi.Point3f, tree.node_center, node, inner)
             r = dr.gather(mi.Float, tree.node_radius, node, inner)
             inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
