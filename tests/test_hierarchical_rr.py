@@ -92,17 +92,17 @@ def test_every_light_reached_with_its_survival_probability(mode, offset):
 class _NoForcedSibling(HierarchicalRR):
     """Broken: a right child never learns that its left sibling was empty."""
 
-    @staticmethod
-    def _poisson_step(u, root, left, forced, e_node, e_par, o_node, o_rest):
-        return HierarchicalRR._poisson_step(u, root, left, forced & False, e_node, e_par, o_node, o_rest)
+    @classmethod
+    def _poisson_step(cls, u, root, left, forced, e_node, e_par, o_node, o_rest):
+        return super()._poisson_step(u, root, left, forced & False, e_node, e_par, o_node, o_rest)
 
 
 class _Unconditional(HierarchicalRR):
     """Broken: enter with p_N instead of p_N / p_parent."""
 
-    @staticmethod
-    def _tog_step(u, p, p_parent, root):
-        return HierarchicalRR._tog_step(u, p, p_parent * 0 + 1, root)
+    @classmethod
+    def _tog_step(cls, u, p, p_parent, root):
+        return super()._tog_step(u, p, p_parent * 0 + 1, root)
 
 
 @pytest.mark.parametrize("mode,cls", [("poisson", _NoForcedSibling), ("tog", _Unconditional)])
@@ -232,3 +232,25 @@ def test_leaf_bound_is_the_lights_survival_probability():
     for u, v in zip(a[:3] + a[4:], b[:3] + b[4:]):
         assert np.array_equal(np.array(u), np.array(v))
 
+
+
+@pytest.mark.parametrize("broken", [False, True])
+def test_uniform_compares_as_46_bits(broken):
+    """``below`` in float32 decides u < t as the float64 sum u1 + u2 2^-23 does, at thresholds
+    inside u1's 2^-23 cell and elsewhere; the negative control (u1 alone) differs."""
+    n = 1 << 16
+    rng = np.random.default_rng(2)
+    u1 = rng.integers(0, 1 << 23, n) * 2.0 ** -23
+    u2 = rng.integers(0, 1 << 23, n) * 2.0 ** -23
+    t = rng.uniform(0, 1, n).astype(np.float32)
+    inside = np.arange(n) % 2 == 0  # t a few float32 ulps above u1, inside its cell
+    t[inside] = u1[inside].astype(np.float32)
+    for k in range(1, 4):
+        step = inside & (np.arange(n) % 8 >= 2 * k - 2)
+        t[step] = np.nextafter(t[step], np.float32(1))
+    u1[: n // 16], t[: n // 16] = 0.0, t[: n // 16] * np.float32(1e-6)  # tiny probabilities: u2 decides
+    want = u1 + u2 * 2.0 ** -23 < t.astype(np.float64)
+    F = lambda a: mi.Float(a.astype(np.float32))  # noqa: E731
+    got = np.array(HierarchicalRR.below((F(u1), F(0 * u2 if broken else u2)), mi.Float(t)))
+    assert 0.1 < np.mean(want[inside]) < 0.9 and np.any(want[: n // 16])
+    assert np.array_equal(got, want) != broken

@@ -40,7 +40,7 @@ distance's rounding), inner boxes are exact unions (min / max do not round, and 
 distances are monotone), inner r_t are raised by 1e-5 over their children's: the computed
 p_child <= p_parent and g_child <= g_parent also in float32 (tests/test_hierarchical_rr.py checks
 it at coordinates of 10^4 with radii of 10^-3). The uniforms carry 46 bits (two sampler draws,
-compared in float64), so a light with p_i(x) = 1e-9 is still reached with frequency p_i(x).
+compared exactly in float32), so a light with p_i(x) = 1e-9 is still reached with frequency p_i(x).
 """
 import numpy as np
 
@@ -141,25 +141,31 @@ class HierarchicalRR:
         return dr.select(gap > 0, 1.0 / gap, dr.inf)
 
     @staticmethod
-    def _uniform(smp):
-        """46 bits: two float32 draws (multiples of 2^-23), kept below 1, in float64; compared
-        with float32 probabilities (relative precision 6e-8 at any size)."""
-        u = mi.Float64(smp.next_1d()) + mi.Float64(smp.next_1d()) * 2.0 ** -23
-        return dr.minimum(u, 1.0 - 2.0 ** -52)
+    def uniform(smp):
+        """46 bits: two float32 draws (u1, u2), multiples of 2^-23: u = u1 + u2 2^-23 (``below``)."""
+        return smp.next_1d(), smp.next_1d()
 
     @staticmethod
-    def _tog_step(u, p, p_parent, root):
+    def below(u, t):
+        """u < t for the 46-bit u = u1 + u2 2^-23 and a float32 probability t, exactly, in float32:
+        u1 + 2^-23 <= t decides yes, u1 >= t no, and inside u1's cell t - u1 (a multiple of
+        t's ulp below 2^-23) and its scaling by 2^23 are exact."""
+        u1, u2 = u
+        return (u1 + 2.0 ** -23 <= t) | ((u1 < t) & (u2 < (t - u1) * 2.0 ** 23))
+
+    @classmethod
+    def _tog_step(cls, u, p, p_parent, root):
         """TOG 2019: enter with p_N / p_parent (p_parent(root) = 1)."""
-        return (p > 0) & (u < mi.Float64(p / dr.select(root, 1.0, p_parent)))
+        return (p > 0) & cls.below(u, p / dr.select(root, 1.0, p_parent))
 
-    @staticmethod
-    def _poisson_step(u, root, left, forced, e_node, e_par, o_node, o_rest):
+    @classmethod
+    def _poisson_step(cls, u, root, left, forced, e_node, e_par, o_node, o_rest):
         """-> (enter, empty): enter with E(N) / E(P) (left child), E(N) / O_rest (right child
         whose left sibling was empty: ``forced``; P's points are then in the rest of P, rate
         (S_P - S_left) g_P), E(N) (any other); ``empty``: a left child without a point at P's
         level (u >= O(N, P) / E(P)), which forces its sibling."""
         denom = dr.select(root, 1.0, dr.select(left, e_par, dr.select(forced, o_rest, 1.0)))
-        return u < mi.Float64(e_node / denom), left & ~(u < mi.Float64(o_node / denom))
+        return cls.below(u, e_node / denom), left & ~cls.below(u, o_node / denom)
 
     def walk(self, x, visit, state, active):
         """``SphereTree.traverse`` with this mode's roulette. ``state[-1]`` must be the Mitsuba
@@ -171,7 +177,7 @@ class HierarchicalRR:
             p, d, rt, dist, s_node = self.node_bound(x, node, mi.Bool(True), leaf)
             root, par = node == 0, topo.z
             pp, dp, rtp, _, s_par = self.node_bound(x, par, ~root, leaf=False)
-            u = self._uniform(smp)
+            u = self.uniform(smp)
             if not poisson:
                 return self._tog_step(u, p, pp, root), dist, st[:-1] + (smp,)
             e_node = dr.select(leaf, p, _occupied(s_node * self._rate_bound(d, rt)))

@@ -206,8 +206,7 @@ class SLCSampler(LightSampler):
             dist = dr.norm(x - dr.gather(mi.Point3f, lights.center, lid))
             if self.xi in PER_POINT:  # this point's own roulette per light, 46-bit uniform
                 smp = state[-1]
-                u = mi.Float64(smp.next_1d()) + mi.Float64(smp.next_1d()) * 2.0 ** -23
-                hit = u < mi.Float64(self.survival(x, lid, mi.Bool(True), dist))
+                hit = HierarchicalRR.below(HierarchicalRR.uniform(smp), self.survival(x, lid, mi.Bool(True), dist))
                 state = state[:-1] + (smp,)
             else:
                 hit = in_range(dist, dr.gather(mi.Float, lights.radius, lid), dr.gather(mi.Float, self.range, lid))
