@@ -24,14 +24,14 @@ import numpy as np
 from slc.samplers.base import LightSampler
 from slc.samplers.bvh import BVHSampler
 from slc.samplers.power import PowerSampler
-from slc.samplers.slc import SLCSampler, pilot_points
+from slc.samplers.slc import AUTO_TARGET, DEFAULT_TOLERANCE, SLCSampler, pilot_points, threshold_ranges
 
 #: SLC's pass time over a BVH pass (slc poisson, k 4, against bvh: 1.3-3x in docs/slc.md).
 SLC_COST = 2.0
 #: Below this median V_pow power sampling is as good as it gets (dim-room: 0.009; room-5k: 0.24).
 POWER_ENOUGH = 0.05
-#: Pilot points used for the variance proxies (numpy, n lights x points).
-PROXY_POINTS = 256
+#: Every PROXY_STRIDE-th pilot point enters the variance proxies (numpy, n lights x points).
+PROXY_STRIDE = 2
 
 
 def variance_proxies(points, centers, radii, intensity, power, r_t, chunk=64):
@@ -60,17 +60,22 @@ class AutoSampler(LightSampler):
         super().__init__(lights)
         bvh_names = {o.name for o in BVHSampler.OPTIONS}
         bvh_options = {k: v for k, v in options.items() if k in bvh_names}
-        slc = SLCSampler(lights, scene=scene, **{k: v for k, v in options.items() if k not in bvh_names})
-        pts = pilot_points(scene, PROXY_POINTS) if scene is not None else np.zeros((0, 3))
+        slc_options = {k: v for k, v in options.items() if k not in bvh_names}
+        # One pilot for both the tolerance and the proxies, and only the chosen sampler is built.
+        pts = pilot_points(scene) if scene is not None else np.zeros((0, 3))
         self.v_slc = self.v_pow = None
-        use_slc = True
-        if len(pts):
-            v_slc, v_pow = variance_proxies(pts, lights.np_center, lights.np_radius, lights.np_intensity,
-                                            lights.np_power, slc.np_rt)
+        use_slc, calibrated = True, None
+        if len(pts) and np.any(lights.np_intensity > 0):  # else SLCSampler says what is missing
+            calibrated = threshold_ranges(lights, slc_options.get("tolerance", DEFAULT_TOLERANCE),
+                                      slc_options.get("exposure", 1.0), pts,
+                                      slc_options.get("target_survivors", AUTO_TARGET))
+            v_slc, v_pow = variance_proxies(pts[::PROXY_STRIDE], lights.np_center, lights.np_radius,
+                                            lights.np_intensity, lights.np_power, calibrated[1])
             self.v_slc, self.v_pow = float(np.median(v_slc)), float(np.median(v_pow))
             use_slc = (1 + self.v_slc) * SLC_COST < 1 + self.v_pow
         if use_slc:
-            self.inner = slc
+            self.inner = SLCSampler(lights, scene=scene, pilot=pts if len(pts) else None, calibrated=calibrated,
+                                    **slc_options)
         else:
             self.inner = PowerSampler(lights) if self.v_pow < POWER_ENOUGH else BVHSampler(lights, **bvh_options)
         self.slots = self.inner.slots

@@ -71,6 +71,19 @@ def pilot_points(scene, count=PILOT_POINTS):
     return np.stack([np.array(v) for v in (si.p.x, si.p.y, si.p.z)], 1)[ok].astype(np.float64)
 
 
+def threshold_ranges(lights, tolerance, exposure=1.0, pilot=None, target_survivors=AUTO_TARGET):
+    """-> (eps, r_t per light, numpy): eps given, or for ``'auto'`` from the pilot's points
+    (``FALLBACK_TOLERANCE`` without any); r_t = 0 for lights without intensity."""
+    I = lights.np_intensity
+    if tolerance == "auto":
+        pts = np.zeros((0, 3)) if pilot is None else pilot
+        eps = ranges.calibrate_tolerance(pts, lights.np_center, lights.np_radius, I, exposure, target_survivors)
+        tolerance = FALLBACK_TOLERANCE if eps is None else eps
+    alpha = ranges.alpha_from_tolerance(I, float(tolerance), exposure)
+    with np.errstate(divide="ignore"):
+        return float(tolerance), np.where(I > 0, ranges.threshold_range(alpha), 0.0)
+
+
 OPTIONS = (
     Option("k", A.positive_int, DEFAULT_K, "most lights kept per shading point by the reservoir"),
     Option("tolerance", A.tolerance, DEFAULT_TOLERANCE,
@@ -105,7 +118,7 @@ class SLCSampler(LightSampler):
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
-                 target="distance"):
+                 target="distance", pilot=None, calibrated=None):
         super().__init__(lights)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -124,14 +137,11 @@ class SLCSampler(LightSampler):
         self.tolerance_rule, self.pilot_size = ("auto", 0) if tolerance == "auto" else ("given", None)
         self.target_survivors = float(target_survivors)
         if tolerance == "auto":
-            pts = pilot_points(scene) if scene is not None else np.zeros((0, 3))
-            self.pilot_size = len(pts)
-            eps = ranges.calibrate_tolerance(pts, lights.np_center, lights.np_radius, I, exposure, target_survivors)
-            tolerance = FALLBACK_TOLERANCE if eps is None else eps
-        self.tolerance = float(tolerance)
-        alpha = ranges.alpha_from_tolerance(I, self.tolerance, exposure)
-        with np.errstate(divide="ignore"):
-            self.np_rt = np.where(I > 0, ranges.threshold_range(alpha), 0.0)
+            pilot = pilot_points(scene) if pilot is None and scene is not None else pilot
+            self.pilot_size = 0 if pilot is None else len(pilot)
+        # ``calibrated``: threshold_ranges' result for these options and pilot, when the caller has it.
+        self.tolerance, self.np_rt = calibrated or threshold_ranges(lights, tolerance, exposure, pilot,
+                                                                    target_survivors)
         self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
         self.res = reservoirs.Uniform(k) if reservoir == "uniform" else reservoirs.Weighted()
