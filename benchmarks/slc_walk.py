@@ -3,6 +3,7 @@
 For each scene and ``--xi`` mode: the walk (survivors into the default reservoir) over
 ``--points`` camera first hits, timed as the median of ``--reps`` runs after one that compiles;
 nodes whose bound was computed per point (mean, p95), survivors per point, points with none.
+With ``--passes``, also the median time of a whole path-traced pass per mode and for uniform.
 Modes alternate within every repetition, so a change of machine load hits each alike; compare
 ratios within one run (or across runs of different checkouts made back to back).
 
@@ -17,6 +18,7 @@ from slc import integrators  # noqa: F401
 from slc import fileio, samplers, scenes
 from slc.backend import dr, mi
 from slc.lights import LightSet
+from slc.render import pass_seed
 from slc.samplers.slc import XI_MODES, pilot_points
 
 
@@ -42,6 +44,25 @@ def measure(scene, ls, points, reps):
             "survivors_mean": float(s.mean()), "survivors_zero_fraction": float(np.mean(s == 0))}
 
 
+def pass_times(scene, lights, specs, passes, max_depth=5):
+    """Median wall time of one path-traced pass (emitters hidden) per sampler spec, round robin."""
+    runs = {}
+    for name, opts in specs:
+        ls = samplers.make(name, lights, scene=scene, **opts)
+        integ = mi.load_dict({"type": "slc_path", "max_depth": max_depth, "light_sampler": name,
+                              "hide_emitters": True})
+        integ.prepare(scene, light_sampler=ls, lights=lights)
+        runs[name + ":" + ",".join(f"{k}={v}" for k, v in opts.items())] = (integ, [])
+    for r in range(passes + 2):  # the first two compile
+        for integ, ts in runs.values():
+            t0 = time.perf_counter()
+            integ.begin_pass(0, r)
+            dr.eval(mi.render(scene, integrator=integ, spp=1, seed=pass_seed(0, r)))
+            dr.sync_thread()
+            ts.append(time.perf_counter() - t0)
+    return {k: 1000 * float(np.median(ts[2:])) for k, (_, ts) in runs.items()}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", default="building-5k,building-59k,street", help="built-in scenes, comma-separated")
@@ -49,7 +70,9 @@ def main():
                     help=f"xi modes of the slc sampler, comma-separated, of {', '.join(XI_MODES)}")
     ap.add_argument("--points", type=int, default=16384, help="camera first hits (about)")
     ap.add_argument("--reps", type=int, default=7, help="timed walks per mode (median)")
-    ap.add_argument("--res", default="160x90", help="film size, which sets the camera's aspect")
+    ap.add_argument("--res", default="160x90", help="film size: the camera's aspect, and the passes' size")
+    ap.add_argument("--passes", type=int, default=0,
+                    help="also time this many path-traced passes (depth 5) of uniform and of each mode, round robin")
     ap.add_argument("--out", default="benchmarks/results/slc_walk.json")
     a = ap.parse_args()
     res = tuple(map(int, a.res.split("x")))
@@ -64,6 +87,11 @@ def main():
                   f"  nodes {row['nodes_mean']:6.1f} (p95 {row['nodes_p95']:.0f})  surv {row['survivors_mean']:.2f}",
                   flush=True)
             rows.append(row)
+        if a.passes:
+            specs = [("uniform", {})] + [("slc", {"xi": xi}) for xi in a.xi.split(",")]
+            ms = pass_times(scene, lights, specs, a.passes)
+            print(f"{name:13s} pass ms: " + ", ".join(f"{k} {v:.0f}" for k, v in ms.items()), flush=True)
+            rows.append({"scene": name, "pass_ms": ms, "res": list(res)})
         fileio.write_json(a.out, {"points": a.points, "reps": a.reps, "variant": mi.variant(),
                                   "threads": dr.thread_count(), "rows": rows})
 
