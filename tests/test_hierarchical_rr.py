@@ -218,8 +218,8 @@ def test_leaf_bound_is_the_lights_survival_probability():
     xp = mi.Point3f(*(dr.gather(mi.Float, mi.Float(np.ascontiguousarray(x[:, i])), k // L) for i in range(3)))
     node = dr.gather(mi.UInt32, mi.UInt32(leaves.astype(np.uint32)), k % L)
     lid = dr.gather(mi.UInt32, t.node_light, node)
-    P3 = lambda a: mi.Point3f(*(mi.Float(np.ascontiguousarray(a[:, i].astype(np.float32))) for i in range(3)))  # noqa: E731
-    dist = dr.norm(xp - dr.gather(mi.Point3f, P3(c), lid))
+    c32 = mi.Point3f(*(mi.Float(np.ascontiguousarray(c[:, i].astype(np.float32))) for i in range(3)))
+    dist = dr.norm(xp - dr.gather(mi.Point3f, c32, lid))
     d = ranges.sphere_distance(dist, dr.gather(mi.Float, mi.Float(radii.astype(np.float32)), lid))
     want = ranges.survival_probability(d, dr.gather(mi.Float, mi.Float(r_t.astype(np.float32)), lid))
     got = hrr.node_bound(xp, node, mi.Bool(True))[0]

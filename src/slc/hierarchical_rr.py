@@ -35,6 +35,10 @@ parent P (P holds >= 1 point at its own level) decides:
   without lights): enter with E(R) / (1 - exp(-(S_P - S_L) g_P)); otherwise R is unconditioned:
   enter with E(R).
 
+Cost: the walk is bound by memory reads, so a node's values are one 8-float record read by two
+packet gathers, a parent (always an inner node) reads its box only, and the tree's topology is one
+4-word gather per step (measured: benchmarks/slc_walk.py, docs/slc.md).
+
 Float32: leaf boxes hold their light spheres with a margin relative to R and to |c| (the sphere
 distance's rounding), inner boxes are exact unions (min / max do not round, and float32 box
 distances are monotone), inner r_t are raised by 1e-5 over their children's: the computed
