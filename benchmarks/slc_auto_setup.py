@@ -1,7 +1,8 @@
 """Start-up cost of the ``auto`` light sampler: wall time of ``samplers.make('auto', ...)`` per
 scene (the pilot's camera rays, the tolerance, the variance proxies and the chosen sampler's
-build), median of ``--reps`` after one warm-up, and what it chose. Compare checkouts by running
-this with each one's sources, back to back.
+build), median of ``--reps`` after one warm-up, and what it chose; beside it the builds of the
+``slc`` and ``bvh`` samplers alone (what ``auto`` no longer builds when it picks another). Compare
+checkouts by running this with each one's sources, back to back.
 
     python benchmarks/slc_auto_setup.py --scenes building-5k,building-59k,room-5k,dim-room
 """
@@ -28,16 +29,20 @@ def main():
     for name in a.scenes.split(","):
         scene = scenes.load(name, res)
         lights = LightSet(scene)
-        times = []
+        times = {"auto": [], "slc": [], "bvh": []}
         for r in range(a.reps + 1):
-            t0 = time.perf_counter()
-            ls = samplers.make("auto", lights, scene=scene)
-            dr.sync_thread()
-            if r:
-                times.append(time.perf_counter() - t0)
-        row = {"scene": name, "lights": lights.num_lights, "setup_s": float(np.median(times)),
-               "chosen": ls.stats()["chosen"]}
-        print(f"{name:13s} {row['setup_s']:7.3f} s  -> {row['chosen']}", flush=True)
+            for kind, ts in times.items():
+                t0 = time.perf_counter()
+                ls = samplers.make(kind, lights, scene=scene)
+                dr.sync_thread()
+                if r:
+                    ts.append(time.perf_counter() - t0)
+                if kind == "auto":
+                    chosen = ls.stats()["chosen"]
+        row = {"scene": name, "lights": lights.num_lights, "chosen": chosen,
+               **{f"{k}_setup_s": float(np.median(v)) for k, v in times.items()}}
+        print(f"{name:13s} auto {row['auto_setup_s']:7.3f} s -> {chosen}; slc {row['slc_setup_s']:.3f} s,"
+              f" bvh {row['bvh_setup_s']:.3f} s", flush=True)
         rows.append(row)
         fileio.write_json(a.out, {"reps": a.reps, "variant": mi.variant(), "rows": rows})
 
