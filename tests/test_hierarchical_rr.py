@@ -53,7 +53,6 @@ def _walk(hrr, x, n_lights, pairs=None):
     counts = dr.zeros(mi.UInt32, RUNS * P * n_lights)
     smp = mi.load_dict({"type": "independent"})
     smp.seed(7, lanes)
-    hit_mask = [dr.zeros(mi.Bool, lanes) for _ in range(2)] if pairs else None
 
     def visit(state, light, hit, dist):
         dr.scatter_add(counts, mi.UInt32(1), (run * P + point) * n_lights + light, hit)
