@@ -24,7 +24,7 @@ import numpy as np
 from slc.samplers.base import LightSampler
 from slc.samplers.bvh import BVHSampler
 from slc.samplers.power import PowerSampler
-from slc.samplers.slc import AUTO_TARGET, DEFAULT_TOLERANCE, SLCSampler, pilot_points, threshold_ranges
+from slc.samplers.slc import AUTO_TARGET, DEFAULT_TOLERANCE, SLCSampler, pilot_points, calibrated_ranges
 
 #: SLC's pass time over a BVH pass (slc poisson, k 4, against bvh: 1.3-3x in docs/slc.md).
 SLC_COST = 2.0
@@ -66,9 +66,9 @@ class AutoSampler(LightSampler):
         self.v_slc = self.v_pow = None
         use_slc, calibrated = True, None
         if len(pts) and np.any(lights.np_intensity > 0):  # else SLCSampler says what is missing
-            calibrated = threshold_ranges(lights, slc_options.get("tolerance", DEFAULT_TOLERANCE),
-                                      slc_options.get("exposure", 1.0), pts,
-                                      slc_options.get("target_survivors", AUTO_TARGET))
+            calibrated = calibrated_ranges(lights, slc_options.get("tolerance", DEFAULT_TOLERANCE),
+                                       slc_options.get("exposure", 1.0), pts,
+                                       slc_options.get("target_survivors", AUTO_TARGET))
             v_slc, v_pow = variance_proxies(pts[::PROXY_STRIDE], lights.np_center, lights.np_radius,
                                             lights.np_intensity, lights.np_power, calibrated[1])
             self.v_slc, self.v_pow = float(np.median(v_slc)), float(np.median(v_pow))

@@ -71,7 +71,7 @@ def pilot_points(scene, count=PILOT_POINTS):
     return np.stack([np.array(v) for v in (si.p.x, si.p.y, si.p.z)], 1)[ok].astype(np.float64)
 
 
-def threshold_ranges(lights, tolerance, exposure=1.0, pilot=None, target_survivors=AUTO_TARGET):
+def calibrated_ranges(lights, tolerance, exposure=1.0, pilot=None, target_survivors=AUTO_TARGET):
     """-> (eps, r_t per light, numpy): eps given, or for ``'auto'`` from the pilot's points
     (``FALLBACK_TOLERANCE`` without any); r_t = 0 for lights without intensity."""
     I = lights.np_intensity
@@ -139,9 +139,9 @@ class SLCSampler(LightSampler):
         if tolerance == "auto":
             pilot = pilot_points(scene) if pilot is None and scene is not None else pilot
             self.pilot_size = 0 if pilot is None else len(pilot)
-        # ``calibrated``: threshold_ranges' result for these options and pilot, when the caller has it.
-        self.tolerance, self.np_rt = calibrated or threshold_ranges(lights, tolerance, exposure, pilot,
-                                                                    target_survivors)
+        # ``calibrated``: calibrated_ranges' result for these options and pilot, when the caller has it.
+        self.tolerance, self.np_rt = calibrated or calibrated_ranges(lights, tolerance, exposure, pilot,
+                                                                     target_survivors)
         self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
         self.res = reservoirs.Uniform(k) if reservoir == "uniform" else reservoirs.Weighted()
