@@ -1,4 +1,20 @@
+import gc
 import os
 import sys
 
+import pytest
+
 sys.path.insert(0, os.path.dirname(__file__))  # tests import stattest
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _release_scenes(request):
+    """At the end of each test module, drop the scenes it cached (its ``lru_cache`` functions) and
+    collect: Dr.Jit traces a virtual call once per live instance of the class, so a cached scene
+    with thousands of emitters slows every later render in the process (measured: a test_slc case
+    4 s alone, 13 s after test_scenes_builtin)."""
+    yield
+    for value in vars(request.module).values():
+        if callable(getattr(value, "cache_clear", None)):
+            value.cache_clear()
+    gc.collect()

@@ -1,8 +1,10 @@
 """Every bad input to ``slc render`` ends with exit code 2, one ``slc: ...`` line on stderr naming
 the problem (no traceback) and no file written or changed.
 
-Each case runs the real command in a subprocess. The tests run as root here, where permission
-bits don't stop writes, so the unwritable output is a path below a regular file.
+Each case runs the command in this process (``slc.cli.main``, stderr read at the file descriptor,
+so Mitsuba's and Dr.Jit's own messages count too); the cases in ``END_TO_END``, one of each kind,
+also run the real command in a subprocess. The tests run as root here, where permission bits don't
+stop writes, so the unwritable output is a path below a regular file.
 """
 import os
 import subprocess
@@ -125,6 +127,11 @@ BAD = [  # id, arguments after `slc render` ({i}: input folder, {o}: output fold
 ]
 
 
+#: Cases also run as ``python -m slc.cli`` (a file error, a Mitsuba parse error, a bad option, an
+#: output error and the memory check).
+END_TO_END = ("missing-file", "malformed-xml", "nan-vertex", "unknown-sampler", "tolerance-nan", "res-too-big",
+              "out-below-file")
+
 # Known gaps, each owned elsewhere; strict, so a fix makes the case fail until its mark goes.
 KNOWN = {"malformed-mtl": "trimesh swallows MTL parse errors, so scenes/files.py reports 'no emitters' "
                           "instead of naming the MTL file"}
@@ -156,10 +163,22 @@ def assert_refused(proc, words):
     assert "Traceback" not in proc.stderr
 
 
+def cli_in_process(args, capfd):
+    """``slc ARGS`` by ``slc.cli.main`` in this process -> CompletedProcess (text)."""
+    from slc import cli
+    capfd.readouterr()
+    try:
+        code = cli.main(args) or 0
+    except SystemExit as e:
+        code = e.code
+    out, err = capfd.readouterr()
+    return subprocess.CompletedProcess(args, code, out, err)
+
+
 @pytest.mark.parametrize("args, words", [
     pytest.param(a, w, id=i, marks=[pytest.mark.xfail(reason=KNOWN[i], strict=True)] if i in KNOWN else [])
     for i, a, w in BAD])
-def test_bad_input_refused(tmp_path, args, words):
+def test_bad_input_refused(tmp_path, args, words, request, capfd, monkeypatch):
     inp = tmp_path / "in"
     inp.mkdir()
     for name, content in FILES.items():
@@ -168,11 +187,15 @@ def test_bad_input_refused(tmp_path, args, words):
     (inp / "dir.exr").mkdir()
     before = snapshot(tmp_path)
     argv = [a.format(i=inp, o=tmp_path / "out") for a in args]
-    proc = run_slc(["render", "--res", "8x8", "--quiet", "--out", str(tmp_path / "out" / "img.exr"), *argv],
-                   env={"SLC_MEMORY_LIMIT": str(256 << 20)})  # later options win over these defaults
-    assert_refused(proc, words)
-    assert snapshot(tmp_path) == before
-    assert not (tmp_path / "out").exists()
+    argv = ["render", "--res", "8x8", "--quiet", "--out", str(tmp_path / "out" / "img.exr"), *argv]  # later win
+    monkeypatch.setenv("SLC_MEMORY_LIMIT", str(256 << 20))
+    runs = [cli_in_process(argv, capfd)]
+    if request.node.callspec.id in END_TO_END:
+        runs.append(run_slc(argv))
+    for proc in runs:
+        assert_refused(proc, words)
+        assert snapshot(tmp_path) == before
+        assert not (tmp_path / "out").exists()
 
 
 def test_vpl_unknown_method_refused(tmp_path):
