@@ -10,9 +10,9 @@ sys.path.insert(0, os.path.dirname(__file__))  # tests import stattest
 @pytest.fixture(scope="module", autouse=True)
 def _release_scenes(request):
     """At the end of each test module, drop the scenes it cached (its ``lru_cache`` functions) and
-    collect: Dr.Jit traces a virtual call once per live instance of the class, so a cached scene
-    with thousands of emitters slows every later render in the process (measured: a test_slc case
-    4 s alone, 13 s after test_scenes_builtin)."""
+    collect: Dr.Jit traces a virtual call for every live instance of the class (emitters, shapes,
+    BSDFs), so scenes that a finished module keeps alive slow every later render in the process
+    (measured: a test_slc case 4 s alone, 13 s after test_scenes_builtin; the suite 1,225 -> 598 s)."""
     yield
     for value in vars(request.module).values():
         if callable(getattr(value, "cache_clear", None)):
