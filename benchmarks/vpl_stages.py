@@ -1,5 +1,5 @@
 """Where a VPL frame's time goes: every stage of none / slc (default settings), and light culling
-split into its parts (bins' bounds, coarse lists, lists), without the exact sum (no RMSE: see
+split into its parts (light set-up, bins' bounds, coarse lists, lists), without the exact sum (no RMSE: see
 vpl_table.py for the errors).
 
 Per scene: one warm-up frame per row, then --frames frames, rows round-robin, so that a change of
@@ -30,17 +30,25 @@ def _timed(f):
 
 
 def culling_parts(r, frames):
-    """Median ms of bounds, coarse lists, lists and slc's shading on one frame's data."""
+    """Median ms of the light set-up (subsets, ranges, upload; xi is one of its parts), bounds,
+    coarse lists, lists and slc's shading on one frame's data: the culling stage is the set-up,
+    the bounds and the two list levels."""
     s, il = r.s, r.il
     gb = gbuffer.render_gbuffer(r.scene)
     v = r.vpls(r.spot, gb, 0)
     pos, nrm, mask = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask))
-    order, start, count = interleave.light_subsets(v.texel, il)
-    rng, r_t = pipeline.light_ranges("slc", pipeline.threshold_ranges(v, s), pipeline.frame_xi(v, s, 0))
-    lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], r_t[order])
+    dr.eval(pos, nrm, mask)  # as in the frame: the reorder is its own stage, not part of the bounds
+
+    def light_setup():
+        order, start, count = interleave.light_subsets(v.texel, il)
+        rng, r_t = pipeline.light_ranges("slc", pipeline.threshold_ranges(v, s), pipeline.frame_xi(v, s, 0))
+        lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], r_t[order])
+        return start, count, lights
+    start, count, lights = light_setup()
     bins, top = r.tile_bins, r.tile_bins.coarse
-    ms = {k: [] for k in ("xi", "bounds", "coarse_lists", "lists", "shading")}
+    ms = {k: [] for k in ("light_setup", "xi", "bounds", "coarse_lists", "lists", "shading")}
     for _ in range(frames + 1):  # the first: warm-up
+        ms["light_setup"].append(_timed(light_setup)[1])
         ms["xi"].append(_timed(lambda: pipeline.frame_xi(v, s, 1))[1])
         ms["bounds"].append(_timed(lambda: tiles.bounds(bins, pos, mask))[1])
         coarse, t = _timed(lambda: tiles._lists(top, lights, tiles.every_light(top, start, count)))
