@@ -28,8 +28,10 @@ demo: setup
 	$(BIN)/slc render building-5k --sampler slc --time 20 --res 480x270 --out out/building-5k-slc.exr
 	$(BIN)/slc render building-5k --sampler uniform --time 20 --res 480x270 --out out/building-5k-uniform.exr
 
+# Two test processes (pytest-xdist): most tests are bound by Python and kernel compilation, one core each.
+TEST_WORKERS ?= 2
 test: setup
-	$(BIN)/python -m pytest tests
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) tests
 
 bench: setup
 	$(BIN)/python benchmarks/throughput.py --out benchmarks/results/throughput.json
