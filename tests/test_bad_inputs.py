@@ -2,8 +2,8 @@
 the problem (no traceback) and no file written or changed.
 
 Each case runs the command in this process (``slc.cli.main``, stderr read at the file descriptor,
-so Mitsuba's and Dr.Jit's own messages count too); the cases in ``END_TO_END``, one of each kind,
-also run the real command in a subprocess. The tests run as root here, where permission bits don't
+so Mitsuba's and Dr.Jit's own messages count too, but Python's logging goes to pytest's handler);
+the cases in ``END_TO_END``, one of each kind, also run the real command in a subprocess. The tests run as root here, where permission bits don't
 stop writes, so the unwritable output is a path below a regular file.
 """
 import os
@@ -127,8 +127,8 @@ BAD = [  # id, arguments after `slc render` ({i}: input folder, {o}: output fold
 ]
 
 
-#: Cases also run as ``python -m slc.cli`` (a file error, a Mitsuba parse error, a bad option, an
-#: output error and the memory check).
+#: Cases also run as ``python -m slc.cli``: a missing file, a Mitsuba parse error, NaN geometry, two
+#: bad options, an unwritable output and the memory check.
 END_TO_END = ("missing-file", "malformed-xml", "nan-vertex", "unknown-sampler", "tolerance-nan", "res-too-big",
               "out-below-file")
 
