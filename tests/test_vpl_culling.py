@@ -63,22 +63,26 @@ def test_culled_lists_have_brute_force_survivors(setup, interleaved, method):
         assert np.asarray(visited).sum() < np.asarray(visited0).sum()  # the lists really are culled
 
 
+def _box(index, points, count):
+    """numpy's per-index min / max of ``points`` (float32; empty indices get lo = inf > hi = -inf)."""
+    lo, hi = np.full((count, 3), np.inf, np.float32), np.full((count, 3), -np.inf, np.float32)
+    np.minimum.at(lo, index, points)
+    np.maximum.at(hi, index, points)
+    return lo, hi
+
+
 def test_bounds_are_each_bins_box(setup):
     """Tile and cluster boxes, and their coarse bins' boxes, equal numpy's min / max over the
     bin's covered pixels bit for bit."""
-    scene, v, gb = setup
-    il = interleave.make(gb.width, gb.height, 8, block=4)
+    _, _, gb = setup
+    il = interleave.make(gb.width, gb.height, 8)
     pos, mask, depth = (interleave.reorder(a, il) for a in (gb.position, gb.mask, gb.depth))
     p, m = np.stack([np.asarray(c) for c in pos], 1), np.asarray(mask)
     for bins in (tiles.tiles(il, 4), tiles.clusters(il, depth, mask, 4, 8)):
         tiles.bounds(bins, pos, mask)
-        pb, parent = np.asarray(bins.pixel_bin), np.asarray(bins.parent)
-        lo, hi = np.full((bins.count, 3), np.inf, np.float32), np.full((bins.count, 3), -np.inf, np.float32)
-        np.minimum.at(lo, pb[m], p[m])
-        np.maximum.at(hi, pb[m], p[m])
-        clo, chi = np.full((bins.coarse.count, 3), np.inf, np.float32), np.full((bins.coarse.count, 3), -np.inf, np.float32)
-        np.minimum.at(clo, parent, lo)
-        np.maximum.at(chi, parent, hi)
+        lo, hi = _box(np.asarray(bins.pixel_bin)[m], p[m], bins.count)
+        parent, n = np.asarray(bins.parent), bins.coarse.count  # a coarse box holds its bins' boxes
+        clo, chi = _box(parent, lo, n)[0], _box(parent, hi, n)[1]
         for got, want in ((bins.lo, lo), (bins.hi, hi), (bins.coarse.lo, clo), (bins.coarse.hi, chi)):
             assert np.array_equal(np.stack([np.asarray(c) for c in got], 1), want)
         assert np.any(lo[:, 0] <= hi[:, 0]) and np.any(lo[:, 0] > hi[:, 0])  # covered and empty bins
