@@ -3,8 +3,11 @@
 ``assert_unbiased`` takes independent estimates (one per pass / frame / run) of a set of
 quantities (pixel blocks, light frequencies, ...) and the exact values. For each quantity the
 mean's standard error is measured from the estimates themselves; the check fails when any
-|mean - exact| exceeds z * SE, with z chosen from the number of quantities so that a correct
-estimator fails with probability about ``alpha`` overall (Bonferroni on a normal tail).
+|mean - exact| exceeds t * SE, with t chosen from the number of quantities so that a correct
+estimator fails with probability about ``alpha`` overall (Bonferroni). An SE measured from n runs
+is itself uncertain, so t is Student's quantile with n - 1 degrees of freedom, not the normal
+one: at 30 runs and 48 quantities it is 5.1, not 4.3 (the normal quantile made correct estimators
+fail far more often than ``alpha``).
 """
 import math
 
@@ -17,6 +20,17 @@ def z_for(count, alpha=1e-3):
     return NormalDist().inv_cdf(1 - alpha / (2 * max(count, 1)))
 
 
+def t_for(count, dof, alpha=1e-3):
+    """Student's t quantile for the same family: the Cornish-Fisher expansion of ``z_for`` in
+    1/dof (Abramowitz & Stegun 26.7.5; within 0.5 % of the exact quantile for dof >= 19 at these
+    levels)."""
+    z, v = z_for(count, alpha), float(dof)
+    g = ((z ** 3 + z) / 4, (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96,
+         (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384,
+         (79 * z ** 9 + 776 * z ** 7 + 1482 * z ** 5 - 1920 * z ** 3 - 945 * z) / 92160)
+    return z + sum(gi / v ** (i + 1) for i, gi in enumerate(g))
+
+
 def block_means(images, block):
     """(passes, H, W, C) -> (passes, nblocks*C): mean over block x block pixel tiles."""
     a = np.asarray(images, np.float64)
@@ -27,7 +41,8 @@ def block_means(images, block):
 
 
 def assert_unbiased(estimates, exact, alpha=1e-3, exact_se=None, min_se=0.0, what="estimate"):
-    """estimates: (runs, n) independent samples; exact: (n,) values (or estimates with exact_se)."""
+    """estimates: (runs, n) independent samples; exact: (n,) values (or estimates with exact_se,
+    whose SE is taken to be as well measured as the estimates' own)."""
     est = np.asarray(estimates, np.float64)
     runs = est.shape[0]
     assert runs >= 20, "need at least 20 independent runs to measure a standard error"
@@ -36,7 +51,7 @@ def assert_unbiased(estimates, exact, alpha=1e-3, exact_se=None, min_se=0.0, wha
     if exact_se is not None:
         se = np.sqrt(se ** 2 + np.asarray(exact_se, np.float64) ** 2)
     se = np.maximum(se, min_se)
-    z = z_for(mean.size, alpha)
+    z = t_for(mean.size, runs - 1, alpha)
     dev = np.abs(mean - np.asarray(exact, np.float64))
     worst = int(np.argmax(dev / np.maximum(se, 1e-300)))
     assert np.all(dev <= z * se + 1e-12), (

@@ -101,6 +101,8 @@ BAD = [  # id, arguments after `slc render` ({i}: input folder, {o}: output fold
     ("exposure-zero", ["tiny", "--exposure", "0"], "--exposure: must be a positive finite number"),
     ("exposure-negative", ["tiny", "--exposure", "-2"], "--exposure: must be a positive finite number"),
     ("k-zero", ["tiny", "--k", "0"], "--k: must be a positive integer"),
+    ("sets-zero", ["tiny", "--sets", "0"], "--sets: must be a positive integer"),
+    ("sets-per-point-xi", ["tiny", "--sampler", "slc", "--xi", "poisson", "--sets", "4"], "1 for xi=poisson"),
     ("k-text", ["tiny", "--k", "two"], "--k: expected an integer"),
     ("spp-zero", ["tiny", "--spp", "0"], "--spp: must be a positive integer"),
     ("spp-negative", ["tiny", "--spp", "-4"], "--spp: must be a positive integer"),

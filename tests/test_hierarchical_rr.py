@@ -189,6 +189,19 @@ def test_ranges_survive_beyond_the_float32_xi_cap():
     assert ranges.range_from_survival(1.0, 1e-300) == np.finfo(np.float32).max  # clamped, finite
 
 
+def test_rotated_sets_are_uniform_each_and_a_lattice_per_light():
+    """Set m of ``rotate_sets`` is v - m/M wrapped into (0, 1]: set 0 is v itself, every set is
+    uniform over lights, and one light's M values are spaced exactly 1/M apart."""
+    n, M = 4096, 16
+    v = ranges.one_minus_xi(n, 5, 1)
+    w = ranges.rotate_sets(v, M)
+    assert w.shape == (M, n) and w.min() > 0 and w.max() <= 1 and np.array_equal(w[0], v)
+    for m in (1, 7, 15):
+        counts = np.histogram(w[m], bins=16, range=(0, 1))[0]
+        assert np.all(np.abs(counts - n / 16) < 5 * np.sqrt(n / 16))
+    assert np.allclose(np.diff(np.sort(w, axis=0), axis=0), 1 / M, atol=1e-12)
+
+
 def test_rqmc_xi_is_uniform_each_pass_and_stratified_over_passes():
     """Each pass's xi_i = frac(phi_i + pass g) is uniform over lights; over passes one light's xi
     fill [0, 1) evenly (gaps of a golden-ratio sequence), unlike independent draws."""

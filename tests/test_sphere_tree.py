@@ -16,8 +16,9 @@ def _p(a):
     return mi.Point3f(_f(a[:, 0]), _f(a[:, 1]), _f(a[:, 2]))
 
 
-def tree_survivors(tree, x, centers, bounds, rng):
-    """Dense (points, lights) survivor matrix from a tree walk (scatter inside the loop)."""
+def tree_survivors(tree, x, centers, bounds, rng, copy=None):
+    """Dense (points, lights) survivor matrix from a tree walk (scatter inside the loop); ``rng``
+    holds every copy's ranges (light-major), ``copy`` the copy each point walks."""
     n_pts, n_lights = len(x), len(centers)
     out = dr.zeros(mi.UInt32, n_pts * n_lights)
     lane = dr.arange(mi.UInt32, n_pts)
@@ -27,7 +28,8 @@ def tree_survivors(tree, x, centers, bounds, rng):
         dr.scatter_add(out, mi.UInt32(1), lane * n_lights + light, hit)
         return state
 
-    _, visited = tree.walk(_p(x), lc, lb, lr, visit, (mi.UInt32(0),), mi.Bool(True))
+    _, visited = tree.walk(_p(x), lc, lb, lr, visit, (mi.UInt32(0),), mi.Bool(True),
+                           None if copy is None else mi.UInt32(copy))
     dr.eval(out)
     return np.array(out).reshape(n_pts, n_lights), np.array(visited)
 
@@ -59,6 +61,23 @@ def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0, x=None):
         assert visited.max() <= tree.num_nodes
         total += want.sum()
     return total
+
+
+def test_every_copy_equals_brute_force_with_its_own_ranges():
+    """A tree of 5 copies (one per xi set), all refit at once: a point walking copy m gets exactly
+    the brute-force survivors of set m's ranges, whatever copies its neighbouring lanes walk."""
+    rng = np.random.default_rng(4)
+    n, copies, n_pts = 300, 5, 400
+    c, bounds, r_t = rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.2, n), rng.uniform(0.05, 1.0, n)
+    v = ranges.rotate_sets(ranges.one_minus_xi(n, 9, 2), copies)  # (copies, n)
+    r = ranges.range_from_survival(r_t, v).astype(np.float32)
+    tree = SphereTree(c, copies=copies)
+    tree.refit(_p(c), _f(np.repeat(bounds, copies)) + _f(r.T.ravel()))
+    x = rng.uniform(-6, 6, (n_pts, 3))
+    copy = rng.integers(0, copies, n_pts).astype(np.uint32)
+    got, _ = tree_survivors(tree, x, c, bounds, r.T.ravel(), copy)
+    want = np.stack([brute_survivors(x, c, bounds, r[m]) for m in range(copies)])[copy, np.arange(n_pts)]
+    assert want.sum() > n_pts and np.array_equal(got, want)
 
 
 def test_random_lights_equal_brute_force():

@@ -96,6 +96,21 @@ def one_minus_xi(num_lights, seed, pass_index, mode="independent"):
     return 1.0 - u  # u in [0, 1) -> v in (0, 1]
 
 
+def rotate_sets(v, sets):
+    """(sets, n) survival draws from one draw v in (0, 1]: set m gets v - m/sets, wrapped into (0, 1].
+
+    Each set's v is again uniform and independent across lights (a fixed rotation of a uniform), so
+    each set alone is an unbiased pass; a light's ``sets`` values are a lattice of spacing 1/sets,
+    so over the sets of one pass it survives at x within one of sets * p_i(x) times. Shading points
+    spread over the sets therefore share only 1/sets of their decisions, and the pass's image mean
+    no longer follows one draw per light. v - m/sets is exact where it is small (Sterbenz), so
+    huge ranges keep v's float64 resolution.
+    """
+    v = np.asarray(v, np.float64)
+    w = v[None, :] - np.arange(int(sets), dtype=np.float64)[:, None] / int(sets)
+    return np.where(w > 0, w, w + 1.0)
+
+
 def range_from_survival(r_t, v):
     """r = r_t / sqrt(v), v = 1 - xi in (0, 1], in float64, clamped to float32's largest value
     (the walk compares in float32; a clamped range still contains every finite point)."""

@@ -13,6 +13,12 @@ node after i's subtree, which makes the walk stackless: ``node = inside ? node +
 Leaves hold one light and are tested with the exact per-light test (``in_range``), the same
 expression brute force uses, so the tree returns exactly the brute-force survivors.
 
+With ``copies`` > 1 the tree holds that many sets of node spheres over one topology (the sampler's
+xi sets, ``ranges.rotate_sets``), interleaved so that the copies of one node (and of one light's
+radius) are adjacent: copy m of node j is entry j * copies + m, copy m of light i has radius
+``radii[i * copies + m]``. All copies are refit by the same per-level kernels, and each point
+walks the copy it is given.
+
 ``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
 test: the random-range test of this module (``walk``) or the per-point roulette of
 ``hierarchical_rr``.
@@ -60,10 +66,28 @@ def in_range(dist, bound_radius, rng):
     return dist - bound_radius < rng
 
 
+def _merge(c, r, left, right):
+    """The smallest sphere around two children's spheres, inflated (``_REL``, ``_ABS``, ``_COORD``);
+    evaluated here, so that no pending gather of c or r outlives the call: a scatter into an array
+    that a live unevaluated gather reads makes Dr.Jit copy the whole array first."""
+    c1, r1 = dr.gather(mi.Point3f, c, left), dr.gather(mi.Float, r, left)
+    c2, r2 = dr.gather(mi.Point3f, c, right), dr.gather(mi.Float, r, right)
+    d = dr.norm(c2 - c1)
+    one_holds_two, two_holds_one = d + r2 <= r1, d + r1 <= r2
+    rm = 0.5 * (d + r1 + r2)
+    cm = dr.fma(c2 - c1, (rm - r1) / dr.maximum(d, 1e-30), c1)
+    cm = dr.select(one_holds_two, c1, dr.select(two_holds_one, c2, cm))
+    rm = dr.select(one_holds_two, r1, dr.select(two_holds_one, r2, rm))
+    coord = dr.abs(cm.x) + dr.abs(cm.y) + dr.abs(cm.z)
+    rm = rm * (1 + _REL) + _ABS + _COORD * coord
+    dr.eval(cm, rm)
+    return cm, rm
+
+
 class SphereTree:
     """Stackless binary tree over a fixed set of lights (indices into the caller's arrays)."""
 
-    def __init__(self, centers, lights=None):
+    def __init__(self, centers, lights=None, copies=1):
         t0 = time.perf_counter()
         centers = np.asarray(centers, np.float64)
         lights = np.arange(len(centers)) if lights is None else np.asarray(lights)
@@ -102,14 +126,21 @@ class SphereTree:
         # (light, skip, parent, depth) per node: one packet gather per step of the walk.
         self.node_topology = mi.UInt32(np.stack([light, skip, parent, depth.astype(np.uint32)], 1).ravel())
         leaves = np.nonzero(light != NO_LIGHT)[0]
-        self._leaf_node, self._leaf_light = mi.UInt32(leaves.astype(np.uint32)), mi.UInt32(light[leaves])
+        self.copies = int(copies)
+        every = np.arange(self.copies, dtype=np.uint32)
+
+        def every_copy(index):  # node (or light) indices -> that entry in every copy
+            return mi.UInt32((index.astype(np.uint32)[:, None] * np.uint32(self.copies) + every).ravel())
+
+        self._leaf_node, self._leaf_light = every_copy(leaves), every_copy(light[leaves])
+        self._leaf_center = mi.UInt32(np.repeat(light[leaves], self.copies))
         self._levels = []  # deepest first: (internal nodes, left children, right children)
         for d in range(self.depth, -1, -1):
             idx = np.nonzero((depth == d) & (light == NO_LIGHT))[0].astype(np.uint32)
             if len(idx):
-                self._levels.append((mi.UInt32(idx), mi.UInt32(idx + 1), mi.UInt32(right[idx])))
-        self.node_center = dr.zeros(mi.Point3f, M)
-        self.node_radius = dr.zeros(mi.Float, M)
+                self._levels.append((every_copy(idx), every_copy(idx + 1), every_copy(right[idx])))
+        self.node_center = dr.zeros(mi.Point3f, M * self.copies)
+        self.node_radius = dr.zeros(mi.Float, M * self.copies)
         self.build_seconds = time.perf_counter() - t0
 
     @property
@@ -117,28 +148,21 @@ class SphereTree:
         return len(self._levels)
 
     def refit(self, centers, radii):
-        """Node spheres from the lights' spheres (mi.Point3f, mi.Float over all lights), bottom-up.
+        """Node spheres from the lights' spheres (mi.Point3f over all lights, mi.Float over all
+        lights of every copy), bottom-up.
 
         A parent's sphere is the smallest sphere around its two children's spheres; one kernel per
-        level (the talk's refit slide). Leaves are refit from the lights directly.
+        level (the talk's refit slide; two kernels), for every copy at once. Leaves are refit from the lights directly.
         """
-        c = dr.zeros(mi.Point3f, self.num_nodes)
-        r = dr.zeros(mi.Float, self.num_nodes)
-        dr.scatter(c, dr.gather(mi.Point3f, centers, self._leaf_light), self._leaf_node)
+        c = dr.zeros(mi.Point3f, self.num_nodes * self.copies)
+        r = dr.zeros(mi.Float, self.num_nodes * self.copies)
+        dr.scatter(c, dr.gather(mi.Point3f, centers, self._leaf_center), self._leaf_node)
         dr.scatter(r, dr.gather(mi.Float, radii, self._leaf_light), self._leaf_node)
         dr.eval(c, r)
         for idx, left, right in self._levels:
-            c1, r1 = dr.gather(mi.Point3f, c, left), dr.gather(mi.Float, r, left)
-            c2, r2 = dr.gather(mi.Point3f, c, right), dr.gather(mi.Float, r, right)
-            d = dr.norm(c2 - c1)
-            one_holds_two, two_holds_one = d + r2 <= r1, d + r1 <= r2
-            rm = 0.5 * (d + r1 + r2)
-            cm = dr.fma(c2 - c1, (rm - r1) / dr.maximum(d, 1e-30), c1)
-            cm = dr.select(one_holds_two, c1, dr.select(two_holds_one, c2, cm))
-            rm = dr.select(one_holds_two, r1, dr.select(two_holds_one, r2, rm))
+            cm, rm = _merge(c, r, left, right)
             dr.scatter(c, cm, idx)
-            coord = dr.abs(cm.x) + dr.abs(cm.y) + dr.abs(cm.z)
-            dr.scatter(r, rm * (1 + _REL) + _ABS + _COORD * coord, idx)
+            dr.scatter(r, rm, idx)
             dr.eval(c, r)
         self.node_center, self.node_radius = c, r
 
@@ -168,19 +192,24 @@ class SphereTree:
                                           body=body, labels=("node", "visited", "state"), label="sphere_tree_walk")
         return state, visited
 
-    def walk(self, x, lc, lb, lr, visit, state, active):
+    def walk(self, x, lc, lb, lr, visit, state, active, copy=None):
         """``traverse`` with the random-range test: enter an inner node whose refit sphere holds
         x, and a leaf whose light's random sphere does (``in_range``, as brute force); lights'
-        centres ``lc``, bounds R ``lb`` and ranges r ``lr``."""
+        centres ``lc``, bounds R ``lb`` and ranges r ``lr`` (of every copy); ``copy``: the copy
+        each point walks (mi.UInt32; None: copy 0)."""
         tree = self
+
+        def entry(i):  # node or light i of this point's copy
+            return i if copy is None else dr.fma(i, tree.copies, copy)
 
         def test(node, topo, leaf, state):
             inner, lid = ~leaf, topo.x
-            c = dr.gather(mi.Point3f, tree.node_center, node, inner)
-            r = dr.gather(mi.Float, tree.node_radius, node, inner)
+            c = dr.gather(mi.Point3f, tree.node_center, entry(node), inner)
+            r = dr.gather(mi.Float, tree.node_radius, entry(node), inner)
             inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
             dist = dr.norm(x - dr.gather(mi.Point3f, lc, lid, leaf))
-            hit = leaf & in_range(dist, dr.gather(mi.Float, lb, lid, leaf), dr.gather(mi.Float, lr, lid, leaf))
+            hit = leaf & in_range(dist, dr.gather(mi.Float, lb, lid, leaf),
+                                  dr.gather(mi.Float, lr, entry(lid), leaf))
             return inside | hit, dist, state
 
         return self.traverse(x, test, visit, state, active)

@@ -19,6 +19,10 @@ mass is p_i(x): deterministic, independent of the realised survivors. How surviv
   the bounding-sphere tree refit every pass (``culling='tree'``) or by testing every light
   (``culling='naive'``, the talk's unoptimised version and the tree's reference).
 * ``rqmc``: the same with xi_i,pass = frac(phi_i + pass g) (``ranges.one_minus_xi``).
+* ``sets`` > 1 (either of the two above): the pass's draw is rotated into that many xi sets,
+  xi_i,m = frac(xi_i + m / sets) (``ranges.rotate_sets``), one tree copy refit per set, and each
+  shading point walks a set of its own uniform choice: every set is an unbiased pass, points share
+  a decision only within a set, and a light's survivals over the sets are stratified.
 * ``hierarchical``: per-point roulette down a static tree (``hierarchical_rr``, TOG 2019): no
   decision is shared between points, but lights of one subtree survive together;
 * ``poisson``: per-point roulette down the same tree in which every light survives independently
@@ -97,6 +101,9 @@ OPTIONS = (
            "rqmc (the same, xi on a golden-ratio sequence over passes), hierarchical (per-point Russian roulette "
            "down a static tree, TOG 2019: no shared decision, but lights of one subtree survive together), "
            "poisson (the same walk, every light survives independently)", XI_MODES),
+    Option("sets", A.positive_int, 1,
+           "xi sets per pass for independent and rqmc: each shading point uses one of them, chosen at random, "
+           "so that points share fewer decisions (one tree copy is refit per set)"),
     Option("culling", str, "tree",
            "how survivors are found: tree (a walk of the bounding-sphere tree) or naive (every light tested; "
            "the tree's reference)", ("tree", "naive")),
@@ -118,7 +125,7 @@ class SLCSampler(LightSampler):
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
-                 target="distance", pilot=None, calibrated=None):
+                 target="distance", pilot=None, calibrated=None, sets=1):
         super().__init__(lights)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -130,6 +137,9 @@ class SLCSampler(LightSampler):
             raise ValueError(f"reservoir must be 'uniform' or 'weighted', got {reservoir!r}")
         if target not in TARGETS:
             raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
+        if sets <= 0 or (sets > 1 and xi in PER_POINT):
+            raise ValueError(f"sets must be a positive integer, and 1 for xi={xi} (its draws are per point), "
+                             f"got {sets}")
         I = lights.np_intensity
         self.np_live = np.nonzero(I > 0)[0].astype(np.uint32)
         if len(self.np_live) == 0:
@@ -148,10 +158,13 @@ class SLCSampler(LightSampler):
         self.slots = self.res.slots
         self.target = target
         self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
-        self.culling, self.xi = culling, xi
+        self.culling, self.xi, self.sets = culling, xi, int(sets)
+        # every set's bounding radii, R_i repeated per set (light-major, as the tree's copies)
+        self.set_radius = lights.radius if sets == 1 else dr.gather(
+            mi.Float, lights.radius, dr.arange(mi.UInt32, len(self.np_rt) * self.sets) // self.sets)
         self.tree = self.hrr = None
         if culling == "tree":
-            self.tree = SphereTree(lights.np_center, self.np_live)
+            self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
         self.range = None
@@ -163,9 +176,11 @@ class SLCSampler(LightSampler):
         if self.xi in PER_POINT:
             return
         v = ranges.one_minus_xi(len(self.np_rt), seed, pass_index, self.xi)
-        self.range = mi.Float(ranges.range_from_survival(self.np_rt, v).astype(np.float32))
+        if self.sets > 1:
+            v = ranges.rotate_sets(v, self.sets).T.ravel()  # light-major: light i's sets side by side
+        self.range = mi.Float(ranges.range_from_survival(np.repeat(self.np_rt, self.sets), v).astype(np.float32))
         if self.tree is not None:
-            self.tree.refit(self.lights.center, self.lights.radius + self.range)
+            self.tree.refit(self.lights.center, self.set_radius + self.range)
 
     # -- the estimator pieces -------------------------------------------------------------------
     def survival(self, x, index, active, dist=None):
@@ -200,15 +215,18 @@ class SLCSampler(LightSampler):
             return res.offer(state[:-1], light, hit, w, smp.next_1d()) + (smp,)
 
         state = res.initial() + (sampler,)
+        copy = None
+        if self.sets > 1:  # this point's xi set, by its own uniform
+            copy = dr.minimum(mi.UInt32(sampler.next_1d(active) * self.sets), self.sets - 1)
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
-            state, visited = self.tree.walk(x, lights.center, lights.radius, self.range, visit, state, active)
+            state, visited = self.tree.walk(x, lights.center, lights.radius, self.range, visit, state, active, copy)
         else:
-            state, visited = self._naive(x, visit, state, active)
+            state, visited = self._naive(x, visit, state, active, copy)
         return state[:-1], visited
 
-    def _naive(self, x, visit, state, active):
+    def _naive(self, x, visit, state, active, copy=None):
         lights, live, n = self.lights, self.live, len(self.np_live)
 
         def body(i, state):
@@ -219,7 +237,8 @@ class SLCSampler(LightSampler):
                 hit = HierarchicalRR.below(HierarchicalRR.uniform(smp), self.survival(x, lid, mi.Bool(True), dist))
                 state = state[:-1] + (smp,)
             else:
-                hit = in_range(dist, dr.gather(mi.Float, lights.radius, lid), dr.gather(mi.Float, self.range, lid))
+                hit = in_range(dist, dr.gather(mi.Float, lights.radius, lid),
+                               dr.gather(mi.Float, self.range, lid if copy is None else lid * self.sets + copy))
             return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),
@@ -243,7 +262,7 @@ class SLCSampler(LightSampler):
     def stats(self):
         s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
              "target": self.target,
-             "xi": self.xi, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
+             "xi": self.xi, "sets": self.sets, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}
         if self.tolerance_rule == "auto":
             s.update(pilot_points=self.pilot_size, target_survivors=self.target_survivors)
