@@ -33,6 +33,11 @@ def positive_int(text):
     return _integer(text, 1, math.inf, "a positive integer")
 
 
+def positive_int_or_auto(text):
+    """'auto' (the option's rule picks the number) or a positive integer."""
+    return "auto" if text.strip().lower() == "auto" else positive_int(text)
+
+
 def nonnegative_int(text):
     return _integer(text, 0, math.inf, ">= 0")
 

@@ -27,12 +27,12 @@ VPL_METHODS = {"none": ("none", "independent"), "slc": ("slc", "independent"),
 EQUAL_TIME_IMAGES = ("final_slc", "final_slc_dithered", "final_clamp")
 
 
-def job_config(scene, res, max_depth, seed=0, k=None, tolerance=None, xi=None) -> session.JobConfig:
+def job_config(scene, res, max_depth, seed=0, k=None, tolerance=None, xi=None, sets=None) -> session.JobConfig:
     """The job of an equal-time run; emitters are hidden from the camera because the pixel-coverage
     noise of small visible lights is the same for every light sampler. Unset slc options (None)
     keep the sampler's defaults."""
     return session.JobConfig(scene=scene, res=res, max_depth=max_depth, rr_depth=5, hide_emitters=True,
-                             options={"k": k, "tolerance": tolerance, "xi": xi, "exposure": 1.0}, seed=seed,
+                             options={"k": k, "tolerance": tolerance, "xi": xi, "sets": sets, "exposure": 1.0}, seed=seed,
                              spp_per_pass=1)
 
 
@@ -90,7 +90,7 @@ def walk_stats(job, sampler):
 def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, images,
                   reference_sampler="slc", exr=True, progress=True, slc_options=None):
     """Every sampler renders ``scene`` for ``seconds`` in this process; RMSE against a long reference.
-    ``slc_options`` (k, tolerance, xi) override slc's defaults (reproduce: the paper's method).
+    ``slc_options`` (k, tolerance, xi, sets) override slc's defaults (reproduce: the paper's method).
 
     The building scenes' reference uses ``reference_sampler``, other scenes use power sampling.
     Writes ``images/SCENE-{reference,SAMPLER}.png`` (and .exr with ``exr``) and

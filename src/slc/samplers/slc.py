@@ -47,9 +47,11 @@ from slc.sphere_tree import SphereTree, in_range
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
 DEFAULT_K = 4
 DEFAULT_TOLERANCE = "auto"
-DEFAULT_XI = "poisson"
+DEFAULT_XI = "rqmc"
+#: xi sets per pass of the shared-xi modes when ``sets='auto'`` (docs/slc.md: swing <= 0.12 measured).
+DEFAULT_SETS = 16
 #: The paper's method as this project first measured it: ``slc reproduce``'s talk rows use it.
-PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2}
+PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1}
 #: Per-point modes -> their ``HierarchicalRR`` walk.
 PER_POINT = {"hierarchical": "tog", "poisson": "poisson"}
 XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
@@ -101,9 +103,10 @@ OPTIONS = (
            "rqmc (the same, xi on a golden-ratio sequence over passes), hierarchical (per-point Russian roulette "
            "down a static tree, TOG 2019: no shared decision, but lights of one subtree survive together), "
            "poisson (the same walk, every light survives independently)", XI_MODES),
-    Option("sets", A.positive_int, 1,
-           "xi sets per pass for independent and rqmc: each shading point uses one of them, chosen at random, "
-           "so that points share fewer decisions (one tree copy is refit per set)"),
+    Option("sets", A.positive_int_or_auto, "auto",
+           f"xi sets per pass for independent and rqmc: each shading point uses one of them, chosen at random, "
+           f"so that points share fewer decisions (one tree copy is refit per set); auto: {DEFAULT_SETS} for "
+           f"those two, 1 for the per-point modes"),
     Option("culling", str, "tree",
            "how survivors are found: tree (a walk of the bounding-sphere tree) or naive (every light tested; "
            "the tree's reference)", ("tree", "naive")),
@@ -125,7 +128,7 @@ class SLCSampler(LightSampler):
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
-                 target="distance", pilot=None, calibrated=None, sets=1):
+                 target="distance", pilot=None, calibrated=None, sets="auto"):
         super().__init__(lights)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -137,6 +140,8 @@ class SLCSampler(LightSampler):
             raise ValueError(f"reservoir must be 'uniform' or 'weighted', got {reservoir!r}")
         if target not in TARGETS:
             raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
+        if sets == "auto":
+            sets = 1 if xi in PER_POINT else DEFAULT_SETS
         if sets <= 0 or (sets > 1 and xi in PER_POINT):
             raise ValueError(f"sets must be a positive integer, and 1 for xi={xi} (its draws are per point), "
                              f"got {sets}")
