@@ -22,8 +22,8 @@ def z_for(count, alpha=1e-3):
 
 def t_for(count, dof, alpha=1e-3):
     """Student's t quantile for the same family: the Cornish-Fisher expansion of ``z_for`` in
-    1/dof (Abramowitz & Stegun 26.7.5; within 0.5 % of the exact quantile for dof >= 19 at these
-    levels)."""
+    1/dof (Abramowitz & Stegun 26.7.5; at dof 19, 29 and 149 and 48 entries, the exact t tail beyond
+    it is within 0.1 % of the nominal alpha / (2 count), checked by quadrature)."""
     z, v = z_for(count, alpha), float(dof)
     g = ((z ** 3 + z) / 4, (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96,
          (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384,

@@ -26,7 +26,7 @@ from slc.samplers.bvh import BVHSampler
 from slc.samplers.power import PowerSampler
 from slc.samplers.slc import AUTO_TARGET, DEFAULT_TOLERANCE, SLCSampler, pilot_points, calibrated_ranges
 
-#: SLC's pass time over a BVH pass (slc poisson, k 4, against bvh: 1.3-3x in docs/slc.md).
+#: SLC's pass time over a BVH pass (measured 1.3-4x for the default slc, rqmc with 16 sets, docs/slc.md).
 SLC_COST = 2.0
 #: Below this median V_pow power sampling is as good as it gets (dim-room: 0.009; room-5k: 0.24).
 POWER_ENOUGH = 0.05
