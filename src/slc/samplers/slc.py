@@ -105,8 +105,8 @@ OPTIONS = (
            "poisson (the same walk, every light survives independently)", XI_MODES),
     Option("sets", A.positive_int_or_auto, "auto",
            f"xi sets per pass for independent and rqmc: each shading point uses one of them, chosen at random, "
-           f"so that points share fewer decisions (one tree copy is refit per set); auto: {DEFAULT_SETS} for "
-           f"those two, 1 for the per-point modes"),
+           f"so that points share fewer decisions (one tree copy is refit per set, so memory and refit time grow "
+           f"with sets x lights); auto: {DEFAULT_SETS} for those two, 1 for the per-point modes"),
     Option("culling", str, "tree",
            "how survivors are found: tree (a walk of the bounding-sphere tree) or naive (every light tested; "
            "the tree's reference)", ("tree", "naive")),
