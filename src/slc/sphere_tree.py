@@ -151,8 +151,9 @@ class SphereTree:
         """Node spheres from the lights' spheres (mi.Point3f over all lights, mi.Float over all
         lights of every copy), bottom-up.
 
-        A parent's sphere is the smallest sphere around its two children's spheres; one kernel per
-        level (the talk's refit slide; two kernels), for every copy at once. Leaves are refit from the lights directly.
+        A parent's sphere is the smallest sphere around its two children's spheres, one tree level at
+        a time (the talk's refit slide; a merge and a scatter kernel per level), every copy at once.
+        Leaves are refit from the lights directly.
         """
         c = dr.zeros(mi.Point3f, self.num_nodes * self.copies)
         r = dr.zeros(mi.Float, self.num_nodes * self.copies)

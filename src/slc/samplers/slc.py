@@ -48,7 +48,7 @@ from slc.sphere_tree import SphereTree, in_range
 DEFAULT_K = 4
 DEFAULT_TOLERANCE = "auto"
 DEFAULT_XI = "rqmc"
-#: xi sets per pass of the shared-xi modes when ``sets='auto'`` (docs/slc.md: swing <= 0.12 measured).
+#: xi sets per pass of the shared-xi modes when ``sets='auto'`` (docs/slc.md: pass swing 0.08-0.13 measured).
 DEFAULT_SETS = 16
 #: The paper's method as this project first measured it: ``slc reproduce``'s talk rows use it.
 PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1}
