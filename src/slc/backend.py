@@ -6,6 +6,7 @@
 import os
 
 import drjit as dr
+import numpy as np
 import mitsuba as mi
 
 _CANDIDATES = ("cuda_ad_rgb", "llvm_ad_rgb")
@@ -38,3 +39,16 @@ def init(variant: str | None = None, threads: int | str | None = None) -> str:
 
 
 init()
+
+
+def upload(cls, values):
+    """``cls(values)`` from a numpy array placed at a 64-byte boundary first. The kernels that read
+    an array are compiled for the alignment Dr.Jit sees for its memory, so an array uploaded anew
+    every pass (SLC's ranges) or frame (the VPLs) at whatever alignment numpy gave it recompiled
+    those kernels now and then (``tests/test_kernels.py`` caught it); ``dr.copy`` did not help."""
+    values = np.ascontiguousarray(values)
+    buf = np.empty(values.nbytes + 64, np.uint8)
+    start = -buf.ctypes.data % 64
+    aligned = buf[start:start + values.nbytes].view(values.dtype)
+    aligned[...] = values.ravel()
+    return cls(aligned)

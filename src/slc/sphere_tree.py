@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 
 NO_LIGHT = 0xFFFFFFFF
 # Node spheres are inflated so that float32 rounding in the merge can never make a node exclude a
@@ -122,18 +122,18 @@ class SphereTree:
         self.np_light, self.np_skip, self.np_depth = light, skip, depth
         self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
         self.depth = int(depth.max())
-        self.node_light, self.node_parent = mi.UInt32(light), mi.UInt32(parent)
+        self.node_light, self.node_parent = upload(mi.UInt32, light), upload(mi.UInt32, parent)
         # (light, skip, parent, depth) per node: one packet gather per step of the walk.
-        self.node_topology = mi.UInt32(np.stack([light, skip, parent, depth.astype(np.uint32)], 1).ravel())
+        self.node_topology = upload(mi.UInt32, np.stack([light, skip, parent, depth.astype(np.uint32)], 1).ravel())
         leaves = np.nonzero(light != NO_LIGHT)[0]
         self.copies = int(copies)
         every = np.arange(self.copies, dtype=np.uint32)
 
         def every_copy(index):  # node (or light) indices -> that entry in every copy
-            return mi.UInt32((index.astype(np.uint32)[:, None] * np.uint32(self.copies) + every).ravel())
+            return upload(mi.UInt32, (index.astype(np.uint32)[:, None] * np.uint32(self.copies) + every).ravel())
 
         self._leaf_node, self._leaf_light = every_copy(leaves), every_copy(light[leaves])
-        self._leaf_center = mi.UInt32(np.repeat(light[leaves], self.copies))
+        self._leaf_center = upload(mi.UInt32, np.repeat(light[leaves], self.copies))
         self._levels = []  # deepest first: (internal nodes, left children, right children)
         for d in range(self.depth, -1, -1):
             idx = np.nonzero((depth == d) & (light == NO_LIGHT))[0].astype(np.uint32)

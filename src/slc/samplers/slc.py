@@ -38,7 +38,7 @@ import numpy as np
 from slc import args as A
 from slc import ranges
 from slc import reservoir as reservoirs
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LightChoice, LightSampler, Option
@@ -157,7 +157,7 @@ class SLCSampler(LightSampler):
         # ``calibrated``: calibrated_ranges' result for these options and pilot, when the caller has it.
         self.tolerance, self.np_rt = calibrated or calibrated_ranges(lights, tolerance, exposure, pilot,
                                                                      target_survivors)
-        self.r_t = mi.Float(self.np_rt.astype(np.float32))
+        self.r_t = upload(mi.Float, self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
         self.res = reservoirs.Uniform(k) if reservoir == "uniform" else reservoirs.Weighted()
         self.slots = self.res.slots
@@ -165,8 +165,8 @@ class SLCSampler(LightSampler):
         self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
         self.culling, self.xi, self.sets = culling, xi, int(sets)
         # every set's bounding radii, R_i repeated per set (light-major, as the tree's copies)
-        self.set_radius = lights.radius if sets == 1 else dr.gather(
-            mi.Float, lights.radius, dr.arange(mi.UInt32, len(self.np_rt) * self.sets) // self.sets)
+        self.set_radius = lights.radius if sets == 1 else upload(mi.Float, np.repeat(
+            np.asarray(lights.radius, np.float32), self.sets))
         self.tree = self.hrr = None
         if culling == "tree":
             self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets)
@@ -183,7 +183,7 @@ class SLCSampler(LightSampler):
         v = ranges.one_minus_xi(len(self.np_rt), seed, pass_index, self.xi)
         if self.sets > 1:
             v = ranges.rotate_sets(v, self.sets).T.ravel()  # light-major: light i's sets side by side
-        self.range = mi.Float(ranges.range_from_survival(np.repeat(self.np_rt, self.sets), v).astype(np.float32))
+        self.range = upload(mi.Float, ranges.range_from_survival(np.repeat(self.np_rt, self.sets), v).astype(np.float32))
         if self.tree is not None:
             self.tree.refit(self.lights.center, self.set_radius + self.range)
 

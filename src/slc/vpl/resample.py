@@ -21,7 +21,7 @@ interleaved subset, so each run of 64 neighbouring draws feeds all 64 subsets, a
 """
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 from slc.vpl import shade
 from slc.metrics import LUMINANCE
 from slc.vpl.rsm import VPLs
@@ -58,7 +58,7 @@ def camera_importance(candidates, gb, min_distance):
     pix = pix[np.asarray(gb.mask)[pix]]
     if not len(pix):
         return np.zeros(len(candidates))
-    idx = mi.UInt32(pix.astype(np.uint32))
+    idx = upload(mi.UInt32, pix.astype(np.uint32))
     albedo = np.asarray(dr.gather(mi.Color3f, gb.albedo, idx), np.float32).T @ LUMINANCE
     inf = np.full(len(pix), np.inf, np.float32)
     points = shade.LightArrays.from_numpy(np.asarray(dr.gather(mi.Point3f, gb.position, idx)).T,

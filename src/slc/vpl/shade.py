@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 from slc.ranges import survival_probability
 from slc.vpl import tiles
 from slc.vpl.gbuffer import RAY_EPSILON, SHADOW_RAY_END
@@ -35,9 +35,9 @@ class LightArrays:
     @staticmethod
     def from_numpy(position, normal, flux, rng, r_t):
         def packed(xyz, w):
-            return mi.Float(np.column_stack([xyz, w]).astype(np.float32).ravel())
+            return upload(mi.Float, np.column_stack([xyz, w]).astype(np.float32).ravel())
         flux = np.ascontiguousarray(np.asarray(flux, np.float32).T)
-        la = LightArrays(packed(position, rng), packed(normal, r_t), mi.Color3f(*(mi.Float(c) for c in flux)))
+        la = LightArrays(packed(position, rng), packed(normal, r_t), mi.Color3f(*(upload(mi.Float, c) for c in flux)))
         dr.eval(la.sphere, la.lobe, la.flux)
         return la
 
