@@ -31,16 +31,26 @@ def _tent(d, half, size):
     return 0.5 if abs(d) == half and size % 2 == 0 else 1.0
 
 
-def pair_weight(gb, plane_offset, j, valid):
+def guide(gb):
+    """(n_x, n_y, n_z, n . p) per pixel as one 4-float record: what ``pair_weight`` reads of its
+    other pixel, in one packet gather instead of four scalar ones (gathers are what the filter's
+    time goes to on a CPU)."""
+    g = dr.zeros(mi.Float, 4 * gb.width * gb.height)
+    n = gb.normal
+    dr.scatter(g, mi.Vector4f(n.x, n.y, n.z, dr.dot(n, gb.position)), dr.arange(mi.UInt32, gb.width * gb.height))
+    return g
+
+
+def pair_weight(gb, guides, j, valid):
     """Edge-stopping weight between every pixel and pixel j (0 where not ``valid`` or masked:
-    a masked pixel's normal is 0). ``plane_offset`` = n . p per pixel, so b's plane needs no
-    position read: plane = n_b . p_a - c_b."""
-    n2 = dr.gather(mi.Vector3f, gb.normal, j, valid)
+    a masked pixel's normal is 0). ``guides`` = ``guide(gb)``: b's plane offset c_b = n_b . p_b is
+    stored, so b's plane needs no position read: plane = n_b . p_a - c_b."""
+    g = dr.gather(mi.Vector4f, guides, j, valid)
+    n2 = mi.Vector3f(g.x, g.y, g.z)
     c = dr.maximum(dr.dot(gb.normal, n2), 0.0)
     for _ in range(5):  # c^32
         c = c * c
-    plane = (dr.dot(n2, gb.position) - dr.gather(mi.Float, plane_offset, j, valid)) / (
-        PLANE_TOLERANCE * dr.maximum(gb.depth, 1e-6))
+    plane = (dr.dot(n2, gb.position) - g.w) / (PLANE_TOLERANCE * dr.maximum(gb.depth, 1e-6))
     return dr.select(valid, c * dr.exp(-plane * plane), 0.0)
 
 
@@ -57,34 +67,46 @@ def _neighbour(gb, dx, dy):
     return mi.UInt32(dr.select(inside, idx + (dy * w + dx), 0)), inside
 
 
-def _full(light, gb, plane_offset, size):
+def _full(light, gb, guides, size):
     half = size // 2
     acc, wsum = mi.Color3f(0.0), mi.Float(0.0)
     for dy in range(-half, half + 1):
         for dx in range(-half, half + 1):
             j, inside = _neighbour(gb, dx, dy)
-            wt = _tent(dx, half, size) * _tent(dy, half, size) * pair_weight(gb, plane_offset, j, inside)
+            wt = _tent(dx, half, size) * _tent(dy, half, size) * pair_weight(gb, guides, j, inside)
             acc += wt * dr.gather(mi.Color3f, light, j, inside)
             wsum += wt
     return acc, wsum
 
 
+def _records(light, weight, pad, n):
+    """(r, g, b, weight) per pixel as one 4-float record, with ``pad`` zero records on both sides."""
+    out = dr.zeros(mi.Float, 4 * (n + 2 * pad))
+    dr.scatter(out, mi.Vector4f(light.x, light.y, light.z, weight), dr.arange(mi.UInt32, n) + pad)
+    return out
+
+
 def _pass(light, gb, edge, axis, size):
     """One separable pass along ``axis`` (0: x, 1: y). ``edge`` = ``edge_weights``' padded array:
     edge[pad + p] = weight between p and its next pixel on the axis, 0 at the image border and in
-    the padding, so no tap crosses the border and no read needs a mask."""
+    the padding. A tap at q = p + d (d > 0) needs the light at q and the weight of the pair (q - 1,
+    q), one at q = p - d the weight of (q, q + 1): each is one padded 4-float record (``_records``),
+    read by one packet gather, and a tap beyond the border reads a zero record."""
     half, n = size // 2, gb.width * gb.height
-    step = 1 if axis == 0 else gb.width
-    idx = mi.Int32(dr.arange(mi.UInt32, n))
+    step, pad = (1, half) if axis == 0 else (gb.width, half * gb.width)
+    i = dr.arange(mi.UInt32, n)
+    towards = {1: _records(light, dr.gather(mi.Float, edge, i + (pad - step)), pad, n),  # pair (q - 1, q)
+               -1: _records(light, dr.gather(mi.Float, edge, i + pad), pad, n)}        # pair (q, q + 1)
+    dr.eval(towards[1], towards[-1])
     self_w = dr.select(gb.mask, 1.0, 0.0)
     acc, wsum = light * self_w, self_w
-    for sign in (1, -1):
+    for sign, records in towards.items():
         run = self_w
         for d in range(1, half + 1):
-            crossed = (d - 1) * step if sign > 0 else -d * step  # the pair this step crosses
-            run = run * dr.gather(mi.Float, edge, mi.UInt32(idx + (half * step + crossed)))
-            wt = _tent(d, half, size) * run  # 0 beyond the border: the clamped read is never used
-            acc = acc + wt * dr.gather(mi.Color3f, light, mi.UInt32(dr.clip(idx + sign * d * step, 0, n - 1)))
+            tap = dr.gather(mi.Vector4f, records, mi.UInt32(mi.Int32(i) + (pad + sign * d * step)))
+            run = run * tap.w
+            wt = _tent(d, half, size) * run
+            acc = acc + wt * mi.Color3f(tap.x, tap.y, tap.z)
             wsum = wsum + wt  # not +=: wsum starts as self_w, which the other direction reuses
     out = dr.select(wsum > 0, acc / wsum, 0.0)
     dr.eval(out)
@@ -94,12 +116,12 @@ def _pass(light, gb, edge, axis, size):
 def edge_weights(gb, size=PERIOD):
     """(e_x, e_y): ``pair_weight`` between each pixel and its right / lower neighbour, with
     size/2 pixels (x) or rows (y) of zeros before and after (``_pass`` reads them unmasked)."""
-    plane_offset = dr.dot(gb.normal, gb.position)
+    guides = guide(gb)
     n, half = gb.width * gb.height, size // 2
     edges = []
     for step, (dx, dy) in ((1, (1, 0)), (gb.width, (0, 1))):
         e = dr.zeros(mi.Float, n + 2 * half * step)
-        dr.scatter(e, pair_weight(gb, plane_offset, *_neighbour(gb, dx, dy)), dr.arange(mi.UInt32, n) + half * step)
+        dr.scatter(e, pair_weight(gb, guides, *_neighbour(gb, dx, dy)), dr.arange(mi.UInt32, n) + half * step)
         edges.append(e)
     dr.eval(edges)
     return edges
@@ -110,8 +132,7 @@ def denoise(indirect, gb, size=PERIOD, mode="separable"):
     if mode not in MODES:
         raise ValueError(f"denoise mode must be one of {MODES}, got {mode!r}")
     if mode == "full":
-        plane_offset = dr.dot(gb.normal, gb.position)
-        acc, wsum = _full(indirect, gb, plane_offset, size)
+        acc, wsum = _full(indirect, gb, guide(gb), size)
         out = dr.select(gb.mask & (wsum > 0), acc / wsum, 0.0)
         dr.eval(out)
         return out
