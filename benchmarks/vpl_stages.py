@@ -36,7 +36,7 @@ def culling_parts(r, frames):
     s, il = r.s, r.il
     gb = gbuffer.render_gbuffer(r.scene)
     v = r.vpls(r.spot, gb, 0)
-    pos, nrm, mask = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask))
+    pos, mask, nrm = interleave.reorder_all((gb.position, gb.mask, gb.normal), il)
     dr.eval(pos, nrm, mask)  # as in the frame: the reorder is its own stage, not part of the bounds
 
     def light_setup():

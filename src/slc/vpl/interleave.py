@@ -57,14 +57,46 @@ def make(width, height, size=PERIOD, block=1):
                       phase[order], (x // size)[order], (y // size)[order])
 
 
+def permute(index, *values):
+    """Each of ``values`` (mi.Float, mi.Bool or 3-vectors) gathered at ``index``, with their floats
+    packed four to a record first and each record read by one packet gather. The reorder is a
+    scattered permutation, so a gather of separate arrays costs a cache miss per float; a record
+    is one line. A Bool travels as 0 / 1. Bit-identical to gathering each array."""
+    floats, shapes = [], []
+    for v in values:
+        comps = [dr.select(v, 1.0, 0.0)] if isinstance(v, mi.Bool) else (
+            [v] if isinstance(v, mi.Float) else [v.x, v.y, v.z])
+        floats += comps
+        shapes.append((type(v), len(comps)))
+    n = dr.width(floats[0])
+    got = []
+    for k in range(0, len(floats), 4):
+        group = floats[k:k + 4]
+        rec = dr.zeros(mi.Float, 4 * n)
+        dr.scatter(rec, mi.Vector4f(*(group + [mi.Float(0.0)] * (4 - len(group)))), dr.arange(mi.UInt32, n))
+        g = dr.gather(mi.Vector4f, rec, index)
+        got += [g.x, g.y, g.z, g.w][:len(group)]
+    out, k = [], 0
+    for cls, m in shapes:
+        part = got[k:k + m]
+        k += m
+        out.append(part[0] > 0.5 if cls is mi.Bool else part[0] if cls is mi.Float else cls(*part))
+    return out
+
+
 def reorder(value, il):
-    """Image order -> sub-image order (the G-buffer 'load')."""
-    return dr.gather(type(value), value, il.order)
+    """Image order -> sub-image order (the G-buffer 'load'); several values: ``reorder_all``."""
+    return permute(il.order, value)[0]
+
+
+def reorder_all(values, il):
+    """``reorder`` of several arrays at once, sharing their packed records."""
+    return permute(il.order, *values)
 
 
 def reorder_back(value, il):
     """Sub-image order -> image order (the lighting buffer 'store')."""
-    return dr.gather(type(value), value, il.inverse)
+    return permute(il.inverse, value)[0]
 
 
 def light_subsets(texel, il):

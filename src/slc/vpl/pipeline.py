@@ -174,8 +174,10 @@ class Renderer:
         direct = gbuffer.direct_light(self.scene, gb, spot)
         clock.lap("direct")
 
-        pos, nrm, mask = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask))
-        depth = interleave.reorder(gb.depth, il) if s.culling == "clustered" else None  # only clusters use it
+        if s.culling == "clustered":  # only clusters use the depth
+            pos, mask, nrm, depth = interleave.reorder_all((gb.position, gb.mask, gb.normal, gb.depth), il)
+        else:
+            (pos, mask, nrm), depth = interleave.reorder_all((gb.position, gb.mask, gb.normal), il), None
         dr.eval(pos, nrm, mask, depth)
         clock.lap("reorder")
         order, start, count = interleave.light_subsets(v.texel, il)
