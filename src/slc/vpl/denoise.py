@@ -20,7 +20,7 @@ Two modes:
   centre (the filter as first written; the reference the separable one is measured against).
 """
 from slc.backend import dr, mi
-from slc.vpl.interleave import PERIOD
+from slc.vpl.interleave import PERIOD, records
 
 NORMAL_POWER = 32           # applied by five squarings
 PLANE_TOLERANCE = 0.02      # plane distance allowed, as a fraction of the view depth
@@ -35,10 +35,8 @@ def guide(gb):
     """(n_x, n_y, n_z, n . p) per pixel as one 4-float record: what ``pair_weight`` reads of its
     other pixel, in one packet gather instead of four scalar ones (gathers are what the filter's
     time goes to on a CPU)."""
-    g = dr.zeros(mi.Float, 4 * gb.width * gb.height)
     n = gb.normal
-    dr.scatter(g, mi.Vector4f(n.x, n.y, n.z, dr.dot(n, gb.position)), dr.arange(mi.UInt32, gb.width * gb.height))
-    return g
+    return records((n.x, n.y, n.z, dr.dot(n, gb.position)))
 
 
 def pair_weight(gb, guides, j, valid):
@@ -79,31 +77,24 @@ def _full(light, gb, guides, size):
     return acc, wsum
 
 
-def _records(light, weight, pad, n):
-    """(r, g, b, weight) per pixel as one 4-float record, with ``pad`` zero records on both sides."""
-    out = dr.zeros(mi.Float, 4 * (n + 2 * pad))
-    dr.scatter(out, mi.Vector4f(light.x, light.y, light.z, weight), dr.arange(mi.UInt32, n) + pad)
-    return out
-
-
 def _pass(light, gb, edge, axis, size):
     """One separable pass along ``axis`` (0: x, 1: y). ``edge`` = ``edge_weights``' padded array:
     edge[pad + p] = weight between p and its next pixel on the axis, 0 at the image border and in
     the padding. A tap at q = p + d (d > 0) needs the light at q and the weight of the pair (q - 1,
-    q), one at q = p - d the weight of (q, q + 1): each is one padded 4-float record (``_records``),
-    read by one packet gather, and a tap beyond the border reads a zero record."""
+    q), one at q = p - d the weight of (q, q + 1): each is one padded 4-float record,
+    read by one packet gather (``interleave.records``), and a tap beyond the border reads a zero record."""
     half, n = size // 2, gb.width * gb.height
     step, pad = (1, half) if axis == 0 else (gb.width, half * gb.width)
     i = dr.arange(mi.UInt32, n)
-    towards = {1: _records(light, dr.gather(mi.Float, edge, i + (pad - step)), pad, n),  # pair (q - 1, q)
-               -1: _records(light, dr.gather(mi.Float, edge, i + pad), pad, n)}        # pair (q, q + 1)
+    towards = {1: records((light.x, light.y, light.z, dr.gather(mi.Float, edge, i + (pad - step))), pad),  # (q - 1, q)
+               -1: records((light.x, light.y, light.z, dr.gather(mi.Float, edge, i + pad)), pad)}         # (q, q + 1)
     dr.eval(towards[1], towards[-1])
     self_w = dr.select(gb.mask, 1.0, 0.0)
     acc, wsum = light * self_w, self_w
-    for sign, records in towards.items():
+    for sign, table in towards.items():
         run = self_w
         for d in range(1, half + 1):
-            tap = dr.gather(mi.Vector4f, records, mi.UInt32(mi.Int32(i) + (pad + sign * d * step)))
+            tap = dr.gather(mi.Vector4f, table, mi.UInt32(mi.Int32(i) + (pad + sign * d * step)))
             run = run * tap.w
             wt = _tent(d, half, size) * run
             acc = acc + wt * mi.Color3f(tap.x, tap.y, tap.z)

@@ -57,6 +57,16 @@ def make(width, height, size=PERIOD, block=1):
                       phase[order], (x // size)[order], (y // size)[order])
 
 
+def records(floats, pad=0):
+    """Up to four mi.Float arrays as one array of 4-float records (missing ones 0), with ``pad``
+    zero records before and after: one packet gather (``dr.gather(mi.Vector4f, ...)``) then reads
+    a pixel's four values from one cache line, where separate arrays cost a gather each."""
+    n = dr.width(floats[0])
+    out = dr.zeros(mi.Float, 4 * (n + 2 * pad))
+    dr.scatter(out, mi.Vector4f(*(list(floats) + [mi.Float(0.0)] * (4 - len(floats)))), dr.arange(mi.UInt32, n) + pad)
+    return out
+
+
 def permute(index, *values):
     """Each of ``values`` (mi.Float, mi.Bool or 3-vectors) gathered at ``index``, with their floats
     packed four to a record first and each record read by one packet gather. The reorder is a
@@ -68,14 +78,10 @@ def permute(index, *values):
             [v] if isinstance(v, mi.Float) else [v.x, v.y, v.z])
         floats += comps
         shapes.append((type(v), len(comps)))
-    n = dr.width(floats[0])
     got = []
     for k in range(0, len(floats), 4):
-        group = floats[k:k + 4]
-        rec = dr.zeros(mi.Float, 4 * n)
-        dr.scatter(rec, mi.Vector4f(*(group + [mi.Float(0.0)] * (4 - len(group)))), dr.arange(mi.UInt32, n))
-        g = dr.gather(mi.Vector4f, rec, index)
-        got += [g.x, g.y, g.z, g.w][:len(group)]
+        g = dr.gather(mi.Vector4f, records(floats[k:k + 4]), index)
+        got += [g.x, g.y, g.z, g.w][:len(floats[k:k + 4])]
     out, k = [], 0
     for cls, m in shapes:
         part = got[k:k + m]
