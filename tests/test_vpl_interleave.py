@@ -25,6 +25,20 @@ def test_reorder_round_trip_is_exact(w, h, size):
     assert np.array_equal(np.asarray(moved)[0], data[0][order])
 
 
+def test_reorder_all_equals_each_array_gathered():
+    """Packed records change nothing: position, mask, normal and depth reordered together are
+    bit for bit numpy's gather of each array (large values, and a Bool mask carried as 0 / 1)."""
+    w, h = 37, 23
+    il = interleave.make(w, h, 8, 8)
+    rng = np.random.default_rng(3)
+    p, n = (rng.standard_normal((3, w * h)).astype(np.float32) * 1e30 for _ in range(2))
+    depth, mask = rng.random(w * h).astype(np.float32), rng.random(w * h) < 0.7
+    got = interleave.reorder_all((mi.Point3f(*p), mi.Bool(mask), mi.Vector3f(*n), mi.Float(depth)), il)
+    order = np.asarray(il.order)
+    for g, want in zip(got, (p[:, order], mask[order], n[:, order], depth[order])):
+        assert np.array_equal(np.asarray(g), want)
+
+
 def test_light_subsets_partition_by_rsm_phase():
     il = interleave.make(32, 32, 8)
     texel = np.stack(np.divmod(np.arange(40 * 40), 40)[::-1], 1)[::3]  # a sparse RSM (some texels dropped)
