@@ -1,4 +1,5 @@
-"""The single place that picks the Mitsuba variant and the thread count.
+"""The single place that picks the Mitsuba variant and the thread count, and how numpy data and
+packed records are laid out in Dr.Jit memory (``upload``, ``records``).
 
 ``cuda_ad_rgb`` when a CUDA GPU works, else ``llvm_ad_rgb``; ``SLC_VARIANT`` overrides and
 ``SLC_THREADS`` sets the CPU thread count. Every other module does ``from slc.backend import mi, dr``.
@@ -52,3 +53,13 @@ def upload(cls, values):
     aligned = buf[start:start + values.nbytes].view(values.dtype)
     aligned[...] = values.ravel()
     return cls(aligned)
+
+
+def records(floats, pad=0):
+    """Up to four mi.Float arrays as one array of 4-float records (missing ones 0), with ``pad``
+    zero records before and after: one packet gather (``dr.gather(mi.Vector4f, ...)``) then reads
+    a pixel's four values from one cache line, where separate arrays cost a gather each."""
+    n = dr.width(floats[0])
+    out = dr.zeros(mi.Float, 4 * (n + 2 * pad))
+    dr.scatter(out, mi.Vector4f(*(list(floats) + [mi.Float(0.0)] * (4 - len(floats)))), dr.arange(mi.UInt32, n) + pad)
+    return out

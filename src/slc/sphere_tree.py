@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from slc.backend import dr, mi, upload
+from slc.backend import dr, mi
 
 NO_LIGHT = 0xFFFFFFFF
 # Node spheres are inflated so that float32 rounding in the merge can never make a node exclude a
@@ -64,6 +64,11 @@ def _split(codes, lo, hi):
 def in_range(dist, bound_radius, rng):
     """The culling test of one light: its random sphere contains x (|x - c| - R < r)."""
     return dist - bound_radius < rng
+
+
+def copy_entry(i, copies, copy):
+    """Entry of node or light ``i`` in copy ``copy`` of a ``copies``-fold array (copy None: i)."""
+    return i if copy is None else dr.fma(i, copies, copy)
 
 
 def _merge(c, r, left, right):
@@ -122,18 +127,18 @@ class SphereTree:
         self.np_light, self.np_skip, self.np_depth = light, skip, depth
         self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
         self.depth = int(depth.max())
-        self.node_light, self.node_parent = upload(mi.UInt32, light), upload(mi.UInt32, parent)
+        self.node_light, self.node_parent = mi.UInt32(light), mi.UInt32(parent)
         # (light, skip, parent, depth) per node: one packet gather per step of the walk.
-        self.node_topology = upload(mi.UInt32, np.stack([light, skip, parent, depth.astype(np.uint32)], 1).ravel())
+        self.node_topology = mi.UInt32(np.stack([light, skip, parent, depth.astype(np.uint32)], 1).ravel())
         leaves = np.nonzero(light != NO_LIGHT)[0]
         self.copies = int(copies)
         every = np.arange(self.copies, dtype=np.uint32)
 
         def every_copy(index):  # node (or light) indices -> that entry in every copy
-            return upload(mi.UInt32, (index.astype(np.uint32)[:, None] * np.uint32(self.copies) + every).ravel())
+            return mi.UInt32((index.astype(np.uint32)[:, None] * np.uint32(self.copies) + every).ravel())
 
         self._leaf_node, self._leaf_light = every_copy(leaves), every_copy(light[leaves])
-        self._leaf_center = upload(mi.UInt32, np.repeat(light[leaves], self.copies))
+        self._leaf_center = mi.UInt32(np.repeat(light[leaves], self.copies))
         self._levels = []  # deepest first: (internal nodes, left children, right children)
         for d in range(self.depth, -1, -1):
             idx = np.nonzero((depth == d) & (light == NO_LIGHT))[0].astype(np.uint32)
@@ -200,17 +205,14 @@ class SphereTree:
         each point walks (mi.UInt32; None: copy 0)."""
         tree = self
 
-        def entry(i):  # node or light i of this point's copy
-            return i if copy is None else dr.fma(i, tree.copies, copy)
-
         def test(node, topo, leaf, state):
             inner, lid = ~leaf, topo.x
-            c = dr.gather(mi.Point3f, tree.node_center, entry(node), inner)
-            r = dr.gather(mi.Float, tree.node_radius, entry(node), inner)
+            c = dr.gather(mi.Point3f, tree.node_center, copy_entry(node, tree.copies, copy), inner)
+            r = dr.gather(mi.Float, tree.node_radius, copy_entry(node, tree.copies, copy), inner)
             inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
             dist = dr.norm(x - dr.gather(mi.Point3f, lc, lid, leaf))
             hit = leaf & in_range(dist, dr.gather(mi.Float, lb, lid, leaf),
-                                  dr.gather(mi.Float, lr, entry(lid), leaf))
+                                  dr.gather(mi.Float, lr, copy_entry(lid, tree.copies, copy), leaf))
             return inside | hit, dist, state
 
         return self.traverse(x, test, visit, state, active)

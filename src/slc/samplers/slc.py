@@ -42,7 +42,7 @@ from slc.backend import dr, mi, upload
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LightChoice, LightSampler, Option
-from slc.sphere_tree import SphereTree, in_range
+from slc.sphere_tree import SphereTree, copy_entry, in_range
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
 DEFAULT_K = 4
@@ -157,18 +157,18 @@ class SLCSampler(LightSampler):
         # ``calibrated``: calibrated_ranges' result for these options and pilot, when the caller has it.
         self.tolerance, self.np_rt = calibrated or calibrated_ranges(lights, tolerance, exposure, pilot,
                                                                      target_survivors)
-        self.r_t = upload(mi.Float, self.np_rt.astype(np.float32))
+        self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
         self.res = reservoirs.Uniform(k) if reservoir == "uniform" else reservoirs.Weighted()
         self.slots = self.res.slots
         self.target = target
         self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
         self.culling, self.xi, self.sets = culling, xi, int(sets)
-        # every set's bounding radii, R_i repeated per set (light-major, as the tree's copies)
-        self.set_radius = lights.radius if sets == 1 else upload(mi.Float, np.repeat(
-            np.asarray(lights.radius, np.float32), self.sets))
         self.tree = self.hrr = None
         if culling == "tree":
+            # every set's bounding radii, R_i repeated per set (light-major, as the tree's copies)
+            self.set_radius = lights.radius if sets == 1 else mi.Float(
+                np.repeat(np.asarray(lights.radius, np.float32), self.sets))
             self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
@@ -243,7 +243,7 @@ class SLCSampler(LightSampler):
                 state = state[:-1] + (smp,)
             else:
                 hit = in_range(dist, dr.gather(mi.Float, lights.radius, lid),
-                               dr.gather(mi.Float, self.range, lid if copy is None else lid * self.sets + copy))
+                               dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy)))
             return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),

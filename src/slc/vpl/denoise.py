@@ -19,8 +19,8 @@ Two modes:
 * ``full``: the (size+1)^2 taps at once, each weighted by its direct ``pair_weight`` with the
   centre (the filter as first written; the reference the separable one is measured against).
 """
-from slc.backend import dr, mi
-from slc.vpl.interleave import PERIOD, records
+from slc.backend import dr, mi, records
+from slc.vpl.interleave import PERIOD
 
 NORMAL_POWER = 32           # applied by five squarings
 PLANE_TOLERANCE = 0.02      # plane distance allowed, as a fraction of the view depth
@@ -82,7 +82,7 @@ def _pass(light, gb, edge, axis, size):
     edge[pad + p] = weight between p and its next pixel on the axis, 0 at the image border and in
     the padding. A tap at q = p + d (d > 0) needs the light at q and the weight of the pair (q - 1,
     q), one at q = p - d the weight of (q, q + 1): each is one padded 4-float record,
-    read by one packet gather (``interleave.records``), and a tap beyond the border reads a zero record."""
+    read by one packet gather (``backend.records``), and a tap beyond the border reads a zero record."""
     half, n = size // 2, gb.width * gb.height
     step, pad = (1, half) if axis == 0 else (gb.width, half * gb.width)
     i = dr.arange(mi.UInt32, n)

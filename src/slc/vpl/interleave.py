@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, records
 
 #: The interleave period: pixel (x, y) is in phase (y mod PERIOD, x mod PERIOD), PERIOD^2 VPL subsets.
 PERIOD = 8
@@ -55,16 +55,6 @@ def make(width, height, size=PERIOD, block=1):
     inverse[order] = np.arange(len(order))
     return Interleave(size, width, height, mi.UInt32(order.astype(np.uint32)), mi.UInt32(inverse.astype(np.uint32)),
                       phase[order], (x // size)[order], (y // size)[order])
-
-
-def records(floats, pad=0):
-    """Up to four mi.Float arrays as one array of 4-float records (missing ones 0), with ``pad``
-    zero records before and after: one packet gather (``dr.gather(mi.Vector4f, ...)``) then reads
-    a pixel's four values from one cache line, where separate arrays cost a gather each."""
-    n = dr.width(floats[0])
-    out = dr.zeros(mi.Float, 4 * (n + 2 * pad))
-    dr.scatter(out, mi.Vector4f(*(list(floats) + [mi.Float(0.0)] * (4 - len(floats)))), dr.arange(mi.UInt32, n) + pad)
-    return out
 
 
 def permute(index, *values):
