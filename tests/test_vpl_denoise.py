@@ -70,3 +70,45 @@ def test_a_filter_without_edge_stopping_leaks(monkeypatch):
     out = _filtered(gb, light, "separable")
     near = (region == "near") & mask
     assert np.any(out[near] > LEVEL["near"] * pattern.max() * (1 + 1e-5))
+
+
+def _pair_weights(gb, dx, dy):
+    """numpy: the documented edge weight between each pixel and its (dx, dy) neighbour (0 at the border)."""
+    n = np.asarray(gb.normal, np.float64).T.reshape(H, W, 3)
+    p = np.asarray(gb.position, np.float64).T.reshape(H, W, 3)
+    depth = np.asarray(gb.depth, np.float64).reshape(H, W)
+    e = np.zeros((H, W))
+    nb, pb = n[dy:, dx:], p[dy:, dx:]
+    na, pa, da = n[:H - dy, :W - dx], p[:H - dy, :W - dx], depth[:H - dy, :W - dx]
+    c = np.maximum(np.sum(na * nb, -1), 0.0) ** denoise.NORMAL_POWER
+    plane = np.sum(nb * (pa - pb), -1) / (denoise.PLANE_TOLERANCE * np.maximum(da, 1e-6))
+    e[:H - dy, :W - dx] = c * np.exp(-plane ** 2)
+    return e
+
+
+def _path_filter(light, e, size=8):
+    """numpy, one row at a time: tap d away weighs tent(d) x the product of the d pair weights on its path."""
+    half, out = size // 2, np.zeros_like(light)
+    for y in range(light.shape[0]):
+        for x in range(light.shape[1]):
+            acc, wsum = light[y, x], 1.0
+            for sign in (1, -1):
+                run = 1.0
+                for d in range(1, half + 1):
+                    q = x + sign * d
+                    if not 0 <= q < light.shape[1]:
+                        break
+                    run *= e[y, min(q, q - sign)]
+                    wt = (0.5 if d == half else 1.0) * run
+                    acc, wsum = acc + wt * light[y, q], wsum + wt
+            out[y, x] = acc / wsum
+    return out
+
+
+def test_separable_filter_equals_a_direct_implementation_of_its_definition():
+    """The fused kernels compute exactly the documented filter: x pass with path weights, then y."""
+    gb, _, _, _, _, mask = _scene()
+    light = np.random.default_rng(5).uniform(0.0, 2.0, (H, W)) * mask
+    x_pass = _path_filter(light, _pair_weights(gb, 1, 0))
+    want = _path_filter(x_pass.T, _pair_weights(gb, 0, 1).T).T * mask
+    np.testing.assert_allclose(_filtered(gb, light, "separable"), want, rtol=2e-5, atol=1e-6)

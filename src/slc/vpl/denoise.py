@@ -77,45 +77,50 @@ def _full(light, gb, guides, size):
     return acc, wsum
 
 
-def _pass(light, gb, edge, axis, size):
-    """One separable pass along ``axis`` (0: x, 1: y). ``edge`` = ``edge_weights``' padded array:
-    edge[pad + p] = weight between p and its next pixel on the axis, 0 at the image border and in
-    the padding. A tap at q = p + d (d > 0) needs the light at q and the weight of the pair (q - 1,
-    q), one at q = p - d the weight of (q, q + 1): each is one padded 4-float record,
-    read by one packet gather (``backend.records``), and a tap beyond the border reads a zero record."""
+def _table(light, edge, pad):
+    """The padded 4-float records (light, weight of the pair with the next pixel on the axis) one
+    pass reads: a tap d pixels away needs both, so one packet gather per tap serves both
+    directions, and a tap beyond the image's first or last row reads a zero record."""
+    return records((light.x, light.y, light.z, edge), pad)
+
+
+def _taps(table, gb, axis, size):
+    """One separable pass along ``axis`` (0: x, 1: y) over ``_table``'s records, whose light is
+    premultiplied by the mask (so a masked pixel gets 0 with weight 1 and needs no test). A tap at
+    q = p + d reads the light at q and the weight of (q, q + 1) for the next tap; one at q = p - d
+    the weight of (q, q + 1), which its light needs, and the light."""
     half, n = size // 2, gb.width * gb.height
     step, pad = (1, half) if axis == 0 else (gb.width, half * gb.width)
-    i = dr.arange(mi.UInt32, n)
-    towards = {1: records((light.x, light.y, light.z, dr.gather(mi.Float, edge, i + (pad - step))), pad),  # (q - 1, q)
-               -1: records((light.x, light.y, light.z, dr.gather(mi.Float, edge, i + pad)), pad)}         # (q, q + 1)
-    dr.eval(towards[1], towards[-1])
-    self_w = dr.select(gb.mask, 1.0, 0.0)
-    acc, wsum = light * self_w, self_w
-    for sign, table in towards.items():
-        run = self_w
+    i = mi.Int32(dr.arange(mi.UInt32, n)) + pad
+    centre = dr.gather(mi.Vector4f, table, mi.UInt32(i))
+    acc, wsum = mi.Color3f(centre.x, centre.y, centre.z), mi.Float(1.0)
+    for sign in (1, -1):
+        run = centre.w if sign > 0 else mi.Float(1.0)  # the weight of the first pair on the path
         for d in range(1, half + 1):
-            tap = dr.gather(mi.Vector4f, table, mi.UInt32(mi.Int32(i) + (pad + sign * d * step)))
-            run = run * tap.w
+            tap = dr.gather(mi.Vector4f, table, mi.UInt32(i + sign * d * step))
+            if sign < 0:
+                run = run * tap.w
             wt = _tent(d, half, size) * run
             acc = acc + wt * mi.Color3f(tap.x, tap.y, tap.z)
-            wsum = wsum + wt  # not +=: wsum starts as self_w, which the other direction reuses
-    out = dr.select(wsum > 0, acc / wsum, 0.0)
+            wsum = wsum + wt
+            if sign > 0:
+                run = run * tap.w
+    return acc / wsum
+
+
+def _separable(light, gb, size):
+    """Three kernels: the edge weights with the x pass's records, the x pass writing the y pass's
+    records, the y pass. No intermediate array is written and read again."""
+    guides = guide(gb)
+    e_x, e_y = (pair_weight(gb, guides, *_neighbour(gb, dx, dy)) for dx, dy in ((1, 0), (0, 1)))
+    half = size // 2
+    table = _table(dr.select(gb.mask, light, 0.0), e_x, half)
+    dr.eval(table, e_y)
+    table = _table(_taps(table, gb, 0, size), e_y, half * gb.width)
+    dr.eval(table)
+    out = _taps(table, gb, 1, size)
     dr.eval(out)
     return out
-
-
-def edge_weights(gb, size=PERIOD):
-    """(e_x, e_y): ``pair_weight`` between each pixel and its right / lower neighbour, with
-    size/2 pixels (x) or rows (y) of zeros before and after (``_pass`` reads them unmasked)."""
-    guides = guide(gb)
-    n, half = gb.width * gb.height, size // 2
-    edges = []
-    for step, (dx, dy) in ((1, (1, 0)), (gb.width, (0, 1))):
-        e = dr.zeros(mi.Float, n + 2 * half * step)
-        dr.scatter(e, pair_weight(gb, guides, *_neighbour(gb, dx, dy)), dr.arange(mi.UInt32, n) + half * step)
-        edges.append(e)
-    dr.eval(edges)
-    return edges
 
 
 def denoise(indirect, gb, size=PERIOD, mode="separable"):
@@ -127,5 +132,4 @@ def denoise(indirect, gb, size=PERIOD, mode="separable"):
         out = dr.select(gb.mask & (wsum > 0), acc / wsum, 0.0)
         dr.eval(out)
         return out
-    e_x, e_y = edge_weights(gb, size)
-    return _pass(_pass(indirect, gb, e_x, 0, size), gb, e_y, 1, size)
+    return _separable(indirect, gb, size)
