@@ -40,10 +40,9 @@ def culling_parts(r, frames):
     dr.eval(pos, nrm, mask)  # as in the frame: the reorder is its own stage, not part of the bounds
 
     def light_setup():
-        order, start, count = interleave.light_subsets(v.texel, il)
-        rng, r_t = pipeline.light_ranges("slc", pipeline.threshold_ranges(v, s), pipeline.frame_xi(v, s, 0))
-        lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], r_t[order])
-        return start, count, lights
+        vs, start, count = interleave.by_subset(v, il)
+        rng, r_t = pipeline.light_ranges("slc", pipeline.threshold_ranges(vs, s), pipeline.frame_xi(vs, s, 0))
+        return start, count, shade.LightArrays.from_numpy(vs.position, vs.normal, vs.flux, rng, r_t)
     start, count, lights = light_setup()
     bins, top = r.tile_bins, r.tile_bins.coarse
     ms = {k: [] for k in ("light_setup", "xi", "bounds", "coarse_lists", "lists", "shading")}

@@ -21,7 +21,8 @@ def setup():
 
 def _survivors(lists, pixel_bin, pos, nrm, mask, lights):
     """Every (pixel, light) pair that the shader would evaluate, as sorted pixel * N + light."""
-    off, cnt, idx = (np.asarray(a) for a in (lists.offset, lists.count, lists.index))
+    off, cnt = np.asarray(lists.offset), np.asarray(lists.count)
+    idx = np.arange(len(lights)) if lists.index is None else np.asarray(lists.index)
     pb = np.asarray(pixel_bin)
     m = np.asarray(mask)
     n = np.where(m, cnt[pb], 0).astype(np.int64)
@@ -32,7 +33,7 @@ def _survivors(lists, pixel_bin, pos, nrm, mask, lights):
     lp, ln, radius, _ = lights.at(li)
     hit, *_ = shade.reaches(dr.gather(mi.Point3f, pos, pi), dr.gather(mi.Vector3f, nrm, pi), lp, ln, radius)
     hit = np.asarray(hit)
-    return np.sort(pix[hit] * dr.width(lights.flux) + light[hit])
+    return np.sort(pix[hit] * len(lights) + light[hit])
 
 
 @pytest.mark.parametrize("interleaved", [True, False])
@@ -41,10 +42,10 @@ def test_culled_lists_have_brute_force_survivors(setup, interleaved, method):
     scene, v, gb = setup
     il = interleave.make(gb.width, gb.height, 8 if interleaved else 1)
     settings = pipeline.Settings(vpls=1024)
-    order, start, count = interleave.light_subsets(v.texel, il)
+    v, start, count = interleave.by_subset(v, il)
     r_t = pipeline.threshold_ranges(v, settings)
     rng, wt = pipeline.light_ranges(method, r_t, pipeline.frame_xi(v, settings, 3), clamp_scale=2.0)
-    lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], wt[order])
+    lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, rng, wt)
     pos, nrm, mask, depth = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask, gb.depth))
 
     flat = tiles.tiles(il, 4)

@@ -50,6 +50,25 @@ def test_light_subsets_partition_by_rsm_phase():
         assert np.all(phase[order[start[s]:start[s] + count[s]]] == s)
 
 
+def test_the_rsm_emits_vpls_in_subset_order():
+    """``rsm.render_rsm`` enumerates texels by subset, so a frame skips the sort; ``by_subset`` of a
+    shuffled copy groups it again (the same VPLs per subset)."""
+    from slc.scenes import vpl_room
+    from slc.vpl import rsm
+    scene = mi.load_dict(vpl_room.scene((32, 20)))
+    il = interleave.make(32, 20, 8)
+    for res in (32, 36):  # 36: partial 8 x 8 blocks of the RSM
+        v = rsm.render_rsm(scene, rsm.Spot.from_scene(scene), res)
+        order, start, count = interleave.light_subsets(v.texel, il)
+        assert order is None and len(v) > 64 * 4
+        shuffled = v.subset(np.random.default_rng(res).permutation(len(v)))
+        back, start2, count2 = interleave.by_subset(shuffled, il)
+        assert interleave.light_subsets(back.texel, il)[0] is None
+        assert np.array_equal(start, start2) and np.array_equal(count, count2)
+        key = lambda u: np.sort(u.texel[:, 1] * res + u.texel[:, 0])
+        assert np.array_equal(key(back), key(v))
+
+
 @pytest.mark.parametrize("w,h,block", [(64, 40, 4), (37, 23, 3)])
 def test_blocks_of_a_sub_image_are_contiguous(w, h, block):
     """With ``block``, the pixels of each block x block block of a sub-image (one culling tile)

@@ -98,11 +98,19 @@ def reorder_back(value, il):
 def light_subsets(texel, il):
     """Split lights into the 64 subsets by their RSM texel's phase (a stratified 1/64 of the RSM).
 
-    Returns (order, start, count): subset s is lights order[start[s] : start[s] + count[s]].
+    Returns (order, start, count): subset s is lights order[start[s] : start[s] + count[s]];
+    ``order`` is None when the lights are in subset order already (as ``rsm.render_rsm`` emits them).
     """
     m = il.size - 1  # the size is a power of two (8 or 1): bit operations, not numpy's slow int64 %
     phase = ((texel[:, 1] & m) * il.size + (texel[:, 0] & m)).astype(np.uint16)
-    order = np.argsort(phase, kind="stable")  # a radix sort for 16-bit keys
+    grouped = bool(np.all(phase[1:] >= phase[:-1]))
+    order = None if grouped else np.argsort(phase, kind="stable")  # a radix sort for 16-bit keys
     count = np.bincount(phase, minlength=il.phases)
     start = np.concatenate([[0], np.cumsum(count)[:-1]])
     return order, start.astype(np.uint32), count.astype(np.uint32)
+
+
+def by_subset(vpls, il):
+    """(the VPLs in subset order, start, count): ``light_subsets``, sorting only when needed."""
+    order, start, count = light_subsets(vpls.texel, il)
+    return (vpls if order is None else vpls.subset(order)), start, count

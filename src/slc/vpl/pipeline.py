@@ -103,7 +103,7 @@ def light_ranges(method, r_t, xi=None, clamp_scale=None):
     return ranges.random_range(r_t, xi).astype(np.float32), r_t
 
 
-def calibrate_clamp(vpls, r_t, gb, il, start, count, order, rng):
+def calibrate_clamp(vpls, r_t, gb, il, start, count, rng):
     """Clamped range = c * r_t with c chosen so that its mean lights per pixel equals slc's
     expected count E[sum_i p_i(x)] (same shading work, so the same time), on sampled pixels."""
     covered = np.nonzero(np.asarray(gb.mask))[0]
@@ -116,7 +116,7 @@ def calibrate_clamp(vpls, r_t, gb, il, start, count, order, rng):
     sub = (y % il.size) * il.size + (x % il.size)
     j = np.arange(per)[None, :]
     valid = j < count[sub][:, None]
-    li = order[np.minimum(start[sub][:, None] + j, len(order) - 1)]
+    li = np.minimum(start[sub][:, None] + j, len(vpls) - 1)  # the VPLs are in subset order
     d = vpls.position[li] - pos[pix][:, None, :]
     d2 = np.einsum("mlk,mlk->ml", d, d)
     facing = (np.einsum("mlk,mlk->ml", vpls.normal[li], d) < 0) & (np.einsum("mk,mlk->ml", nrm[pix], d) > 0)
@@ -180,9 +180,9 @@ class Renderer:
             (pos, mask, nrm), depth = interleave.reorder_all((gb.position, gb.mask, gb.normal), il), None
         dr.eval(pos, nrm, mask, depth)
         clock.lap("reorder")
-        order, start, count = interleave.light_subsets(v.texel, il)
+        v, start, count = interleave.by_subset(v, il)
         rng, r_t = light_ranges(method, threshold_ranges(v, s), frame_xi(v, s, index), clamp_scale)
-        lights = shade.LightArrays.from_numpy(v.position[order], v.normal[order], v.flux[order], rng[order], r_t[order])
+        lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, rng, r_t)
         if s.culling == "clustered":
             bins = tiles.clusters(il, depth, mask, s.cluster_tile, s.slices)
         else:
@@ -216,9 +216,8 @@ class Renderer:
         if self._clamp_scale is None:
             gb = gbuffer.render_gbuffer(self.scene)
             v = self.vpls(spot, gb, 0)
-            order, start, count = interleave.light_subsets(v.texel, self.il)
-            self._clamp_scale = calibrate_clamp(v, threshold_ranges(v, self.s), gb, self.il, start, count, order,
-                                                self.rng)
+            v, start, count = interleave.by_subset(v, self.il)
+            self._clamp_scale = calibrate_clamp(v, threshold_ranges(v, self.s), gb, self.il, start, count, self.rng)
         return self._clamp_scale
 
     def exact(self, spot=None):

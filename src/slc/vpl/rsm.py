@@ -10,6 +10,7 @@ the cone, carry no flux and are dropped (so N is R^2 minus those); each VPL keep
 coordinates, which assign it to an interleaved-sampling subset (a regular sub-grid of the RSM:
 every subset covers the whole cone).
 """
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -105,10 +106,20 @@ def rsm_resolution(num_vpls):
     return r
 
 
+@functools.lru_cache(maxsize=8)
+def _texel_order(res):
+    """RSM texels (row-major index) in interleave-subset order: by phase (ty mod P, tx mod P), then
+    row-major, so the VPLs come out grouped by subset and need no sorting every frame."""
+    ty, tx = np.divmod(np.arange(res * res), res)
+    return np.lexsort((tx, ty, (ty % PERIOD) * PERIOD + tx % PERIOD)).astype(np.uint32)
+
+
 def render_rsm(scene, spot, res):
-    """Cast one ray per RSM texel from the spot light and turn each lit hit into a VPL."""
+    """Cast one ray per RSM texel from the spot light and turn each lit hit into a VPL (in
+    ``_texel_order``)."""
     t = math.tan(spot.cutoff)
-    idx = dr.arange(mi.UInt32, res * res)
+    order = _texel_order(res)
+    idx = mi.UInt32(order)
     tx, ty = idx % res, idx // res
     u = (2.0 * (mi.Float(tx) + 0.5) / res - 1.0) * t
     v = (2.0 * (mi.Float(ty) + 0.5) / res - 1.0) * t
@@ -130,5 +141,6 @@ def render_rsm(scene, spot, res):
     keep = np.nonzero(flux_np @ LUMINANCE > 0)[0]
     pos = np.array(si.p, np.float32).T[keep]
     nrm = np.array(n, np.float32).T[keep]
+    texel = order[keep].astype(np.int64)
     return VPLs(np.ascontiguousarray(pos), np.ascontiguousarray(nrm), np.ascontiguousarray(flux_np[keep]),
-                np.stack([keep % res, keep // res], 1))
+                np.stack([texel % res, texel // res], 1))

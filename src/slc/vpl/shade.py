@@ -26,20 +26,22 @@ from slc.vpl.rsm import MIN_EMISSION_COS
 @dataclass
 class LightArrays:
     """VPLs in subset order on the device, with this frame's ranges, packed four floats a light
-    (position and range; normal and r_t): a light's culling test or shading reads two packets,
-    not eight separate floats."""
+    (position and range; normal and r_t; flux): a light's culling test reads two packets and its
+    shading three, not ten separate floats."""
     sphere: mi.Float       # x, y, z, survival test radius per light
     lobe: mi.Float         # normal x, y, z, threshold range of the 1/p weight (inf: no reweighting)
-    flux: mi.Color3f
+    flux: mi.Float         # r, g, b, 0
 
     @staticmethod
     def from_numpy(position, normal, flux, rng, r_t):
         def packed(xyz, w):
             return upload(mi.Float, np.column_stack([xyz, w]).astype(np.float32).ravel())
-        flux = np.ascontiguousarray(np.asarray(flux, np.float32).T)
-        la = LightArrays(packed(position, rng), packed(normal, r_t), mi.Color3f(*(upload(mi.Float, c) for c in flux)))
+        la = LightArrays(packed(position, rng), packed(normal, r_t), packed(flux, np.zeros(len(flux))))
         dr.eval(la.sphere, la.lobe, la.flux)
         return la
+
+    def __len__(self):
+        return dr.width(self.flux) // 4
 
     def at(self, i, active=True):
         """(position, normal, survival radius, r_t) of lights ``i``."""
@@ -75,19 +77,22 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
     eps = RAY_EPSILON * scale
 
     def body(k, acc, n):
-        i = dr.gather(mi.UInt32, lists.index, offset + k)
-        lp, ln, radius, r_t = lights.at(i)
-        hit, w, dist, d2 = reaches(position, normal, lp, ln, radius)
-        if scene is not None:
-            ray = mi.Ray3f(position + normal * eps, w)
-            ray.maxt = dist * (1.0 - SHADOW_RAY_END) - eps
-            hit &= ~scene.ray_test(ray, hit)
-        p = survival_probability(dist, r_t)
-        g = dr.dot(normal, w) * -dr.dot(ln, w) / (dr.maximum(d2, lmin2) * p * (math.pi * math.pi))
-        flux = dr.gather(mi.Color3f, lights.flux, i, hit)
-        return k + 1, acc + dr.select(hit, flux * g, 0.0), n + dr.select(hit, 1, 0)
+        for i, valid in lists.entries(k, end):
+            lp, ln, radius, r_t = lights.at(i, valid)
+            hit, w, dist, d2 = reaches(position, normal, lp, ln, radius)
+            hit &= valid
+            if scene is not None:
+                ray = mi.Ray3f(position + normal * eps, w)
+                ray.maxt = dist * (1.0 - SHADOW_RAY_END) - eps
+                hit &= ~scene.ray_test(ray, hit)
+            p = survival_probability(dist, r_t)
+            g = dr.dot(normal, w) * -dr.dot(ln, w) / (dr.maximum(d2, lmin2) * p * (math.pi * math.pi))
+            flux = dr.gather(mi.Vector4f, lights.flux, i, hit)
+            acc, n = acc + dr.select(hit, mi.Color3f(flux.x, flux.y, flux.z) * g, 0.0), n + dr.select(hit, 1, 0)
+        return k + tiles.STEP, acc, n
 
-    _, acc, n = dr.while_loop((mi.UInt32(0), mi.Color3f(0.0), mi.UInt32(0)), lambda k, acc, n: k < count, body)
+    end = offset + count
+    _, acc, n = dr.while_loop((mi.UInt32(offset), mi.Color3f(0.0), mi.UInt32(0)), lambda k, acc, n: k < end, body)
     acc = acc * weight
     dr.eval(acc, n)
     return acc, n, count
@@ -97,6 +102,6 @@ def shade_every_light(position, normal, mask, lights, min_distance, scene=None, 
     """Every light at every point, no ranges, weight 1: the exact VPL sum (``Renderer.exact``) and,
     with the roles swapped, the resampling importance (``resample.camera_importance``)."""
     one = tiles.Bins(dr.zeros(mi.UInt32, dr.width(mask)), mi.UInt32([0]), 1)
-    lists = tiles.every_light(one, np.array([0], np.uint32), np.array([dr.width(lights.flux)], np.uint32))
+    lists = tiles.every_light(one, np.array([0], np.uint32), np.array([len(lights)], np.uint32))
     acc, _, _ = shade(position, normal, mask, one.pixel_bin, lists, lights, 1.0, min_distance, scene, scale)
     return acc

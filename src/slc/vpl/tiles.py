@@ -43,11 +43,24 @@ class Bins:
     coarse: "Bins" = None
 
 
+#: List entries read per step of a list walk: a bin's list starts at a multiple of STEP, so one
+#: packet gather reads STEP light indices (a scalar gather per entry costs several times more on a CPU).
+STEP = 4
+
+
 @dataclass
 class LightLists:
-    offset: mi.UInt32      # per bin: first entry in ``index``
+    offset: mi.UInt32      # per bin: first entry in ``index`` (a multiple of STEP when index is given)
     count: mi.UInt32       # per bin: number of entries
-    index: mi.UInt32       # light indices (each bin's entries contiguous; unused slots between bins)
+    index: mi.UInt32 = None  # light indices (each bin's entries contiguous); None: entry k is light k
+
+    def entries(self, k, end):
+        """(light, entry < end) for the STEP entries k, k + 1, ... of a walk (k a multiple of STEP
+        after a bin's offset): without ``index`` the entries themselves, else one packet gather."""
+        if self.index is None:
+            return [(k + j, k + j < end) for j in range(STEP)]
+        q = dr.gather(mi.Vector4u, self.index, k // STEP)
+        return [(q[j], k + j < end) for j in range(STEP)]
 
 
 def _tile_ids(il, tile):
@@ -130,18 +143,20 @@ def overlaps(center, normal, radius, lo, hi):
 
 def _lists(bins, lights, cand):
     """Per-bin lists of the candidates (``cand``: LightLists per bin) whose range meets the bin:
-    one lane per bin loops over its candidates and writes each hit into its own next slot."""
+    one lane per bin walks its candidates STEP at a time and writes each hit into its next slot."""
     count = dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no slots, no loop
-    slots = dr.prefix_sum(count)  # exclusive: bin b's first slot
-    index = dr.zeros(mi.UInt32, max(int(dr.sum(count)[0]) if bins.count else 0, 1))
+    padded = (count + (STEP - 1)) // STEP * STEP
+    slots = dr.prefix_sum(padded)  # exclusive: bin b's first slot
+    index = dr.zeros(mi.UInt32, max(int(dr.sum(padded)[0]) if bins.count else 0, STEP))
     end = cand.offset + count
 
     def body(k, n):
-        i = dr.gather(mi.UInt32, cand.index, k)
-        position, normal, radius, _ = lights.at(i)
-        hit = overlaps(position, normal, radius, bins.lo, bins.hi)
-        dr.scatter(index, i, slots + n, hit)
-        return k + 1, n + dr.select(hit, 1, 0)
+        for i, valid in cand.entries(k, end):
+            position, normal, radius, _ = lights.at(i, valid)
+            hit = valid & overlaps(position, normal, radius, bins.lo, bins.hi)
+            dr.scatter(index, i, slots + n, hit)
+            n = n + dr.select(hit, 1, 0)
+        return k + STEP, n
     _, n = dr.while_loop((mi.UInt32(cand.offset), mi.UInt32(0)), lambda k, n: k < end, body)
     lists = LightLists(slots, n, index)
     dr.eval(lists.offset, lists.count, lists.index)
@@ -163,8 +178,6 @@ def cull(bins, lights, subset_start, subset_count):
 def every_light(bins, subset_start, subset_count):
     """No culling: every bin lists all lights of its subset (method ``none``, and brute force)."""
     sub = bins.subset
-    lists = LightLists(dr.gather(mi.UInt32, mi.UInt32(subset_start), sub),
-                       dr.gather(mi.UInt32, mi.UInt32(subset_count), sub),
-                       dr.arange(mi.UInt32, max(int(np.sum(subset_count)), 1)))
+    lists = LightLists(dr.gather(mi.UInt32, mi.UInt32(subset_start), sub), dr.gather(mi.UInt32, mi.UInt32(subset_count), sub))
     dr.eval(lists.offset, lists.count)
     return lists
