@@ -51,3 +51,12 @@ def test_linked_images_exist(report):
     for link in links:
         assert os.path.getsize(out / link) > 0, link
     assert (out / "results.json").is_file()
+
+
+def test_path_tracing_reference_halves_come_from_two_samplers(report):
+    """A reference rendered only by a sampler under comparison would share (and hide) its bias."""
+    import json
+    out, text = report
+    pt = json.loads((out / "results.json").read_text())["pt"]
+    assert all(len(set(p["reference_samplers"])) == 2 for p in pt)
+    assert "`bvh` and `slc`" in text

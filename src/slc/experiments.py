@@ -43,13 +43,16 @@ def _save(stem, img, exr, exposure=1.0):
     fileio.write_png(stem + ".png", img, exposure)
 
 
-def reference(job, sampler, passes, stem, exr=True, progress=True, on_pass=None):
+def reference(job, samplers, passes, stem, exr=True, progress=True, on_pass=None):
     """Two independent half-length renders A, B -> ((A + B) / 2, its RMSE estimate |A - B| / 2).
 
-    The estimate is what lets a reader judge a measured RMSE: it includes the reference's own
-    error in quadrature."""
+    ``samplers``: one name, or two (A by the first, B by the second): then a bias of either one
+    shows as a disagreement between the halves, so the reference cannot share and hide the bias of
+    a sampler it is compared with. The estimate is what lets a reader judge a measured RMSE: it
+    includes the reference's own error in quadrature."""
+    pair = (samplers, samplers) if isinstance(samplers, str) else tuple(samplers)
     halves = []
-    for seed in (1000, 2000):
+    for sampler, seed in zip(pair, (1000, 2000)):
         acc, _ = job.render(sampler, spp=max(passes // 2, 1), progress=progress, on_pass=on_pass, seed=seed)
         halves.append(acc.mean())
     ref = 0.5 * (halves[0] + halves[1])
@@ -88,19 +91,18 @@ def walk_stats(job, sampler):
 
 
 def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, images,
-                  reference_sampler="slc", exr=True, progress=True, slc_options=None):
+                  reference_samplers=("bvh", "slc"), exr=True, progress=True, slc_options=None):
     """Every sampler renders ``scene`` for ``seconds`` in this process; RMSE against a long reference.
     ``slc_options`` (k, tolerance, xi, sets) override slc's defaults (reproduce: the paper's method).
 
-    The building scenes' reference uses ``reference_sampler``, other scenes use power sampling.
+    The reference's halves come from two different ``reference_samplers`` (``reference``).
     Writes ``images/SCENE-{reference,SAMPLER}.png`` (and .exr with ``exr``) and
     ``images/SCENE-convergence.png``; returns the scene's row, with SLC's tree-walk statistics."""
     job = Job(job_config(scene, res, max_depth, **(slc_options or {})))
-    ref_sampler = reference_sampler if scene.startswith("building") else "power"
     ref_steps = 2 * max(reference_passes // 2, 1)
     bar = tqdm(total=ref_steps + len(samplers), desc=f"PT {scene}", unit="step", disable=not progress)
-    bar.set_postfix_str(f"reference ({ref_sampler}, {ref_steps} passes)")
-    ref, ref_rmse = reference(job, ref_sampler, reference_passes, os.path.join(images, f"{scene}-reference"),
+    bar.set_postfix_str(f"reference ({' + '.join(reference_samplers)}, {ref_steps} passes)")
+    ref, ref_rmse = reference(job, reference_samplers, reference_passes, os.path.join(images, f"{scene}-reference"),
                               exr=exr, progress=False, on_pass=lambda acc: bar.update(1))
     curves, results = {}, []
     for name in samplers:
@@ -121,7 +123,7 @@ def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, im
         by["slc"]["refit_share_of_pass"] = by["slc"]["refit_ms"] / by["slc"]["pass_ms"]
     plots.convergence(curves, os.path.join(images, f"{scene}-convergence.png"),
                       title=f"{scene}: RMSE vs time, {res[0]}x{res[1]}, max depth {max_depth}")
-    return {"scene": scene, "lights": job.lights.num_lights, "reference_sampler": ref_sampler,
+    return {"scene": scene, "lights": job.lights.num_lights, "reference_samplers": list(reference_samplers),
             "reference_passes": ref_steps, "reference_rmse": ref_rmse, "results": results}
 
 

@@ -104,6 +104,11 @@ def machine():
             "python": platform.python_version(), "platform": platform.platform()}
 
 
+def _halves(p):
+    """How the report names a path tracing reference's samplers."""
+    return " and ".join(f"`{x}`" for x in p["reference_samplers"])
+
+
 def run(args):
     cfg = config(args)
     out = args.out
@@ -191,7 +196,7 @@ def _setup(r):
         ["PT: scenes, resolution, max depth", f"{pt_scenes}, "
                                               f"{_size(cfg.pt_res)}, {r['pt_max_depth']}"],
         ["PT: time per sampler, reference", f"{cfg.pt_seconds:g} s; {pt[0]['reference_passes']} passes of "
-                                            f"`{pt[0]['reference_sampler']}` (two independent halves)"],
+                                            f"{_halves(pt[0])} (two independent halves)"],
         ["PT: SLC settings", f"k = {r['slc_defaults']['k']}, tolerance = {r['slc_defaults']['tolerance']}"],
         ["PT: wall time", f"{r['seconds']['pt']:.0f} s"],
     ]))
@@ -278,8 +283,9 @@ def _path_tracing(r):
     s = []
     s.append(f"Progressive path tracing (max depth {r['pt_max_depth']}, next-event estimation with one light "
              f"sampler), every sampler for {cfg.pt_seconds:g} s in this process, RMSE in linear radiance against "
-             f"the reference, rendered with `{pt[0]['reference_sampler']}` (unbiased: `tests/test_slc.py`) and other "
-             "seeds. The reference's own RMSE is estimated from its two independent halves "
+             f"the reference, whose two halves are rendered by {_halves(pt[0])} with other seeds (two samplers, "
+             "so that a bias of either would show as a disagreement of the halves rather than hide in the "
+             "reference). The reference's own RMSE is estimated from the halves "
              "(|A − B| / 2); a measured RMSE contains it in quadrature, so the column \"RMSE, reference error "
              "removed\" is √(RMSE² − ref²). Emitters are hidden from the camera: the pixel-coverage noise of "
              "small visible lights is the same for every light sampler and would only blur the comparison. "
