@@ -35,7 +35,7 @@ class LightArrays:
     @staticmethod
     def from_numpy(position, normal, flux, rng, r_t):
         def packed(xyz, w):
-            out = np.empty((len(xyz), 4), np.float32)  # columns assigned: np.column_stack is 10x slower
+            out = np.empty((len(xyz), 4), np.float32)  # columns assigned: a third faster than np.column_stack
             out[:, :3], out[:, 3] = xyz, w
             return upload(mi.Float, out.ravel())
         return LightArrays(packed(position, rng), packed(normal, r_t), packed(flux, 0.0))  # uploads: evaluated
