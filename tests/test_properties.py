@@ -260,8 +260,8 @@ def test_refit_node_spheres_hold_their_lights(lights):
     tree = SphereTree(c)
     radii = (bounds + r_t).astype(np.float32)
     tree.refit(_p(c), _f(radii))
-    nc = np.stack([np.array(v) for v in (tree.node_center.x, tree.node_center.y, tree.node_center.z)], 1)
-    nr = np.array(tree.node_radius, np.float64)
+    spheres = np.array(tree.node_sphere, np.float64).reshape(-1, 4)
+    nc, nr = spheres[:, :3], spheres[:, 3]
     c32 = c.astype(np.float32).astype(np.float64)
     leaf, skip = tree.np_light, tree.np_skip
     for i in range(tree.num_nodes):

@@ -4,7 +4,7 @@ import pytest
 
 from slc import ranges
 from slc.backend import dr, mi
-from slc.sphere_tree import SphereTree, in_range
+from slc.sphere_tree import SphereTree, in_range, light_records
 
 
 def _f(a):
@@ -28,7 +28,7 @@ def tree_survivors(tree, x, centers, bounds, rng, copy=None):
         dr.scatter_add(out, mi.UInt32(1), lane * n_lights + light, hit)
         return state
 
-    _, visited = tree.walk(_p(x), lc, lb, lr, visit, (mi.UInt32(0),), mi.Bool(True),
+    _, visited = tree.walk(_p(x), light_records(lc, lb), lr, visit, (mi.UInt32(0),), mi.Bool(True),
                            None if copy is None else mi.UInt32(copy))
     dr.eval(out)
     return np.array(out).reshape(n_pts, n_lights), np.array(visited)
@@ -147,8 +147,8 @@ def _contained_shortfall(offset):
     tree = SphereTree(c)
     radii = (b.astype(np.float32) + r).astype(np.float32)
     tree.refit(_p(c), _f(radii))
-    nc = np.stack([np.array(v, np.float64) for v in (tree.node_center.x, tree.node_center.y, tree.node_center.z)], 1)
-    nr = np.array(tree.node_radius, np.float64)
+    spheres = np.array(tree.node_sphere, np.float64).reshape(-1, 4)
+    nc, nr = spheres[:, :3], spheres[:, 3]
     c32 = c.astype(np.float32).astype(np.float64)
     worst = -np.inf
     for i in range(tree.num_nodes):

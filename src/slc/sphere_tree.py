@@ -19,6 +19,10 @@ radius) are adjacent: copy m of node j is entry j * copies + m, copy m of light 
 ``radii[i * copies + m]``. All copies are refit by the same per-level kernels, and each point
 walks the copy it is given.
 
+Node spheres are 4-float records (centre, radius), as are the lights' (centre, bounding radius R):
+a visited node costs one packet gather of its topology and one of its sphere, where separate
+arrays cost a scalar gather per float (several times slower on a CPU).
+
 ``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
 test: the random-range test of this module (``walk``) or the per-point roulette of
 ``hierarchical_rr``.
@@ -27,7 +31,7 @@ import time
 
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, records
 
 NO_LIGHT = 0xFFFFFFFF
 # Node spheres are inflated so that float32 rounding in the merge can never make a node exclude a
@@ -71,12 +75,22 @@ def copy_entry(i, copies, copy):
     return i if copy is None else dr.fma(i, copies, copy)
 
 
-def _merge(c, r, left, right):
+def light_records(centers, bounds):
+    """The lights' (centre, bounding radius R) records that ``SphereTree.walk`` tests leaves with."""
+    return records((centers.x, centers.y, centers.z, bounds))
+
+
+def sphere(table, i, active=True):
+    """(centre, radius) of record ``i`` of a sphere table (one packet gather)."""
+    s = dr.gather(mi.Vector4f, table, i, active)
+    return mi.Point3f(s.x, s.y, s.z), s.w
+
+
+def _merge(spheres, left, right):
     """The smallest sphere around two children's spheres, inflated (``_REL``, ``_ABS``, ``_COORD``);
-    evaluated here, so that no pending gather of c or r outlives the call: a scatter into an array
-    that a live unevaluated gather reads makes Dr.Jit copy the whole array first."""
-    c1, r1 = dr.gather(mi.Point3f, c, left), dr.gather(mi.Float, r, left)
-    c2, r2 = dr.gather(mi.Point3f, c, right), dr.gather(mi.Float, r, right)
+    evaluated here, so that no pending gather of ``spheres`` outlives the call: a scatter into an
+    array that a live unevaluated gather reads makes Dr.Jit copy the whole array first."""
+    (c1, r1), (c2, r2) = sphere(spheres, left), sphere(spheres, right)
     d = dr.norm(c2 - c1)
     one_holds_two, two_holds_one = d + r2 <= r1, d + r1 <= r2
     rm = 0.5 * (d + r1 + r2)
@@ -85,8 +99,9 @@ def _merge(c, r, left, right):
     rm = dr.select(one_holds_two, r1, dr.select(two_holds_one, r2, rm))
     coord = dr.abs(cm.x) + dr.abs(cm.y) + dr.abs(cm.z)
     rm = rm * (1 + _REL) + _ABS + _COORD * coord
-    dr.eval(cm, rm)
-    return cm, rm
+    merged = mi.Vector4f(cm.x, cm.y, cm.z, rm)
+    dr.eval(merged)
+    return merged
 
 
 class SphereTree:
@@ -144,8 +159,7 @@ class SphereTree:
             idx = np.nonzero((depth == d) & (light == NO_LIGHT))[0].astype(np.uint32)
             if len(idx):
                 self._levels.append((every_copy(idx), every_copy(idx + 1), every_copy(right[idx])))
-        self.node_center = dr.zeros(mi.Point3f, M * self.copies)
-        self.node_radius = dr.zeros(mi.Float, M * self.copies)
+        self.node_sphere = dr.zeros(mi.Float, 4 * M * self.copies)  # (centre, radius) per entry
         self.build_seconds = time.perf_counter() - t0
 
     @property
@@ -160,17 +174,14 @@ class SphereTree:
         a time (the talk's refit slide; a merge and a scatter kernel per level), every copy at once.
         Leaves are refit from the lights directly.
         """
-        c = dr.zeros(mi.Point3f, self.num_nodes * self.copies)
-        r = dr.zeros(mi.Float, self.num_nodes * self.copies)
-        dr.scatter(c, dr.gather(mi.Point3f, centers, self._leaf_center), self._leaf_node)
-        dr.scatter(r, dr.gather(mi.Float, radii, self._leaf_light), self._leaf_node)
-        dr.eval(c, r)
+        spheres = dr.zeros(mi.Float, 4 * self.num_nodes * self.copies)
+        c = dr.gather(mi.Vector4f, records((centers.x, centers.y, centers.z)), self._leaf_center)
+        dr.scatter(spheres, mi.Vector4f(c.x, c.y, c.z, dr.gather(mi.Float, radii, self._leaf_light)), self._leaf_node)
+        dr.eval(spheres)
         for idx, left, right in self._levels:
-            cm, rm = _merge(c, r, left, right)
-            dr.scatter(c, cm, idx)
-            dr.scatter(r, rm, idx)
-            dr.eval(c, r)
-        self.node_center, self.node_radius = c, r
+            dr.scatter(spheres, _merge(spheres, left, right), idx)
+            dr.eval(spheres)
+        self.node_sphere = spheres
 
     def traverse(self, x, test, visit, state, active):
         """The stackless walk from the root for points x, entering the nodes that ``test`` passes.
@@ -198,21 +209,20 @@ class SphereTree:
                                           body=body, labels=("node", "visited", "state"), label="sphere_tree_walk")
         return state, visited
 
-    def walk(self, x, lc, lb, lr, visit, state, active, copy=None):
+    def walk(self, x, lights, lr, visit, state, active, copy=None):
         """``traverse`` with the random-range test: enter an inner node whose refit sphere holds
-        x, and a leaf whose light's random sphere does (``in_range``, as brute force); lights'
-        centres ``lc``, bounds R ``lb`` and ranges r ``lr`` (of every copy); ``copy``: the copy
+        x, and a leaf whose light's random sphere does (``in_range``, as brute force); ``lights``:
+        ``light_records`` (centres, bounds R), ``lr`` the ranges r of every copy; ``copy``: the copy
         each point walks (mi.UInt32; None: copy 0)."""
         tree = self
 
         def test(node, topo, leaf, state):
             inner, lid = ~leaf, topo.x
-            c = dr.gather(mi.Point3f, tree.node_center, copy_entry(node, tree.copies, copy), inner)
-            r = dr.gather(mi.Float, tree.node_radius, copy_entry(node, tree.copies, copy), inner)
+            c, r = sphere(tree.node_sphere, copy_entry(node, tree.copies, copy), inner)
             inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
-            dist = dr.norm(x - dr.gather(mi.Point3f, lc, lid, leaf))
-            hit = leaf & in_range(dist, dr.gather(mi.Float, lb, lid, leaf),
-                                  dr.gather(mi.Float, lr, copy_entry(lid, tree.copies, copy), leaf))
+            lc, lb = sphere(lights, lid, leaf)
+            dist = dr.norm(x - lc)
+            hit = leaf & in_range(dist, lb, dr.gather(mi.Float, lr, copy_entry(lid, tree.copies, copy), leaf))
             return inside | hit, dist, state
 
         return self.traverse(x, test, visit, state, active)

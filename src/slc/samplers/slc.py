@@ -42,7 +42,7 @@ from slc.backend import dr, mi, upload
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LightChoice, LightSampler, Option
-from slc.sphere_tree import SphereTree, copy_entry, in_range
+from slc.sphere_tree import SphereTree, copy_entry, in_range, light_records, sphere
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
 DEFAULT_K = 4
@@ -164,6 +164,7 @@ class SLCSampler(LightSampler):
         self.target = target
         self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
         self.culling, self.xi, self.sets = culling, xi, int(sets)
+        self.spheres = light_records(lights.center, lights.radius)  # (centre, R) per light: one packet gather
         self.tree = self.hrr = None
         if culling == "tree":
             # every set's bounding radii, R_i repeated per set (light-major, as the tree's copies)
@@ -190,10 +191,10 @@ class SLCSampler(LightSampler):
     # -- the estimator pieces -------------------------------------------------------------------
     def survival(self, x, index, active, dist=None):
         """p_i(x) for the conservative sphere of light ``index`` (``dist`` = |x - c_i| if known)."""
-        lights = self.lights
+        center, radius = sphere(self.spheres, index, active)
         if dist is None:
-            dist = dr.norm(x - dr.gather(mi.Point3f, lights.center, index, active))
-        d = ranges.sphere_distance(dist, dr.gather(mi.Float, lights.radius, index, active))
+            dist = dr.norm(x - center)
+        d = ranges.sphere_distance(dist, radius)
         return ranges.survival_probability(d, dr.gather(mi.Float, self.r_t, index, active))
 
     def _target(self, x, n, index, dist, active):
@@ -209,7 +210,7 @@ class SLCSampler(LightSampler):
     def survivors(self, x, sampler, active, n=None):
         """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited);
         ``n``, the shading normal, is needed by the ``cone`` target only."""
-        lights, res = self.lights, self.res
+        res = self.res
         weighted = isinstance(res, reservoirs.Weighted)
 
         def visit(state, light, hit, dist):
@@ -226,24 +227,24 @@ class SLCSampler(LightSampler):
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
-            state, visited = self.tree.walk(x, lights.center, lights.radius, self.range, visit, state, active, copy)
+            state, visited = self.tree.walk(x, self.spheres, self.range, visit, state, active, copy)
         else:
             state, visited = self._naive(x, visit, state, active, copy)
         return state[:-1], visited
 
     def _naive(self, x, visit, state, active, copy=None):
-        lights, live, n = self.lights, self.live, len(self.np_live)
+        live, n = self.live, len(self.np_live)
 
         def body(i, state):
             lid = dr.gather(mi.UInt32, live, i)
-            dist = dr.norm(x - dr.gather(mi.Point3f, lights.center, lid))
+            center, radius = sphere(self.spheres, lid)
+            dist = dr.norm(x - center)
             if self.xi in PER_POINT:  # this point's own roulette per light, 46-bit uniform
                 smp = state[-1]
                 hit = HierarchicalRR.below(HierarchicalRR.uniform(smp), self.survival(x, lid, mi.Bool(True), dist))
                 state = state[:-1] + (smp,)
             else:
-                hit = in_range(dist, dr.gather(mi.Float, lights.radius, lid),
-                               dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy)))
+                hit = in_range(dist, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy)))
             return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),
