@@ -26,8 +26,9 @@ from slc.samplers.bvh import BVHSampler
 from slc.samplers.power import PowerSampler
 from slc.samplers.slc import AUTO_TARGET, DEFAULT_TOLERANCE, SLCSampler, pilot_points, calibrated_ranges
 
-#: SLC's pass time over a BVH pass (measured 1.3-4x for the default slc, rqmc with 16 sets, docs/slc.md).
-SLC_COST = 2.0
+#: SLC's pass time over a BVH pass: the median of the seven equal-time scenes, 1.33-2.31x, for the
+#: default slc (rqmc, 16 sets) with packed tree records (docs/slc.md, fourth round).
+SLC_COST = 1.5
 #: Below this median V_pow power sampling is as good as it gets (dim-room: 0.009; room-5k: 0.24).
 POWER_ENOUGH = 0.05
 #: Every PROXY_STRIDE-th pilot point enters the variance proxies (numpy, n lights x points).
