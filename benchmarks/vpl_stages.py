@@ -40,9 +40,7 @@ def culling_parts(r, frames):
     dr.eval(pos, nrm, mask)  # as in the frame: the reorder is its own stage, not part of the bounds
 
     def light_setup():
-        vs, start, count = interleave.by_subset(v, il)
-        rng, r_t = pipeline.light_ranges("slc", pipeline.threshold_ranges(vs, s), pipeline.frame_xi(vs, s, 0))
-        return start, count, shade.LightArrays.from_numpy(vs.position, vs.normal, vs.flux, rng, r_t)
+        return pipeline.frame_lights(v, il, s, "slc", 0)
     start, count, lights = light_setup()
     bins, top = r.tile_bins, r.tile_bins.coarse
     ms = {k: [] for k in ("light_setup", "xi", "bounds", "coarse_lists", "lists", "shading")}

@@ -42,10 +42,7 @@ def test_culled_lists_have_brute_force_survivors(setup, interleaved, method):
     scene, v, gb = setup
     il = interleave.make(gb.width, gb.height, 8 if interleaved else 1)
     settings = pipeline.Settings(vpls=1024)
-    v, start, count = interleave.by_subset(v, il)
-    r_t = pipeline.threshold_ranges(v, settings)
-    rng, wt = pipeline.light_ranges(method, r_t, pipeline.frame_xi(v, settings, 3), clamp_scale=2.0)
-    lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, rng, wt)
+    start, count, lights = pipeline.frame_lights(v, il, settings, method, 3, clamp_scale=2.0)
     pos, nrm, mask, depth = (interleave.reorder(a, il) for a in (gb.position, gb.normal, gb.mask, gb.depth))
 
     flat = tiles.tiles(il, 4)

@@ -103,6 +103,14 @@ def light_ranges(method, r_t, xi=None, clamp_scale=None):
     return ranges.random_range(r_t, xi).astype(np.float32), r_t
 
 
+def frame_lights(vpls, il, settings, method, index, clamp_scale=None):
+    """One frame's light set-up: (start, count) of the VPL subsets and the LightArrays of the VPLs
+    in subset order with this frame's ranges for ``method`` (the part of culling timed as set-up)."""
+    v, start, count = interleave.by_subset(vpls, il)
+    rng, r_t = light_ranges(method, threshold_ranges(v, settings), frame_xi(v, settings, index), clamp_scale)
+    return start, count, shade.LightArrays.from_numpy(v.position, v.normal, v.flux, rng, r_t)
+
+
 def calibrate_clamp(vpls, r_t, gb, il, start, count, rng):
     """Clamped range = c * r_t with c chosen so that its mean lights per pixel equals slc's
     expected count E[sum_i p_i(x)] (same shading work, so the same time), on sampled pixels."""
@@ -180,9 +188,7 @@ class Renderer:
             (pos, mask, nrm), depth = interleave.reorder_all((gb.position, gb.mask, gb.normal), il), None
         dr.eval(pos, nrm, mask, depth)
         clock.lap("reorder")
-        v, start, count = interleave.by_subset(v, il)
-        rng, r_t = light_ranges(method, threshold_ranges(v, s), frame_xi(v, s, index), clamp_scale)
-        lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, rng, r_t)
+        start, count, lights = frame_lights(v, il, s, method, index, clamp_scale)
         if s.culling == "clustered":
             bins = tiles.clusters(il, depth, mask, s.cluster_tile, s.slices)
         else:
