@@ -31,8 +31,8 @@ def _timed(f):
 
 def culling_parts(r, frames):
     """Median ms of the light set-up (subsets, ranges, upload; xi is one of its parts), bounds,
-    coarse lists, lists and slc's shading on one frame's data: the culling stage is the set-up,
-    the bounds and the two list levels."""
+    coarse lists (every level above the tiles), lists and slc's shading on one frame's data: the
+    culling stage is the set-up, the bounds and the list levels."""
     s, il = r.s, r.il
     gb = gbuffer.render_gbuffer(r.scene)
     v = r.vpls(r.spot, gb, 0)
@@ -42,17 +42,21 @@ def culling_parts(r, frames):
     def light_setup():
         return pipeline.frame_lights(v, il, s, "slc", 0)
     start, count, lights = light_setup()
-    bins, top = r.tile_bins, r.tile_bins.coarse
+    bins = r.tile_bins
+    levels = [bins]  # finest first
+    while levels[-1].coarse is not None:
+        levels.append(levels[-1].coarse)
     ms = {k: [] for k in ("light_setup", "xi", "bounds", "coarse_lists", "lists", "shading")}
     for _ in range(frames + 1):  # the first: warm-up
         ms["light_setup"].append(_timed(light_setup)[1])
         ms["xi"].append(_timed(lambda: pipeline.frame_xi(v, s, 1))[1])
         ms["bounds"].append(_timed(lambda: tiles.bounds(bins, pos, mask))[1])
-        coarse, t = _timed(lambda: tiles._lists(top, lights, tiles.every_light(top, start, count)))
-        ms["coarse_lists"].append(t)
-        cand = tiles.LightLists(dr.gather(mi.UInt32, coarse.offset, bins.parent),
-                                dr.gather(mi.UInt32, coarse.count, bins.parent), coarse.index)
-        lists, t = _timed(lambda: tiles._lists(bins, lights, cand))
+        lists, coarse_ms = None, 0.0
+        for b in reversed(levels):  # as tiles.cull, one level at a time
+            cand = tiles.every_light(b, start, count) if b.coarse is None else tiles.candidates(b, lists)
+            lists, t = _timed(lambda: tiles._lists(b, lights, cand))
+            coarse_ms += t if b is not bins else 0.0
+        ms["coarse_lists"].append(coarse_ms)
         ms["lists"].append(t)
         ms["shading"].append(_timed(lambda: shade.shade(pos, nrm, mask, bins.pixel_bin, lists, lights, float(il.phases),
                                                         r.min_distance_value))[1])

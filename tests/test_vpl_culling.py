@@ -50,7 +50,8 @@ def test_culled_lists_have_brute_force_survivors(setup, interleaved, method):
     expected = _survivors(brute, flat.pixel_bin, pos, nrm, mask, lights)
     assert len(expected) > 0
     acc0, n0, visited0 = shade.shade(pos, nrm, mask, flat.pixel_bin, brute, lights, float(il.phases), 0.05)
-    for bins in (tiles.tiles(il, 4), tiles.tiles(il, 3), tiles.clusters(il, depth, mask, 4, 8)):
+    for bins in (tiles.tiles(il, 4), tiles.tiles(il, 3), tiles.tiles(il, 2, (2, 2)), tiles.clusters(il, depth, mask, 4, 8),
+                 tiles.clusters(il, depth, mask, 4, 8, (2,))):
         lists = tiles.cull(tiles.bounds(bins, pos, mask), lights, start, count)
         got = _survivors(lists, bins.pixel_bin, pos, nrm, mask, lights)
         assert np.array_equal(got, expected)
@@ -70,20 +71,26 @@ def _box(index, points, count):
 
 
 def test_bounds_are_each_bins_box(setup):
-    """Tile and cluster boxes, and their coarse bins' boxes, equal numpy's min / max over the
-    bin's covered pixels bit for bit."""
+    """Tile and cluster boxes, and the boxes of every level above them, equal numpy's min / max over
+    the bin's covered pixels (a parent's: over its children's boxes) bit for bit."""
     _, _, gb = setup
     il = interleave.make(gb.width, gb.height, 8)
     pos, mask, depth = (interleave.reorder(a, il) for a in (gb.position, gb.mask, gb.depth))
     p, m = np.stack([np.asarray(c) for c in pos], 1), np.asarray(mask)
-    for bins in (tiles.tiles(il, 4), tiles.clusters(il, depth, mask, 4, 8)):
+    for bins in (tiles.tiles(il, 4), tiles.tiles(il, 2, (2, 2)), tiles.clusters(il, depth, mask, 4, 8),
+                 tiles.clusters(il, depth, mask, 4, 8, (2,))):
         tiles.bounds(bins, pos, mask)
         lo, hi = _box(np.asarray(bins.pixel_bin)[m], p[m], bins.count)
-        parent, n = np.asarray(bins.parent), bins.coarse.count  # a coarse box holds its bins' boxes
-        clo, chi = _box(parent, lo, n)[0], _box(parent, hi, n)[1]
-        for got, want in ((bins.lo, lo), (bins.hi, hi), (bins.coarse.lo, clo), (bins.coarse.hi, chi)):
-            assert np.array_equal(np.stack([np.asarray(c) for c in got], 1), want)
         assert np.any(lo[:, 0] <= hi[:, 0]) and np.any(lo[:, 0] > hi[:, 0])  # covered and empty bins
+        b = bins
+        while True:
+            for got, want in ((b.lo, lo), (b.hi, hi)):
+                assert np.array_equal(np.stack([np.asarray(c) for c in got], 1), want)
+            if b.coarse is None:
+                break
+            parent = np.arange(b.count) // b.fanout  # a coarse box holds its bins' boxes
+            lo, hi = _box(parent, lo, b.coarse.count)[0], _box(parent, hi, b.coarse.count)[1]
+            b = b.coarse
 
 
 def test_box_test_is_conservative_and_drops_a_vpl_from_its_own_flat_surface():

@@ -250,7 +250,8 @@ def memory_bytes(width, height, settings):
     size = interleave.PERIOD if settings.interleave else 1
     tile = settings.cluster_tile if settings.culling == "clustered" else settings.tile
     n_tiles = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
-    bins = n_tiles * (1 + settings.slices) if settings.culling == "clustered" else n_tiles * 2  # bins + coarse bins
+    # every level of bins has at most n_tiles bins with pixels (only those get slots)
+    bins = n_tiles * (1 + settings.slices) if settings.culling == "clustered" else n_tiles * (1 + len(tiles.PYRAMID))
     return texels * BYTES_PER_TEXEL + bins * -(-texels // (size * size)) * BYTES_PER_SLOT
 
 

@@ -9,12 +9,12 @@ box is not entirely behind the light's emitting hemisphere (a VPL emits a cosine
 The lists are built like on a GPU, data-parallel, one lane per bin and one pass: bin b owns as
 many slots as it has candidates, starting at the exclusive prefix sum of the candidate counts (a
 list never outgrows its candidates), and writes the candidates that overlap into its slots in
-order (stream compaction without a counting pass). Two levels: coarse bins (COARSE x COARSE tiles,
-or for clusters their tile) first test every light of their subset, then each bin tests only its
-coarse bin's list, so a light far from a region costs one test per coarse bin rather than one per
-bin. Random ranges change every frame, so the lists are rebuilt every frame. Culling is
+order (stream compaction without a counting pass). The bins form a pyramid (``PYRAMID``): the top
+level (4 x 4 tiles; for clusters, their tile) tests every light of its subset, each level below
+only its parent's list, so a light far from a region costs one test per top bin rather than one
+per bin. Random ranges change every frame, so the lists are rebuilt every frame. Culling is
 conservative (a margin on the tests, and tests that are monotone in the box, so a light that
-meets a bin meets its coarse bin); the per-pixel test in shading decides survival exactly.
+meets a bin meets its parent); the per-pixel test in shading decides survival exactly.
 """
 import math
 from dataclasses import dataclass
@@ -28,19 +28,22 @@ from slc.vpl.rsm import MIN_EMISSION_COS
 MARGIN = 1e-4
 
 
-#: Tiles per coarse tile along each axis (the first culling level).
-COARSE = 4
+#: The culling pyramid above the tiles: each level's bins are f x f bins of the level below (f per
+#: level, finest first). One level of 4 x 4 tiles is the fastest at 1920 x 1152 and 65,536 VPLs in
+#: both built-in VPL scenes: (2, 4), (4, 4), (2, 2, 2) test 20-40 % fewer pairs but take as long or
+#: longer, since a SIMD packet of bins with different parents loops over the longest of their lists.
+PYRAMID = (4,)
 
 
 @dataclass
 class Bins:
-    pixel_bin: mi.UInt32   # per reordered pixel
+    pixel_bin: mi.UInt32   # per reordered pixel (the finest level only)
     subset: mi.UInt32      # per bin: the light subset of its sub-image
     count: int
     lo: mi.Point3f = None  # per bin bounds (set by bounds())
     hi: mi.Point3f = None
-    parent: mi.UInt32 = None   # per bin: its coarse bin (None: a single level)
-    coarse: "Bins" = None
+    fanout: int = 1        # bins per bin of the coarse level: bin b's parent is b // fanout
+    coarse: "Bins" = None  # the next level up (None: this level tests every light)
 
 
 #: List entries read per step of a list walk: a bin's list starts at a multiple of STEP, so one
@@ -63,51 +66,64 @@ class LightLists:
         return [(q[j], k + j < end) for j in range(STEP)]
 
 
-def _tile_ids(il, tile):
+def _tile_ids(il, tile, levels):
     """Each reordered pixel's tile number, and how many tile numbers each phase has.
 
-    Tiles are numbered coarse bin by coarse bin, COARSE^2 numbers to a coarse bin (at the
-    sub-image's edges some stay empty bins): the bins that test one coarse list then fill whole
-    SIMD packets of list building, so a packet loops over that list, not over the longest of
-    several (lane work of the finer level in vpl-house: 7.0 M lane-tests in grid order, 2.3 M)."""
+    Tiles are numbered down the pyramid (``levels``, finest first): the top bins row-major in each
+    phase, then each bin's f x f children consecutively, so bin b's parent is b // f^2, and the
+    bins that test one parent's list fill whole SIMD packets of list building (a packet loops over
+    that list, not over the longest of several). At the sub-image's edges some numbers stay empty
+    bins (no pixels, so no list)."""
     tx, ty = -(-il.sub_width // tile), -(-il.sub_height // tile)
-    ctx, cty = -(-tx // COARSE), -(-ty // COARSE)
+    cell = math.prod(levels)  # tiles per top bin along each axis
+    ctx, cty = -(-tx // cell), -(-ty // cell)
     bx, by = il.sub_x // tile, il.sub_y // tile
-    ids = ((il.phase * cty + by // COARSE) * ctx + bx // COARSE) * COARSE ** 2 + (by % COARSE) * COARSE + bx % COARSE
-    return ids, ctx * cty * COARSE ** 2
+    ids = (il.phase * cty + by // cell) * ctx + bx // cell
+    for f in reversed(levels):
+        cell //= f
+        ids = ids * f * f + (by // cell) % f * f + (bx // cell) % f
+    return ids, ctx * cty * math.prod(levels) ** 2
 
 
-def tiles(il, tile=16):
+def _pyramid(phases, per_phase, levels):
+    """The Bins of ``phases * per_phase`` ids numbered by ``_tile_ids``, with their levels above."""
+    coarse, n = None, phases * per_phase
+    sizes = [n // math.prod(levels[:j]) ** 2 for j in range(len(levels) + 1)]
+    for j in reversed(range(len(levels) + 1)):
+        fanout = levels[j] ** 2 if j < len(levels) else 1
+        subset = np.arange(sizes[j], dtype=np.uint32) // (sizes[j] // phases)
+        coarse = Bins(None, mi.UInt32(subset), sizes[j], fanout=fanout, coarse=coarse)
+    return coarse
+
+
+def tiles(il, tile=16, levels=PYRAMID):
     """Screen tiles of ``tile`` x ``tile`` pixels in each sub-image (pixels of one subset), and
-    their coarse bins of COARSE x COARSE tiles (bounds come from the tiles)."""
-    ids, per_phase = _tile_ids(il, tile)
-    n = il.phases * per_phase
-    subset = np.repeat(np.arange(il.phases), per_phase)
-    coarse = Bins(None, mi.UInt32(subset[::COARSE ** 2].astype(np.uint32)), n // COARSE ** 2)
-    return Bins(mi.UInt32(ids.astype(np.uint32)), mi.UInt32(subset.astype(np.uint32)), n,
-                parent=mi.UInt32((np.arange(n) // COARSE ** 2).astype(np.uint32)), coarse=coarse)
+    the pyramid of coarser bins above them (``levels``; bounds come from the tiles)."""
+    ids, per_phase = _tile_ids(il, tile, levels)
+    bins = _pyramid(il.phases, per_phase, levels)
+    bins.pixel_bin = mi.UInt32(ids.astype(np.uint32))
+    return bins
 
 
-def clusters(il, depth, mask, tile=32, slices=16):
+def clusters(il, depth, mask, tile=32, slices=16, levels=()):
     """Tiles cut into ``slices`` view-space depth slices, exponentially spaced between the nearest
     and farthest visible depth (equal relative thickness, like [Olsson12]); a cluster's coarse bin
-    is its tile."""
-    ids, per_phase = _tile_ids(il, tile)
+    is its tile (with ``levels`` above the tiles)."""
+    ids, per_phase = _tile_ids(il, tile, levels)
     z = dr.select(mask, depth, dr.nan)
     near = dr.maximum(dr.min(dr.select(mask, depth, dr.inf)), 1e-6)
     far = dr.maximum(dr.max(dr.select(mask, depth, 0.0)), near * (1 + 1e-6))
     s = dr.floor(dr.log(z / near) / dr.log(far / near) * slices)
     s = mi.UInt32(dr.clip(dr.select(mask, s, 0.0), 0, slices - 1))
-    tile_subset = np.repeat(np.arange(il.phases), per_phase)
-    coarse = Bins(None, mi.UInt32(tile_subset.astype(np.uint32)), len(tile_subset))
-    parent = np.repeat(np.arange(len(tile_subset)), slices)
-    return Bins(mi.UInt32(ids.astype(np.uint32)) * slices + s, mi.UInt32(np.repeat(tile_subset, slices).astype(np.uint32)),
-                len(tile_subset) * slices, parent=mi.UInt32(parent.astype(np.uint32)), coarse=coarse)
+    top = _pyramid(il.phases, per_phase, levels)
+    subset = np.arange(top.count * slices, dtype=np.uint32) // (top.count * slices // il.phases)
+    return Bins(mi.UInt32(ids.astype(np.uint32)) * slices + s, mi.UInt32(subset), top.count * slices,
+                fanout=slices, coarse=top)
 
 
 def bounds(bins, position, mask):
     """Axis-aligned box of the covered pixels of every bin (empty bins get lo > hi), and of every
-    coarse bin (the box of its bins' boxes)."""
+    bin above it (the box of its children's boxes: a block reduction, as children are consecutive)."""
     lo = [dr.full(mi.Float, math.inf, bins.count) for _ in range(3)]
     hi = [dr.full(mi.Float, -math.inf, bins.count) for _ in range(3)]
     for k in range(3):
@@ -115,15 +131,13 @@ def bounds(bins, position, mask):
         dr.scatter_reduce(dr.ReduceOp.Max, hi[k], position[k], bins.pixel_bin, mask)
     bins.lo, bins.hi = mi.Point3f(*lo), mi.Point3f(*hi)
     dr.eval(bins.lo, bins.hi)
-    if bins.coarse is not None:
-        c = bins.coarse
-        clo = [dr.full(mi.Float, math.inf, c.count) for _ in range(3)]
-        chi = [dr.full(mi.Float, -math.inf, c.count) for _ in range(3)]
-        for k in range(3):
-            dr.scatter_reduce(dr.ReduceOp.Min, clo[k], bins.lo[k], bins.parent)
-            dr.scatter_reduce(dr.ReduceOp.Max, chi[k], bins.hi[k], bins.parent)
-        c.lo, c.hi = mi.Point3f(*clo), mi.Point3f(*chi)
+    b = bins
+    while b.coarse is not None:
+        c = b.coarse
+        c.lo = mi.Point3f(*(dr.block_reduce(dr.ReduceOp.Min, b.lo[k], b.fanout) for k in range(3)))
+        c.hi = mi.Point3f(*(dr.block_reduce(dr.ReduceOp.Max, b.hi[k], b.fanout) for k in range(3)))
         dr.eval(c.lo, c.hi)
+        b = c
     return bins
 
 
@@ -147,7 +161,8 @@ def _lists(bins, lights, cand):
     count = dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no slots, no loop
     padded = (count + (STEP - 1)) // STEP * STEP
     slots = dr.prefix_sum(padded)  # exclusive: bin b's first slot
-    index = dr.zeros(mi.UInt32, max(int(dr.sum(padded)[0]) if bins.count else 0, STEP))
+    # Slots past a bin's count are never read (each walk stops at its count): left unwritten.
+    index = dr.empty(mi.UInt32, max(int(dr.sum(padded)[0]) if bins.count else 0, STEP))
     end = cand.offset + count
 
     def body(k, n):
@@ -163,16 +178,18 @@ def _lists(bins, lights, cand):
     return lists
 
 
+def candidates(bins, upper):
+    """Each bin's candidates: its parent's list (``upper``: the coarse level's lists)."""
+    parent = dr.arange(mi.UInt32, bins.count) // bins.fanout
+    return LightLists(dr.gather(mi.UInt32, upper.offset, parent), dr.gather(mi.UInt32, upper.count, parent), upper.index)
+
+
 def cull(bins, lights, subset_start, subset_count):
-    """Per-bin light lists of the lights (of the bin's subset) whose range overlaps the bin:
-    first for the coarse bins from every light of their subset, then for the bins from their
-    coarse bin's list (or, with one level, from the subset)."""
-    top = bins.coarse if bins.coarse is not None else bins
-    lists = _lists(top, lights, every_light(top, subset_start, subset_count))
+    """Per-bin light lists of the lights (of the bin's subset) whose range overlaps the bin, down
+    the pyramid: the top level from every light of its subset, each level below from its parent's."""
     if bins.coarse is None:
-        return lists
-    return _lists(bins, lights, LightLists(dr.gather(mi.UInt32, lists.offset, bins.parent),
-                                           dr.gather(mi.UInt32, lists.count, bins.parent), lists.index))
+        return _lists(bins, lights, every_light(bins, subset_start, subset_count))
+    return _lists(bins, lights, candidates(bins, cull(bins.coarse, lights, subset_start, subset_count)))
 
 
 def every_light(bins, subset_start, subset_count):
