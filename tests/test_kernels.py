@@ -54,3 +54,23 @@ def test_recompilation_is_detected():
     integ.prepare(scene, light_sampler=LeakySampler(lights), lights=lights)
     acc = render.render(scene, integ, spp=3, seed=0, progress=False)
     assert acc.passes == 3 and all(k >= 1 for k in acc.kernels_compiled[1:]), acc.kernels_compiled
+
+
+@pytest.mark.parametrize("xi,culling", [("dithered", "tiled"), ("independent", "clustered")])
+def test_vpl_frames_compile_nothing_after_the_first(xi, culling):
+    """A VPL frame's new xi, ranges and dither offsets reach its kernels as data: the frames after
+    the first two (warm-up) compile no kernel (and the counter does see a new one)."""
+    from slc.scenes import vpl_room
+    from slc.vpl import pipeline
+    scene = mi.load_dict(vpl_room.scene((64, 40)))
+    r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, xi=xi, culling=culling))
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        r.frame(index=0), r.frame(index=1)
+        render._compiled_kernels()
+        r.frame(index=2), r.frame(index=3)
+        assert render._compiled_kernels() == 0
+        dr.eval(dr.arange(mi.Float, 64) + float(int.from_bytes(os.urandom(3), "little")))  # new IR
+        assert render._compiled_kernels() >= 1
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)

@@ -12,7 +12,7 @@ import pytest
 
 from stattest import assert_unbiased, block_means, z_for
 from slc import metrics
-from slc.backend import mi
+from slc.backend import dr, mi
 from slc.scenes import vpl_room
 from slc.vpl import gbuffer, pipeline, resample, shade
 
@@ -74,11 +74,11 @@ def test_the_check_detects_a_missing_weight(scene, monkeypatch):
     """Power check: dropping the 1/p weight (culling by the random range only) must be caught."""
     r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024, interleave=False, denoise=False))
     exact, _ = r.exact()
-    original = shade.LightArrays.from_numpy
+    original = shade.LightArrays.make
 
     def unweighted(position, normal, flux, rng, r_t):
-        return original(position, normal, flux, rng, np.full_like(r_t, np.inf))
-    monkeypatch.setattr(shade.LightArrays, "from_numpy", staticmethod(unweighted))
+        return original(position, normal, flux, rng, dr.full(mi.Float, np.inf, dr.width(r_t)))
+    monkeypatch.setattr(shade.LightArrays, "make", staticmethod(unweighted))
     with pytest.raises(AssertionError, match="biased"):
         assert_unbiased(block_means(_frames(r), BLOCK), block_means(exact[None], BLOCK)[0])
 

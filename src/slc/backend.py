@@ -55,6 +55,15 @@ def upload(cls, values):
     return cls(aligned)
 
 
+def columns(cls, values):
+    """The k columns of an (N, k) numpy array as k ``cls`` arrays: one ``upload`` of the rows as they
+    are, split on the device (numpy's strided column copies cost several times more)."""
+    values = np.ascontiguousarray(values)
+    n, k = values.shape
+    flat, i = upload(cls, values.ravel()), dr.arange(mi.UInt32, n) * k
+    return tuple(dr.gather(cls, flat, i + c) for c in range(k))
+
+
 def records(floats, pad=0):
     """Up to four mi.Float arrays as one array of 4-float records (missing ones 0), with ``pad``
     zero records before and after: one packet gather (``dr.gather(mi.Vector4f, ...)``) then reads

@@ -39,6 +39,8 @@ def alpha_from_tolerance(intensity, tolerance=VPL_TOLERANCE, exposure=1.0):
         raise ValueError(f"tolerance must be a positive finite number, got {tolerance}")
     if not (exposure > 0 and math.isfinite(exposure)):
         raise ValueError(f"exposure must be a positive finite number, got {exposure}")
+    if _lib(intensity) is dr:  # a device array: its own precision
+        return 2.0 * math.pi * tolerance / (exposure * intensity)
     intensity = np.asarray(intensity, dtype=np.float64)
     with np.errstate(divide="ignore"):
         return 2.0 * math.pi * tolerance / (exposure * intensity)
@@ -197,6 +199,27 @@ def bayer(levels):
     return m
 
 
+def _columns(cell):
+    """(x, y) of ``cell``: (N, 2) numpy integers, or already a pair of Dr.Jit UInt32 arrays."""
+    if isinstance(cell, tuple):
+        return cell
+    cell = np.asarray(cell, np.int64).reshape(-1, 2)
+    return cell[:, 0], cell[:, 1]
+
+
+def _scalar(like, value):
+    """``value`` for numpy; for Dr.Jit an opaque scalar, so that a new value each pass is a new
+    input of the same kernel, not a new kernel (a literal would be compiled in)."""
+    return value if isinstance(like, np.ndarray) else dr.opaque(type(like), value)
+
+
+def _take(table, index):
+    """table.ravel()[index], for numpy or Dr.Jit ``index`` (the table is a small numpy array)."""
+    if isinstance(index, np.ndarray):
+        return table.ravel()[index]
+    return dr.gather(type(index), type(index)(table.ravel().astype(np.uint32)), index)
+
+
 def dither_ranks(cell, period, rng):
     """Ranks on the rotated dither lattice: (rank per light, modulus P n); see ``draw_xi_dithered``.
 
@@ -205,18 +228,22 @@ def dither_ranks(cell, period, rng):
     random toroidal offset from ``rng``, and rank = (n b + (P + 1) B) mod P n. The ranks are
     distinct (P + 1 is odd, n a power of two); the P lights of a block share rank mod n; the n
     ranks of one phase leave no circular gap wider than (P + 1) / (P n) of the modulus.
+    ``cell`` is (N, 2) numpy integers or a pair of Dr.Jit UInt32 arrays (then so is the rank).
     """
     fine = bayer(int(round(math.log2(period))))
     if fine.shape[0] != period:
         raise ValueError(f"period must be a power of two, got {period}")
-    cell = np.asarray(cell, np.int64)
+    cx, cy = _columns(cell)
     shift = int(round(math.log2(period)))  # bit operations: numpy's int64 % and // are slow
-    cx, cy, bx, by = cell[:, 0], cell[:, 1], cell[:, 0] >> shift, cell[:, 1] >> shift
-    coarse = bayer(int(np.ceil(np.log2(int(max(bx.max(), by.max())) + 1))))
+    bx, by = cx >> shift, cy >> shift
+    top = int(max(bx.max(), by.max())) if isinstance(bx, np.ndarray) else int(dr.max(dr.maximum(bx, by))[0])
+    coarse = bayer(int(np.ceil(np.log2(top + 1))))
     m = coarse.shape[0]
     o1, o2 = rng.integers(0, period, 2), rng.integers(0, m, 2)
-    b = fine.ravel()[(((cy + o1[1]) & (period - 1)) << shift) | ((cx + o1[0]) & (period - 1))]
-    B = coarse.ravel()[((by + o2[1]) & (m - 1)) * m + ((bx + o2[0]) & (m - 1))]
+    o1, o2 = (_scalar(cx, int(o)) for o in o1), (_scalar(cx, int(o)) for o in o2)
+    (o1x, o1y), (o2x, o2y) = o1, o2
+    b = _take(fine, (((cy + o1y) & (period - 1)) << shift) | ((cx + o1x) & (period - 1)))
+    B = _take(coarse, ((by + o2y) & (m - 1)) * m + ((bx + o2x) & (m - 1)))
     P, n = fine.size, coarse.size
     return (n * b + (P + 1) * B) & (P * n - 1), P * n
 
@@ -229,13 +256,21 @@ def draw_xi_dithered(cell, period, seed, pass_index):
     exactly uniform, so every estimate stays unbiased. The P lights of a block (one per phase)
     take the P strata of width 1/P, and the lights of one phase spread over [0, 1) by their
     blocks' dither ranks: which of a group of neighbouring lights survive is stratified (like
-    ordered dithering), not independent.
+    ordered dithering), not independent. ``cell`` as a pair of Dr.Jit UInt32 arrays draws the
+    same xi on the device (float32, like numpy's).
     """
-    cell = np.asarray(cell, np.int64).reshape(-1, 2)
-    if not len(cell):
-        return np.zeros(0, np.float32)
+    cx, _ = _columns(cell)
+    if not len(cx):
+        return np.zeros(0, np.float32) if isinstance(cx, np.ndarray) else dr.zeros(dr.float32_array_t(type(cx)), 0)
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 2])
     rank, modulus = dither_ranks(cell, period, rng)
-    xi = rng.random() + rank / modulus  # in [0, 2): frac without np.mod's division (exact)
-    xi = np.where(xi >= 1.0, xi - 1.0, xi)
-    return np.minimum(xi, np.nextafter(np.float32(1), np.float32(0))).astype(np.float32)
+    below_one = float(np.nextafter(np.float32(1), np.float32(0)))
+    if isinstance(rank, np.ndarray):
+        xi = rng.random() + rank / modulus  # in [0, 2): frac without np.mod's division (exact)
+        xi = np.where(xi >= 1.0, xi - 1.0, xi)
+        return np.minimum(xi, below_one).astype(np.float32)
+    xi = dr.float64_array_t(type(rank))(rank) / modulus + dr.opaque(dr.float64_array_t(type(rank)), rng.random())
+    xi = dr.select(xi >= 1.0, xi - 1.0, xi)
+    return dr.float32_array_t(type(rank))(dr.minimum(xi, below_one))
+
+

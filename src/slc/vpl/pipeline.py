@@ -6,13 +6,15 @@ brute force) -> shading with the survival test and the 1/p weight -> reorder bac
 geometry-aware denoise -> direct + albedo x indirect.
 Every stage ends with ``dr.eval`` + ``dr.sync_thread`` so its time in ``timings_ms`` is its own.
 """
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from slc import ranges
-from slc.backend import dr
+from slc.backend import columns, dr, mi, upload
+from slc.metrics import LUMINANCE
 from slc.vpl import denoise, gbuffer, interleave, resample, rsm, shade, tiles
 
 METHODS = ("slc", "none", "clamp")
@@ -77,38 +79,44 @@ def _image(value, w, h):
     return np.asarray(value, np.float32).T.reshape(h, w, -1)
 
 
-def threshold_ranges(vpls, settings):
-    """r_t,i from the tolerance and the exposure (docs/vpl.md, "ranges"), numpy float32."""
-    alpha = ranges.alpha_from_tolerance(vpls.max_intensity, settings.tolerance, settings.exposure)
-    return ranges.threshold_range(alpha).astype(np.float32)
+def threshold_ranges(intensity, settings):
+    """r_t,i from the tolerance and the exposure (docs/vpl.md, "ranges"): float32, numpy (from
+    ``VPLs.max_intensity``) or on the device."""
+    r_t = ranges.threshold_range(ranges.alpha_from_tolerance(intensity, settings.tolerance, settings.exposure))
+    return r_t.astype(np.float32) if isinstance(r_t, np.ndarray) else r_t
 
 
 def frame_xi(vpls, settings, index):
-    """This frame's xi per VPL. ``dithered`` lays them on a rotated dither lattice over the RSM
-    texels with the interleave period: the 64 VPLs of an 8 x 8 RSM block (one per subset,
-    neighbours that the denoiser averages together) take the 64 strata of width 1/64, and the
-    VPLs of one subset spread over [0, 1) by their blocks' dither ranks (``ranges.draw_xi_dithered``)."""
+    """This frame's xi per VPL, on the device. ``dithered`` lays them on a rotated dither lattice
+    over the RSM texels with the interleave period: the 64 VPLs of an 8 x 8 RSM block (one per
+    subset, neighbours that the denoiser averages together) take the 64 strata of width 1/64, and
+    the VPLs of one subset spread over [0, 1) by their blocks' dither ranks
+    (``ranges.draw_xi_dithered``)."""
     if settings.xi == "dithered":
-        return ranges.draw_xi_dithered(vpls.texel, interleave.PERIOD, settings.seed, index)
-    return ranges.draw_xi(len(vpls), settings.seed, index)
+        return ranges.draw_xi_dithered(columns(mi.UInt32, vpls.texel.astype(np.uint32)), interleave.PERIOD,
+                                       settings.seed, index)
+    return upload(mi.Float, ranges.draw_xi(len(vpls), settings.seed, index))
 
 
 def light_ranges(method, r_t, xi=None, clamp_scale=None):
-    """(test radius, threshold range of the 1/p weight) per VPL for ``method``."""
-    inf = np.full(len(r_t), np.inf, np.float32)
+    """(test radius, threshold range of the 1/p weight) per VPL for ``method`` (device arrays)."""
+    inf = dr.full(mi.Float, np.inf, dr.width(r_t))
     if method == "none":
         return inf, inf
     if method == "clamp":
-        return (clamp_scale * r_t).astype(np.float32), inf
-    return ranges.random_range(r_t, xi).astype(np.float32), r_t
+        return clamp_scale * r_t, inf
+    return ranges.random_range(r_t, xi), r_t
 
 
 def frame_lights(vpls, il, settings, method, index, clamp_scale=None):
-    """One frame's light set-up: (start, count) of the VPL subsets and the LightArrays of the VPLs
-    in subset order with this frame's ranges for ``method`` (the part of culling timed as set-up)."""
+    """One frame's light set-up, on the device: (start, count) of the VPL subsets and the
+    LightArrays of the VPLs in subset order with this frame's ranges for ``method`` (the part of
+    culling timed as set-up)."""
     v, start, count = interleave.by_subset(vpls, il)
-    rng, r_t = light_ranges(method, threshold_ranges(v, settings), frame_xi(v, settings, index), clamp_scale)
-    return start, count, shade.LightArrays.from_numpy(v.position, v.normal, v.flux, rng, r_t)
+    position, normal, flux = (mi.Vector3f(*columns(mi.Float, a)) for a in (v.position, v.normal, v.flux))
+    intensity = dr.dot(flux, mi.Vector3f(*LUMINANCE.tolist())) / math.pi  # VPLs.max_intensity
+    rng, r_t = light_ranges(method, threshold_ranges(intensity, settings), frame_xi(v, settings, index), clamp_scale)
+    return start, count, shade.LightArrays.make(position, normal, flux, rng, r_t)
 
 
 def calibrate_clamp(vpls, r_t, gb, il, start, count, rng):
@@ -223,7 +231,7 @@ class Renderer:
             gb = gbuffer.render_gbuffer(self.scene)
             v = self.vpls(spot, gb, 0)
             v, start, count = interleave.by_subset(v, self.il)
-            self._clamp_scale = calibrate_clamp(v, threshold_ranges(v, self.s), gb, self.il, start, count, self.rng)
+            self._clamp_scale = calibrate_clamp(v, threshold_ranges(v.max_intensity, self.s), gb, self.il, start, count, self.rng)
         return self._clamp_scale
 
     def exact(self, spot=None):

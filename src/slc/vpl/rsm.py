@@ -141,6 +141,6 @@ def render_rsm(scene, spot, res):
     keep = np.nonzero(flux_np @ LUMINANCE > 0)[0]
     pos = np.array(si.p, np.float32).T[keep]
     nrm = np.array(n, np.float32).T[keep]
-    texel = order[keep].astype(np.int64)
+    texel = order[keep].astype(np.int32)  # int32: the per-frame subset split reads it (faster than int64)
     return VPLs(np.ascontiguousarray(pos), np.ascontiguousarray(nrm), np.ascontiguousarray(flux_np[keep]),
                 np.stack([texel % res, texel // res], 1))

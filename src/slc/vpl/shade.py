@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slc.backend import dr, mi, upload
+from slc.backend import columns, dr, mi, records, upload
 from slc.ranges import survival_probability
 from slc.vpl import tiles
 from slc.vpl.gbuffer import RAY_EPSILON, SHADOW_RAY_END
@@ -33,12 +33,17 @@ class LightArrays:
     flux: mi.Float         # r, g, b, 0
 
     @staticmethod
+    def make(position, normal, flux, rng, r_t):
+        """From device arrays (mi.Vector3f / mi.Float per light)."""
+        lights = LightArrays(records([*position, rng]), records([*normal, r_t]), records([*flux]))
+        dr.eval(lights.sphere, lights.lobe, lights.flux)
+        return lights
+
+    @staticmethod
     def from_numpy(position, normal, flux, rng, r_t):
-        def packed(xyz, w):
-            out = np.empty((len(xyz), 4), np.float32)  # columns assigned: a third faster than np.column_stack
-            out[:, :3], out[:, 3] = xyz, w
-            return upload(mi.Float, out.ravel())
-        return LightArrays(packed(position, rng), packed(normal, r_t), packed(flux, 0.0))  # uploads: evaluated
+        """From (N, 3) numpy arrays and numpy ``rng``, ``r_t``."""
+        return LightArrays.make(*(mi.Vector3f(*columns(mi.Float, a)) for a in (position, normal, flux)),
+                                upload(mi.Float, rng), upload(mi.Float, r_t))
 
     def __len__(self):
         return dr.width(self.flux) // 4

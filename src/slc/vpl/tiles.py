@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 from slc.vpl.rsm import MIN_EMISSION_COS
 
 #: Relative margin that keeps box tests conservative w.r.t. the per-pixel float test.
@@ -117,7 +117,7 @@ def clusters(il, depth, mask, tile=32, slices=16, levels=()):
     s = mi.UInt32(dr.clip(dr.select(mask, s, 0.0), 0, slices - 1))
     top = _pyramid(il.phases, per_phase, levels)
     subset = np.arange(top.count * slices, dtype=np.uint32) // (top.count * slices // il.phases)
-    return Bins(mi.UInt32(ids.astype(np.uint32)) * slices + s, mi.UInt32(subset), top.count * slices,
+    return Bins(upload(mi.UInt32, ids.astype(np.uint32)) * slices + s, upload(mi.UInt32, subset), top.count * slices,
                 fanout=slices, coarse=top)
 
 
@@ -195,6 +195,7 @@ def cull(bins, lights, subset_start, subset_count):
 def every_light(bins, subset_start, subset_count):
     """No culling: every bin lists all lights of its subset (method ``none``, and brute force)."""
     sub = bins.subset
-    lists = LightLists(dr.gather(mi.UInt32, mi.UInt32(subset_start), sub), dr.gather(mi.UInt32, mi.UInt32(subset_count), sub))
+    start, count = (upload(mi.UInt32, np.asarray(a, np.uint32)) for a in (subset_start, subset_count))  # new every frame
+    lists = LightLists(dr.gather(mi.UInt32, start, sub), dr.gather(mi.UInt32, count, sub))
     dr.eval(lists.offset, lists.count)
     return lists
