@@ -92,7 +92,7 @@ def _pyramid(phases, per_phase, levels):
     for j in reversed(range(len(levels) + 1)):
         fanout = levels[j] ** 2 if j < len(levels) else 1
         subset = np.arange(sizes[j], dtype=np.uint32) // (sizes[j] // phases)
-        coarse = Bins(None, mi.UInt32(subset), sizes[j], fanout=fanout, coarse=coarse)
+        coarse = Bins(None, upload(mi.UInt32, subset), sizes[j], fanout=fanout, coarse=coarse)
     return coarse
 
 
@@ -101,7 +101,7 @@ def tiles(il, tile=16, levels=PYRAMID):
     the pyramid of coarser bins above them (``levels``; bounds come from the tiles)."""
     ids, per_phase = _tile_ids(il, tile, levels)
     bins = _pyramid(il.phases, per_phase, levels)
-    bins.pixel_bin = mi.UInt32(ids.astype(np.uint32))
+    bins.pixel_bin = upload(mi.UInt32, ids.astype(np.uint32))
     return bins
 
 
