@@ -50,8 +50,8 @@ def test_culled_lists_have_brute_force_survivors(setup, interleaved, method):
     expected = _survivors(brute, flat.pixel_bin, pos, nrm, mask, lights)
     assert len(expected) > 0
     acc0, n0, visited0 = shade.shade(pos, nrm, mask, flat.pixel_bin, brute, lights, float(il.phases), 0.05)
-    for bins in (tiles.tiles(il, 4), tiles.tiles(il, 3), tiles.tiles(il, 2, (2, 2)), tiles.clusters(il, depth, mask, 4, 8),
-                 tiles.clusters(il, depth, mask, 4, 8, (2,))):
+    for bins in (tiles.tiles(il, 4), tiles.tiles(il, 3), tiles.tiles(il, 2, (2, 2)),
+                 tiles.clusters(il, depth, mask, 4, 8), tiles.clusters(il, depth, mask, 4, 8, (2,))):
         lists = tiles.cull(tiles.bounds(bins, pos, mask), lights, start, count)
         got = _survivors(lists, bins.pixel_bin, pos, nrm, mask, lights)
         assert np.array_equal(got, expected)

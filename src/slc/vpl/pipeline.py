@@ -231,7 +231,8 @@ class Renderer:
             gb = gbuffer.render_gbuffer(self.scene)
             v = self.vpls(spot, gb, 0)
             v, start, count = interleave.by_subset(v, self.il)
-            self._clamp_scale = calibrate_clamp(v, threshold_ranges(v.max_intensity, self.s), gb, self.il, start, count, self.rng)
+            r_t = threshold_ranges(v.max_intensity, self.s)
+            self._clamp_scale = calibrate_clamp(v, r_t, gb, self.il, start, count, self.rng)
         return self._clamp_scale
 
     def exact(self, spot=None):

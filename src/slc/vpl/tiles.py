@@ -195,7 +195,8 @@ def cull(bins, lights, subset_start, subset_count):
 def every_light(bins, subset_start, subset_count):
     """No culling: every bin lists all lights of its subset (method ``none``, and brute force)."""
     sub = bins.subset
-    start, count = (upload(mi.UInt32, np.asarray(a, np.uint32)) for a in (subset_start, subset_count))  # new every frame
+    # new every frame: uploaded aligned (see backend.upload)
+    start, count = (upload(mi.UInt32, np.asarray(a, np.uint32)) for a in (subset_start, subset_count))
     lists = LightLists(dr.gather(mi.UInt32, start, sub), dr.gather(mi.UInt32, count, sub))
     dr.eval(lists.offset, lists.count)
     return lists
