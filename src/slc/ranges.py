@@ -199,7 +199,7 @@ def bayer(levels):
     return m
 
 
-def _columns(cell):
+def _xy(cell):
     """(x, y) of ``cell``: (N, 2) numpy integers, or already a pair of Dr.Jit UInt32 arrays."""
     if isinstance(cell, tuple):
         return cell
@@ -233,7 +233,7 @@ def dither_ranks(cell, period, rng):
     fine = bayer(int(round(math.log2(period))))
     if fine.shape[0] != period:
         raise ValueError(f"period must be a power of two, got {period}")
-    cx, cy = _columns(cell)
+    cx, cy = _xy(cell)
     shift = int(round(math.log2(period)))  # bit operations: numpy's int64 % and // are slow
     bx, by = cx >> shift, cy >> shift
     top = int(max(bx.max(), by.max())) if isinstance(bx, np.ndarray) else int(dr.max(dr.maximum(bx, by))[0])
@@ -259,7 +259,7 @@ def draw_xi_dithered(cell, period, seed, pass_index):
     ordered dithering), not independent. ``cell`` as a pair of Dr.Jit UInt32 arrays draws the
     same xi on the device (float32, like numpy's).
     """
-    cx, _ = _columns(cell)
+    cx, _ = _xy(cell)
     if not len(cx):
         return np.zeros(0, np.float32) if isinstance(cx, np.ndarray) else dr.zeros(dr.float32_array_t(type(cx)), 0)
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 2])
