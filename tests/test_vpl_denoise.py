@@ -65,7 +65,8 @@ def test_denoiser_removes_the_pattern_and_keeps_edges(mode):
 
 def test_a_filter_without_edge_stopping_leaks(monkeypatch):
     """Negative control: with every pair weight 1 (a plain tent filter) the leak check fails."""
-    monkeypatch.setattr(denoise, "pair_weight", lambda gb, po, j, valid: dr.select(valid, 1.0, 0.0))
+    monkeypatch.setattr(denoise, "pair_weight",
+                        lambda normal, *_, valid=True: dr.select(valid & (normal.x == normal.x), 1.0, 0.0))
     gb, light, level, pattern, region, mask = _scene()
     out = _filtered(gb, light, "separable")
     near = (region == "near") & mask
@@ -112,3 +113,43 @@ def test_separable_filter_equals_a_direct_implementation_of_its_definition():
     x_pass = _path_filter(light, _pair_weights(gb, 1, 0))
     want = _path_filter(x_pass.T, _pair_weights(gb, 0, 1).T).T * mask
     np.testing.assert_allclose(_filtered(gb, light, "separable"), want, rtol=2e-5, atol=1e-6)
+
+
+def test_shifted_views_and_slack_equal_numpy_slices():
+    """``shifted`` is x[start : start + width] (floats, booleans, vectors), ``with_slack`` pads with
+    zero / False lanes or narrows the slack an array already has; bounds are checked."""
+    from slc.backend import shifted, with_slack
+    a = np.arange(20, dtype=np.float32) * 1.5
+    x, b = mi.Float(a), mi.Bool(a % 3 == 0)
+    np.testing.assert_array_equal(np.asarray(shifted(x, 3, 9)), a[3:12])
+    np.testing.assert_array_equal(np.asarray(shifted(b, 5, 10)), (a % 3 == 0)[5:15])
+    v = shifted(mi.Point3f(x, 2 * x, -x), 17, 3)
+    np.testing.assert_array_equal(np.asarray(v), np.stack([a, 2 * a, -a])[:, 17:20])
+    padded = np.asarray(with_slack(x, 4))
+    np.testing.assert_array_equal(padded, np.concatenate([np.zeros(4), a, np.zeros(4)]))
+    np.testing.assert_array_equal(np.asarray(with_slack(with_slack(x, 4), 1, 4)), padded[3:-3])
+    np.testing.assert_array_equal(np.asarray(with_slack(with_slack(x, 1), 6, 1)),
+                                  np.concatenate([np.zeros(6), a, np.zeros(6)]))
+    assert not np.any(np.asarray(with_slack(b, 2))[[0, 1, -2, -1]])
+    with pytest.raises(IndexError):
+        shifted(x, 15, 6)
+
+
+def test_gbuffer_rendered_with_slack_filters_as_without():
+    """A G-buffer rendered with the denoiser's slack (its fields views of the padded arrays) has the
+    same pixels as one without, and the filter over views of it equals the filter over padded copies."""
+    from slc.backend import with_slack
+    from slc.scenes import load
+    scene = load("vpl-room", (72, 40))
+    pad = denoise.slack(72)
+    plain, padded = gbuffer.render_gbuffer(scene), gbuffer.render_gbuffer(scene, pad)
+    for name in ("position", "normal", "albedo", "depth", "mask"):
+        np.testing.assert_array_equal(np.asarray(getattr(padded, name)), np.asarray(getattr(plain, name)))
+    assert not np.any(np.asarray(padded.padded[3])[:pad]) and not np.any(np.asarray(padded.padded[3])[-pad:])
+    rng = np.random.default_rng(3)
+    light = mi.Color3f(*(rng.uniform(0, 1, (3, 72 * 40)).astype(np.float32)))
+    a = np.asarray(denoise.denoise(light, plain))
+    b = np.asarray(denoise.denoise(with_slack(light, pad), padded))
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError):
+        denoise.denoise(light, padded)

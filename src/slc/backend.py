@@ -1,5 +1,5 @@
 """The single place that picks the Mitsuba variant and the thread count, and how numpy data and
-packed records are laid out in Dr.Jit memory (``upload``, ``records``).
+packed records are laid out in Dr.Jit memory (``upload``, ``records``, ``shifted``, ``with_slack``).
 
 ``cuda_ad_rgb`` when a CUDA GPU works, else ``llvm_ad_rgb``; ``SLC_VARIANT`` overrides and
 ``SLC_THREADS`` sets the CPU thread count. Every other module does ``from slc.backend import mi, dr``.
@@ -77,3 +77,30 @@ def records(floats, pad=0):
         dr.scatter(out, mi.Vector4f(0.0), dr.select(k < pad, k, k + n))
     dr.scatter(out, mi.Vector4f(*(list(floats) + [mi.Float(0.0)] * (4 - len(floats)))), dr.arange(mi.UInt32, n) + pad)
     return out
+
+
+def shifted(x, start, width):
+    """``x[start : start + width]`` (vectors component by component). On the CPU it is a view of x's
+    memory: no copy, and a kernel reads it with vector loads, where a gather at ``arange + start``
+    costs ~20x as much on this CPU (scalar gathers are slow here, docs/architecture.md). Elsewhere
+    (CUDA) a gather, which is cheap there."""
+    if dr.depth_v(x) > 1:
+        return type(x)(*(shifted(c, start, width) for c in x))
+    if not 0 <= start <= start + width <= dr.width(x):
+        raise IndexError(f"lanes {start}..{start + width} of an array of {dr.width(x)}")
+    if dr.backend_v(x) == dr.JitBackend.LLVM:
+        return type(x)(np.asarray(x)[start:start + width])  # the view keeps x's memory alive
+    return dr.gather(type(x), x, dr.arange(mi.UInt32, width) + start)
+
+
+def with_slack(x, pad, have=0):
+    """``x`` (``have`` lanes of slack, then its n lanes, then ``have`` more) with ``pad`` lanes of
+    slack on both sides: a view when it has them, else a copy with ``pad`` zero (False) lanes before
+    and after (one masked gather). Neighbours up to ``pad`` lanes away are then ``shifted`` views."""
+    if dr.depth_v(x) > 1:
+        return type(x)(*(with_slack(c, pad, have) for c in x))
+    n = dr.width(x) - 2 * have
+    if have >= pad:
+        return shifted(x, have - pad, n + 2 * pad)
+    i = dr.arange(mi.Int32, n + 2 * pad) - (pad - have)
+    return dr.gather(type(x), x, mi.UInt32(dr.maximum(i, 0)), (i >= have) & (i < n + have))

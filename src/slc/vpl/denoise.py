@@ -13,13 +13,16 @@ Two modes:
 * ``separable`` (default): a horizontal pass of size+1 taps, then a vertical one on its result.
   The weight of a tap d pixels away is the product of the ``pair_weight`` of the d adjacent pairs
   between them (an edge-avoiding path weight, as in the domain transform), so one pass reads only
-  one precomputed edge weight and the light per tap (4 floats, no transcendental function), and a
-  surface edge anywhere on the path stops the tap. In a flat region every weight is 1, the product
-  of the two tents is the full kernel, and the pattern cancels exactly as well.
+  one precomputed edge weight and the light per tap (no transcendental function), and a surface
+  edge anywhere on the path stops the tap. In a flat region every weight is 1, the product of the
+  two tents is the full kernel, and the pattern cancels exactly as well. Every tap of every pass
+  is a ``shifted`` view of an image-order array with ``slack`` masked pixels around it (the
+  G-buffer and the light are made with it): on a CPU a kernel reads those with vector loads where
+  gathers cost ~20x more.
 * ``full``: the (size+1)^2 taps at once, each weighted by its direct ``pair_weight`` with the
   centre (the filter as first written; the reference the separable one is measured against).
 """
-from slc.backend import dr, mi, records
+from slc.backend import dr, mi, records, shifted, with_slack
 from slc.vpl.interleave import PERIOD
 
 NORMAL_POWER = 32           # applied by five squarings
@@ -31,24 +34,22 @@ def _tent(d, half, size):
     return 0.5 if abs(d) == half and size % 2 == 0 else 1.0
 
 
-def guide(gb):
-    """(n_x, n_y, n_z, n . p) per pixel as one 4-float record: what ``pair_weight`` reads of its
-    other pixel, in one packet gather instead of four scalar ones (gathers are what the filter's
-    time goes to on a CPU)."""
-    n = gb.normal
-    return records((n.x, n.y, n.z, dr.dot(n, gb.position)))
+def slack(width, size=PERIOD):
+    """Lanes of slack the separable filter reads around an image ``width`` pixels wide: the y pass
+    reads half * width around it, the x pass half more, and the edge weights of those lanes read
+    their +1 and +width neighbours."""
+    half = size // 2
+    return (half + 1) * width + half
 
 
-def pair_weight(gb, guides, j, valid):
-    """Edge-stopping weight between every pixel and pixel j (0 where not ``valid`` or masked:
-    a masked pixel's normal is 0). ``guides`` = ``guide(gb)``: b's plane offset c_b = n_b . p_b is
-    stored, so b's plane needs no position read: plane = n_b . p_a - c_b."""
-    g = dr.gather(mi.Vector4f, guides, j, valid)
-    n2 = mi.Vector3f(g.x, g.y, g.z)
-    c = dr.maximum(dr.dot(gb.normal, n2), 0.0)
+def pair_weight(normal, position, depth, n_b, c_b, valid=True):
+    """Edge-stopping weight between pixels a (``normal``, ``position``, view ``depth``) and b, given
+    by its normal n_b and plane offset c_b = n_b . p_b: plane = n_b . p_a - c_b. 0 where not
+    ``valid`` or where either pixel is masked (a masked pixel's normal is 0)."""
+    c = dr.maximum(dr.dot(normal, n_b), 0.0)
     for _ in range(5):  # c^32
         c = c * c
-    plane = (dr.dot(n2, gb.position) - g.w) / (PLANE_TOLERANCE * dr.maximum(gb.depth, 1e-6))
+    plane = (dr.dot(n_b, position) - c_b) / (PLANE_TOLERANCE * dr.maximum(depth, 1e-6))
     return dr.select(valid, c * dr.exp(-plane * plane), 0.0)
 
 
@@ -65,70 +66,76 @@ def _neighbour(gb, dx, dy):
     return mi.UInt32(dr.select(inside, idx + (dy * w + dx), 0)), inside
 
 
-def _full(light, gb, guides, size):
-    half = size // 2
+def _full(light, gb, size):
+    """The (size+1)^2 taps, each weighted by its ``pair_weight`` with the centre; the neighbour's
+    (n_x, n_y, n_z, n . p) is one 4-float record, one packet gather instead of four scalar ones."""
+    half, n = size // 2, gb.normal
+    guides = records((n.x, n.y, n.z, dr.dot(n, gb.position)))
     acc, wsum = mi.Color3f(0.0), mi.Float(0.0)
     for dy in range(-half, half + 1):
         for dx in range(-half, half + 1):
             j, inside = _neighbour(gb, dx, dy)
-            wt = _tent(dx, half, size) * _tent(dy, half, size) * pair_weight(gb, guides, j, inside)
+            g = dr.gather(mi.Vector4f, guides, j, inside)
+            wt = _tent(dx, half, size) * _tent(dy, half, size) * pair_weight(
+                gb.normal, gb.position, gb.depth, mi.Vector3f(g.x, g.y, g.z), g.w, inside)
             acc += wt * dr.gather(mi.Color3f, light, j, inside)
             wsum += wt
     return acc, wsum
 
 
-def _table(light, edge, pad):
-    """The padded 4-float records (light, weight of the pair with the next pixel on the axis) one
-    pass reads: a tap d pixels away needs both, so one packet gather per tap serves both
-    directions, and a tap beyond the image's first or last row reads a zero record."""
-    return records((light.x, light.y, light.z, edge), pad)
-
-
-def _taps(table, gb, axis, size):
-    """One separable pass along ``axis`` (0: x, 1: y) over ``_table``'s records, whose light is
-    premultiplied by the mask (so a masked pixel gets 0 with weight 1 and needs no test). A tap at
-    q = p + d reads the light at q and the weight of (q, q + 1) for the next tap; one at q = p - d
-    the weight of (q, q + 1), which its light needs, and the light."""
-    half, n = size // 2, gb.width * gb.height
-    step, pad = (1, half) if axis == 0 else (gb.width, half * gb.width)
-    i = mi.Int32(dr.arange(mi.UInt32, n)) + pad
-    centre = dr.gather(mi.Vector4f, table, mi.UInt32(i))
-    acc, wsum = mi.Color3f(centre.x, centre.y, centre.z), mi.Float(1.0)
+def _pass(light, l0, edge, e0, step, lanes, size):
+    """One separable pass along ``step`` (1: x, width: y) over ``lanes`` pixels: the pixel of lane j
+    is lane l0 + j of ``light`` and e0 + j of ``edge`` (the weight of the pair (q, q + step)). A tap
+    d steps away weighs the tent times the product of the d pair weights on its path; the light is
+    premultiplied by the mask, so a masked pixel gets 0 with weight 1 and needs no test."""
+    half = size // 2
+    tap = lambda x, x0, d: shifted(x, x0 + d * step, lanes)  # noqa: E731
+    acc, wsum = tap(light, l0, 0), mi.Float(1.0)
     for sign in (1, -1):
-        run = centre.w if sign > 0 else mi.Float(1.0)  # the weight of the first pair on the path
+        run = mi.Float(1.0)
         for d in range(1, half + 1):
-            tap = dr.gather(mi.Vector4f, table, mi.UInt32(i + sign * d * step))
-            if sign < 0:
-                run = run * tap.w
+            run = run * tap(edge, e0, d - 1 if sign > 0 else -d)  # the pair (p + d - 1, p + d) or (p - d, p - d + 1)
             wt = _tent(d, half, size) * run
-            acc = acc + wt * mi.Color3f(tap.x, tap.y, tap.z)
+            acc = acc + wt * tap(light, l0, sign * d)
             wsum = wsum + wt
-            if sign > 0:
-                run = run * tap.w
     return acc / wsum
 
 
 def _separable(light, gb, size):
-    """Three kernels: the edge weights with the x pass's records, the x pass writing the y pass's
-    records, the y pass. No intermediate array is written and read again."""
-    guides = guide(gb)
-    e_x, e_y = (pair_weight(gb, guides, *_neighbour(gb, dx, dy)) for dx, dy in ((1, 0), (0, 1)))
-    half = size // 2
-    table = _table(dr.select(gb.mask, light, 0.0), e_x, half)
-    dr.eval(table, e_y)
-    table = _table(_taps(table, gb, 0, size), e_y, half * gb.width)
-    dr.eval(table)
-    out = _taps(table, gb, 1, size)
+    """Three kernels, each over the slack the next one reads: the edge weights and the masked light,
+    the x pass, the y pass (over the image)."""
+    half, w, n = size // 2, gb.width, gb.width * gb.height
+    p_y = half * w   # the y pass reads this far around the image: the x pass runs over it
+    p_x = p_y + half  # ... and the x pass this far: the edge weights run over it
+    pad = slack(w, size)
+    position, normal, depth, mask = gb.around(pad)
+    lanes = n + 2 * p_x
+    at = lambda x, d=0: shifted(x, pad - p_x + d, lanes)  # noqa: E731
+
+    def edge(d, valid=True):
+        n_b = at(normal, d)
+        return pair_weight(at(normal), at(position), at(depth), n_b, dr.dot(n_b, at(position, d)), valid)
+    x = (dr.arange(mi.UInt32, lanes) + (w - p_x % w)) % w  # lane j is pixel j - p_x
+    e_x, e_y = edge(1, x != w - 1), edge(w)
+    lit = dr.select(at(mask), with_slack(light, p_x, gb.pad), 0.0)
+    dr.eval(lit, e_x, e_y)
+    lit = _pass(lit, p_x - p_y, e_x, p_x - p_y, 1, n + 2 * p_y, size)
+    dr.eval(lit)
+    out = _pass(lit, p_y, e_y, p_x, w, n, size)
     dr.eval(out)
     return out
 
 
 def denoise(indirect, gb, size=PERIOD, mode="separable"):
-    """Filter ``indirect`` (image order, mi.Color3f) with the G-buffer ``gb`` as guide."""
+    """Filter ``indirect`` (image order, mi.Color3f, with the G-buffer's ``pad`` lanes of slack
+    around it, as ``interleave.reorder_back`` writes it) with the G-buffer ``gb`` as guide."""
     if mode not in MODES:
         raise ValueError(f"denoise mode must be one of {MODES}, got {mode!r}")
+    n = gb.width * gb.height
+    if dr.width(indirect) != n + 2 * gb.pad:
+        raise ValueError(f"the light has {dr.width(indirect)} lanes, the G-buffer {n} and {gb.pad} of slack each side")
     if mode == "full":
-        acc, wsum = _full(indirect, gb, guide(gb), size)
+        acc, wsum = _full(shifted(indirect, gb.pad, n) if gb.pad else indirect, gb, size)
         out = dr.select(gb.mask & (wsum > 0), acc / wsum, 0.0)
         dr.eval(out)
         return out

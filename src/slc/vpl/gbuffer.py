@@ -7,7 +7,7 @@ the denoiser) and a coverage mask. Arrays are flat Dr.Jit arrays in row-major pi
 import math
 from dataclasses import dataclass
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, shifted, with_slack
 
 #: Shadow rays start this far (relative to the scene size) off the surface.
 RAY_EPSILON = 1e-4
@@ -25,17 +25,28 @@ class GBuffer:
     depth: mi.Float       # view-space z (distance along the camera axis); 0 where mask is False
     mask: mi.Bool
     scale: float          # scene bounding-box diagonal, for scale-aware epsilons
+    pad: int = 0          # lanes of slack (masked pixels) around the arrays below
+    padded: tuple = None  # (position, normal, depth, mask) with the slack; the fields are views of them
+
+    def around(self, pad):
+        """(position, normal, depth, mask) with ``pad`` lanes of masked pixels before and after, what
+        a filter reads around every pixel as views: the rendered slack, or a padded copy."""
+        base = self.padded or (self.position, self.normal, self.depth, self.mask)
+        return tuple(with_slack(x, pad, self.pad) for x in base)
 
 
-def render_gbuffer(scene):
-    """Primary hits of the scene's first sensor at its film resolution."""
+def render_gbuffer(scene, pad=0):
+    """Primary hits of the scene's first sensor at its film resolution, rendered with ``pad`` lanes
+    of masked pixels before and after (``GBuffer.around``: the denoiser's neighbours as views)."""
     sensor = scene.sensors()[0]
     w, h = (int(x) for x in sensor.film().crop_size())
-    idx = dr.arange(mi.UInt32, w * h)
+    i = dr.arange(mi.Int32, w * h + 2 * pad) - pad
+    inside = (i >= 0) & (i < w * h)
+    idx = mi.UInt32(dr.clip(i, 0, w * h - 1))
     pos = mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h)
     ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
-    si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
-    mask = si.is_valid()
+    si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=inside)
+    mask = si.is_valid() & inside
     n = si.sh_frame.n
     n = dr.select(dr.dot(n, ray.d) > 0, -n, n)
     albedo = mi.Color3f(dr.select(mask, si.bsdf().eval_diffuse_reflectance(si, mask), 0.0))
@@ -48,7 +59,9 @@ def render_gbuffer(scene):
     dr.eval(p, n, albedo, depth, mask)
     bb = scene.bbox()
     scale = float(dr.norm(bb.max - bb.min)) if bb.valid() else 1.0
-    return GBuffer(w, h, p, n, albedo, depth, mask, scale if math.isfinite(scale) else 1.0)
+    view = (lambda x: shifted(x, pad, w * h)) if pad else (lambda x: x)
+    return GBuffer(w, h, view(p), view(n), view(albedo), view(depth), view(mask), scale if math.isfinite(scale) else 1.0,
+                   pad, (p, n, depth, mask) if pad else None)
 
 
 def direct_light(scene, gb, spot):

@@ -24,10 +24,11 @@ class Interleave:
     width: int
     height: int
     order: mi.UInt32          # reordered position -> pixel index (row-major)
-    inverse: mi.UInt32        # pixel index -> reordered position
+    inverse: mi.UInt32        # pixel index -> reordered position (``pad`` lanes of slack around it)
     phase: np.ndarray         # per reordered position: its sub-image (= VPL subset)
     sub_x: np.ndarray         # per reordered position: x // size
     sub_y: np.ndarray         # per reordered position: y // size
+    pad: int = 0              # lanes of slack that ``reorder_back`` writes around the image
 
     @property
     def phases(self):
@@ -42,23 +43,24 @@ class Interleave:
         return -(-self.height // self.size)
 
 
-def make(width, height, size=PERIOD, block=1):
+def make(width, height, size=PERIOD, block=1, pad=0):
     """The permutation that groups pixels by phase, then by block of the sub-image, then row and
-    column within the block."""
+    column within the block; ``reorder_back`` writes ``pad`` zero lanes before and after the image."""
     if size < 1 or size & (size - 1):
         raise ValueError(f"the interleave size must be a power of two, got {size}")
     y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)
     phase = (y % size) * size + (x % size)
     sx, sy = x // size, y // size
     order = np.lexsort((sx, sy, sx // block, sy // block, phase))
-    inverse = np.empty_like(order)
-    inverse[order] = np.arange(len(order))
-    return Interleave(size, width, height, mi.UInt32(order.astype(np.uint32)), mi.UInt32(inverse.astype(np.uint32)),
-                      phase[order], (x // size)[order], (y // size)[order])
+    inverse = np.zeros(len(order) + 2 * pad, np.uint32)
+    inverse[pad + order] = np.arange(len(order))
+    return Interleave(size, width, height, mi.UInt32(order.astype(np.uint32)), mi.UInt32(inverse),
+                      phase[order], (x // size)[order], (y // size)[order], pad)
 
 
-def permute(index, *values):
-    """Each of ``values`` (mi.Float, mi.Bool or 3-vectors) gathered at ``index``, with their floats
+def permute(index, *values, active=True):
+    """Each of ``values`` (mi.Float, mi.Bool or 3-vectors) gathered at ``index`` (0 where not
+    ``active``), with their floats
     packed four to a record first and each record read by one packet gather. The reorder is a
     scattered permutation, so a gather of separate arrays costs a cache miss per float; a record
     is one line. A Bool travels as 0 / 1. Bit-identical to gathering each array."""
@@ -70,7 +72,7 @@ def permute(index, *values):
         shapes.append((type(v), len(comps)))
     got = []
     for k in range(0, len(floats), 4):
-        g = dr.gather(mi.Vector4f, records(floats[k:k + 4]), index)
+        g = dr.gather(mi.Vector4f, records(floats[k:k + 4]), index, active)
         got += [g.x, g.y, g.z, g.w][:len(floats[k:k + 4])]
     out, k = [], 0
     for cls, m in shapes:
@@ -91,8 +93,10 @@ def reorder_all(values, il):
 
 
 def reorder_back(value, il):
-    """Sub-image order -> image order (the lighting buffer 'store')."""
-    return permute(il.inverse, value)[0]
+    """Sub-image order -> image order (the lighting buffer 'store'), with ``il.pad`` zero lanes of
+    slack before and after (what the denoiser reads around the image as views)."""
+    i = dr.arange(mi.UInt32, il.width * il.height + 2 * il.pad)
+    return permute(il.inverse, value, active=(i >= il.pad) & (i < il.width * il.height + il.pad))[0]
 
 
 def light_subsets(texel, il):

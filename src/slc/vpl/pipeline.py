@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slc import ranges
-from slc.backend import columns, dr, mi, upload
+from slc.backend import columns, dr, mi, shifted, upload
 from slc.metrics import LUMINANCE
 from slc.vpl import denoise, gbuffer, interleave, resample, rsm, shade, tiles
 
@@ -152,7 +152,9 @@ class Renderer:
         self.rsm_res = rsm.rsm_resolution(settings.vpls)
         film = scene.sensors()[0].film().crop_size()
         self.width, self.height = int(film[0]), int(film[1])
-        self.il = interleave.make(self.width, self.height, interleave.PERIOD if settings.interleave else 1, settings.tile)
+        pad = denoise.slack(self.width) if settings.denoise and settings.denoiser == "separable" else 0
+        self.il = interleave.make(self.width, self.height, interleave.PERIOD if settings.interleave else 1,
+                                  settings.tile, pad)
         self.tile_bins = tiles.tiles(self.il, settings.tile)
         self.rng = np.random.default_rng(settings.seed)
         self._clamp_scale = settings.clamp_scale
@@ -183,7 +185,7 @@ class Renderer:
         spot = spot or self.spot
         clamp_scale = self.clamp_scale(spot) if method == "clamp" else None
         clock = _Clock()
-        gb = gbuffer.render_gbuffer(self.scene)
+        gb = gbuffer.render_gbuffer(self.scene, il.pad)
         clock.lap("gbuffer")
         v = self.vpls(spot, gb, index)
         clock.lap("rsm")
@@ -209,10 +211,12 @@ class Renderer:
         acc, n, visited = shade.shade(pos, nrm, mask, bins.pixel_bin, lists, lights, float(il.phases),
                                       self.min_distance_value, self.scene if s.vpl_shadows else None, gb.scale)
         clock.lap("shading")
-        raw = interleave.reorder_back(acc, il)
+        raw = interleave.reorder_back(acc, il)  # with the denoiser's slack around it
         dr.eval(raw)
         clock.lap("reorder")
-        filtered = denoise.denoise(raw, gb, mode=s.denoiser) if s.denoise else raw
+        filtered = denoise.denoise(raw, gb, mode=s.denoiser) if s.denoise else None
+        raw = shifted(raw, il.pad, il.width * il.height)
+        filtered = raw if filtered is None else filtered
         clock.lap("denoise")
         final = direct + gb.albedo * filtered
         dr.eval(final)
