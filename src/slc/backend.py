@@ -65,17 +65,19 @@ def columns(cls, values):
 
 
 def records(floats, pad=0):
-    """Up to four mi.Float arrays as one array of 4-float records (missing ones 0), with ``pad``
-    zero records before and after: one packet gather (``dr.gather(mi.Vector4f, ...)``) then reads
-    a pixel's four values from one cache line, where separate arrays cost a gather each (and a
-    scalar gather is several times slower than a packet one on a CPU). Only the padding is zeroed:
-    a zero-filled array that is then overwritten costs twice the writes."""
-    n = dr.width(floats[0])
-    out = dr.empty(mi.Float, 4 * (n + 2 * pad))
+    """Up to eight mi.Float arrays as one array of 4-float records (8-float ones for more than
+    four; missing values 0), with ``pad`` zero records before and after: one packet gather
+    (``dr.gather(mi.Vector4f, ...)``, ``dr.gather(mi.ArrayXf, ..., shape=(8, n))``) then reads a
+    record from one or two cache lines, where separate arrays cost a gather each (and a scalar gather
+    is several times slower than a packet one on a CPU). Only the padding is zeroed: a zero-filled
+    array that is then overwritten costs twice the writes."""
+    n, size = dr.width(floats[0]), 4 if len(floats) <= 4 else 8
+    record = mi.Vector4f if size == 4 else mi.ArrayXf
+    out = dr.empty(mi.Float, size * (n + 2 * pad))
     if pad:  # first, so that the records' scatter stays pending and joins the kernel that evaluates them
         k = dr.arange(mi.UInt32, 2 * pad)
-        dr.scatter(out, mi.Vector4f(0.0), dr.select(k < pad, k, k + n))
-    dr.scatter(out, mi.Vector4f(*(list(floats) + [mi.Float(0.0)] * (4 - len(floats)))), dr.arange(mi.UInt32, n) + pad)
+        dr.scatter(out, record(*[mi.Float(0.0)] * size), dr.select(k < pad, k, k + n))
+    dr.scatter(out, record(*(list(floats) + [mi.Float(0.0)] * (size - len(floats)))), dr.arange(mi.UInt32, n) + pad)
     return out
 
 
