@@ -1,4 +1,4 @@
-"""8 x 8 interleaving: the reorder is a permutation whose sub-images hold one phase each, and
+"""8 x 8 interleaving: the reorder is a permutation whose tiles hold one phase each, and
 reorder / reorder-back round-trips exactly; VPL subsets partition the lights by RSM phase."""
 import numpy as np
 import pytest
@@ -18,10 +18,10 @@ def test_reorder_round_trip_is_exact(w, h, size):
     moved = interleave.reorder(x, il)
     back = interleave.reorder_back(moved, il)
     assert np.array_equal(np.asarray(back), data)
-    # Moved values sit in sub-image order: phase non-decreasing, and each one's phase matches.
+    # Moved values sit in (sub-image pixel, phase) order, and each one's phase matches.
     y, xx = np.divmod(order, w)
     assert np.array_equal(il.phase, (y % size) * size + xx % size)
-    assert np.all(np.diff(il.phase) >= 0)
+    assert np.all(np.diff((il.sub_y * w + il.sub_x) * size * size + il.phase) >= 0)
     assert np.array_equal(np.asarray(moved)[0], data[0][order])
 
 
@@ -75,7 +75,7 @@ def test_blocks_of_a_sub_image_are_contiguous(w, h, block):
     are consecutive in the reordered layout, so neighbouring lanes share a light list."""
     il = interleave.make(w, h, 8, block)
     assert np.array_equal(np.sort(np.asarray(il.order)), np.arange(w * h))
-    key = (il.phase * 10_000 + il.sub_y // block) * 10_000 + il.sub_x // block
+    key = ((il.sub_y // block) * 10_000 + il.sub_x // block) * 100 + il.phase
     starts = np.flatnonzero(np.diff(key)) + 1
     assert len(np.unique(key)) == len(starts) + 1  # each block is one run
-    assert np.all(np.diff(il.phase) >= 0)
+    assert np.all(np.diff(key) >= 0)  # the 64 phases' blocks of one screen region are consecutive

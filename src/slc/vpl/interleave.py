@@ -1,12 +1,15 @@
 """8 x 8 interleaved sampling [Wald02] with the G-buffer reordered into sub-images [Segovia06].
 
 Pixel (x, y) belongs to phase s = (y mod 8) * 8 + (x mod 8) and shades only VPL subset s (times
-64). Shading pixels in phase order, each phase a contiguous sub-image at (x // 8, y // 8), makes
-neighbouring SIMD lanes use the same lights (the GPU motivation is the same: no divergence), and
-lets light culling work on tiles of a sub-image, whose pixels all share one light subset.
-``size=1`` switches interleaving off: one sub-image, the whole image, every light. Within a
-sub-image the pixels go block by block (``block`` x ``block`` sub-image pixels, the culling tile),
-so that neighbouring SIMD lanes also share one light list.
+64). Its sub-image is phase s's pixels at (x // 8, y // 8); light culling works on tiles of a
+sub-image (``block`` x ``block`` sub-image pixels), whose pixels share one light subset and one
+light list. The reordered layout keeps each tile's pixels consecutive, so neighbouring SIMD lanes
+use the same lights (the GPU motivation is the same: no divergence), and puts the 64 phases' tiles
+of one screen region next to each other (tile row, tile column, phase, then row and column within
+the tile): the reorder then reads and writes one screen region at a time, which stays in cache,
+where a phase-major layout (each sub-image contiguous) sweeps the whole image 64 times (~30 %
+slower reorder, no change in culling or shading, the same image bit for bit). ``size=1``
+switches interleaving off: one sub-image, the whole image, every light.
 """
 from dataclasses import dataclass
 
@@ -44,14 +47,15 @@ class Interleave:
 
 
 def make(width, height, size=PERIOD, block=1, pad=0):
-    """The permutation that groups pixels by phase, then by block of the sub-image, then row and
-    column within the block; ``reorder_back`` writes ``pad`` zero lanes before and after the image."""
+    """The permutation that groups pixels by block row and column of the sub-images, then by
+    phase, then row and column within the block; ``reorder_back`` writes ``pad`` zero lanes before
+    and after the image."""
     if size < 1 or size & (size - 1):
         raise ValueError(f"the interleave size must be a power of two, got {size}")
     y, x = np.divmod(np.arange(width * height, dtype=np.int64), width)
     phase = (y % size) * size + (x % size)
     sx, sy = x // size, y // size
-    order = np.lexsort((sx, sy, sx // block, sy // block, phase))
+    order = np.lexsort((sx, sy, phase, sx // block, sy // block))
     inverse = np.zeros(len(order) + 2 * pad, np.uint32)
     inverse[pad + order] = np.arange(len(order))
     return Interleave(size, width, height, mi.UInt32(order.astype(np.uint32)), mi.UInt32(inverse),
