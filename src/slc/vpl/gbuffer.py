@@ -59,9 +59,9 @@ def render_gbuffer(scene, pad=0):
     dr.eval(p, n, albedo, depth, mask)
     bb = scene.bbox()
     scale = float(dr.norm(bb.max - bb.min)) if bb.valid() else 1.0
-    view = (lambda x: shifted(x, pad, w * h)) if pad else (lambda x: x)
-    return GBuffer(w, h, view(p), view(n), view(albedo), view(depth), view(mask), scale if math.isfinite(scale) else 1.0,
-                   pad, (p, n, depth, mask) if pad else None)
+    view = (lambda x: shifted(x, pad, w * h)) if pad else (lambda x: x)  # noqa: E731
+    return GBuffer(w, h, view(p), view(n), view(albedo), view(depth), view(mask),
+                   scale if math.isfinite(scale) else 1.0, pad, (p, n, depth, mask) if pad else None)
 
 
 def direct_light(scene, gb, spot):

@@ -64,10 +64,10 @@ def make(width, height, size=PERIOD, block=1, pad=0):
 
 def permute(index, *values, active=True):
     """Each of ``values`` (mi.Float, mi.Bool or 3-vectors) gathered at ``index`` (0 where not
-    ``active``), with their floats
-    packed four to a record first and each record read by one packet gather. The reorder is a
-    scattered permutation, so a gather of separate arrays costs a cache miss per float; a record
-    is one line. A Bool travels as 0 / 1. Bit-identical to gathering each array."""
+    ``active``), with their floats packed four to a record first and each record read by one
+    packet gather. The reorder is a scattered permutation, so a gather of separate arrays costs a
+    cache miss per float; a record is one line. A Bool travels as 0 / 1. Bit-identical to
+    gathering each array."""
     floats, shapes = [], []
     for v in values:
         comps = [dr.select(v, 1.0, 0.0)] if isinstance(v, mi.Bool) else (
