@@ -31,7 +31,7 @@ def add_arguments(p):
     p.add_argument("--no-denoise", action="store_true", help="switch the geometry-aware filter off")
     p.add_argument("--denoiser", choices=denoise.MODES, default=d.denoiser,
                    help="separable: a horizontal and a vertical 9-tap pass with edge-avoiding path weights; "
-                        "full: the 9x9 (81-tap) cross-bilateral filter (about 9x slower; RMSE within 1 %% of "
+                        "full: the 9x9 (81-tap) cross-bilateral filter (about 40x slower on a CPU; RMSE within 1 %% of "
                         "separable in both built-in VPL scenes)")
     p.add_argument("--vpl-shadows", action="store_true",
                    help="trace a shadow ray per shaded VPL (off: VPLs unoccluded, as in the talk's real-time demo)")

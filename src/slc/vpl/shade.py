@@ -27,7 +27,7 @@ from slc.vpl.rsm import MIN_EMISSION_COS
 class LightArrays:
     """VPLs in subset order on the device, with this frame's ranges, packed as records: a light's
     culling test reads one 8-float packet and its shading two, not ten separate floats (and one
-    8-float packet costs less than two 4-float ones: culling and shading ~5-10 % faster)."""
+    8-float packet costs less than two 4-float ones: list building 5-13 %, shading 2-11 % faster)."""
     geometry: mi.Float     # x, y, z, survival test radius, normal x, y, z, threshold range of the
     #                        1/p weight (inf: no reweighting) per light
     flux: mi.Float         # r, g, b, 0
