@@ -79,3 +79,15 @@ def test_blocks_of_a_sub_image_are_contiguous(w, h, block):
     starts = np.flatnonzero(np.diff(key)) + 1
     assert len(np.unique(key)) == len(starts) + 1  # each block is one run
     assert np.all(np.diff(key) >= 0)  # the 64 phases' blocks of one screen region are consecutive
+
+
+def test_reorder_back_writes_the_slack_as_zeros():
+    """With ``pad``, reorder_back writes the image between ``pad`` zero lanes on each side (what the
+    denoiser reads around the image), the image itself as without."""
+    w, h, pad = 37, 23, 45
+    data = np.random.default_rng(2).uniform(1.0, 2.0, (3, w * h)).astype(np.float32)
+    il = interleave.make(w, h, 8, 4, pad)
+    back = np.asarray(interleave.reorder_back(interleave.reorder(mi.Color3f(*data), il), il))
+    assert back.shape == (3, w * h + 2 * pad)
+    assert np.array_equal(back[:, pad:-pad], data)
+    assert not np.any(back[:, :pad]) and not np.any(back[:, -pad:])
