@@ -211,12 +211,11 @@ class Renderer:
         acc, n, visited = shade.shade(pos, nrm, mask, bins.pixel_bin, lists, lights, float(il.phases),
                                       self.min_distance_value, self.scene if s.vpl_shadows else None, gb.scale)
         clock.lap("shading")
-        raw = interleave.reorder_back(acc, il)  # with the denoiser's slack around it
-        dr.eval(raw)
+        padded = interleave.reorder_back(acc, il)  # with the denoiser's slack around the image
+        dr.eval(padded)
+        raw = shifted(padded, il.pad, il.width * il.height)
         clock.lap("reorder")
-        filtered = denoise.denoise(raw, gb, mode=s.denoiser) if s.denoise else None
-        raw = shifted(raw, il.pad, il.width * il.height)
-        filtered = raw if filtered is None else filtered
+        filtered = denoise.denoise(padded, gb, mode=s.denoiser) if s.denoise else raw
         clock.lap("denoise")
         final = direct + gb.albedo * filtered
         dr.eval(final)
