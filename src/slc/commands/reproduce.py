@@ -36,7 +36,7 @@ PT_MAX_DEPTH = 5
 #: Committed figures stay small: images wider than this are box-downsampled for the PNG.
 PNG_WIDTH = 640
 
-#: Sizes of each configuration (on this 2-core machine: full 59 min on 2026-12-17, quick a few
+#: Sizes of each configuration (on this 2-core machine: full 59-63 min on 2026-12-17, quick a few
 #: minutes, tiny ~20 s for the test).
 PRESETS = {
     "full": {"pt_res": (320, 180), "pt_seconds": 20.0, "reference_passes": 5000,
