@@ -23,7 +23,17 @@ SITE=$(mktemp -d)
 "$PY" -m zipfile -e "$BUNDLE" "$SITE" || exit 2
 export PYTHONPATH="$SITE:$PWD/src" SLC_VARIANT=$VARIANT PYTHONUNBUFFERED=1 MPLBACKEND=Agg
 LOG="$OUT/log.txt"  # one log: a call brings back at most 8 files
-{ date -u; nvidia-smi 2>&1 | head -15; "$PY" --version; } > "$LOG"
+# Dr.Jit opens libcuda and OptiX's libnvoptix itself; point it at the driver's copies where the
+# loader's cache does not list them (the driver may be a mount outside the usual paths).
+for lib in libcuda.so.1:DRJIT_LIBCUDA_PATH libnvoptix.so.1:DRJIT_LIBOPTIX_PATH; do
+    name=${lib%%:*} var=${lib##*:}
+    if ! ldconfig -p 2>/dev/null | grep -q "$name"; then
+        found=$(find /usr/local/nvidia /usr/lib /usr/lib64 -name "$name" 2>/dev/null | head -1)
+        [ -n "$found" ] && export "$var=$found"
+    fi
+done
+{ date -u; nvidia-smi 2>&1 | head -15; "$PY" --version; env | grep -E "^DRJIT_|^LD_LIBRARY_PATH" ;
+  ldconfig -p 2>/dev/null | grep -E "libcuda|libnvoptix"; } > "$LOG"
 
 step() {  # step NAME SECONDS COMMAND...: run with a time limit, its output appended to the log
     local name=$1 limit=$2; shift 2
