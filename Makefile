@@ -5,7 +5,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test setup llvm clean bench
+.PHONY: demo test setup llvm clean bench gpu-bundle
 
 setup: $(STAMP) llvm
 
@@ -35,6 +35,10 @@ test: setup
 
 bench: setup
 	$(BIN)/python benchmarks/throughput.py --out benchmarks/results/throughput.json
+
+# Mitsuba + Dr.Jit for a GPU device machine, within one call's size limit (benchmarks/gpu/run.sh).
+gpu-bundle: setup
+	$(BIN)/python benchmarks/gpu/bundle.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

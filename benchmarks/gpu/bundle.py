@@ -5,9 +5,9 @@ matplotlib and pillow, but no Mitsuba or Dr.Jit, and cannot reach PyPI; what a c
 at 64 MiB, working tree included. Mitsuba's wheel alone is 60 MiB with every variant, so this keeps
 one variant (``cuda_ad_rgb``) and ``scalar_rgb``, drops headers, stubs and the spectral data, adds
 Dr.Jit, tqdm and the pure-Python packages of file scenes (trimesh, pygltflib and theirs), all at the
-versions installed here, and zips them (about 41 MiB). ``benchmarks/gpu/run.sh`` unpacks it there.
+versions installed here, and zips them (42 MiB). ``benchmarks/gpu/run.sh`` unpacks it there.
 
-    .venv/bin/python benchmarks/gpu/bundle.py                       # for the device (cp312, CUDA)
+    make gpu-bundle   (= .venv/bin/python benchmarks/gpu/bundle.py)  # for the device (cp312, CUDA)
     .venv/bin/python benchmarks/gpu/bundle.py --python 3.11 --variant llvm_ad_rgb --out /tmp/local.zip
                                                                     # the same bundle for this machine (a dry run)
 """
