@@ -53,9 +53,9 @@ from slc.vpl import pipeline
 print("variant", mi.variant(), "drjit", dr.__version__, "mitsuba", mi.__version__, "from", mi.__file__)
 scene = load("vpl-room", (64, 40))
 r = pipeline.Renderer(scene, pipeline.Settings(vpls=1024))
-for k in range(2):
+for k in range(4):  # at 64 x 40 a frame's time is its fixed cost (Python, launches, syncs): 21 ms on the 2-core CPU
     t = time.perf_counter(); f = r.frame(index=k)
-    print("frame", k, "%.1f ms" % (1e3 * (time.perf_counter() - t)), "lights/px %.1f" % f.lights_per_pixel)
+    print("frame", k, "%.1f ms" % (1e3 * (time.perf_counter() - t)), {s: round(v, 2) for s, v in f.timings_ms.items()})
 PYEOF
 step vpl_table 240 "$PY" benchmarks/vpl_table.py --res "$RES" --vpls "$VPLS" --frames 5 --no-denoisers --sweep "" \
     --images "" --out "$OUT/vpl_table_gpu.json"
