@@ -54,7 +54,7 @@ def culling_parts(r, frames):
         lists, coarse_ms = None, 0.0
         for b in reversed(levels):  # as tiles.cull, one level at a time
             cand = tiles.every_light(b, start, count) if b.coarse is None else tiles.candidates(b, lists)
-            lists, t = _timed(lambda: tiles._lists(b, lights, cand))
+            lists, t = _timed(lambda: tiles._lists(b, lights, cand, tiles.most_candidates(count)))
             coarse_ms += t if b is not bins else 0.0
         ms["coarse_lists"].append(coarse_ms)
         ms["lists"].append(t)

@@ -155,14 +155,16 @@ def overlaps(center, normal, radius, lo, hi):
     return near & front & (lo.x <= hi.x)
 
 
-def _lists(bins, lights, cand):
+def _lists(bins, lights, cand, most):
     """Per-bin lists of the candidates (``cand``: LightLists per bin) whose range meets the bin:
-    one lane per bin walks its candidates STEP at a time and writes each hit into its next slot."""
+    one lane per bin walks its candidates STEP at a time and writes each hit into its next slot.
+    ``most`` (a multiple of STEP) bounds any bin's candidates, so the index array is sized from it
+    rather than from the candidate counts, which would have to be read back first (a sync, 2 of
+    the 30 ms at 1920 x 1152); its slots past the used ones are never written, so never touched."""
     count = dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no slots, no loop
     padded = (count + (STEP - 1)) // STEP * STEP
     slots = dr.prefix_sum(padded)  # exclusive: bin b's first slot
-    # Slots past a bin's count are never read (each walk stops at its count): left unwritten.
-    index = dr.empty(mi.UInt32, max(int(dr.sum(padded)[0]) if bins.count else 0, STEP))
+    index = dr.empty(mi.UInt32, max(bins.count * most, STEP))
     end = cand.offset + count
 
     def body(k, n):
@@ -184,12 +186,18 @@ def candidates(bins, upper):
     return LightLists(dr.gather(mi.UInt32, upper.offset, parent), dr.gather(mi.UInt32, upper.count, parent), upper.index)
 
 
+def most_candidates(subset_count):
+    """The most candidates a bin can have: every light of the largest subset, padded to STEP."""
+    return -(-int(np.max(subset_count, initial=0)) // STEP) * STEP
+
+
 def cull(bins, lights, subset_start, subset_count):
     """Per-bin light lists of the lights (of the bin's subset) whose range overlaps the bin, down
     the pyramid: the top level from every light of its subset, each level below from its parent's."""
+    most = most_candidates(subset_count)
     if bins.coarse is None:
-        return _lists(bins, lights, every_light(bins, subset_start, subset_count))
-    return _lists(bins, lights, candidates(bins, cull(bins.coarse, lights, subset_start, subset_count)))
+        return _lists(bins, lights, every_light(bins, subset_start, subset_count), most)
+    return _lists(bins, lights, candidates(bins, cull(bins.coarse, lights, subset_start, subset_count)), most)
 
 
 def every_light(bins, subset_start, subset_count):
