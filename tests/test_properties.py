@@ -125,11 +125,15 @@ def test_dither_ranks(res, seed, drop):
 @FAST
 @given(res=st.integers(1, 70), seed=st.integers(0, 2 ** 32 - 1), p=st.integers(0, 10 ** 6))
 def test_dithered_xi_is_a_replayable_unit_draw(res, seed, p):
+    """In [0, 1), replayable, new each pass, and the same drawn on the device."""
     cells = _cells(res)
     xi = ranges.draw_xi_dithered(cells, 8, seed, p)
     assert xi.dtype == np.float32 and xi.shape == (len(cells),)
     assert np.all((xi >= 0) & (xi < 1))
     assert np.array_equal(xi, ranges.draw_xi_dithered(cells, 8, seed, p))  # a pass replays exactly
+    device = tuple(mi.UInt32(cells[:, c].astype(np.uint32)) for c in range(2))
+    for top in (None, int(cells.max()) // 8):  # read back from the device, or given by the caller
+        assert np.array_equal(np.asarray(ranges.draw_xi_dithered(device, 8, seed, p, top)), xi)
     if res >= 4:
         assert not np.array_equal(xi, ranges.draw_xi_dithered(cells, 8, seed, p + 1))
 

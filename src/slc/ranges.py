@@ -220,7 +220,7 @@ def _take(table, index):
     return dr.gather(type(index), type(index)(table.ravel().astype(np.uint32)), index)
 
 
-def dither_ranks(cell, period, rng):
+def dither_ranks(cell, period, rng, top=None):
     """Ranks on the rotated dither lattice: (rank per light, modulus P n); see ``draw_xi_dithered``.
 
     With phase = cell mod period and block = cell // period, b and B are the Bayer ranks of the
@@ -229,6 +229,8 @@ def dither_ranks(cell, period, rng):
     distinct (P + 1 is odd, n a power of two); the P lights of a block share rank mod n; the n
     ranks of one phase leave no circular gap wider than (P + 1) / (P n) of the modulus.
     ``cell`` is (N, 2) numpy integers or a pair of Dr.Jit UInt32 arrays (then so is the rank).
+    ``top``: the largest block coordinate, max(cell) // period, where the caller has it (for
+    Dr.Jit cells it is otherwise read back from the device, a sync).
     """
     fine = bayer(int(round(math.log2(period))))
     if fine.shape[0] != period:
@@ -236,7 +238,8 @@ def dither_ranks(cell, period, rng):
     cx, cy = _xy(cell)
     shift = int(round(math.log2(period)))  # bit operations: numpy's int64 % and // are slow
     bx, by = cx >> shift, cy >> shift
-    top = int(max(bx.max(), by.max())) if isinstance(bx, np.ndarray) else int(dr.max(dr.maximum(bx, by))[0])
+    if top is None:
+        top = int(max(bx.max(), by.max())) if isinstance(bx, np.ndarray) else int(dr.max(dr.maximum(bx, by))[0])
     coarse = bayer(int(np.ceil(np.log2(top + 1))))
     m = coarse.shape[0]
     o1, o2 = rng.integers(0, period, 2), rng.integers(0, m, 2)
@@ -248,7 +251,7 @@ def dither_ranks(cell, period, rng):
     return (n * b + (P + 1) * B) & (P * n - 1), P * n
 
 
-def draw_xi_dithered(cell, period, seed, pass_index):
+def draw_xi_dithered(cell, period, seed, pass_index, top=None):
     """One xi per light on a rotated dither lattice: xi_i = frac(U + rank_i / (P n)).
 
     ``cell``: (N, 2) integer grid coordinates per light (RSM texels), ``period`` a power of two
@@ -257,13 +260,13 @@ def draw_xi_dithered(cell, period, seed, pass_index):
     take the P strata of width 1/P, and the lights of one phase spread over [0, 1) by their
     blocks' dither ranks: which of a group of neighbouring lights survive is stratified (like
     ordered dithering), not independent. ``cell`` as a pair of Dr.Jit UInt32 arrays draws the
-    same xi on the device (float32, like numpy's).
+    same xi on the device (float32, like numpy's); ``top`` as in ``dither_ranks``.
     """
     cx, _ = _xy(cell)
     if not len(cx):
         return np.zeros(0, np.float32) if isinstance(cx, np.ndarray) else dr.zeros(dr.float32_array_t(type(cx)), 0)
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 2])
-    rank, modulus = dither_ranks(cell, period, rng)
+    rank, modulus = dither_ranks(cell, period, rng, top)
     below_one = float(np.nextafter(np.float32(1), np.float32(0)))
     if isinstance(rank, np.ndarray):
         xi = rng.random() + rank / modulus  # in [0, 2): frac without np.mod's division (exact)

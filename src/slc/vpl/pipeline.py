@@ -93,8 +93,9 @@ def frame_xi(vpls, settings, index):
     the VPLs of one subset spread over [0, 1) by their blocks' dither ranks
     (``ranges.draw_xi_dithered``)."""
     if settings.xi == "dithered":
+        top = int(vpls.texel.max(initial=0)) // interleave.PERIOD  # from the host copy: no read-back
         return ranges.draw_xi_dithered(columns(mi.UInt32, vpls.texel.astype(np.uint32)), interleave.PERIOD,
-                                       settings.seed, index)
+                                       settings.seed, index, top)
     return upload(mi.Float, ranges.draw_xi(len(vpls), settings.seed, index))
 
 
