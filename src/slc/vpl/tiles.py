@@ -159,8 +159,9 @@ def _lists(bins, lights, cand, most):
     """Per-bin lists of the candidates (``cand``: LightLists per bin) whose range meets the bin:
     one lane per bin walks its candidates STEP at a time and writes each hit into its next slot.
     ``most`` (a multiple of STEP) bounds any bin's candidates, so the index array is sized from it
-    rather than from the candidate counts, which would have to be read back first (a sync, 2 of
-    the 30 ms at 1920 x 1152); its slots past the used ones are never written, so never touched."""
+    rather than from the candidate counts, which would have to be read back first (a sync per
+    level: 2.5-3 ms of the stage at 1920 x 1152, benchmarks/vpl_culling_sync.py); the slots past a
+    bin's count are never written or read, so that memory is never touched."""
     count = dr.select(bins.lo.x <= bins.hi.x, cand.count, 0)  # empty bins: no slots, no loop
     padded = (count + (STEP - 1)) // STEP * STEP
     slots = dr.prefix_sum(padded)  # exclusive: bin b's first slot
