@@ -1,6 +1,6 @@
 """Build the Python packages that a GPU device machine lacks into one zip (``.gpu/site.zip``, git-ignored).
 
-The device machines lent to this project (docs/vpl.md, "GPU") have CUDA, Python 3.12, numpy, tqdm,
+The device machines lent to this project (docs/vpl.md, "The GPU run, prepared") have CUDA, Python 3.12, numpy, tqdm,
 matplotlib and pillow, but no Mitsuba or Dr.Jit, and cannot reach PyPI; what a call sends is capped
 at 64 MiB, working tree included. Mitsuba's wheel alone is 60 MiB with every variant, so this keeps
 one variant (``cuda_ad_rgb``) and ``scalar_rgb``, drops headers, stubs and the spectral data, adds

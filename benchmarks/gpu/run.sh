@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Issue #15's GPU numbers in one device call (docs/vpl.md, "GPU"): unpack the bundle that
+# Issue #15's GPU numbers in one device call (docs/vpl.md, "The GPU run, prepared"): unpack the bundle that
 # benchmarks/gpu/bundle.py built, check that the variant works, then the VPL table (1920x1152,
 # 65,536 VPLs), the VPL stage split and the path-tracing equal-time table on it, each under its
-# own time limit so that a slow step still leaves the others' JSON. Results go to $OUT.
+# own time limit (540 s in all, inside a 590-s call) so that a slow step still leaves the others'
+# JSON. Results go to $OUT.
 #
 #   device run:  command "bash benchmarks/gpu/run.sh", carry [".gpu/site.zip"], timeout_s 590
 #   dry run here (a bundle from bundle.py --python 3.11 --variant llvm_ad_rgb --out /tmp/local.zip):
@@ -45,7 +46,7 @@ step() {  # step NAME SECONDS COMMAND...: run with a time limit, its output appe
     return $rc
 }
 
-step smoke 120 "$PY" - <<PYEOF || exit 1
+step smoke 90 "$PY" - <<PYEOF || exit 1
 import time
 from slc.backend import dr, mi
 from slc.scenes import load
@@ -57,9 +58,9 @@ for k in range(4):  # at 64 x 40 a frame's time is its fixed cost (Python, launc
     t = time.perf_counter(); f = r.frame(index=k)
     print("frame", k, "%.1f ms" % (1e3 * (time.perf_counter() - t)), {s: round(v, 2) for s, v in f.timings_ms.items()})
 PYEOF
-step vpl_table 240 "$PY" benchmarks/vpl_table.py --res "$RES" --vpls "$VPLS" --frames 5 --no-denoisers --sweep "" \
+step vpl_table 220 "$PY" benchmarks/vpl_table.py --res "$RES" --vpls "$VPLS" --frames 5 --no-denoisers --sweep "" \
     --images "" --out "$OUT/vpl_table_gpu.json"
-step vpl_stages 90 "$PY" benchmarks/vpl_stages.py --res "$RES" --vpls "$VPLS" --frames 5 --out "$OUT/vpl_stages_gpu.json"
+step vpl_stages 80 "$PY" benchmarks/vpl_stages.py --res "$RES" --vpls "$VPLS" --frames 5 --out "$OUT/vpl_stages_gpu.json"
 step pt_equal_time 150 "$PY" benchmarks/slc_equal_time.py --scenes building-5k city dim-room --res "$PT_RES" \
     --seconds "$PT_SECONDS" --passes 16 --reference-spp 1024 --refs "$SITE/refs" --out "$OUT/slc_equal_time_gpu.json"
 grep "^== .*exit" "$LOG"
