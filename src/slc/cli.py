@@ -120,6 +120,9 @@ def cmd_scenes(args):
     for name, b in scenes.BUILTINS.items():
         n = LightSet(scenes.load(name, (8, 8))).num_lights
         print(f"{name:14s} {n:7d} lights  {b.description}")
+    print("\nprocedural scenes zoo-<kind>-<seed> (seed: a non-negative integer; 160x90 unless --res):")
+    for kind, k in scenes.zoo.KINDS.items():
+        print(f"{'zoo-' + kind + '-<seed>':22s} {k.description}")
 
 
 def main(argv=None):

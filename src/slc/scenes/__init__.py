@@ -1,7 +1,7 @@
 """Scenes: built-in names and files (Mitsuba XML, OBJ+MTL, glTF 2.0), loaded as ``mi.Scene``.
 
 ``load(arg, res)`` is the one entry point the commands use: ``arg`` is a built-in name (see
-``BUILTINS``) or a path. ``res`` (W, H) overrides the film size; None keeps the scene's own.
+``BUILTINS``), a procedural scene ``zoo-<kind>-<seed>`` (``zoo.KINDS``) or a path. ``res`` (W, H) overrides the film size; None keeps the scene's own.
 """
 import difflib
 import os
@@ -10,7 +10,7 @@ from typing import Callable
 
 from slc.backend import mi
 from slc.errors import InputError
-from slc.scenes import builtin, city, street, vpl_house, vpl_room
+from slc.scenes import builtin, city, street, vpl_house, vpl_room, zoo
 
 
 @dataclass(frozen=True)
@@ -42,12 +42,13 @@ BUILTINS = {
 
 
 def is_builtin(arg):
-    return arg in BUILTINS
+    return arg in BUILTINS or zoo.is_name(arg)
 
 
 def unknown_scene_message(arg):
     close = difflib.get_close_matches(arg, list(BUILTINS), n=3, cutoff=0.4)
-    hint = f"; did you mean {', '.join(close)}?" if close else f"; built-in scenes: {', '.join(BUILTINS)}"
+    hint = (f"; did you mean {', '.join(close)}?" if close else
+            f"; built-in scenes: {', '.join(BUILTINS)}, zoo-<kind>-<seed> (kinds: {', '.join(zoo.KINDS)})")
     return f"no such scene file or built-in scene: {arg!r}{hint}"
 
 
@@ -56,7 +57,11 @@ def load(arg, res=None):
     if arg in BUILTINS:
         b = BUILTINS[arg]
         return mi.load_dict(b.factory(res or b.default_res))
+    if zoo.is_name(arg):
+        return mi.load_dict(zoo.scene(arg, res))
     if not os.path.exists(arg):
+        if arg.startswith(zoo.PREFIX):
+            zoo.parse(arg)  # a malformed zoo name: its own message
         raise InputError(unknown_scene_message(arg))
     from slc.scenes import files
     return files.load_file(arg, res)

@@ -119,3 +119,85 @@ def facade_windows(lo, hi, rng, floor: float, column: float, lit=(0.35, 0.75), s
     facing = np.concatenate(facing)
     centers = np.concatenate(centers)
     return centers, (facing[:, 0], facing[:, 1], facing[:, 2]), rng.uniform(*size, len(centers))
+
+
+def quads(centers, half, u, v, normal):
+    """Rectangles of half sizes ``half`` (n, 2) along (``u``, ``v``) around ``centers``, two triangles
+    each, wound so that their geometric normal points along ``normal`` (one-sided emission).
+    ``u``, ``v``, ``normal``: (3,) or (n, 3)."""
+    n = len(centers)
+    half = np.broadcast_to(np.asarray(half, np.float64), (n, 2))
+    u, v, normal = (np.broadcast_to(np.asarray(a, np.float64), (n, 3)) for a in (u, v, normal))
+    corner = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    V = (centers[:, None, :] + (corner[None, :, :1] * half[:, None, :1]) * u[:, None, :]
+         + (corner[None, :, 1:] * half[:, None, 1:]) * v[:, None, :])
+    F = np.array([[0, 1, 2], [0, 2, 3]])[None] + 4 * np.arange(n)[:, None, None]
+    flip = np.einsum("ij,ij->i", np.cross(u, v), normal) < 0
+    F[flip] = F[flip][:, :, ::-1]
+    return V.reshape(-1, 3), F.reshape(-1, 3)
+
+
+def shell(lo, hi, t=0.2):
+    """Boxes (lo, hi) of the six slabs (thickness ``t``) that close the box [lo, hi] from outside, in
+    the order x-, x+, floor, ceiling, z-, z+: a room (``boxes(*shell(...))``)."""
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    a, b = [], []
+    for k in range(3):
+        for outer in (lo[k] - t, hi[k]):
+            sa, sb = lo - t, hi + t
+            sa[k], sb[k] = outer, outer + t
+            a.append(sa)
+            b.append(sb)
+    return np.array(a), np.array(b)
+
+
+def wall(axis, at, span, height, openings=(), t=0.2):
+    """Boxes (lo, hi) of a wall of thickness ``t`` centred on the plane ``axis`` (0: x, 2: z) =
+    ``at``, from ``span[0]`` to ``span[1]`` along the other horizontal axis, with rectangular
+    ``openings`` (a, b, y0, y1): doors (y0 = 0) and windows, non-overlapping."""
+    along = 2 - axis
+    lo, hi = [], []
+
+    def piece(a, b, y0, y1):
+        if b - a > 1e-6 and y1 - y0 > 1e-6:
+            p, q = np.zeros(3), np.zeros(3)
+            p[axis], q[axis], p[along], q[along], p[1], q[1] = at - t / 2, at + t / 2, a, b, y0, y1
+            lo.append(p)
+            hi.append(q)
+
+    x = span[0]
+    for a, b, y0, y1 in sorted(openings):
+        piece(x, a, 0.0, height)
+        piece(a, b, 0.0, y0)
+        piece(a, b, y1, height)
+        x = b
+    piece(x, span[1], 0.0, height)
+    return np.array(lo), np.array(hi)
+
+
+def emissive_meshes(prefix, V, F, group, radiance):
+    """One emissive mesh per group label of ``group`` (one per face of F), because one mesh has one
+    emitter radiance: ``radiance[g]`` (rgb). Returns {name: mi.Mesh} for a scene dict."""
+    shapes = {}
+    for g in np.unique(group):
+        used, inv = np.unique(F[group == g], return_inverse=True)
+        name = f"{prefix}_{g}"
+        shapes[name] = mesh(name, V[used], inv.reshape(-1, 3), diffuse([0, 0, 0]), area_emitter(radiance[g]))
+    return shapes
+
+
+def _look(origin, target):
+    d = np.asarray(target, np.float64) - np.asarray(origin, np.float64)
+    up = [1.0, 0, 0] if abs(d[1]) > 0.99 * np.linalg.norm(d) else [0, 1.0, 0]
+    return mi.ScalarTransform4f().look_at(origin=list(map(float, origin)), target=list(map(float, target)), up=up)
+
+
+def spot(origin, target, rgb, cutoff):
+    """A Mitsuba spot light at ``origin`` aimed at ``target``, full intensity inside 3/4 of ``cutoff`` (degrees)."""
+    return {"type": "spot", "to_world": _look(origin, target), "cutoff_angle": float(cutoff),
+            "beam_width": 0.75 * float(cutoff), "intensity": {"type": "rgb", "value": list(map(float, rgb))}}
+
+
+def point(position, rgb):
+    return {"type": "point", "position": list(map(float, position)),
+            "intensity": {"type": "rgb", "value": list(map(float, rgb))}}
