@@ -174,22 +174,24 @@ class Run:
         self.sq = self.sq + img ** 2
         self.means.append(float(img[..., :3].mean()))
         if self.equal_time is None and (acc.seconds >= self.seconds or (acc.passes & (acc.passes - 1)) == 0):
-            self.curve.append((acc.seconds, metrics.rmse(acc.mean(), self.ref)))  # powers of 2, and at the end
+            if self.ref is not None:  # powers of 2, and at the end
+                self.curve.append((acc.seconds, metrics.rmse(acc.mean(), self.ref)))
             if acc.seconds >= self.seconds:
-                self.equal_time = {"rmse": self.curve[-1][1], "seconds": acc.seconds, "passes": acc.passes}
+                self.equal_time = {"rmse": self.curve[-1][1] if self.curve else None, "seconds": acc.seconds,
+                                   "passes": acc.passes}
 
-    def result(self, reference_rmse: float) -> dict:
+    def result(self, reference_rmse) -> dict:
         acc, n = self.acc, self.acc.passes
-        var = np.maximum(self.sq - acc.total ** 2 / n, 0.0) / (n - 1)
-        pixel_variance = float(var[..., :3].mean())
+        pixel_variance = metrics.pass_variance(acc.total, self.sq, n)
         pass_ms = 1000 * float(np.median(acc.pass_seconds))
-        rmse_1s = float(np.sqrt(pixel_variance * pass_ms / 1000))
+        rmse_1s = metrics.rmse_at_1s(pixel_variance, pass_ms / 1000)
         et = self.equal_time
         out = {"sampler": self.spec.text, "name": self.spec.name, "options": self.spec.options,
                "pass_ms": pass_ms, "variance_passes": n, "pixel_variance": pixel_variance, "rmse_at_1s": rmse_1s,
                "pass_mean_rel_std": float(np.std(self.means, ddof=1) / abs(np.mean(self.means))),
                "image_mean": float(np.mean(self.means)), **et,
-               "rmse_predicted": float(np.sqrt(rmse_1s ** 2 / et["seconds"] + reference_rmse ** 2)),
+               "rmse_predicted": None if reference_rmse is None else
+               float(np.sqrt(rmse_1s ** 2 / et["seconds"] + reference_rmse ** 2)),
                "curve": self.curve, "nonfinite_pixel_passes": acc.nonfinite,
                "sampler_stats": self.integ.light_sampler.stats()}
         ls = self.integ.light_sampler
@@ -206,15 +208,16 @@ def add_ratios(results: list):
             b = by[base]
             for r in results:
                 r[f"rmse_at_1s_vs_{base}"] = r["rmse_at_1s"] / b["rmse_at_1s"]
-                r[f"rmse_vs_{base}"] = r["rmse"] / b["rmse"]
+                r[f"rmse_vs_{base}"] = None if r["rmse"] is None else r["rmse"] / b["rmse"]
                 r[f"pass_cost_vs_{base}"] = r["pass_ms"] / b["pass_ms"]
 
 
 def measure_scene(scene: str, depth: int, specs: list, res: tuple, seconds: float, passes: int,
                   reference_spp: int, refs_dir: str = REFS, progress: bool = True) -> dict:
-    """One row of the table: the reference, then every spec measured round robin (see the module doc)."""
+    """One row of the table: the reference (none when ``reference_spp`` is 0: rmse@1s needs none), then
+    every spec measured round robin (see the module doc)."""
     job = Job(experiments.job_config(scene, res, depth))
-    ref, ref_info = reference(job, reference_spp, refs_dir, progress)
+    ref, ref_info = reference(job, reference_spp, refs_dir, progress) if reference_spp else (None, {"rmse": None})
     runs = [Run(job, s, ref, seconds, passes) for s in specs]
     bar = tqdm(desc=f"{scene} depth {depth}", unit="pass", disable=not progress, leave=False)
     while not all(r.done() for r in runs):
@@ -263,8 +266,9 @@ def main(argv=None):
                     % (FULL["seconds"], QUICK["seconds"]))
     ap.add_argument("--passes", type=int, help="at least this many passes per sampler for the variance "
                     "(default: %s; --quick: %s)" % (FULL["passes"], QUICK["passes"]))
-    ap.add_argument("--reference-spp", type=int, help="Mitsuba path samples per pixel of the reference "
-                    "(default: %s; --quick: %s)" % (FULL["reference_spp"], QUICK["reference_spp"]))
+    ap.add_argument("--reference-spp", type=int, help="Mitsuba path samples per pixel of the reference, 0: "
+                    "no reference and no equal-time RMSE (default: %s; --quick: %s)"
+                    % (FULL["reference_spp"], QUICK["reference_spp"]))
     ap.add_argument("--refs", default=REFS, help="reference cache directory (default: %(default)s)")
     ap.add_argument("--quick", action="store_true", help="smoke run: small, short, writes to out/")
     ap.add_argument("--out", help="JSON path (default: %s; --quick: %s); the Markdown table goes beside it "
@@ -279,8 +283,8 @@ def main(argv=None):
             raise ValueError
     except ValueError:
         raise InputError(f"--res must be WxH, got {res_text!r}") from None
-    if passes < 2 or seconds < 0 or ref_spp < 2:
-        raise InputError("--passes and --reference-spp must be >= 2 and --seconds >= 0")
+    if passes < 2 or seconds < 0 or ref_spp == 1 or ref_spp < 0:
+        raise InputError("--passes must be >= 2, --reference-spp 0 (no reference) or >= 2, and --seconds >= 0")
     specs = [parse_spec(s) for s in a.samplers]
     rows_todo = [parse_scene(s, a.max_depth) for s in a.scenes]
     for scene, _ in rows_todo:

@@ -1,44 +1,70 @@
-"""``auto`` picks SLC where a few near lights dominate and the light BVH where every light
-matters alike (the pilot's variance proxies), and then *is* the chosen sampler."""
+"""``auto`` measures its candidates by pilot passes, takes the one of least rmse@1s, and its image is
+then exactly that sampler's render with the same seed (so it is unbiased as every candidate is: their
+own tests show it); the pilot passes are not in the image, a resumed render keeps its choice."""
 import numpy as np
+import pytest
 
-from slc import integrators  # noqa: F401
-from slc import samplers, scenes
-from slc.backend import mi
-from slc.lights import LightSet
-from slc.render import pass_seed
-from slc.samplers.auto import variance_proxies
+from slc import checkpoint, render, samplers
+from slc.errors import InputError
+from slc.session import Job, JobConfig
 
 
-def test_variance_proxies_of_one_light():
-    """One light: power sampling is exact (V_pow = 0); SLC's roulette leaves (1 - p) / p."""
-    x = np.array([[0.0, 0, 0], [0, 0, 3.0]])
-    v_slc, v_pow = variance_proxies(x, np.array([[0.0, 0, 1]]), np.array([0.0]), np.array([2.0]),
-                                    np.array([5.0]), np.array([1.5]))
-    assert np.allclose(v_pow, 0, atol=1e-12)
-    p = np.minimum(1, 1.5 ** 2 / np.array([1.0, 4.0]))
-    assert np.allclose(v_slc, (1 - p) / p)
+@pytest.fixture(scope="module")
+def job():
+    return Job(JobConfig("tiny", res=(16, 12), max_depth=3, hide_emitters=True))
 
 
-def test_auto_chooses_by_scene_kind():
-    """building-5k (facades of windows: near lights dominate) -> slc; dim-room (one quad light)
-    -> power; room-5k (5,000 similar ceiling lights) -> bvh."""
-    chosen = {}
-    for name in ("building-5k", "dim-room", "room-5k"):
-        scene = scenes.load(name, (32, 18))
-        chosen[name] = samplers.make("auto", LightSet(scene), scene=scene).stats()["chosen"]
-    assert chosen == {"building-5k": "slc", "dim-room": "power", "room-5k": "bvh"}
+def test_choice_is_least_rmse_at_1s(job):
+    auto = samplers.make("auto", job.lights, scene=job.scene)
+    measured = {"uniform": {"pixel_variance": 4.0, "pass_seconds": 0.01},   # rmse@1s 0.2
+                "power": {"pixel_variance": 1.0, "pass_seconds": 0.09},     # 0.3
+                "bvh": {"pixel_variance": 0.5, "pass_seconds": 0.05},       # 0.158
+                "slc": {"pixel_variance": 0.1, "pass_seconds": 0.4}}        # 0.2
+    assert auto.choose(measured) == "bvh"
+    assert auto.stats()["chosen"] == "bvh" and auto.slots == auto.candidates["bvh"].slots
+    assert np.isclose(auto.stats()["pilot"]["power"]["rmse_at_1s"], 0.3)
 
 
-def test_auto_renders_as_its_choice():
-    scene = scenes.load("tiny", (16, 16))
-    lights = LightSet(scene)
-    auto = samplers.make("auto", lights, scene=scene)
-    name = auto.stats()["chosen"]
-    images = []
-    for ls, sampler_name in ((auto, "auto"), (samplers.make(name, lights, scene=scene), name)):
-        integ = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": sampler_name})
-        integ.prepare(scene, light_sampler=ls, lights=lights)
-        integ.begin_pass(0, 2)
-        images.append(np.array(mi.render(scene, integrator=integ, spp=4, seed=pass_seed(0, 2))))
-    assert np.array_equal(images[0], images[1])
+def test_image_is_the_chosen_samplers_and_pilot_is_reported(job):
+    acc, integ = job.render("auto", spp=3, progress=False)
+    stats = integ.light_sampler.stats()
+    assert set(stats["pilot"]) == {"uniform", "power", "bvh", "slc"}
+    assert all(m["passes"] == render.PILOT_PASSES and m["pixel_variance"] > 0 for m in stats["pilot"].values())
+    best = min(stats["pilot"], key=lambda n: stats["pilot"][n]["rmse_at_1s"])
+    assert stats["chosen"] == acc.chosen == best and acc.passes == 3
+    alone, _ = job.render(best, spp=3, progress=False)
+    assert np.array_equal(acc.total, alone.total)
+
+
+def test_time_budget_pilot_takes_the_minimum_when_the_budget_is_tiny(job):
+    acc, integ = job.render("auto", seconds=1e-3, progress=False)
+    stats = integ.light_sampler.stats()
+    assert all(m["passes"] == render.MIN_PILOT_PASSES for m in stats["pilot"].values())
+    assert acc.passes == 1  # a time limit always gets one pass
+
+
+def test_resume_keeps_the_recorded_choice(job, tmp_path):
+    acc, integ = job.render("auto", spp=2, progress=False)
+    other = next(n for n in ("uniform", "power") if n != acc.chosen)
+    acc.chosen = other                  # as if the first run had chosen ``other``
+    fp = checkpoint.fingerprint(job.config, "auto", job.size)
+    checkpoint.save(tmp_path / "c.npz", acc, fp)
+    back = checkpoint.load(tmp_path / "c.npz", fp)
+    assert back.chosen == other
+    more, integ2 = job.render("auto", spp=4, progress=False, acc=back)
+    assert integ2.light_sampler.stats()["chosen"] == other and integ2.light_sampler.measured == {}
+    alone, _ = job.render(other, spp=4, progress=False)
+    assert np.array_equal(more.total - acc.total, alone.total - render.render_passes(
+        job.scene, job.integrator(other), job.config.seed, range(2)).total)
+
+
+def test_candidates_option(job):
+    auto = samplers.make("auto", job.lights, scene=job.scene, candidates="uniform,bvh")
+    assert list(auto.candidates) == ["uniform", "bvh"]
+    with pytest.raises(RuntimeError, match="pilot passes"):
+        auto.begin_pass(0, 0)
+    for bad in ("uniform,nope", "", "bvh,bvh"):
+        with pytest.raises(Exception, match="candidates must be"):
+            samplers.make("auto", job.lights, scene=job.scene, candidates=bad)
+    with pytest.raises(InputError, match="candidates must be"):
+        Job(JobConfig("tiny", res=(8, 8), options={"candidates": "exhaustive"})).integrator("auto")

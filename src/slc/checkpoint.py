@@ -2,7 +2,7 @@
 
 A checkpoint is an ``.npz``: the float64 running sum, the per-pixel kept-pass counts, passes,
 samples, seconds, the non-finite count, every pass seed used, each pass's image mean (for the
-pass swing), and a fingerprint of each parameter that changes the image. It is written atomically
+pass swing), the sampler ``auto`` chose (a resumed render keeps it), and a fingerprint of each parameter that changes the image. It is written atomically
 (temporary file + rename), so a crash while writing leaves the previous checkpoint whole. Resuming
 from a checkpoint whose fingerprint differs is refused: the sum would mix two different images.
 
@@ -21,7 +21,7 @@ from slc import fileio, samplers, scenes
 from slc.errors import InputError
 from slc.render import Accumulation, pass_seed
 
-VERSION = 2  # 2: pass_means, the denoise parameter (AOV channels in the sum)
+VERSION = 3  # 2: pass_means, the denoise parameter (AOV channels in the sum); 3: chosen
 
 #: Parameters that change the image, in the order a mismatch reports them: every sampler option
 #: declared (``samplers.all_options``) is one.
@@ -31,7 +31,7 @@ PARAMETERS = ("scene", "sampler", "width", "height", "max_depth", "rr_depth", "h
 
 #: What ``save`` writes and ``load`` needs.
 _ARRAYS = ("version", "fingerprint", "total", "good", "passes", "spp", "seconds", "nonfinite", "pass_seeds",
-           "pass_means")
+           "pass_means", "chosen")
 
 
 def scene_identity(arg):
@@ -61,7 +61,7 @@ def save(path, acc, fp):
     buf = io.BytesIO()
     np.savez(buf, version=VERSION, fingerprint=json.dumps(fp, sort_keys=True), total=acc.total, good=acc.good,
              passes=acc.passes, spp=acc.spp, seconds=acc.seconds, nonfinite=acc.nonfinite, pass_seeds=seeds,
-             pass_means=np.array(acc.pass_means, np.float64))
+             pass_means=np.array(acc.pass_means, np.float64), chosen=acc.chosen or "")
     fileio.write_bytes(path, buf.getvalue(), ".npz")
 
 
@@ -89,4 +89,4 @@ def load(path, fp):
         raise InputError(f"checkpoint {path} was written by a version of slc with other pass seeds")
     return Accumulation(total=total.astype(np.float64), good=good.astype(np.uint32), passes=passes,
                         spp=int(d["spp"]), seconds=float(d["seconds"]), nonfinite=int(d["nonfinite"]),
-                        pass_means=[float(m) for m in d["pass_means"]])
+                        pass_means=[float(m) for m in d["pass_means"]], chosen=str(d["chosen"]) or None)

@@ -23,7 +23,16 @@ from typing import Callable, Iterator, Optional, Sequence, Union
 import numpy as np
 from tqdm import tqdm
 
+from slc import metrics
 from slc.backend import dr, mi
+
+#: Share of a ``seconds`` budget that ``auto``'s pilot passes take (all candidates together).
+PILOT_SHARE = 0.05
+#: Pilot passes per candidate: at least MIN (two for a variance, one more to time after compilation);
+#: exactly PILOT_PASSES for a render of a number of samples; at most MAX.
+MIN_PILOT_PASSES, PILOT_PASSES, MAX_PILOT_PASSES = 3, 4, 16
+#: The first pilot pass index: far above any image pass, below 2^31 with every seed's offset.
+PILOT_INDEX = 1 << 30
 
 #: ``graceful_stop``'s state: ``stop`` (the first signal's name, or None) and ``in_pass``.
 StopState = dict
@@ -51,6 +60,7 @@ class Accumulation:
     pass_means: list = field(default_factory=list)
     workers: dict = field(default_factory=dict)  # passes per Dask worker in this run (not checkpointed)
     interrupted: Optional[str] = None        # signal name when a signal ended the run
+    chosen: Optional[str] = None             # the sampler ``auto`` chose for these passes (checkpointed)
 
     def add(self, img: np.ndarray, spp: int, seconds: float, compiled: int) -> None:
         img = np.asarray(img, np.float64)
@@ -149,9 +159,10 @@ def render(scene: mi.Scene, integrator: mi.SamplingIntegrator, spp: Optional[int
     target = math.ceil(spp / spp_per_pass) if spp is not None else None
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     dr.kernel_history()  # clear
-    bar = progress_bar(target, seconds, acc.passes, progress)
     with nullcontext(stop) if stop is not None else graceful_stop() as stop:
         start, first = time.perf_counter(), acc.passes
+        choose(scene, integrator, seed, spp_per_pass, seconds, acc, progress, stop)  # counts towards ``seconds``
+        bar = progress_bar(target, seconds, acc.passes, progress)
         while stop["stop"] is None:
             if target is not None and acc.passes >= target:
                 break
@@ -171,6 +182,56 @@ def render(scene: mi.Scene, integrator: mi.SamplingIntegrator, spp: Optional[int
     bar.close()
     acc.interrupted = stop["stop"]
     return acc
+
+
+def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_per_pass: int,
+           seconds: Optional[float], acc: Accumulation, progress: bool, stop: StopState) -> float:
+    """Let a choosing light sampler (``auto``) choose before the image's passes; -> seconds spent.
+
+    A resumed accumulation keeps the choice it was rendered with, a sampler that has chosen keeps
+    its choice. Otherwise every candidate renders
+    pilot passes (indices from ``PILOT_INDEX``, whose seeds the image's passes never use): for a
+    ``seconds`` budget until it has used its share ``PILOT_SHARE * seconds / candidates`` (at least
+    MIN_PILOT_PASSES, at most MAX_PILOT_PASSES), else PILOT_PASSES; each one's pixel variance and
+    median pass time (passes that compiled kernels left out, where others remain) go to ``choose``."""
+    ls = integrator.light_sampler
+    if ls is None or not ls.chooses:
+        return 0.0
+    if acc.chosen is not None:
+        ls.decide(acc.chosen)
+        return 0.0
+    if ls.chosen is not None:  # it chose in an earlier render: it keeps that choice
+        acc.chosen = ls.chosen
+        return 0.0
+    t_start = time.perf_counter()
+    share = None if seconds is None else PILOT_SHARE * seconds / len(ls.candidates)
+    measured = {}
+    for c, name in enumerate(tqdm(ls.candidates, desc="pilot", unit="sampler", leave=False, disable=not progress)):
+        ls.use(name)
+        s1 = s2 = 0.0
+        times, compiled, t0 = [], [], time.perf_counter()
+        while len(times) < (MAX_PILOT_PASSES if share is not None else PILOT_PASSES) and stop["stop"] is None:
+            if share is not None and len(times) >= MIN_PILOT_PASSES and time.perf_counter() - t0 >= share:
+                break
+            t = time.perf_counter()
+            stop["in_pass"] = True
+            img = render_pass(scene, integrator, seed, PILOT_INDEX + c * MAX_PILOT_PASSES + len(times), spp_per_pass)
+            stop["in_pass"] = False
+            if integrator.should_stop():
+                continue
+            times.append(time.perf_counter() - t)
+            compiled.append(_compiled_kernels())
+            img = np.where(np.isfinite(img), np.asarray(img, np.float64), 0.0)
+            s1, s2 = s1 + img, s2 + img * img
+        if len(times) < 2:  # interrupted
+            return time.perf_counter() - t_start
+        warm = [t for t, k in zip(times, compiled) if k == 0] or times
+        measured[name] = {"pixel_variance": metrics.pass_variance(s1, s2, len(times)),
+                          "pass_seconds": float(np.median(warm)), "passes": len(times),
+                          "seconds": float(sum(times))}
+    acc.chosen = ls.choose(measured)
+    ls.pilot_seconds = time.perf_counter() - t_start
+    return ls.pilot_seconds
 
 
 def progress_bar(target: Optional[int], seconds: Optional[float], passes_done: int, progress: bool = True) -> tqdm:

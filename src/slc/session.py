@@ -152,8 +152,16 @@ class Job:
         integ = self.integrator(sampler_name)  # in a cluster run: for its checks and statistics
         if self.cluster is not None:
             from slc import cluster
-            spec = cluster.job_spec(config, sampler_name, checkpoint.fingerprint(config, sampler_name, self.size))
-            acc = self.cluster.render(spec, config.spp_per_pass, spp=spp, seconds=seconds, progress=progress, **kw)
+            acc = kw.pop("acc", None) or render.Accumulation()
+            with contextlib.nullcontext(kw["stop"]) if "stop" in kw else render.graceful_stop() as stop:
+                spent = render.choose(self.scene, integ, config.seed, config.spp_per_pass, seconds, acc, progress, stop)
+            if stop["stop"] is not None:
+                acc.interrupted = stop["stop"]
+                return acc, integ
+            name = acc.chosen or sampler_name  # auto: the workers render its choice
+            spec = cluster.job_spec(config, name, checkpoint.fingerprint(config, name, self.size))
+            acc = self.cluster.render(spec, config.spp_per_pass, spp=spp, progress=progress, acc=acc,
+                                      seconds=None if seconds is None else max(seconds - spent, 0.0), **kw)
         else:
             acc = render.render(self.scene, integ, spp=spp, seconds=seconds, seed=config.seed,
                                 spp_per_pass=config.spp_per_pass, progress=progress, **kw)

@@ -85,6 +85,7 @@ class LightSampler:
     slots = 1          # choices returned per shading point
     OPTIONS: tuple[Option, ...] = ()  # the keyword options of __init__ (see ``Option``)
     TAKES_SCENE = False               # __init__ takes ``scene`` (the Mitsuba scene; not a user option)
+    chooses = False                   # picks among candidates by pilot passes first (auto: slc.render.choose)
 
     def __init__(self, lights: LightSet):
         self.lights = lights

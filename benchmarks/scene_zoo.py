@@ -1,0 +1,144 @@
+"""Every light sampler on the scene collection (``slc.scenes.zoo``): the table defaults are chosen on.
+
+Per scene, ``slc_equal_time.measure_scene`` measures uniform, power, bvh and slc round robin
+(rmse@1s = sqrt(variance of one pass x seconds per pass), no reference needed: every sampler is
+unbiased). ``auto`` is then run as a user runs it, ``render.render(seconds=--auto-seconds)``: its
+pilot measures the candidates and it renders the rest of the budget with its choice, so its image is
+the chosen sampler's and its error after T seconds is the chosen sampler's after the T - P seconds
+left by the pilot (P, measured in that run). Its rmse@1s is therefore
+
+    rmse@1s(auto) = rmse@1s(chosen, from the round robin) / sqrt(1 - P / T),
+
+so the pilot's whole cost (every candidate's passes, none of them in the image) is counted.
+Per scene every sampler's ratio to the best of uniform / power / bvh is printed, then the median and
+the worst case over scenes.
+
+    python benchmarks/scene_zoo.py                      # 2 seeds of every kind -> benchmarks/results/scene_zoo.json
+    python benchmarks/scene_zoo.py --scenes zoo-office-0 street --seconds 2 --out out/zoo.json
+"""
+import argparse
+import importlib.util
+import os
+import sys
+
+import numpy as np
+from tqdm import tqdm
+
+from slc import fileio, render
+from slc.backend import dr, mi
+from slc.errors import InputError
+from slc.scenes import zoo
+from slc.session import Job
+
+_here = os.path.dirname(os.path.abspath(__file__))
+_spec = importlib.util.spec_from_file_location("slc_equal_time", os.path.join(_here, "slc_equal_time.py"))
+equal_time = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(equal_time)
+
+BASELINES = ("uniform", "power", "bvh")
+SAMPLERS = BASELINES + ("slc",)
+OUT = os.path.join("benchmarks", "results", "scene_zoo.json")
+
+
+def measure_auto(scene: str, depth: int, res: tuple, seconds: float, rows: dict) -> dict:
+    """``auto`` for ``seconds`` as ``slc render --time`` runs it; its rmse@1s from its choice's
+    round-robin figure and the share of the budget its pilot took (the module docstring)."""
+    job = Job(equal_time.experiments.job_config(scene, res, depth))
+    integ = job.integrator("auto")
+    acc = render.render(job.scene, integ, seconds=seconds, seed=job.config.seed, progress=False)
+    stats = integ.light_sampler.stats()
+    chosen, pilot = stats["chosen"], stats["pilot_seconds"]
+    total = pilot + acc.seconds
+    return {"sampler": "auto", "chosen": chosen, "pilot_seconds": pilot, "seconds": total,
+            "pilot_share": pilot / total, "pilot": stats["pilot"], "passes": acc.passes,
+            "rmse_at_1s": rows[chosen]["rmse_at_1s"] / np.sqrt(1 - pilot / total)}
+
+
+def summarize(row: dict) -> dict:
+    """Each sampler's rmse@1s over the best baseline's and over the best of all four, for one scene."""
+    r = {x["sampler"]: x["rmse_at_1s"] for x in row["results"]}
+    best_base = min(r[b] for b in BASELINES)
+    best_all = min(r[s] for s in SAMPLERS)
+    return {"vs_best_baseline": {s: v / best_base for s, v in r.items()},
+            "vs_best": {s: v / best_all for s, v in r.items()},
+            "best_baseline": min(BASELINES, key=lambda b: r[b])}
+
+
+def overall(rows: list) -> dict:
+    """Median and worst case over scenes of every sampler's ratio to the best baseline (and auto's to
+    the best of all)."""
+    out = {}
+    for s in SAMPLERS + ("auto",):
+        v = np.array([row["summary"]["vs_best_baseline"][s] for row in rows])
+        out[s] = {"median": float(np.median(v)), "worst": float(v.max()), "best": float(v.min())}
+    a = np.array([row["summary"]["vs_best"]["auto"] for row in rows])
+    out["auto"].update(median_vs_best=float(np.median(a)), worst_vs_best=float(a.max()))
+    return out
+
+
+def table(rows: list, summary: dict) -> str:
+    head = "| scene | lights | " + " | ".join(SAMPLERS) + " | auto (pick, pilot share) | auto ÷ best of all |"
+    lines = [head, "|---|---:|" + "---:|" * (len(SAMPLERS) + 2),
+             ]
+    for row in rows:
+        v, auto = row["summary"]["vs_best_baseline"], next(x for x in row["results"] if x["sampler"] == "auto")
+        lines.append(f"| {row['scene']} | {row['lights']} | " + " | ".join(f"{v[s]:.2f}" for s in SAMPLERS)
+                     + f" | {v['auto']:.2f} ({auto['chosen']}, {100 * auto['pilot_share']:.0f} %) "
+                     f"| {row['summary']['vs_best']['auto']:.2f} |")
+    for key in ("median", "worst"):
+        lines.append(f"| **{key}** | | " + " | ".join(f"**{summary[s][key]:.2f}**" for s in SAMPLERS)
+                     + f" | **{summary['auto'][key]:.2f}** | **{summary['auto'][key + '_vs_best']:.2f}** |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", nargs="+", default=None,
+                    help="scenes, SCENE@DEPTH overrides --max-depth (default: every zoo kind with --seeds)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="zoo seeds (default: %(default)s)")
+    ap.add_argument("--res", default="160x90", help="WxH (default: %(default)s)")
+    ap.add_argument("--max-depth", type=int, default=3, help="path vertices (default: %(default)s)")
+    ap.add_argument("--seconds", type=float, default=4.0,
+                    help="round-robin seconds per sampler and scene (default: %(default)s)")
+    ap.add_argument("--passes", type=int, default=16, help="at least this many passes per sampler (default: %(default)s)")
+    ap.add_argument("--auto-seconds", type=float, default=8.0,
+                    help="the --time budget of auto's run, pilot included (default: %(default)s)")
+    ap.add_argument("--out", default=OUT, help="JSON path (default: %(default)s); the Markdown table goes beside it")
+    a = ap.parse_args(argv)
+    try:
+        res = tuple(int(v) for v in a.res.lower().split("x"))
+        if len(res) != 2 or min(res) < 1:
+            raise ValueError
+    except ValueError:
+        raise InputError(f"--res must be WxH, got {a.res!r}") from None
+    if a.passes < 2 or a.seconds < 0 or a.auto_seconds <= 0:
+        raise InputError("--passes must be >= 2, --seconds >= 0 and --auto-seconds > 0")
+    todo = [equal_time.parse_scene(s, a.max_depth) for s in (a.scenes or zoo.names(tuple(a.seeds)))]
+    for scene, _ in todo:
+        equal_time.check_scene(scene)
+    fileio.check_writable(a.out)
+    specs = [equal_time.parse_spec(s) for s in SAMPLERS]
+    head = {"res": list(res), "seconds_per_sampler": a.seconds, "min_passes": a.passes, "auto_seconds": a.auto_seconds,
+            "hide_emitters": True, "variant": mi.variant(), "threads": dr.thread_count(), "samplers": list(SAMPLERS)}
+    rows = []
+    for scene, depth in tqdm(todo, desc="scenes", unit="scene"):
+        row = equal_time.measure_scene(scene, depth, specs, res, a.seconds, a.passes, 0, progress=False)
+        by = {r["sampler"]: r for r in row["results"]}
+        row["results"].append(measure_auto(scene, depth, res, a.auto_seconds, by))
+        row["summary"] = summarize(row)
+        rows.append(row)
+        fileio.write_json(a.out, {**head, "scenes": rows, "summary": overall(rows)})
+        tqdm.write(table(rows[-1:], overall(rows[-1:])).split("\n")[2])
+    summary = overall(rows)
+    fileio.write_json(a.out, {**head, "scenes": rows, "summary": summary})
+    md = table(rows, summary)
+    fileio.write_bytes(os.path.splitext(a.out)[0] + ".md", (md + "\n").encode())
+    print(md)
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except InputError as e:
+        sys.stderr.write(f"scene_zoo: {e}\n")
+        sys.exit(2)
