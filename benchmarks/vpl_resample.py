@@ -12,14 +12,13 @@ frame (``experiments.vpl_frames``), so the RMSEs and the stage times see the sam
 """
 import argparse
 import sys
-import time
 from dataclasses import replace
 
 from slc import experiments, fileio
 from slc.args import resolution
 from slc.backend import dr, mi
 from slc.scenes import load
-from slc.vpl import pipeline, resample
+from slc.vpl import pipeline, reference, resample
 
 
 def main():
@@ -37,14 +36,15 @@ def main():
               "camera_points": resample.CAMERA_POINTS, "flux_share": resample.FLUX_SHARE, "counts": []}
     for n in [int(x) for x in a.vpls.split(",")]:
         base = pipeline.Settings(vpls=n)
-        t = time.perf_counter()
-        _, reference = pipeline.Renderer(scene, replace(base, resample=True)).exact()
-        entry = {"vpls_requested": n, "reference_seconds": time.perf_counter() - t, "methods": {}}
-        print(f"{n} VPLs: reference (finer RSM) {entry['reference_seconds']:.1f} s", file=sys.stderr, flush=True)
+        exact = reference.exact(pipeline.Renderer(scene, replace(base, resample=True)), a.scene)
+        entry = {"vpls_requested": n, "reference_seconds": exact.seconds, "reference_cached": exact.cached,
+                 "methods": {}}
+        print(f"{n} VPLs: reference (finer RSM) {exact.seconds:.1f} s{' (cached)' * exact.cached}",
+              file=sys.stderr, flush=True)
         runs = {f"{label}{'_resampled' if rs else ''}":
                 (pipeline.Renderer(scene, replace(base, xi=xi, resample=rs)), method)
                 for rs in (False, True) for label, (method, xi) in experiments.VPL_METHODS.items() if label in labels}
-        for label, (_, m) in experiments.vpl_frames(runs, a.frames, reference, base.exposure).items():
+        for label, (_, m) in experiments.vpl_frames(runs, a.frames, exact.final, base.exposure).items():
             entry["methods"][label] = m
             print(f"  {label:24s} rmse {m['rmse']:.5f}  rsm {m['timings_ms']['rsm']:7.1f} ms  shading "
                   f"{m['timings_ms']['shading']:7.1f} ms  VPLs {m['vpls']}", file=sys.stderr, flush=True)

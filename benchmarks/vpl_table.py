@@ -15,14 +15,13 @@ pixel as slc with the paper's xi (equal work). ``--sweep`` adds slc rows at othe
 import argparse
 import os
 import sys
-import time
 from dataclasses import replace
 
 from slc import experiments, fileio
 from slc.args import resolution
 from slc.backend import dr, mi
 from slc.scenes import load
-from slc.vpl import pipeline
+from slc.vpl import pipeline, reference
 
 #: Rows beside experiments.VPL_METHODS: label -> (method, xi, denoiser); the talk's rows use the
 #: separable denoiser (the default), these the 81-tap one, to measure its error next to its time.
@@ -57,10 +56,12 @@ def measure(scene_name, a):
     out = {"scene": scene_name, "counts": []}
     for n in [int(x) for x in a.vpls.split(",")]:
         base = pipeline.Settings(vpls=n, tolerance=a.tolerance)
-        t = time.perf_counter()
-        _, ref_final = pipeline.Renderer(scene, base).exact()
-        entry = {"vpls_requested": n, "reference_seconds": time.perf_counter() - t, "methods": {}}
-        print(f"{scene_name} {n} VPLs: reference {entry['reference_seconds']:.1f} s", file=sys.stderr, flush=True)
+        exact = reference.exact(pipeline.Renderer(scene, base), scene_name)
+        ref_final = exact.final
+        entry = {"vpls_requested": n, "reference_seconds": exact.seconds, "reference_cached": exact.cached,
+                 "methods": {}}
+        print(f"{scene_name} {n} VPLs: reference {exact.seconds:.1f} s{' (cached)' * exact.cached}",
+              file=sys.stderr, flush=True)
         rows = {label: (method, xi, "separable") for label, (method, xi) in experiments.VPL_METHODS.items()}
         rows.update(FULL_DENOISER_ROWS if a.denoisers else {})
         for tol in [float(x) for x in a.sweep.split(",") if x]:  # clamp recalibrated to each tolerance

@@ -15,7 +15,7 @@ from tqdm import tqdm
 from slc import fileio, metrics, plots, scenes, session
 from slc.backend import dr, mi
 from slc.session import Job, equal_time
-from slc.vpl import pipeline
+from slc.vpl import pictures, pipeline, reference
 
 #: The VPL table's rows, label -> (method, xi): the talk's three methods in its order (every VPL of
 #: the pixel's subset; stochastic light culling with the paper's independent xi; clamped ranges,
@@ -127,15 +127,6 @@ def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, im
             "reference_passes": ref_steps, "reference_rmse": ref_rmse, "results": results}
 
 
-def _downsample(img, max_width):
-    """Box-filter ``img`` by the smallest integer factor that makes it at most ``max_width`` wide."""
-    f = -(-img.shape[1] // max_width)
-    if f <= 1:
-        return img
-    h, w = img.shape[0] // f * f, img.shape[1] // f * f
-    return img[:h, :w].reshape(h // f, f, w // f, f, -1).mean(axis=(1, 3))
-
-
 def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
     """Frames of every labelled (renderer, method): one untimed warm-up each (JIT compilation),
     then ``frames`` frames with new xi, round-robin, so that a change of machine load hits every
@@ -166,10 +157,11 @@ def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
 def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, progress=True):
     """The talk's VPL table: the rows of ``VPL_METHODS`` at each VPL count against the exact VPL sum.
 
-    Per count: the exact sum (every VPL, no culling, no interleaving, no filtering) is the
-    reference; each method renders one untimed warm-up frame (JIT compilation), then ``frames``
-    frames with new xi, round-robin over the methods so that a change of machine load hits all
-    alike. Timings are medians over the frames, RMSE (final image x exposure) the mean.
+    Per count: the exact sum (every VPL, no culling, no interleaving, no filtering; read through the
+    cache of ``vpl.reference``, so ``reference_seconds`` is what computing it took, in this run or in
+    the one that cached it) is the reference; each method renders one untimed warm-up frame (JIT
+    compilation), then ``frames`` frames with new xi, round-robin over the methods so that a change
+    of machine load hits all alike. Timings are medians over the frames, RMSE (final image x exposure) the mean.
     PNGs go to ``images`` (box-downsampled to at most ``png_width`` pixels wide): the final
     images of ``EQUAL_TIME_IMAGES`` at every count, and at the largest count the reference and every
     method's indirect light before and after filtering and its final image."""
@@ -180,16 +172,15 @@ def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, pro
 
     def png(name, img):
         path = os.path.join(images, f"{name}.png")
-        fileio.write_png(path, _downsample(img, png_width or img.shape[1]), exposure)
+        fileio.write_png(path, pictures.downsample(img, png_width or img.shape[1]), exposure)
         return os.path.basename(path)
 
     rows = []
     for n in counts:
         base = pipeline.Settings(vpls=n, tolerance=tolerance)
         bar.set_postfix_str(f"{n} VPLs: exact sum")
-        t = time.perf_counter()
-        _, ref = pipeline.Renderer(scn, base).exact()
-        ref_seconds = time.perf_counter() - t
+        exact = reference.exact(pipeline.Renderer(scn, base), scene, progress=progress)
+        ref = exact.final
         bar.update(1)
         renderers = {label: (pipeline.Renderer(scn, replace(base, method=m, xi=xi)), m)
                      for label, (m, xi) in VPL_METHODS.items()}
@@ -205,7 +196,8 @@ def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, pro
             imgs["reference"] = ref
         keep = {k: v for k, v in imgs.items() if n == counts[-1] or k in EQUAL_TIME_IMAGES}
         rows.append({"vpls_requested": n, "vpls": methods["slc"]["vpls"], "rsm_resolution": renderers["slc"][0].rsm_res,
-                     "reference_seconds": ref_seconds, "clamp_scale": methods["clamp"]["clamp_scale"],
+                     "reference_seconds": exact.seconds, "reference_cached": exact.cached,
+                     "clamp_scale": methods["clamp"]["clamp_scale"],
                      "methods": methods, "images": {k: png(f"vpl-{n}-{k}", v) for k, v in keep.items()}})
     bar.close()
     return {"scene": scene, "width": res[0], "height": res[1], "tolerance": tolerance, "exposure": exposure,

@@ -233,7 +233,8 @@ def _vpl(r):
     s.append(_table(["VPLs requested", "VPLs", "method", "shading ms", "total ms", "RMSE", "lights / pixel",
                      "list entries / pixel", "exact sum s"], rows))
     s.append("\n*lights / pixel*: VPLs shaded per covered pixel; *list entries / pixel*: entries of its tile's light "
-             "list that a pixel loops over (the shading work); *exact sum s*: time of the reference.\n")
+             "list that a pixel loops over (the shading work); *exact sum s*: what computing the reference took "
+             "(read from the cache when an earlier run computed it).\n")
     stages = [k for k in M["slc"]["timings_ms"] if k != "total"]
     s.append(f"\nWhere the frame time goes at {big['vpls_requested']:,} VPLs (ms, ours):\n\n")
     s.append(_table(["method"] + stages + ["total"],

@@ -7,7 +7,7 @@ import argparse
 
 from slc import args as A
 from slc.errors import InputError
-from slc.vpl import denoise, interleave, pipeline
+from slc.vpl import denoise, interleave, pictures, pipeline
 from slc.vpl import session as vpl_session
 
 
@@ -53,15 +53,29 @@ def add_arguments(p):
                    help="VPL distance clamp l_min of the 1/l^2 term, scene units (default: "
                         f"{pipeline.MIN_DISTANCE_FRACTION} x the scene's bounding-box diagonal)")
     p.add_argument("--frames", type=A.positive_int, default=1,
-                   help="frames (new xi each); more than 1 sweeps the spot light by --sweep, writes animation.gif "
-                        "and reports flicker (mean |change of the final image| from frame to frame)")
+                   help="frames (new xi each); more than 1 sweeps the spot light by --sweep and reports flicker "
+                        "(mean |change of the final image| from frame to frame)")
     p.add_argument("--sweep", type=float, default=25.0,
                    help="animation: spot light sweep amplitude in degrees (0: a static scene, so that flicker "
                         "is the change that new xi alone makes)")
     p.add_argument("--warmup", type=A.nonnegative_int, default=1,
                    help="untimed frames first, so timings exclude JIT compilation")
-    p.add_argument("--no-reference", action="store_true",
-                   help="skip the exact VPL sum (its cost is pixels x VPLs; rmse is then null)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--gif", dest="animation", action="store_const", const="gif",
+                   help=f"write the final frames as animation.gif (at most {pictures.GIF_WIDTH} pixels wide), "
+                        "labelled with the method and each frame's ms; needs --frames 2 or more")
+    g.add_argument("--video", dest="animation", action="store_const", const="mp4",
+                   help="the same as animation.mp4 at full size, through an ffmpeg executable on PATH")
+    p.add_argument("--reference", action=argparse.BooleanOptionalAction, default=False,
+                   help="compute the exact VPL sum (every VPL at every pixel: its cost is pixels x VPLs, minutes at "
+                        "1920x1152 and 65,536 VPLs; cached, see --cache), write reference.exr and the RMSE against "
+                        "it; without it rmse is null")
+    p.add_argument("--compare", action="store_true",
+                   help="render none, slc and clamp alike (round-robin frames) and write compare.png (their final "
+                        "images, ms per frame and RMSE beside the exact sum) and compare.json; ignores --method")
+    p.add_argument("--cache", default=None, metavar="DIR",
+                   help="directory of cached exact VPL sums, keyed by scene, resolution, VPL count, spot light "
+                        "and code (default: $SLC_CACHE/vpl, else $XDG_CACHE_HOME/slc/vpl, else ~/.cache/slc/vpl)")
     p.add_argument("--out", default="out/vpl", help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -78,7 +92,8 @@ def settings(args) -> pipeline.Settings:
 def run(args) -> None:
     vpl_session.render_files(vpl_session.VplRun(
         scene=args.scene, settings=settings(args), out=args.out, res=args.res, frames=args.frames,
-        sweep=args.sweep, warmup=args.warmup, reference=not args.no_reference, progress=not args.quiet))
+        sweep=args.sweep, warmup=args.warmup, reference=args.reference, compare=args.compare,
+        animation=args.animation, cache=args.cache, progress=not args.quiet))
 
 
 def main(argv=None):

@@ -22,6 +22,8 @@ CULLING = ("tiled", "clustered", "brute")
 XI = ("dithered", "independent")
 #: Pixel x light pairs used to choose the clamped range (enough for a stable mean count).
 CALIBRATION_PAIRS = 1 << 22
+#: Pixels per kernel of the exact sum: 8 of Dr.Jit's 16,384-lane work blocks, so both cores stay busy.
+EXACT_CHUNK = 1 << 17
 
 
 @dataclass
@@ -239,21 +241,32 @@ class Renderer:
             self._clamp_scale = calibrate_clamp(v, r_t, gb, self.il, start, count, self.rng)
         return self._clamp_scale
 
-    def exact(self, spot=None):
+    def exact(self, spot=None, on_pixels=None):
         """The exact VPL sum: every VPL at every pixel, no culling, no interleaving, no denoising.
 
         With resampling, every candidate VPL (the finer RSM): the sum the resampled VPLs estimate.
-        Returns (indirect, final) images; the reference of every method's RMSE."""
+        Returns (indirect, final) images; the reference of every method's RMSE (callers read it
+        through ``reference.exact``, which caches it). The pixels go in chunks of ``EXACT_CHUNK``
+        (each pixel's sum is the same arithmetic whatever the chunk), and ``on_pixels(n)`` is called
+        after each: the progress of a sum that takes minutes at full resolution."""
         spot = spot or self.spot
         v = self.candidates(spot)
         gb = gbuffer.render_gbuffer(self.scene)
         direct = gbuffer.direct_light(self.scene, gb, spot)
         inf = np.full(len(v), np.inf, np.float32)
         lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, inf, inf)
-        acc = shade.shade_every_light(gb.position, gb.normal, gb.mask, lights, self.min_distance_value,
-                                      self.scene if self.s.vpl_shadows else None, gb.scale)
-        final = direct + gb.albedo * acc
-        return _image(acc, gb.width, gb.height), _image(final, gb.width, gb.height)
+        n = gb.width * gb.height
+        acc = np.empty((n, 3), np.float32)
+        for a in range(0, n, EXACT_CHUNK):
+            m = min(EXACT_CHUNK, n - a)
+            part = shade.shade_every_light(*(shifted(x, a, m) for x in (gb.position, gb.normal, gb.mask)), lights,
+                                           self.min_distance_value, self.scene if self.s.vpl_shadows else None,
+                                           gb.scale)
+            acc[a:a + m] = np.asarray(part, np.float32).T
+            if on_pixels:
+                on_pixels(m)
+        final = np.asarray(direct, np.float32).T + np.asarray(gb.albedo, np.float32).T * acc
+        return acc.reshape(gb.height, gb.width, 3), final.reshape(gb.height, gb.width, 3)
 
 
 def memory_bytes(width, height, settings):
