@@ -124,3 +124,74 @@ def test_running_cluster_by_address(tmp_path):
     assert stats["workers"] == 1 and sum(stats["passes_per_worker"].values()) == 6
     assert slc(*BASE, "--spp", 6, "--out", tmp_path / "s.exr") == 0
     assert np.array_equal(fileio.read_exr(str(tmp_path / "r.exr")), fileio.read_exr(str(tmp_path / "s.exr")))
+
+
+# --- scene files: a worker loads the file in its own process ------------------------------------
+
+LAMPS = [(-0.6, -0.4), (0.5, -0.5), (-0.2, 0.6), (0.6, 0.3), (0.0, 0.0), (-0.7, 0.2)]
+
+
+def xml_file(tmp_path):
+    """Six rectangle lamps of different radiance, a point light and the file's own <sampler>."""
+    lamps = "".join(
+        f'<shape type="rectangle"><transform name="to_world"><scale value="0.1"/><rotate x="1" angle="90"/>'
+        f'<translate x="{x}" y="1.5" z="{z}"/></transform><emitter type="area"><rgb name="radiance" value="{i + 1}"/>'
+        f'</emitter></shape>' for i, (x, z) in enumerate(LAMPS))
+    path = tmp_path / "lamps.xml"
+    path.write_text(f"""<scene version="3.0.0">
+  <sensor type="perspective"><transform name="to_world"><lookat origin="0,1,3" target="0,0.5,0" up="0,1,0"/></transform>
+    <film type="hdrfilm"><integer name="width" value="12"/><integer name="height" value="10"/></film>
+    <sampler type="stratified"><integer name="sample_count" value="16"/></sampler></sensor>
+  <shape type="rectangle"><transform name="to_world"><rotate x="1" angle="-90"/><scale value="3"/></transform>
+    <bsdf type="diffuse"/></shape>{lamps}
+  <emitter type="point"><point name="position" value="0.5,1,0.5"/><rgb name="intensity" value="1"/></emitter>
+</scene>""")
+    return str(path)
+
+
+def obj_file(tmp_path):
+    """A floor and six lamp triangles, each its own emissive material."""
+    v = ["v -2 0 -2", "v 2 0 -2", "v 2 0 2", "v -2 0 2"]
+    f, mtl = ["usemtl floor", "f 1 3 2", "f 1 4 3"], ["newmtl floor", "Kd 0.5 0.5 0.5"]
+    for i, (x, z) in enumerate(LAMPS):
+        v += [f"v {x} 1.5 {z}", f"v {x + 0.2} 1.5 {z}", f"v {x} 1.5 {z + 0.2}"]
+        f += [f"usemtl lamp{i}", f"f {4 + 3 * i + 1} {4 + 3 * i + 2} {4 + 3 * i + 3}"]
+        mtl += [f"newmtl lamp{i}", "Kd 0 0 0", f"Ke {i + 1} {i + 1} {i + 1}"]
+    (tmp_path / "lamps.mtl").write_text("\n".join(mtl) + "\n")
+    path = tmp_path / "lamps.obj"
+    path.write_text("mtllib lamps.mtl\n" + "\n".join(v + f) + "\n")
+    return str(path)
+
+
+def gltf_file(tmp_path):
+    """The OBJ's scene as glTF: one primitive and emissive material per lamp."""
+    import pygltflib
+    from test_scene_files import write_gltf
+    floor = (np.array([[-2, 0, -2], [2, 0, -2], [2, 0, 2], [-2, 0, 2]], float), [[0, 2, 1], [0, 3, 2]], 0, {})
+    lamps = [(np.array([[x, 1.5, z], [x + 0.2, 1.5, z], [x, 1.5, z + 0.2]]), [[0, 1, 2]], i + 1, {})
+             for i, (x, z) in enumerate(LAMPS)]
+    mats = [pygltflib.Material(name="floor")] + [
+        pygltflib.Material(name=f"lamp{i}", emissiveFactor=[1.0, 1.0, 1.0],
+                           extensions={"KHR_materials_emissive_strength": {"emissiveStrength": float(i + 1)}})
+        for i in range(len(LAMPS))]
+    return write_gltf(tmp_path / "lamps.gltf", [floor] + lamps, mats)
+
+
+@pytest.fixture(scope="module")
+def two_workers():
+    with cluster.Cluster(workers=2) as c:
+        yield c
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("make", [xml_file, obj_file, gltf_file], ids=["xml", "obj", "gltf"])
+def test_scene_files_render_as_in_one_process(tmp_path, make, two_workers):
+    """Mitsuba lists a file's emitters in an order that changes from one load to the next, and each
+    worker loads the file itself: still, two workers sum the same passes as one process, bit for
+    bit, with slc (its ranges are drawn per light index: lights out of order differ everywhere)."""
+    config = render_cmd.job_config(cli._build_parser().parse_args(
+        ["render", make(tmp_path), "--res", "12x10", "--max-depth", "2"]))
+    one, _ = session.Job(config).render("slc", spp=6, progress=False)
+    two, _ = session.Job(config, two_workers).render("slc", spp=6, progress=False)
+    assert len(two.workers) == 2 and one.total.max() > 0
+    np.testing.assert_array_equal(one.total, two.total, err_msg="workers differ from one process")

@@ -22,6 +22,7 @@ other emitters use Mitsuba's own ``sample_direction`` / ``pdf_direction``.
 """
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 from dataclasses import dataclass
@@ -113,6 +114,20 @@ def _single(emitter, index, name):
     return _Part(one, one, one, L[None], np.array([I]), np.array([power]), EMITTER, index, one, np.array([R]))
 
 
+def _identity(emitter, *arrays) -> bytes:
+    """A digest of an emitter's class, parameters and ``arrays``: equal only for lights that
+    render alike, so sorting by it gives an order that does not depend on how the scene loaded."""
+    h = hashlib.sha1(emitter.class_name().encode())
+    params = mi.traverse(emitter)
+    for key in sorted(params.keys()):
+        v = params[key]
+        v = getattr(v, "matrix", v)  # transforms
+        h.update(key.encode() + np.ascontiguousarray(np.asarray(v, np.float64)).tobytes())
+    for a in arrays:
+        h.update(np.ascontiguousarray(a, np.float64).tobytes())
+    return h.digest()
+
+
 @dataclass
 class PointSample:
     """A point y drawn on one light for a shading point x (``LightSet.sample_point``)."""
@@ -129,7 +144,6 @@ class LightSet:
 
     def __init__(self, scene: mi.Scene):
         self._scene = scene  # Mitsuba's emitters sample and evaluate their own pdfs
-        parts, self.infinite = [], []
         emitters = scene.emitters()
         ids = np.array(dr.reinterpret_array(mi.UInt32, scene.emitters_dr()), np.int64)
         # Registry id of an emitter -> (first light, is mesh): maps a ray hit to its light index.
@@ -137,11 +151,11 @@ class LightSet:
         is_mesh = np.zeros_like(first, dtype=bool)
         # emitter.get_shape() is a plain Shape; the scene's list has the Mesh with its buffers.
         meshes = {sh.emitter().ptr: sh for sh in scene.shapes() if sh.emitter() is not None and sh.is_mesh()}
-        keep_mask, count = [], 0
+        found, infinite = [], []
         for i, em in enumerate(emitters):
             name = em.id() or f"emitter {i}"
             if mi.has_flag(em.flags(), mi.EmitterFlags.Infinite):
-                self.infinite.append(i)
+                infinite.append((_identity(em), i))
                 continue
             shape = meshes.get(em.ptr)
             if shape is not None:
@@ -149,6 +163,14 @@ class LightSet:
                 is_mesh[ids[i]] = True
             else:
                 part, keep = _single(em, i, name), np.ones(1, bool)
+            found.append((_identity(em, part.p0, part.p1, part.p2, part.radiance, part.side), i, part, keep))
+        # Mitsuba lists a file's emitters in an order that changes from one load to the next (even
+        # with parallel=False): order lights by content, so that light i is the same light in every
+        # process (a Dask worker's SLC ranges and sampler choices are drawn per light index).
+        found.sort(key=lambda f: f[0])
+        self.infinite = [i for _, i in sorted(infinite)]
+        parts, keep_mask, count = [], [], 0
+        for _, i, part, keep in found:
             first[ids[i]] = count
             count += len(keep)
             parts.append(part)
