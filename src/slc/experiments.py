@@ -15,7 +15,8 @@ from tqdm import tqdm
 from slc import fileio, metrics, plots, scenes, session
 from slc.backend import dr, mi
 from slc.session import Job, equal_time
-from slc.vpl import pictures, pipeline, reference
+from slc.vpl import pictures, pipeline
+from slc.vpl import reference as vpl_reference
 
 #: The VPL table's rows, label -> (method, xi): the talk's three methods in its order (every VPL of
 #: the pixel's subset; stochastic light culling with the paper's independent xi; clamped ranges,
@@ -179,7 +180,7 @@ def vpl_table(scene, res, counts, frames, tolerance, images, png_width=None, pro
     for n in counts:
         base = pipeline.Settings(vpls=n, tolerance=tolerance)
         bar.set_postfix_str(f"{n} VPLs: exact sum")
-        exact = reference.exact(pipeline.Renderer(scn, base), scene, progress=progress)
+        exact = vpl_reference.exact(pipeline.Renderer(scn, base), scene, progress=progress)
         ref = exact.final
         bar.update(1)
         renderers = {label: (pipeline.Renderer(scn, replace(base, method=m, xi=xi)), m)
