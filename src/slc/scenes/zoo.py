@@ -11,7 +11,7 @@ import re
 import numpy as np
 
 from slc.errors import InputError
-from slc.scenes.builtin import LEVELS, light_groups
+from slc.scenes.builtin import PALETTE, light_groups
 from slc.scenes.city import LAMP_PALETTE, WINDOW_PALETTE
 from slc.scenes.geometry import (boxes, camera, diffuse, emissive_meshes, facade_windows, merge, mesh, point,
                                  quads, shell, spot, wall)
@@ -20,6 +20,7 @@ DEFAULT_RES = (160, 90)
 X, Y, Z = np.eye(3)
 WHITES = np.array([[1.00, 0.90, 0.78], [1.00, 1.00, 1.00], [0.82, 0.90, 1.00]])
 NEON = np.array([[1.0, 0.15, 0.3], [0.2, 0.5, 1.0], [0.2, 1.0, 0.4], [1.0, 0.6, 0.1], [0.8, 0.3, 1.0]])
+TWO = np.array([0.5, 2.0])   # power levels of a kind's lights (x4 apart; their sizes vary too)
 
 
 # -- shared pieces ----------------------------------------------------------------------------------
@@ -36,7 +37,14 @@ def _surface(rng, albedo=(0.25, 0.65), glossy=0.0, conductor=0.0):
     return diffuse(rgb)
 
 
-def _lit(prefix, V, F, faces_per_light, radiance, rng, palette, levels=LEVELS):
+def _colours(rng, palette, k):
+    """``k`` of the ``palette``'s colours, per seed. Few (colour, level) groups, because each is one
+    mesh with its own emitter and BSDF, and Dr.Jit's virtual calls cost per instance: merging the
+    18 light meshes of zoo-glossy-0 into one made its uniform pass 1.7x faster."""
+    return palette[np.sort(rng.choice(len(palette), k, replace=False))]
+
+
+def _lit(prefix, V, F, faces_per_light, radiance, rng, palette, levels=TWO):
     """Lights of ``faces_per_light`` consecutive faces each (quads: 2, discs: 8), of random colour
     and level as ``builtin.light_groups`` draws them for triangles: palette[c] * levels[l] * radiance."""
     n = len(F) // faces_per_light
@@ -83,20 +91,20 @@ def _ground(size, y=0.0):
 
 # -- the kinds --------------------------------------------------------------------------------------
 def windows(rng, res):
-    length, street = rng.uniform(60, 140), rng.uniform(10, 20)
+    length, street = rng.uniform(80, 180), rng.uniform(10, 20)
     lo, hi = [], []
     for side in (-1.0, 1.0):
         a, b = _street_row(rng, length, side * street / 2, side)
         lo += a
         hi += b
     lo, hi = np.array(lo), np.array(hi)
-    share = np.sort(rng.uniform(0.1, 0.8, 2))
+    share = np.sort(rng.uniform(0.2, 0.9, 2))
     c, facing, sizes = facade_windows(lo, hi, rng, rng.uniform(2.8, 3.6), rng.uniform(1.2, 2.0), lit=tuple(share))
     s = _scene(camera([-6.0, 1.7, rng.uniform(-0.25, 0.25) * street], [length, 6.0, 0.0], 65, res),
                ground=mesh("ground", *_ground(length + 40), _surface(rng, (0.15, 0.3))),
                buildings=mesh("buildings", *boxes(lo, hi), _surface(rng, (0.3, 0.6))))
-    s.update(light_groups(c, sizes, rng.uniform(5, 20), rng, facing=facing, palette=WINDOW_PALETTE,
-                          prefix="windows"))
+    s.update(light_groups(c, sizes, rng.uniform(5, 20), rng, facing=facing,
+                          palette=_colours(rng, WINDOW_PALETTE, 3), levels=TWO, prefix="windows"))
     return s
 
 
@@ -104,7 +112,7 @@ def lamps(rng, res):
     """Street lamps along parallel streets; a share of the heads face away from the street or up to the sky."""
     n_streets, length, spacing = rng.integers(3, 7), rng.uniform(100, 200), rng.uniform(6, 12)
     period, width, height = rng.uniform(30, 45), rng.uniform(8, 14), rng.uniform(5, 8)
-    lo, hi, heads, normals = [], [], [], []
+    lo, hi, heads, normals, poles = [], [], [], [], []
     for s in range(n_streets):
         zc = s * period
         for side in (-1.0, 1.0):
@@ -113,6 +121,11 @@ def lamps(rng, res):
             hi += b
             x = np.arange(spacing / 2 + (side > 0) * spacing / 2, length, spacing)
             heads.append(np.c_[x, np.full(len(x), height), np.full(len(x), zc + side * (width / 2 - 1))])
+            curb, arm = zc + side * width / 2, zc + side * (width / 2 - 0.75)      # post, and an arm to the head
+            poles.append(boxes(np.c_[x - 0.08, np.zeros(len(x)), np.full(len(x), curb - 0.08)],
+                               np.c_[x + 0.08, np.full(len(x), height + 0.2), np.full(len(x), curb + 0.08)]))
+            poles.append(boxes(np.c_[x - 0.05, np.full(len(x), height + 0.1), np.full(len(x), min(curb, arm))],
+                               np.c_[x + 0.05, np.full(len(x), height + 0.18), np.full(len(x), max(curb, arm))]))
             away, up = rng.uniform(size=len(x)) < rng.uniform(0.05, 0.3), rng.uniform(size=len(x)) < 0.15
             nrm = np.tile(-Y, (len(x), 1))
             nrm[away], nrm[up & ~away] = side * Z, Y
@@ -120,13 +133,12 @@ def lamps(rng, res):
     heads, normals = np.concatenate(heads), np.concatenate(normals)
     u, v, _ = _frames(normals)
     V, F = quads(heads, [0.3, 0.2], u, v, normals)
-    posts = boxes(heads - [0.08, height, 0.08], heads + [0.08, 0.25, 0.08])
     z = rng.integers(0, n_streets) * period
     s = _scene(camera([-5.0, 1.7, z + rng.uniform(-2, 2)], [length, 2.0, z], 65, res),
                ground=mesh("ground", *_ground(length + n_streets * period), _surface(rng, (0.15, 0.3))),
                houses=mesh("houses", *boxes(np.array(lo), np.array(hi)), _surface(rng)),
-               posts=mesh("posts", *posts, diffuse([0.3, 0.3, 0.3])))
-    s.update(_lit("lamps", V, F, 2, rng.uniform(100, 300), rng, LAMP_PALETTE))
+               posts=mesh("posts", *merge(*poles), diffuse([0.3, 0.3, 0.3])))
+    s.update(_lit("lamps", V, F, 2, rng.uniform(100, 300), rng, _colours(rng, LAMP_PALETTE, 2)))
     return s
 
 
@@ -150,7 +162,7 @@ def office(rng, res):
                shell=mesh("shell", *boxes(*shell([0, 0, 0], [W, H, D])), _surface(rng, (0.4, 0.7), glossy=0.3)),
                desks=mesh("desks", *merge(desks, pillars), _surface(rng, glossy=0.5)),
                screens=mesh("screens", *screens, _surface(rng, (0.2, 0.5))))
-    s.update(_lit("panels", V, F, 2, rng.uniform(8, 20), rng, WHITES, [0.7, 1.0, 1.3]))
+    s.update(_lit("panels", V, F, 2, rng.uniform(8, 20), rng, _colours(rng, WHITES, 2), [0.7, 1.3]))
     return s
 
 
@@ -183,7 +195,7 @@ def strings(rng, res):
                                                 np.c_[poles[:, 0] + 0.05, np.full(len(poles), top),
                                                       poles[:, 1] + 0.05]), trees), _surface(rng, (0.1, 0.3))))
     s.update(light_groups(bulbs, rng.uniform(0.04, 0.08, len(bulbs)), rng.uniform(150, 400), rng,
-                          facing=_frames(n), palette=LAMP_PALETTE, prefix="bulbs"))
+                          facing=_frames(n), palette=LAMP_PALETTE, levels=[1.0], prefix="bulbs"))
     return s
 
 
@@ -191,7 +203,7 @@ def garage(rng, res):
     """A parking garage under a grid of Mitsuba spot lights (and a few green point lights: exit signs)."""
     W, D, H = rng.uniform(40, 70), rng.uniform(30, 50), 2.6
     lo, hi = shell([0, 0, 0], [W, H, D])
-    grid = _grid([0, 0], [W, D], [rng.uniform(3.5, 5.5), rng.uniform(3.5, 5.5)])
+    grid = _grid([0, 0], [W, D], [rng.uniform(6.0, 8.0), rng.uniform(6.0, 8.0)])
     pil = _grid([0, 0], [W, D], [8.0, rng.uniform(6.0, 9.0)])
     bay = _grid([1, 2], [W - 1, D - 2], [2.6, 6.5])
     bay = bay[rng.uniform(size=len(bay)) < rng.uniform(0.4, 0.9)]
@@ -207,7 +219,7 @@ def garage(rng, res):
         s[f"cars_{c}"] = mesh(f"cars_{c}", *boxes(np.c_[b[:, 0] - 0.9, np.full(len(b), 0.2), b[:, 1] - 2.1],
                                                   np.c_[b[:, 0] + 0.9, np.full(len(b), 1.45), b[:, 1] + 2.1]),
                               _surface(rng, (0.1, 0.8), glossy=0.8))
-    cutoff, level = rng.uniform(35, 60), rng.uniform(4, 12)
+    cutoff, level = rng.uniform(40, 60), rng.uniform(15, 40)
     for i, (x, z) in enumerate(grid):
         s[f"spot_{i}"] = spot([x, H - 0.05, z], [x, 0.0, z], WHITES[rng.integers(0, 3)] * level * rng.uniform(0.7, 1.3),
                               cutoff)
@@ -249,7 +261,7 @@ def warehouse(rng, res):
     s = _scene(camera([1.0, 1.7, aisles[len(aisles) // 2] + 0.3], [W, 2.5, aisles[len(aisles) // 2]], 70, res),
                shell=mesh("shell", *boxes(*shell([0, 0, 0], [W, H, D])), _surface(rng, (0.3, 0.6))),
                racks=mesh("racks", *boxes(np.array(lo), np.array(hi)), _surface(rng, (0.2, 0.7), glossy=0.3)))
-    s.update(_lit("highbay", V, F, 8, rng.uniform(100, 400), rng, WHITES))
+    s.update(_lit("highbay", V, F, 8, rng.uniform(100, 400), rng, _colours(rng, WHITES, 2), [0.7, 1.3]))
     return s
 
 
@@ -302,10 +314,10 @@ def stadium(rng, res):
                field=mesh("field", *boxes([[-L / 2 - 4, -0.2, -Wf / 2 - 4]], [[L / 2 + 4, 0.0, Wf / 2 + 4]]),
                           diffuse(np.array([0.15, 0.4, 0.12]) * rng.uniform(0.7, 1.3))),
                stands=mesh("stands", *boxes(np.array(lo), np.array(hi)), _surface(rng, (0.3, 0.6))))
-    s.update(_lit("flood", FV, FF, 2, rng.uniform(1500, 4000), rng, WHITES, [1.0]))
-    s.update(_lit("board", BV, BF, 2, rng.uniform(5, 20), rng, NEON))
-    s.update(light_groups(seats, np.full(n, 0.3), rng.uniform(0.5, 2), rng, facing=_frames(nrm), palette=NEON,
-                          prefix="seats"))
+    s.update(_lit("flood", FV, FF, 2, rng.uniform(1500, 4000), rng, _colours(rng, WHITES, 1), [1.0]))
+    s.update(_lit("board", BV, BF, 2, rng.uniform(5, 20), rng, _colours(rng, NEON, 3), [1.0]))
+    s.update(light_groups(seats, np.full(n, 0.3), rng.uniform(0.5, 2), rng, facing=_frames(nrm),
+                          palette=_colours(rng, NEON, 3), levels=TWO, prefix="seats"))
     return s
 
 
@@ -338,7 +350,7 @@ def signs(rng, res):
     cells, normals, half, group = [], [], [], []
     for k in range(rng.integers(15, 40)):
         side, word, cell = rng.choice([-1.0, 1.0]), str(rng.choice(WORDS)), rng.uniform(0.05, 0.12)
-        x, y, g = rng.uniform(1, length - 3), rng.uniform(2.5, 7), rng.integers(0, len(NEON) * 2)
+        x, y, g = rng.uniform(1, length - 3), rng.uniform(2.5, 7), rng.integers(0, 6)
         if rng.uniform() < 0.6:   # flat on the wall, facing into the alley
             c = _word(word, np.array([x, y, side * (width / 2 - 0.02)]), cell, X, Y)
             faces = [-side * Z]
@@ -352,7 +364,8 @@ def signs(rng, res):
             group.append(np.full(2 * len(c), g))
     cells, normals = np.concatenate(cells), np.concatenate(normals)
     V, F = quads(cells, np.concatenate(half), *_frames(normals))
-    table = np.concatenate([NEON * rng.uniform(10, 40), NEON * rng.uniform(40, 80)])
+    colours = _colours(rng, NEON, 3)
+    table = np.concatenate([colours * rng.uniform(10, 40), colours * rng.uniform(40, 80)])
     s = _scene(camera([-3.0, 1.7, rng.uniform(-0.3, 0.3) * width], [length, 4.0, 0.0], 60, res),
                ground=mesh("ground", *_ground(length + 20), _surface(rng, (0.1, 0.3), glossy=0.5)),
                walls=mesh("walls", *boxes(np.array(lo), np.array(hi)), _surface(rng, (0.2, 0.5))))
@@ -384,10 +397,10 @@ def mixed(rng, res):
                ground=mesh("ground", *_ground(60), _surface(rng, (0.2, 0.4))),
                room=mesh("room", *merge(boxes(lo[keep], hi[keep]), boxes(flo, fhi)), _surface(rng, (0.4, 0.7))),
                building=mesh("building", *boxes(blo, bhi), _surface(rng)))
-    s.update(_lit("panels", PV, PF, 2, rng.uniform(5, 15), rng, WHITES))
-    s.update(light_groups(lamp, np.full(len(lamp), 0.5), rng.uniform(100, 250), rng, palette=LAMP_PALETTE,
+    s.update(_lit("panels", PV, PF, 2, rng.uniform(5, 15), rng, _colours(rng, WHITES, 1)))
+    s.update(light_groups(lamp, np.full(len(lamp), 0.5), rng.uniform(100, 250), rng, palette=_colours(rng, LAMP_PALETTE, 2), levels=[1.0],
                           prefix="lamps"))
-    s.update(light_groups(win, wsize, rng.uniform(5, 15), rng, facing=facing, palette=WINDOW_PALETTE,
+    s.update(light_groups(win, wsize, rng.uniform(5, 15), rng, facing=facing, palette=_colours(rng, WINDOW_PALETTE, 3), levels=[1.0],
                           prefix="windows"))
     return s
 
@@ -402,7 +415,7 @@ def glossy(rng, res):
     size = rng.uniform(0.3, 1.2, (n, 3)) * [1, 2, 1]
     obj_lo, obj_hi = np.c_[c[:, 0] - size[:, 0], np.zeros(n), c[:, 1] - size[:, 2]], np.c_[c[:, 0] + size[:, 0],
                                                                                           size[:, 1], c[:, 1] + size[:, 2]]
-    group = rng.integers(0, 4, n)
+    group = rng.integers(0, 2, n)
     m = rng.integers(500, 3000)
     lights = np.c_[rng.uniform(0.3, W - 0.3, m), np.full(m, H - 0.01), rng.uniform(0.3, D - 0.3, m)]
     k = rng.integers(10, 40)
@@ -411,12 +424,13 @@ def glossy(rng, res):
     s = _scene(camera([W * rng.uniform(0.1, 0.3), 1.7, 0.5], [W * 0.6, 0.8, D], 70, res),
                floor=mesh("floor", *boxes(lo[2:3], hi[2:3]), _surface(rng, (0.1, 0.4), **ggx)),
                room=mesh("room", *boxes(np.delete(lo, 2, 0), np.delete(hi, 2, 0)), _surface(rng, (0.3, 0.6), **ggx)))
-    for g in range(4):
+    for g in range(2):
         if np.any(group == g):
             s[f"objects_{g}"] = mesh(f"objects_{g}", *boxes(obj_lo[group == g], obj_hi[group == g]),
                                      _surface(rng, (0.2, 0.8), **ggx))
-    s.update(light_groups(lights, rng.uniform(0.06, 0.14, m), rng.uniform(20, 60), rng, prefix="ceiling"))
-    s.update(_lit("strips", SV, SF, 2, rng.uniform(10, 30), rng, NEON))
+    s.update(light_groups(lights, rng.uniform(0.06, 0.14, m), rng.uniform(20, 60), rng,
+                          palette=_colours(rng, PALETTE, 2), levels=TWO, prefix="ceiling"))
+    s.update(_lit("strips", SV, SF, 2, rng.uniform(10, 30), rng, _colours(rng, NEON, 1), [1.0]))
     return s
 
 
@@ -469,7 +483,8 @@ def scale(rng, res, count=1000):
     jc = nz // 2
     s = _scene(camera([0.8, 1.6, (jc + 0.5) * room], [W, 1.2, (jc + 0.5) * room + 0.6], 75, res),
                structure=mesh("structure", *boxes(np.concatenate(lo), np.concatenate(hi)), _surface(rng, (0.4, 0.6))))
-    s.update(light_groups(pos, np.sqrt(4 * area / np.sqrt(3)), rng.uniform(150, 350), rng))
+    s.update(light_groups(pos, np.sqrt(4 * area / np.sqrt(3)), rng.uniform(150, 350), rng,
+                          palette=_colours(rng, PALETTE, 3), levels=TWO))
     return s
 
 
