@@ -122,3 +122,11 @@ def test_small_render_is_finite_and_lit(name):
     acc, _ = job.render("uniform", spp=4, progress=False)
     img = acc.mean()
     assert np.all(np.isfinite(img)) and img[..., :3].mean() > 1e-3 and acc.nonfinite == 0
+
+
+def test_slc_scenes_lists_the_kinds_not_the_seeds(monkeypatch, capsys):
+    monkeypatch.setattr(scenes, "BUILTINS", {})   # the built-ins' light counts take a while to load
+    cli.cmd_scenes(None)
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("zoo-")]
+    assert [ln.split()[0] for ln in lines] == [f"zoo-{k}-<seed>" for k in zoo.KINDS]
+    assert all(len(ln.split()) > 3 for ln in lines), "each kind with a description"

@@ -267,7 +267,7 @@ def warehouse(rng, res):
 
 def stadium(rng, res):
     """A stadium at night: 4-8 flood-light towers over the field, thousands of dim lights (phone
-    screens and seat lights) on the stands and two scoreboards; light intensities span ~10^4."""
+    screens and seat lights) on the stands and two scoreboards; light intensities span ~10^5."""
     L, Wf, steps, depth, rise = rng.uniform(95, 115), rng.uniform(60, 75), rng.integers(12, 25), 0.8, 0.45
     r0 = np.array([L / 2 + 8, Wf / 2 + 8])
     lo, hi = [], []
@@ -495,13 +495,13 @@ class Kind:
 
 
 KINDS = {
-    "windows": Kind(windows, "night street lit only by windows on the facades (1-8k triangles)"),
+    "windows": Kind(windows, "night street lit only by lit windows on the facades (0.8-2.5k triangles)"),
     "lamps": Kind(lamps, "street lamps along parallel streets, some facing away or up to the sky"),
     "office": Kind(office, "office floor: rows of ceiling panels (2 triangles each), desks, pillars"),
-    "strings": Kind(strings, "courtyard with string lights between poles: thousands of tiny bulbs"),
-    "garage": Kind(garage, "parking garage under ~50-250 spot lights and a few point lights, glossy floor"),
+    "strings": Kind(strings, "courtyard with string lights between poles: 1-4k tiny bulbs"),
+    "garage": Kind(garage, "parking garage under 20-70 spot lights and 3-8 point lights, glossy floor"),
     "warehouse": Kind(warehouse, "tall hall with shelving under high-bay lights (octagonal discs)"),
-    "stadium": Kind(stadium, "few very bright flood lights, thousands of dim ones: intensities over 10^4"),
+    "stadium": Kind(stadium, "4-8 towers of very bright flood panels, 2-6k dim lights: intensities over 10^5"),
     "signs": Kind(signs, "dark alley lit by neon letters (small quads) on and out from the walls"),
     "mixed": Kind(mixed, "room with windows and a doorway onto a lit yard: lights inside and outside"),
     "glossy": Kind(glossy, "showroom with GGX (rough plastic and metal) surfaces everywhere"),
