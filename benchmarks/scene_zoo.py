@@ -5,11 +5,13 @@ Per scene, ``slc_equal_time.measure_scene`` measures uniform, power, bvh and slc
 unbiased). ``auto`` is then run as a user runs it, ``render.render(seconds=--auto-seconds)``: its
 pilot measures the candidates and it renders the rest of the budget with its choice, so its image is
 the chosen sampler's and its error after T seconds is the chosen sampler's after the T - P seconds
-left by the pilot (P, measured in that run). Its rmse@1s is therefore
+left by the pilot. Its rmse@1s is therefore
 
     rmse@1s(auto) = rmse@1s(chosen, from the round robin) / sqrt(1 - P / T),
 
-so the pilot's whole cost (every candidate's passes, none of them in the image) is counted.
+with P = sum over candidates of (its pilot passes x its median pass time): the pilot's whole cost
+(every candidate's passes, none of them in the image), without the kernel compilation that the
+round robin's warm-up passes leave out of the other samplers' figures too.
 Per scene every sampler's ratio to the best of uniform / power / bvh is printed, then the median and
 the worst case over scenes.
 
@@ -47,11 +49,12 @@ def measure_auto(scene: str, depth: int, res: tuple, seconds: float, rows: dict)
     integ = job.integrator("auto")
     acc = render.render(job.scene, integ, seconds=seconds, seed=job.config.seed, progress=False)
     stats = integ.light_sampler.stats()
-    chosen, pilot = stats["chosen"], stats["pilot_seconds"]
-    total = pilot + acc.seconds
-    return {"sampler": "auto", "chosen": chosen, "pilot_seconds": pilot, "seconds": total,
-            "pilot_share": pilot / total, "pilot": stats["pilot"], "passes": acc.passes,
-            "rmse_at_1s": rows[chosen]["rmse_at_1s"] / np.sqrt(1 - pilot / total)}
+    chosen = stats["chosen"]
+    warm = sum(m["passes"] * m["pass_seconds"] for m in stats["pilot"].values())
+    share = min(warm / seconds, 0.99)
+    return {"sampler": "auto", "chosen": chosen, "pilot_seconds": stats["pilot_seconds"], "pilot_warm_seconds": warm,
+            "pilot_share": share, "pilot": stats["pilot"], "passes": acc.passes,
+            "rmse_at_1s": rows[chosen]["rmse_at_1s"] / np.sqrt(1 - share)}
 
 
 def summarize(row: dict) -> dict:

@@ -63,6 +63,9 @@ def test_candidates_option(job):
     assert list(auto.candidates) == ["uniform", "bvh"]
     with pytest.raises(RuntimeError, match="pilot passes"):
         auto.begin_pass(0, 0)
+    one = Job(JobConfig("tiny", res=(8, 8), options={"candidates": "power"}))
+    acc, integ = one.render("auto", spp=2, progress=False)
+    assert acc.chosen == "power" and integ.light_sampler.measured == {}
     for bad in ("uniform,nope", "", "bvh,bvh"):
         with pytest.raises(Exception, match="candidates must be"):
             samplers.make("auto", job.lights, scene=job.scene, candidates=bad)

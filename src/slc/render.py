@@ -31,6 +31,8 @@ PILOT_SHARE = 0.05
 #: Pilot passes per candidate: at least MIN (two for a variance, one more to time after compilation);
 #: exactly PILOT_PASSES for a render of a number of samples; at most MAX.
 MIN_PILOT_PASSES, PILOT_PASSES, MAX_PILOT_PASSES = 3, 4, 16
+#: Candidates whose pilot rmse@1s is within this factor of the best get more pilot passes.
+CONTENTION = 1.5
 #: The first pilot pass index: far above any image pass, below 2^31 with every seed's offset.
 PILOT_INDEX = 1 << 30
 
@@ -184,53 +186,82 @@ def render(scene: mi.Scene, integrator: mi.SamplingIntegrator, spp: Optional[int
     return acc
 
 
+class _Pilot:
+    """One candidate's pilot passes: running sums of the pass images and their squares, and times."""
+
+    def __init__(self):
+        self.s1 = self.s2 = 0.0
+        self.times, self.compiled = [], []
+
+    def add(self, img: np.ndarray, seconds: float, compiled: int) -> None:
+        img = np.where(np.isfinite(img), np.asarray(img, np.float64), 0.0)
+        self.s1, self.s2 = self.s1 + img, self.s2 + img * img
+        self.times.append(seconds)
+        self.compiled.append(compiled)
+
+    def measured(self) -> dict:
+        warm = [t for t, k in zip(self.times, self.compiled) if k == 0] or self.times
+        var, sec = metrics.pass_variance(self.s1, self.s2, len(self.times)), float(np.median(warm))
+        return {"pixel_variance": var, "pass_seconds": sec, "rmse_at_1s": metrics.rmse_at_1s(var, sec),
+                "passes": len(self.times), "seconds": float(sum(self.times)),
+                "compiling_passes": sum(1 for k in self.compiled if k)}
+
+
 def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_per_pass: int,
            seconds: Optional[float], acc: Accumulation, progress: bool, stop: StopState) -> float:
     """Let a choosing light sampler (``auto``) choose before the image's passes; -> seconds spent.
 
     A resumed accumulation keeps the choice it was rendered with, a sampler that has chosen keeps
-    its choice. Otherwise every candidate renders
-    pilot passes (indices from ``PILOT_INDEX``, whose seeds the image's passes never use): for a
-    ``seconds`` budget until it has used its share ``PILOT_SHARE * seconds / candidates`` (at least
-    MIN_PILOT_PASSES, at most MAX_PILOT_PASSES), else PILOT_PASSES; each one's pixel variance and
-    median pass time (passes that compiled kernels left out, where others remain) go to ``choose``."""
+    its choice. Otherwise the candidates render pilot passes in turn (indices from ``PILOT_INDEX``,
+    whose seeds the image's passes never use): MIN_PILOT_PASSES each for a ``seconds`` budget,
+    PILOT_PASSES each for a number of samples. With a budget, while the pilot has used less than
+    ``PILOT_SHARE * seconds``, the candidates whose rmse@1s is within ``CONTENTION`` times the best so
+    far render one more pass each (at most MAX_PILOT_PASSES): a rare bright path that a few passes
+    miss makes a sampler look better than it is, so the close calls get the passes. Each one's pixel
+    variance and median pass time (passes that compiled kernels left out, where others remain) go to
+    the sampler's ``choose``."""
     ls = integrator.light_sampler
     if ls is None or not ls.chooses:
         return 0.0
     if acc.chosen is not None:
         ls.decide(acc.chosen)
         return 0.0
-    if ls.chosen is not None:  # it chose in an earlier render: it keeps that choice
+    if len(ls.candidates) == 1:
+        ls.decide(next(iter(ls.candidates)))
+    if ls.chosen is not None:  # it chose in an earlier render (or has one candidate): it keeps that choice
         acc.chosen = ls.chosen
         return 0.0
-    t_start = time.perf_counter()
-    share = None if seconds is None else PILOT_SHARE * seconds / len(ls.candidates)
-    measured = {}
-    for c, name in enumerate(tqdm(ls.candidates, desc="pilot", unit="sampler", leave=False, disable=not progress)):
+    t_start, names = time.perf_counter(), list(ls.candidates)
+    pilots = {n: _Pilot() for n in names}
+    bar = tqdm(desc="pilot", unit="pass", leave=False, disable=not progress)
+
+    def one_pass(name):
         ls.use(name)
-        s1 = s2 = 0.0
-        times, compiled, t0 = [], [], time.perf_counter()
-        while len(times) < (MAX_PILOT_PASSES if share is not None else PILOT_PASSES) and stop["stop"] is None:
-            if share is not None and len(times) >= MIN_PILOT_PASSES and time.perf_counter() - t0 >= share:
-                break
-            t = time.perf_counter()
-            stop["in_pass"] = True
-            img = render_pass(scene, integrator, seed, PILOT_INDEX + c * MAX_PILOT_PASSES + len(times), spp_per_pass)
-            stop["in_pass"] = False
-            if integrator.should_stop():
-                continue
-            times.append(time.perf_counter() - t)
-            compiled.append(_compiled_kernels())
-            img = np.where(np.isfinite(img), np.asarray(img, np.float64), 0.0)
-            s1, s2 = s1 + img, s2 + img * img
-        if len(times) < 2:  # interrupted
-            return time.perf_counter() - t_start
-        warm = [t for t, k in zip(times, compiled) if k == 0] or times
-        measured[name] = {"pixel_variance": metrics.pass_variance(s1, s2, len(times)),
-                          "pass_seconds": float(np.median(warm)), "passes": len(times),
-                          "seconds": float(sum(times))}
-    acc.chosen = ls.choose(measured)
+        p = pilots[name]
+        t = time.perf_counter()
+        stop["in_pass"] = True
+        img = render_pass(scene, integrator, seed, PILOT_INDEX + names.index(name) * MAX_PILOT_PASSES + len(p.times),
+                          spp_per_pass)
+        stop["in_pass"] = False
+        if not integrator.should_stop():
+            p.add(img, time.perf_counter() - t, _compiled_kernels())
+            bar.update(1)
+
+    first = MIN_PILOT_PASSES if seconds is not None else PILOT_PASSES
+    turn = names
+    while stop["stop"] is None and len(turn) > 1:
+        for name in turn:  # round robin, so that the shared machine's load changes hit all alike
+            one_pass(name)
+        if min(len(p.times) for p in pilots.values()) < first:
+            continue
+        if seconds is None or time.perf_counter() - t_start >= PILOT_SHARE * seconds:
+            break
+        est = {n: p.measured()["rmse_at_1s"] for n, p in pilots.items()}
+        turn = [n for n in names if est[n] <= CONTENTION * min(est.values()) and len(pilots[n].times) < MAX_PILOT_PASSES]
+    bar.close()
     ls.pilot_seconds = time.perf_counter() - t_start
+    if stop["stop"] is None:
+        acc.chosen = ls.choose({n: p.measured() for n, p in pilots.items()})
     return ls.pilot_seconds
 
 

@@ -70,9 +70,9 @@ class AutoSampler(LightSampler):
     def choose(self, measured):
         """``measured``: name -> {"pixel_variance", "pass_seconds", ...} of the pilot; -> the name of
         least rmse@1s, which every later pass uses."""
-        for m in measured.values():
-            m["rmse_at_1s"] = metrics.rmse_at_1s(m["pixel_variance"], m["pass_seconds"])
-        self.measured = measured
+        self.measured = {n: dict(m, rmse_at_1s=metrics.rmse_at_1s(m["pixel_variance"], m["pass_seconds"]))
+                         for n, m in measured.items()}
+        measured = self.measured
         self.decide(min(measured, key=lambda n: measured[n]["rmse_at_1s"]))
         return self.chosen
 
