@@ -4,7 +4,9 @@ For every ``zoo-<kind>-<seed>`` of ``--seeds`` (and ``zoo-scale-<s>`` for ``--sc
 default all four of its light counts 10^3..10^6): the seconds to build the scene dict, load it
 with ``mi.load_dict`` and extract its ``LightSet`` (``session.Job``), then 6 passes of the
 ``uniform`` sampler at 160 x 90, max depth 3, 1 spp each; the figure is the median of passes
-2..6 (the first compiles), also as a ratio to the median over the run's scenes. Each scene is
+2..6 (the first compiles), also as a ratio to the median over the run's scenes and to the pass of
+the built-in ``tiny`` (a 1 m box, 48 lights: the renderer's fixed cost at this size, measured first
+and last: a shared machine's load moves every pass time, the ratios move less). Each scene is
 released before the next is loaded: Dr.Jit's virtual calls span every live emitter, shape and
 BSDF instance. The budget is < 10 s to load and < 100 ms a pass.
 
@@ -46,20 +48,23 @@ def main(argv=None):
     names = [n for n in zoo.names(args.seeds) if not n.startswith("zoo-scale-")]
     names += [f"zoo-scale-{s}" for s in args.scale_seeds]
     rows = []
-    for name in names:
+    for name in ["tiny"] + names + ["tiny"]:
         rows.append(measure(name))
         gc.collect()  # a live scene's emitters, shapes and BSDFs would slow the next one's virtual calls
         r = rows[-1]
         print(f"{name:20s} {r['lights']:8d} lights  load {r['load_seconds']:6.2f} s  "
               f"pass {r['pass_ms_median']:6.1f} ms  (passes 2..{PASSES}: {r['pass_ms']})", flush=True)
+    base, rows = [rows[0], rows[-1]], rows[1:-1]
+    tiny = statistics.mean(r["pass_ms_median"] for r in base)
     over = [r["name"] for r in rows if r["load_seconds"] >= 10 or r["pass_ms_median"] >= 100]
     typical = statistics.median(r["pass_ms_median"] for r in rows)
-    for r in rows:  # a shared machine's load moves every pass time; the ratio moves less
+    for r in rows:
         r["pass_vs_run_median"] = round(r["pass_ms_median"] / typical, 2)
+        r["pass_vs_tiny"] = round(r["pass_ms_median"] / tiny, 2)
     out = {"res": list(RES), "max_depth": MAX_DEPTH, "passes": PASSES, "sampler": "uniform",
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "date": time.strftime("%Y-%m-%d %H:%M"), "load_average": os.getloadavg()[0],
-           "over_budget": over, "scenes": rows}
+           "tiny_pass_ms": [r["pass_ms_median"] for r in base], "over_budget": over, "scenes": rows}
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(out, f, indent=1)

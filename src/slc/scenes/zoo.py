@@ -13,8 +13,8 @@ import numpy as np
 from slc.errors import InputError
 from slc.scenes.builtin import PALETTE, light_groups
 from slc.scenes.city import LAMP_PALETTE, WINDOW_PALETTE
-from slc.scenes.geometry import (boxes, camera, diffuse, emissive_meshes, facade_windows, merge, mesh, point,
-                                 quads, shell, spot, wall)
+from slc.scenes.geometry import (area_emitter, boxes, camera, diffuse, emissive_meshes, facade_windows, merge,
+                                 mesh, point, quads, shell, spot, wall)
 
 DEFAULT_RES = (160, 90)
 X, Y, Z = np.eye(3)
@@ -55,7 +55,7 @@ def _lit(prefix, V, F, faces_per_light, radiance, rng, palette, levels=TWO):
 
 
 def _frames(normals):
-    """Per row of unit ``normals`` (n, 3): in-plane axes (u, v) for ``facing_triangles``."""
+    """Per row of unit ``normals`` (n, 3): the frame (u, v, normal) that ``facing_triangles`` and ``quads`` take."""
     a = np.where(np.abs(normals[:, 1:2]) < 0.9, Y, X)
     u = np.cross(a, normals)
     u /= np.linalg.norm(u, axis=1, keepdims=True)
@@ -203,7 +203,7 @@ def garage(rng, res):
     """A parking garage under a grid of Mitsuba spot lights (and a few green point lights: exit signs)."""
     W, D, H = rng.uniform(40, 70), rng.uniform(30, 50), 2.6
     lo, hi = shell([0, 0, 0], [W, H, D])
-    grid = _grid([0, 0], [W, D], [rng.uniform(6.0, 8.0), rng.uniform(6.0, 8.0)])
+    grid = _grid([0, 0], [W, D], [rng.uniform(7.0, 9.0), rng.uniform(7.0, 9.0)])
     pil = _grid([0, 0], [W, D], [8.0, rng.uniform(6.0, 9.0)])
     bay = _grid([1, 2], [W - 1, D - 2], [2.6, 6.5])
     bay = bay[rng.uniform(size=len(bay)) < rng.uniform(0.4, 0.9)]
@@ -348,7 +348,7 @@ def signs(rng, res):
         lo += a
         hi += b
     cells, normals, half, group = [], [], [], []
-    for k in range(rng.integers(15, 40)):
+    for _ in range(rng.integers(15, 40)):
         side, word, cell = rng.choice([-1.0, 1.0]), str(rng.choice(WORDS)), rng.uniform(0.05, 0.12)
         x, y, g = rng.uniform(1, length - 3), rng.uniform(2.5, 7), rng.integers(0, 6)
         if rng.uniform() < 0.6:   # flat on the wall, facing into the alley
@@ -357,8 +357,8 @@ def signs(rng, res):
         else:                     # a blade sign: out from the wall, readable from both ends of the alley
             c = _word(word, np.array([x, y, side * (width / 2 - 0.3)]), cell, -side * Z, Y)
             faces = [X, -X]
-        for f in faces:
-            cells.append(c)
+        for f in faces:           # back to back 1 cm apart: each face is the first hit from its side
+            cells.append(c + 0.005 * f)
             normals.append(np.tile(f, (len(c), 1)))
             half.append(np.full((len(c), 2), 0.42 * cell))
             group.append(np.full(2 * len(c), g))
@@ -398,10 +398,10 @@ def mixed(rng, res):
                room=mesh("room", *merge(boxes(lo[keep], hi[keep]), boxes(flo, fhi)), _surface(rng, (0.4, 0.7))),
                building=mesh("building", *boxes(blo, bhi), _surface(rng)))
     s.update(_lit("panels", PV, PF, 2, rng.uniform(5, 15), rng, _colours(rng, WHITES, 1)))
-    s.update(light_groups(lamp, np.full(len(lamp), 0.5), rng.uniform(100, 250), rng, palette=_colours(rng, LAMP_PALETTE, 2), levels=[1.0],
-                          prefix="lamps"))
-    s.update(light_groups(win, wsize, rng.uniform(5, 15), rng, facing=facing, palette=_colours(rng, WINDOW_PALETTE, 3), levels=[1.0],
-                          prefix="windows"))
+    s.update(light_groups(lamp, np.full(len(lamp), 0.5), rng.uniform(100, 250), rng,
+                          palette=_colours(rng, LAMP_PALETTE, 2), levels=[1.0], prefix="lamps"))
+    s.update(light_groups(win, wsize, rng.uniform(5, 15), rng, facing=facing,
+                          palette=_colours(rng, WINDOW_PALETTE, 3), levels=[1.0], prefix="windows"))
     return s
 
 
@@ -412,9 +412,9 @@ def glossy(rng, res):
     lo, hi = shell([0, 0, 0], [W, H, D])
     n = rng.integers(10, 30)
     c = np.c_[rng.uniform(1, W - 1, n), rng.uniform(1, D - 1, n)]
-    size = rng.uniform(0.3, 1.2, (n, 3)) * [1, 2, 1]
-    obj_lo, obj_hi = np.c_[c[:, 0] - size[:, 0], np.zeros(n), c[:, 1] - size[:, 2]], np.c_[c[:, 0] + size[:, 0],
-                                                                                          size[:, 1], c[:, 1] + size[:, 2]]
+    size = rng.uniform(0.3, 1.2, (n, 3)) * [1, 2, 1]   # half width, height, half depth
+    obj_lo = np.c_[c[:, 0] - size[:, 0], np.zeros(n), c[:, 1] - size[:, 2]]
+    obj_hi = np.c_[c[:, 0] + size[:, 0], size[:, 1], c[:, 1] + size[:, 2]]
     group = rng.integers(0, 2, n)
     m = rng.integers(500, 3000)
     lights = np.c_[rng.uniform(0.3, W - 0.3, m), np.full(m, H - 0.01), rng.uniform(0.3, D - 0.3, m)]
@@ -455,8 +455,7 @@ def dark(rng, res):
         s["light"] = point([rng.uniform(0.5, W - 0.5), rng.uniform(0.5, H - 0.3), rng.uniform(0.5, D - 0.5)],
                            WHITES[rng.integers(0, 3)] * rng.uniform(0.5, 3))
         return s
-    s["light"] = mesh("light", V, F, diffuse([0, 0, 0]), {"type": "area", "radiance": {
-        "type": "rgb", "value": (WHITES[rng.integers(0, 3)] * rng.uniform(2, 10)).tolist()}})
+    s["light"] = mesh("light", V, F, diffuse([0, 0, 0]), area_emitter(WHITES[rng.integers(0, 3)] * rng.uniform(2, 10)))
     return s
 
 
@@ -465,7 +464,8 @@ def scale(rng, res, count=1000):
     ceiling triangles spread over all rooms with a random density per room (most lights far away)."""
     nx, nz, room, H = rng.integers(8, 13), rng.integers(8, 13), rng.uniform(10, 14), 3.0
     W, D = nx * room, nz * room
-    lo, hi = [np.array([[-0.2, -0.2, -0.2], [-0.2, H, -0.2]])], [np.array([[W + 0.2, 0, D + 0.2], [W + 0.2, H + 0.2, D + 0.2]])]
+    lo = [np.array([[-0.2, -0.2, -0.2], [-0.2, H, -0.2]])]                  # floor and ceiling slabs
+    hi = [np.array([[W + 0.2, 0, D + 0.2], [W + 0.2, H + 0.2, D + 0.2]])]
     for axis, n_walls, n_seg in ((0, nx, nz), (2, nz, nx)):
         for i in range(n_walls + 1):
             for j in range(n_seg):
@@ -499,7 +499,7 @@ KINDS = {
     "lamps": Kind(lamps, "street lamps along parallel streets, some facing away or up to the sky"),
     "office": Kind(office, "office floor: rows of ceiling panels (2 triangles each), desks, pillars"),
     "strings": Kind(strings, "courtyard with string lights between poles: 1-4k tiny bulbs"),
-    "garage": Kind(garage, "parking garage under 20-70 spot lights and 3-8 point lights, glossy floor"),
+    "garage": Kind(garage, "parking garage under 16-42 spot lights and 3-8 point lights, glossy floor"),
     "warehouse": Kind(warehouse, "tall hall with shelving under high-bay lights (octagonal discs)"),
     "stadium": Kind(stadium, "4-8 towers of very bright flood panels, 2-6k dim lights: intensities over 10^5"),
     "signs": Kind(signs, "dark alley lit by neon letters (small quads) on and out from the walls"),
