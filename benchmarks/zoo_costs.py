@@ -4,9 +4,9 @@ For every ``zoo-<kind>-<seed>`` of ``--seeds`` (and ``zoo-scale-<s>`` for ``--sc
 default all four of its light counts 10^3..10^6): the seconds to build the scene dict, load it
 with ``mi.load_dict`` and extract its ``LightSet`` (``session.Job``), then 6 passes of the
 ``uniform`` sampler at 160 x 90, max depth 3, 1 spp each; the figure is the median of passes
-2..6 (the first compiles), also as a ratio to the median over the run's scenes and to the pass of
-the built-in ``tiny`` (a 1 m box, 48 lights: the renderer's fixed cost at this size, measured first
-and last: a shared machine's load moves every pass time, the ratios move less). Each scene is
+2..6 (the first compiles), also as a ratio to the pass of the built-in ``tiny`` (a 1 m box, 48
+lights: the renderer's fixed cost at this size) measured right after it: a shared machine's load
+moves every pass time, the ratio moves less. Each scene is
 released before the next is loaded: Dr.Jit's virtual calls span every live emitter, shape and
 BSDF instance. The budget is < 10 s to load and < 100 ms a pass.
 
@@ -38,6 +38,16 @@ def measure(name):
             "mean_rgb": [float(v) for v in acc.mean().reshape(-1, acc.mean().shape[-1]).mean(axis=0)[:3]]}
 
 
+def table(out):
+    """The cost table of docs/zoo.md."""
+    lines = ["| scene | lights | load s | uniform pass ms | `tiny` right after, ms | ratio |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for r in out["scenes"]:
+        lines.append(f"| `{r['name']}` | {r['lights']:,} | {r['load_seconds']:.2f} | {r['pass_ms_median']:.0f} | "
+                     f"{r['tiny_pass_ms']:.0f} | {r['pass_vs_tiny']:.2f} |")
+    return "\n".join(lines) + f"\n\n{out['machine']}, load average {out['load_average']:.1f} at the end, {out['date']}.\n"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
@@ -48,26 +58,26 @@ def main(argv=None):
     names = [n for n in zoo.names(args.seeds) if not n.startswith("zoo-scale-")]
     names += [f"zoo-scale-{s}" for s in args.scale_seeds]
     rows = []
-    for name in ["tiny"] + names + ["tiny"]:
-        rows.append(measure(name))
+    for name in names:
+        r = measure(name)
         gc.collect()  # a live scene's emitters, shapes and BSDFs would slow the next one's virtual calls
-        r = rows[-1]
+        r["tiny_pass_ms"] = measure("tiny")["pass_ms_median"]
+        gc.collect()
+        r["pass_vs_tiny"] = round(r["pass_ms_median"] / r["tiny_pass_ms"], 2)
+        rows.append(r)
         print(f"{name:20s} {r['lights']:8d} lights  load {r['load_seconds']:6.2f} s  "
-              f"pass {r['pass_ms_median']:6.1f} ms  (passes 2..{PASSES}: {r['pass_ms']})", flush=True)
-    base, rows = [rows[0], rows[-1]], rows[1:-1]
-    tiny = statistics.mean(r["pass_ms_median"] for r in base)
+              f"pass {r['pass_ms_median']:6.1f} ms  (passes 2..{PASSES}: {r['pass_ms']}; tiny {r['tiny_pass_ms']})",
+              flush=True)
     over = [r["name"] for r in rows if r["load_seconds"] >= 10 or r["pass_ms_median"] >= 100]
-    typical = statistics.median(r["pass_ms_median"] for r in rows)
-    for r in rows:
-        r["pass_vs_run_median"] = round(r["pass_ms_median"] / typical, 2)
-        r["pass_vs_tiny"] = round(r["pass_ms_median"] / tiny, 2)
     out = {"res": list(RES), "max_depth": MAX_DEPTH, "passes": PASSES, "sampler": "uniform",
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "date": time.strftime("%Y-%m-%d %H:%M"), "load_average": os.getloadavg()[0],
-           "tiny_pass_ms": [r["pass_ms_median"] for r in base], "over_budget": over, "scenes": rows}
+           "over_budget": over, "scenes": rows}
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(out, f, indent=1)
+    with open(os.path.splitext(args.out)[0] + ".md", "w") as f:
+        f.write(table(out))
     print(f"over budget (load >= 10 s or pass >= 100 ms): {over or 'none'}; wrote {args.out}")
 
 
