@@ -59,7 +59,7 @@ def walk_profile(scene, ls, passes=4):
         t0 = time.perf_counter()
         ls.begin_pass(0, 100 + p)
         if ls.tree is not None:
-            dr.eval(ls.tree.node_sphere)
+            dr.eval(ls.tree.node_radius)
         dr.sync_thread()
         t1 = time.perf_counter()
         smp.seed(dr.opaque(mi.UInt32, p), len(pts))  # opaque: a literal seed would recompile the walk

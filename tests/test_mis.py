@@ -88,6 +88,13 @@ def test_mis_scene_unbiased(sampler):
     check(sampler)
 
 
+@pytest.mark.parametrize("sampler", ["bvh", "slc"])
+def test_mis_scene_unbiased_with_light_samples(sampler, monkeypatch):
+    """N = 3 light samples per vertex: each weighted 1/3, the mass 3 times one draw's on both sides."""
+    monkeypatch.setitem(OPTIONS, sampler, {**OPTIONS.get(sampler, {}), "light_samples": 3})
+    check(sampler)
+
+
 # --- negative controls: each must fail ``check`` ----------------------------------------------------
 
 def drop_inverse_probability(monkeypatch, cls):

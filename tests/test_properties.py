@@ -245,11 +245,10 @@ def _walk_points(c, bounds, rng_r, rng):
 def test_tree_walk_equals_brute_force(lights, seed, passes):
     """After each refit (new random ranges) the tree finds exactly the brute-force survivors."""
     c, bounds, r_t = lights
-    tree = SphereTree(c)
+    tree = SphereTree(c, radii=bounds)
     rng = np.random.default_rng(seed)
     for p in range(passes):
         r = ranges.random_range(r_t, ranges.draw_xi(len(c), seed, p)).astype(np.float32)
-        tree.refit(_p(c), _f(bounds) + _f(r))
         x = _walk_points(c, bounds, r, rng)
         got, visited = tree_survivors(tree, x, c, bounds, r)
         assert np.array_equal(got, brute_survivors(x, c, bounds, r)), f"pass {p}"
@@ -261,10 +260,10 @@ def test_tree_walk_equals_brute_force(lights, seed, passes):
 def test_refit_node_spheres_hold_their_lights(lights):
     """Every node's sphere contains the sphere of every light below it (what makes culling safe)."""
     c, bounds, r_t = lights
-    tree = SphereTree(c)
-    radii = (bounds + r_t).astype(np.float32)
-    tree.refit(_p(c), _f(radii))
-    spheres = np.array(tree.node_sphere, np.float64).reshape(-1, 4)
+    tree = SphereTree(c, radii=bounds)
+    radii = bounds.astype(np.float32).astype(np.float64) + r_t.astype(np.float32)
+    tree.refit(_f(r_t))
+    spheres = tree.spheres()
     nc, nr = spheres[:, :3], spheres[:, 3]
     c32 = c.astype(np.float32).astype(np.float64)
     leaf, skip = tree.np_light, tree.np_skip

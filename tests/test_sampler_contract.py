@@ -34,7 +34,8 @@ POINTS = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, -0.4], [-0.7, 0.0, 0.5], [0.2, 0.
 NORMALS = np.array([[0.0, 1.0, 0.0], [0.3, 0.95, 0.0], [0.0, 0.9, -0.4], [-0.2, 0.97, 0.1]])
 #: Variants beside the registered defaults, each a different estimator.
 EXTRA = [("slc", {"k": 1}), ("slc", {"reservoir": "weighted"}), ("slc", {"culling": "naive"}),
-         ("slc", {"xi": "independent", "sets": 8})]
+         ("slc", {"xi": "independent", "sets": 8}), ("uniform", {"light_samples": 2}),
+         ("power", {"light_samples": 3}), ("bvh", {"light_samples": 4}), ("slc", {"light_samples": 2})]
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,11 @@
-"""The bounding-sphere tree returns exactly the brute-force survivors, before and after refits."""
+"""The bounding-sphere tree returns exactly the brute-force survivors, before and after refits,
+with and without the orientation test."""
 import numpy as np
 import pytest
 
 from slc import ranges
 from slc.backend import dr, mi
-from slc.sphere_tree import SphereTree, in_range, light_records
+from slc.sphere_tree import _FACE_LIGHT, SphereTree, faces_away, in_range
 
 
 def _f(a):
@@ -18,45 +19,50 @@ def _p(a):
 
 def tree_survivors(tree, x, centers, bounds, rng, copy=None):
     """Dense (points, lights) survivor matrix from a tree walk (scatter inside the loop); ``rng``
-    holds every copy's ranges (light-major), ``copy`` the copy each point walks."""
+    holds every copy's ranges (light-major), refit here, ``copy`` the copy each point walks."""
     n_pts, n_lights = len(x), len(centers)
     out = dr.zeros(mi.UInt32, n_pts * n_lights)
     lane = dr.arange(mi.UInt32, n_pts)
-    lc, lb, lr = _p(centers), _f(bounds), _f(rng)
+    tree.refit(_f(rng))
 
     def visit(state, light, hit, dist):
         dr.scatter_add(out, mi.UInt32(1), lane * n_lights + light, hit)
         return state
 
-    _, visited = tree.walk(_p(x), light_records(lc, lb), lr, visit, (mi.UInt32(0),), mi.Bool(True),
-                           None if copy is None else mi.UInt32(copy))
+    _, visited = tree.walk(_p(x), visit, (mi.UInt32(0),), mi.Bool(True), None if copy is None else mi.UInt32(copy))
     dr.eval(out)
     return np.array(out).reshape(n_pts, n_lights), np.array(visited)
 
 
-def brute_survivors(x, centers, bounds, rng):
-    """The same float32 test, evaluated for every (point, light) pair in Dr.Jit."""
+def brute_survivors(x, centers, bounds, rng, normals=None, cone=None):
+    """The same float32 tests, evaluated for every (point, light) pair in Dr.Jit: in range, and
+    (with ``normals``, ``cone`` = cos theta_o per light: 1 one-sided, -1 every direction) not
+    facing away."""
     n_pts, n_lights = len(x), len(centers)
     i = dr.arange(mi.UInt32, n_pts * n_lights)
     xp, lid = i // n_lights, i % n_lights
-    d = dr.norm(dr.gather(mi.Point3f, _p(x), xp) - dr.gather(mi.Point3f, _p(centers), lid))
-    hit = in_range(d, dr.gather(mi.Float, _f(bounds), lid), dr.gather(mi.Float, _f(rng), lid))
+    px, c, R = dr.gather(mi.Point3f, _p(x), xp), dr.gather(mi.Point3f, _p(centers), lid), dr.gather(mi.Float, _f(bounds), lid)
+    d = dr.norm(px - c)
+    hit = in_range(d, R, dr.gather(mi.Float, _f(rng), lid))
+    if normals is not None:
+        w = dr.gather(mi.Vector3f, mi.Vector3f(_p(normals)), lid)
+        hit &= ~faces_away(px, c, R, w, dr.gather(mi.Float, _f(cone), lid), _FACE_LIGHT)
     return np.array(mi.UInt32(hit)).reshape(n_pts, n_lights)
 
 
-def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0, x=None):
+def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0, x=None, normals=None, cone=None):
     rng_np = np.random.default_rng(seed)
     lo, hi = centers.min(0) - 1, centers.max(0) + 1
     if x is None:
         x = rng_np.uniform(lo, hi, (n_pts, 3))
         x[: n_pts // 4] = centers[rng_np.integers(0, len(centers), n_pts // 4)]  # points at the lights too
-    tree = SphereTree(centers)
+    angles = None if cone is None else np.where(cone < 0, np.pi, 0.0)
+    tree = SphereTree(centers, radii=bounds, normals=normals, cone_angles=angles)
     total = 0
     for p in range(passes):
         r = ranges.random_range(r_t, ranges.draw_xi(len(centers), seed, p)).astype(np.float32)
-        tree.refit(_p(centers), _f(bounds) + _f(r))
         got, visited = tree_survivors(tree, x, centers, bounds, r)
-        want = brute_survivors(x, centers, bounds, r)
+        want = brute_survivors(x, centers, bounds, r, normals, cone)
         assert np.array_equal(got, want), f"pass {p}: {np.sum(got != want)} (point, light) pairs differ"
         assert visited.max() <= tree.num_nodes
         total += want.sum()
@@ -71,8 +77,7 @@ def test_every_copy_equals_brute_force_with_its_own_ranges():
     c, bounds, r_t = rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.2, n), rng.uniform(0.05, 1.0, n)
     v = ranges.rotate_sets(ranges.one_minus_xi(n, 9, 2), copies)  # (copies, n)
     r = ranges.range_from_survival(r_t, v).astype(np.float32)
-    tree = SphereTree(c, copies=copies)
-    tree.refit(_p(c), _f(np.repeat(bounds, copies)) + _f(r.T.ravel()))
+    tree = SphereTree(c, copies=copies, radii=bounds)
     x = rng.uniform(-6, 6, (n_pts, 3))
     copy = rng.integers(0, copies, n_pts).astype(np.uint32)
     got, _ = tree_survivors(tree, x, c, bounds, r.T.ravel(), copy)
@@ -112,9 +117,7 @@ def test_refit_follows_new_ranges():
     x = rng.uniform(-2, 2, (200, 3))
     tree = SphereTree(c)
     small, large = np.full(128, 0.01, np.float32), np.full(128, 10.0, np.float32)
-    tree.refit(_p(c), _f(large))
     assert tree_survivors(tree, x, c, b, large)[0].all()
-    tree.refit(_p(c), _f(small))
     got, _ = tree_survivors(tree, x, c, b, small)
     assert np.array_equal(got, brute_survivors(x, c, b, small))
     assert got.sum() < 10
@@ -144,10 +147,10 @@ def _contained_shortfall(offset):
     from slc.sphere_tree import NO_LIGHT
     c, b, r_t, _ = _far_lights(offset)
     r = ranges.random_range(r_t, ranges.draw_xi(len(c), 0, 0)).astype(np.float32)
-    tree = SphereTree(c)
-    radii = (b.astype(np.float32) + r).astype(np.float32)
-    tree.refit(_p(c), _f(radii))
-    spheres = np.array(tree.node_sphere, np.float64).reshape(-1, 4)
+    tree = SphereTree(c, radii=b)
+    radii = b.astype(np.float32).astype(np.float64) + r
+    tree.refit(_f(r))
+    spheres = tree.spheres()
     nc, nr = spheres[:, :3], spheres[:, 3]
     c32 = c.astype(np.float32).astype(np.float64)
     worst = -np.inf
@@ -163,9 +166,57 @@ def test_far_node_spheres_hold_their_lights(offset):
     assert _contained_shortfall(offset) <= 0
 
 
-def test_far_node_spheres_miss_lights_without_the_coordinate_margin(monkeypatch):
-    """Negative control: with the margin relative to the radius only (the old one), node spheres
-    at 10^4 miss their lights' spheres."""
-    from slc import sphere_tree
-    monkeypatch.setattr(sphere_tree, "_COORD", 0.0)
-    assert _contained_shortfall(1e4) > 0
+def _facing_lights(n, rng, spread):
+    """Triangle-like lights with unit normals: all facing down (``spread`` 0) or scattered by
+    ``spread``, and a few that light every direction (cone -1)."""
+    c = rng.uniform(-4, 4, (n, 3))
+    nrm = np.array([0.0, -1.0, 0.0]) + spread * rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    cone = np.where(rng.random(n) < 0.05, -1.0, 1.0)
+    return c, rng.uniform(0, 0.1, n), nrm, cone
+
+
+@pytest.mark.parametrize("spread", [0.0, 0.3, 10.0])
+def test_orientation_culling_equals_brute_force(spread):
+    """With normal cones the tree still returns exactly the brute-force survivors (in range and
+    not facing away), and the orientation test removes survivors that the range test keeps."""
+    rng = np.random.default_rng(5)
+    c, b, nrm, cone = _facing_lights(400, rng, spread)
+    r_t = rng.uniform(0.3, 2.0, len(c))
+    x = np.concatenate([rng.uniform(-5, 5, (300, 3)), c + 1e-3 * rng.normal(size=c.shape)])
+    kept = check(c, b, r_t, passes=2, x=x, normals=nrm, cone=cone)
+    r = ranges.random_range(r_t, ranges.draw_xi(len(c), 0, 0)).astype(np.float32)
+    assert brute_survivors(x, c, b, r).sum() > brute_survivors(x, c, b, r, nrm, cone).sum() > 0 < kept
+
+
+def test_lights_culled_by_orientation_cannot_light_the_point():
+    """Every (point, light) pair the orientation test removes has the point behind the plane of
+    every point of the light's bounding sphere: the light's contribution there is exactly 0."""
+    rng = np.random.default_rng(6)
+    c, b, nrm, cone = _facing_lights(300, rng, 0.5)
+    x = rng.uniform(-5, 5, (400, 3))
+    big = np.full(len(c), 1e6, np.float32)
+    culled = (brute_survivors(x, c, b, big) == 1) & (brute_survivors(x, c, b, big, nrm, cone) == 0)
+    assert culled.sum() > 1000
+    p, li = np.nonzero(culled)
+    assert np.all(cone[li] > 0)
+    assert np.all(np.sum((x[p] - c[li]) * nrm[li], axis=1) + b[li] < 0)
+
+
+def test_node_cones_hold_their_lights_normals():
+    """Every node's stored cone (float32 axis, cos theta_o) holds the float32 normal of every
+    light below it, and its static sphere holds their bounding spheres."""
+    from slc.sphere_tree import NO_LIGHT
+    rng = np.random.default_rng(7)
+    c, b, nrm, cone = _facing_lights(500, rng, 0.4)
+    tree = SphereTree(c, radii=b, normals=nrm, cone_angles=np.where(cone < 0, np.pi, 0.0))
+    rec = np.array(tree.node_static, np.float64).reshape(-1, 8)
+    n32 = nrm.astype(np.float32).astype(np.float64)
+    c32 = c.astype(np.float32).astype(np.float64)
+    for i in np.nonzero(tree.np_light == NO_LIGHT)[0][::7]:
+        below = tree.np_light[i:tree.np_skip[i]]
+        below = below[below != NO_LIGHT]
+        w, cos_o = rec[i, 4:7], rec[i, 7]
+        if cos_o > -1:
+            assert np.all(n32[below] @ w / np.linalg.norm(w) >= cos_o) and np.all(cone[below] > 0)
+        assert np.all(np.linalg.norm(c32[below] - rec[i, :3], axis=1) + b[below] <= rec[i, 3])

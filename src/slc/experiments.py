@@ -76,7 +76,7 @@ def walk_stats(job, sampler):
     for p in range(8):
         t0 = time.perf_counter()
         sampler.begin_pass(0, p)
-        dr.eval(sampler.tree.node_sphere)
+        dr.eval(sampler.tree.node_radius)
         dr.sync_thread()
         refit.append(time.perf_counter() - t0)
         state, nodes = sampler.survivors(si.p, smp, si.is_valid(), si.sh_frame.n)

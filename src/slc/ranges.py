@@ -109,8 +109,23 @@ def rotate_sets(v, sets):
     huge ranges keep v's float64 resolution.
     """
     v = np.asarray(v, np.float64)
-    w = v[None, :] - np.arange(int(sets), dtype=np.float64)[:, None] / int(sets)
+    return np.stack([rotate_set(v, m, sets) for m in range(int(sets))])
+
+
+def rotate_set(v, m, sets):
+    """Set m of ``rotate_sets``: v - m/sets wrapped into (0, 1] (one set at a time: no (sets, n) array)."""
+    w = np.asarray(v, np.float64) - m / int(sets)
     return np.where(w > 0, w, w + 1.0)
+
+
+def set_ranges(r_t, v, sets):
+    """float32 (n, sets) random ranges of every light in every set of ``rotate_sets`` (light-major:
+    light i's sets side by side, as the sphere tree's copies), one set at a time, so that no
+    float64 (sets, n) temporary is made (10^6 lights x 16 sets: 128 MB each)."""
+    out = np.empty((len(v), int(sets)), np.float32)
+    for m in range(int(sets)):
+        out[:, m] = range_from_survival(r_t, rotate_set(v, m, sets))
+    return out
 
 
 def range_from_survival(r_t, v):

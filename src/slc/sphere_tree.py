@@ -3,42 +3,73 @@
 Light i's sphere in a pass has centre c_i and radius R_i + r_i (bounding radius plus random
 range). The shading points of a path tracer are not on screen, so culling is a tree query: find
 every light whose sphere contains x. The ranges change every pass, so the topology is built once
-(on the CPU, from the centres alone) and the node spheres are refit every pass, bottom-up, one
+(on the CPU, from the centres alone) and the node radii are refit every pass, bottom-up, one
 Dr.Jit kernel per tree level.
 
 Topology: lights sorted by Morton code, split top-down at the highest Morton bit that differs in
-the range (a spatial median, as in an LBVH; the middle when all codes are equal). Layout: preorder,
-so the left child of node i is i + 1 and a subtree of n leaves has 2n - 1 nodes; ``skip[i]`` is the
-node after i's subtree, which makes the walk stackless: ``node = inside ? node + 1 : skip[node]``.
-Leaves hold one light and are tested with the exact per-light test (``in_range``), the same
-expression brute force uses, so the tree returns exactly the brute-force survivors.
+the range (a spatial median, as in an LBVH; the middle when all codes are equal), all ranges of
+one depth at once (numpy). Layout: preorder, so the left child of node i is i + 1 and a subtree of
+n leaves has 2n - 1 nodes (a node of leaf range [lo, hi) is node 2 lo + its number of left turns);
+``skip[i]`` is the node after i's subtree, which makes the walk stackless:
+``node = inside ? node + 1 : skip[node]``. Leaves hold one light and are tested with the exact
+per-light test (``in_range`` and ``faces_away``), the same expressions brute force uses, so the
+tree returns exactly the brute-force survivors.
 
-With ``copies`` > 1 the tree holds that many sets of node spheres over one topology (the sampler's
-xi sets, ``ranges.rotate_sets``), interleaved so that the copies of one node (and of one light's
-radius) are adjacent: copy m of node j is entry j * copies + m, copy m of light i has radius
-``radii[i * copies + m]``. All copies are refit by the same per-level kernels, and each point
-walks the copy it is given.
+Static centres, per-pass radii: a node's centre c_N (the middle of its lights' centres' box) never
+moves; only its radius depends on the ranges. With D the distance from a child's centre to its
+parent's, a refit is r_N = max over the two children of (D + b + r_child), b = R_i for a leaf
+child (whose r is its light's range) and 0 for an inner one: a sphere around both children's
+spheres. The whole static part (centres, D + b, the float32 margins) is computed once, so a pass
+stores and refits one float per node and ``copies``: the sampler's xi sets (``ranges.rotate_sets``)
+share the topology, the centres and the cones, and differ only in their radii, interleaved so that
+the copies of one node are adjacent (copy m of node j is entry j * copies + m; one packet gather
+and one packet scatter per node in the refit).
 
-Node spheres are 4-float records (centre, radius), as are the lights' (centre, bounding radius R):
-a visited node costs one packet gather of its topology and one of its sphere, where separate
-arrays cost a scalar gather per float (several times slower on a CPU).
+Orientation: every node also stores a cone bounding its one-sided emitters' normals (axis w, half
+angle theta_o; a light that emits in all directions has theta_o = pi) and a static sphere (c_N, G)
+around its lights' bounding spheres. No point of a light below N can light x when
+
+    max over y in the sphere, n in the cone of  n . (x - y)  =  |x - c| cos(max(phi - theta_o, 0)) + G  <=  -mu,
+
+phi the angle between w and x - c: then every light below faces away from x, its contribution is
+exactly 0, and the subtree is skipped (``faces_away``; mu, a margin for float32 rounding, is larger
+at inner nodes than at leaves, so that a culled node always holds only lights whose own test
+culls them). A light alone is the same test with its own normal, theta_o = 0 and G = R_i: x lies
+behind the light's plane by more than R_i + mu.
+
+A node is one 4-word topology record (light, skip, parent, depth) and one 8-float static record
+(c, G, w, cos theta_o; a leaf's is its light's centre, R_i and normal), read by packet gathers, and
+one radius per copy.
 
 ``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
 test: the random-range test of this module (``walk``) or the per-point roulette of
 ``hierarchical_rr``.
 """
+import math
 import time
 
 import numpy as np
 
-from slc.backend import dr, mi, records
+from slc.backend import dr, mi, records, shifted
+from slc.light_bounds import cone_union
 
 NO_LIGHT = 0xFFFFFFFF
-# Node spheres are inflated so that float32 rounding in the merge can never make a node exclude a
+# Node radii are inflated so that float32 rounding in the refit can never make a node exclude a
 # point that a child (or light) contains: relative to the radius (the distance test's own
 # rounding), absolute, and relative to the centre's coordinates (|c|_1 * 2^-21, 16 half-ulps: the
-# merged centre is rounded to float32, an error that grows with |c|, not with the radius).
+# distance to a float32 centre has an error that grows with |c|, not with the radius).
 _REL, _ABS, _COORD = 1e-5, 1e-6, 2.0 ** -21
+#: Margins of the orientation test relative to |x - c|_1-scale quantities (module docstring):
+#: a light's own and a node's; the gap between them covers both tests' float32 rounding.
+_FACE_LIGHT, _FACE_NODE = 1e-5, 3e-5
+#: A node's radius is refit from its descendants this many levels down (or the leaves above them):
+#: one level (the children) lets the distances between centres add up along every path, and the
+#: spheres grow by ~0.7 of their extent (measured: 139 nodes per walk on building-5k, against 106
+#: for 3 levels, 101 for 4 and 94 for the exact maximum over every light below).
+SKIP = 3
+#: Widening of a node's normal cone (radians): its float32 axis and cosine still hold every
+#: light's float32 normal.
+_CONE_PAD = 1e-4
 
 
 def morton_codes(points):
@@ -55,19 +86,44 @@ def morton_codes(points):
     return (spread(q[:, 0]) << 2) | (spread(q[:, 1]) << 1) | spread(q[:, 2])
 
 
-def _split(codes, lo, hi):
-    """Split [lo, hi) of sorted codes at the highest differing bit (middle if all are equal)."""
-    a, b = int(codes[lo]), int(codes[hi - 1])
-    if a == b:
-        return (lo + hi) // 2
-    bit = 1 << ((a ^ b).bit_length() - 1)
-    prefix = (b >> (bit.bit_length() - 1)) << (bit.bit_length() - 1)  # first code with the bit set
-    return int(np.searchsorted(codes[lo:hi], prefix, side="left")) + lo
+def highest_bit(v):
+    """Index of the highest set bit of each (non-zero) uint64."""
+    v, out = v.copy(), np.zeros(len(v), np.uint64)
+    for s in (32, 16, 8, 4, 2, 1):
+        big = v >= (np.uint64(1) << np.uint64(s))
+        out[big] += np.uint64(s)
+        v[big] >>= np.uint64(s)
+    return out
+
+
+def splits(codes, lo, hi):
+    """Split each [lo, hi) of sorted codes at the highest differing bit (the middle if all equal)."""
+    a, b = codes[lo], codes[hi - 1]
+    mid = (lo + hi) // 2
+    diff = a != b
+    bit = highest_bit(a[diff] ^ b[diff])
+    prefix = (b[diff] >> bit) << bit  # the first code with the bit set
+    mid[diff] = np.searchsorted(codes, prefix, side="left")
+    return mid
 
 
 def in_range(dist, bound_radius, rng):
     """The culling test of one light: its random sphere contains x (|x - c| - R < r)."""
     return dist - bound_radius < rng
+
+
+def faces_away(x, c, g, w, cos_o, margin):
+    """No point within g of c emitting along a normal within theta_o of w lights x (module docstring).
+
+    ``margin``: ``_FACE_LIGHT`` for a light, ``_FACE_NODE`` for a node. A light that emits in all
+    directions (cos_o = -1) never faces away."""
+    v = x - c
+    d = dr.norm(v)
+    along = dr.dot(w, v)
+    sin_o = dr.safe_sqrt(1.0 - dr.square(cos_o))
+    reach = dr.select(along >= d * cos_o, d, along * cos_o + dr.safe_sqrt(dr.square(d) - dr.square(along)) * sin_o)
+    mu = margin * (dr.abs(v.x) + dr.abs(v.y) + dr.abs(v.z) + g + dr.abs(x.x) + dr.abs(x.y) + dr.abs(x.z))
+    return reach + g <= -mu
 
 
 def copy_entry(i, copies, copy):
@@ -76,7 +132,8 @@ def copy_entry(i, copies, copy):
 
 
 def light_records(centers, bounds):
-    """The lights' (centre, bounding radius R) records that ``SphereTree.walk`` tests leaves with."""
+    """The lights' (centre, bounding radius R) records (one packet gather): the sampler's
+    survival probability and the naive walk read them."""
     return records((centers.x, centers.y, centers.z, bounds))
 
 
@@ -86,28 +143,25 @@ def sphere(table, i, active=True):
     return mi.Point3f(s.x, s.y, s.z), s.w
 
 
-def _merge(spheres, left, right):
-    """The smallest sphere around two children's spheres, inflated (``_REL``, ``_ABS``, ``_COORD``);
-    evaluated here, so that no pending gather of ``spheres`` outlives the call: a scatter into an
-    array that a live unevaluated gather reads makes Dr.Jit copy the whole array first."""
-    (c1, r1), (c2, r2) = sphere(spheres, left), sphere(spheres, right)
-    d = dr.norm(c2 - c1)
-    one_holds_two, two_holds_one = d + r2 <= r1, d + r1 <= r2
-    rm = 0.5 * (d + r1 + r2)
-    cm = dr.fma(c2 - c1, (rm - r1) / dr.maximum(d, 1e-30), c1)
-    cm = dr.select(one_holds_two, c1, dr.select(two_holds_one, c2, cm))
-    rm = dr.select(one_holds_two, r1, dr.select(two_holds_one, r2, rm))
-    coord = dr.abs(cm.x) + dr.abs(cm.y) + dr.abs(cm.z)
-    rm = rm * (1 + _REL) + _ABS + _COORD * coord
-    merged = mi.Vector4f(cm.x, cm.y, cm.z, rm)
-    dr.eval(merged)
-    return merged
+def _up(v):
+    """float64 -> the float32 values at or above it (as float64)."""
+    f = np.asarray(v, np.float64).astype(np.float32)
+    return np.where(f.astype(np.float64) < v, np.nextafter(f, np.float32(np.inf)), f).astype(np.float64)
+
+
+def _f32(a):
+    return mi.Float(np.ascontiguousarray(a, np.float32))
 
 
 class SphereTree:
-    """Stackless binary tree over a fixed set of lights (indices into the caller's arrays)."""
+    """Stackless binary tree over a fixed set of lights (indices into the caller's arrays).
 
-    def __init__(self, centers, lights=None, copies=1):
+    ``centers`` (n, 3) for every light of the caller; ``radii`` (bounding radius R per light),
+    ``normals`` (unit cone axis per light) and ``cone_angles`` (theta_o per light: 0 for a one-sided
+    triangle, pi for an emitter that lights every direction) for the orientation test; without
+    them R = 0 and no light faces away."""
+
+    def __init__(self, centers, lights=None, copies=1, radii=None, normals=None, cone_angles=None):
         t0 = time.perf_counter()
         centers = np.asarray(centers, np.float64)
         lights = np.arange(len(centers)) if lights is None else np.asarray(lights)
@@ -123,21 +177,23 @@ class SphereTree:
         depth = np.zeros(M, np.int32)
         right = np.zeros(M, np.uint32)
         parent = np.zeros(M, np.uint32)  # the root's parent is itself (0)
-        stack, nid = [(0, n, 0)], 0
-        while stack:
-            lo, hi, d = stack.pop()
-            i = nid
-            nid += 1
-            depth[i] = d
-            skip[i] = i + 2 * (hi - lo) - 1
-            if hi - lo == 1:
-                light[i] = sorted_lights[lo]
-                continue
-            mid = _split(codes, lo, hi)
-            right[i] = i + 2 * (mid - lo)
-            parent[i + 1] = parent[right[i]] = i
-            stack.append((mid, hi, d + 1))  # popped after the whole left subtree
-            stack.append((lo, mid, d + 1))
+        lo, hi, ids, d = np.array([0]), np.array([n]), np.array([0]), 0
+        levels = []  # (internal node ids, their right children) per depth
+        while len(lo):
+            depth[ids] = d
+            skip[ids] = ids + 2 * (hi - lo) - 1
+            one = hi - lo == 1
+            light[ids[one]] = sorted_lights[lo[one]]
+            lo, hi, ids = lo[~one], hi[~one], ids[~one]
+            if not len(lo):
+                break
+            mid = splits(codes, lo, hi)
+            r = ids + 2 * (mid - lo)
+            right[ids] = r
+            parent[ids + 1] = parent[r] = ids
+            levels.append((ids, r))
+            lo, hi, ids = np.concatenate([lo, mid]), np.concatenate([mid, hi]), np.concatenate([ids + 1, r])
+            d += 1
         self.num_nodes, self.num_lights = M, n
         self.np_light, self.np_skip, self.np_depth = light, skip, depth
         self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
@@ -145,43 +201,90 @@ class SphereTree:
         self.node_light, self.node_parent = mi.UInt32(light), mi.UInt32(parent)
         # (light, skip, parent, depth) per node: one packet gather per step of the walk.
         self.node_topology = mi.UInt32(np.stack([light, skip, parent, depth.astype(np.uint32)], 1).ravel())
-        leaves = np.nonzero(light != NO_LIGHT)[0]
+        self._static(centers, radii, normals, cone_angles, levels)
         self.copies = int(copies)
-        every = np.arange(self.copies, dtype=np.uint32)
-
-        def every_copy(index):  # node (or light) indices -> that entry in every copy
-            return mi.UInt32((index.astype(np.uint32)[:, None] * np.uint32(self.copies) + every).ravel())
-
-        self._leaf_node, self._leaf_light = every_copy(leaves), every_copy(light[leaves])
-        self._leaf_center = mi.UInt32(np.repeat(light[leaves], self.copies))
-        self._levels = []  # deepest first: (internal nodes, left children, right children)
-        for d in range(self.depth, -1, -1):
-            idx = np.nonzero((depth == d) & (light == NO_LIGHT))[0].astype(np.uint32)
-            if len(idx):
-                self._levels.append((every_copy(idx), every_copy(idx + 1), every_copy(right[idx])))
-        self.node_sphere = dr.zeros(mi.Float, 4 * M * self.copies)  # (centre, radius) per entry
+        self._leaf_nodes = mi.UInt32(np.nonzero(light != NO_LIGHT)[0].astype(np.uint32))
+        self._leaf_lights = mi.UInt32(light[light != NO_LIGHT])
+        self.node_radius = dr.zeros(mi.Float, M * self.copies)
         self.build_seconds = time.perf_counter() - t0
+
+    def _static(self, centers, radii, normals, cone_angles, levels):
+        """Static node records (centre, G, cone) and the per-level refit constants."""
+        M, light = self.num_nodes, self.np_light
+        leaf = light != NO_LIGHT
+        lid = light[leaf].astype(np.int64)
+        c32 = lambda a: np.asarray(a, np.float32).astype(np.float64)  # noqa: E731
+        lo, hi = np.zeros((M, 3)), np.zeros((M, 3))
+        G, axis, theta = np.zeros(M), np.zeros((M, 3)), np.full(M, math.pi)
+        lo[leaf] = hi[leaf] = centers[lid]
+        G[leaf] = c32(np.zeros(len(lid)) if radii is None else np.asarray(radii, np.float64)[lid])
+        if normals is not None:
+            axis[leaf] = np.asarray(normals, np.float64)[lid]
+            theta[leaf] = np.asarray(cone_angles, np.float64)[lid]
+        for ids, r in reversed(levels):  # deepest first: children are final
+            lo[ids], hi[ids] = np.minimum(lo[ids + 1], lo[r]), np.maximum(hi[ids + 1], hi[r])
+        center = c32(0.5 * (lo + hi))
+        center[leaf] = c32(centers[lid])  # a leaf's centre is its light's own float32 centre
+        right = self.np_right
+        for ids, r in reversed(levels):  # static G (the cone test's sphere) and cones, bottom-up
+            for ch in (ids + 1, r):
+                G[ids] = np.maximum(G[ids], _up((np.linalg.norm(center[ch] - center[ids], axis=1) + G[ch])
+                                                * (1 + _REL) + _ABS))
+            if normals is not None:
+                w, t = cone_union(axis[ids + 1], theta[ids + 1], axis[r], theta[r])
+                axis[ids], theta[ids] = w, np.minimum(t, math.pi)
+        self._levels = []
+        for ids, _ in reversed(levels):  # each node's descendants SKIP levels down (or leaves above them)
+            front = ids[:, None]
+            for _ in range(SKIP):
+                f_leaf = leaf[front]
+                front = np.concatenate([np.where(f_leaf, front, front + 1), np.where(f_leaf, front, right[front])], 1)
+            dist = np.linalg.norm(center[front] - center[ids][:, None], axis=2)
+            reach = _up(_up(dist * (1 + 1e-7)) + np.where(leaf[front], G[front], 0.0))  # + b: R_i below a leaf
+            pad = _up(_ABS + _COORD * np.abs(center[ids]).sum(axis=1))
+            self._levels.append((mi.UInt32(ids.astype(np.uint32)), mi.UInt32(front.T.astype(np.uint32).ravel()),
+                                 _f32(reach.T.ravel()), _f32(pad)))
+        inner = ~leaf
+        theta[inner] = np.where(theta[inner] + _CONE_PAD >= math.pi, math.pi, theta[inner] + _CONE_PAD)
+        cos_o = np.where(theta >= math.pi, -1.0, np.cos(theta))
+        cos_o[leaf] = np.where(theta[leaf] >= math.pi, -1.0, 1.0) if normals is not None else -1.0
+        rec = np.concatenate([center, G[:, None], axis, cos_o[:, None]], 1).astype(np.float32)
+        rec[leaf, 3] = G[leaf]  # exactly the light's float32 R (the in_range test's)
+        self.node_static = mi.Float(rec.ravel())
 
     @property
     def levels(self):
         return len(self._levels)
 
-    def refit(self, centers, radii):
-        """Node spheres from the lights' spheres (mi.Point3f over all lights, mi.Float over all
-        lights of every copy), bottom-up.
+    def refit(self, ranges):
+        """Node radii from the lights' ranges (mi.Float, light-major: light i's copies side by side),
+        bottom-up: a leaf's radius is its light's range r, a parent's r_N = max over its children
+        of (D + b + r_child) inflated (module docstring); one packet-gather kernel per level,
+        every copy at once."""
+        k = self.copies
+        radius = self.node_radius
+        dr.scatter(radius, dr.gather(mi.ArrayXf, ranges, self._leaf_lights, shape=(k, dr.width(self._leaf_lights))),
+                   self._leaf_nodes)
+        dr.eval(radius)
+        for ids, front, reach, pad in self._levels:
+            n = dr.width(ids)
+            top = None
+            for j in range(1 << SKIP):
+                f = dr.gather(mi.ArrayXf, radius, shifted(front, j * n, n), shape=(k, n))
+                e = shifted(reach, j * n, n)
+                top = [f[m] + e for m in range(k)] if top is None else [dr.maximum(top[m], f[m] + e) for m in range(k)]
+            merged = mi.ArrayXf([dr.fma(t, 1 + _REL, pad) for t in top])
+            dr.eval(merged)  # before the scatter: a pending gather would make Dr.Jit copy the array
+            dr.scatter(radius, merged, ids)
+            dr.eval(radius)
 
-        A parent's sphere is the smallest sphere around its two children's spheres, one tree level at
-        a time (the talk's refit slide; a merge and a scatter kernel per level), every copy at once.
-        Leaves are refit from the lights directly.
-        """
-        spheres = dr.zeros(mi.Float, 4 * self.num_nodes * self.copies)
-        c = dr.gather(mi.Vector4f, records((centers.x, centers.y, centers.z)), self._leaf_center)
-        dr.scatter(spheres, mi.Vector4f(c.x, c.y, c.z, dr.gather(mi.Float, radii, self._leaf_light)), self._leaf_node)
-        dr.eval(spheres)
-        for idx, left, right in self._levels:
-            dr.scatter(spheres, _merge(spheres, left, right), idx)
-            dr.eval(spheres)
-        self.node_sphere = spheres
+    def spheres(self, copy=0):
+        """(centre, radius) per node as numpy (M, 4) float64 for copy ``copy``: a leaf's radius is
+        R + r (its light's random sphere), an inner node's its refit radius (for tests)."""
+        rec = np.array(self.node_static, np.float64).reshape(-1, 8)
+        r = np.array(self.node_radius, np.float64).reshape(-1, self.copies)[:, copy]
+        leaf = self.np_light != NO_LIGHT
+        return np.c_[rec[:, :3], np.where(leaf, rec[:, 3] + r, r)]
 
     def traverse(self, x, test, visit, state, active):
         """The stackless walk from the root for points x, entering the nodes that ``test`` passes.
@@ -209,20 +312,20 @@ class SphereTree:
                                           body=body, labels=("node", "visited", "state"), label="sphere_tree_walk")
         return state, visited
 
-    def walk(self, x, lights, lr, visit, state, active, copy=None):
-        """``traverse`` with the random-range test: enter an inner node whose refit sphere holds
-        x, and a leaf whose light's random sphere does (``in_range``, as brute force); ``lights``:
-        ``light_records`` (centres, bounds R), ``lr`` the ranges r of every copy; ``copy``: the copy
-        each point walks (mi.UInt32; None: copy 0)."""
+    def walk(self, x, visit, state, active, copy=None):
+        """``traverse`` with the random-range test: enter an inner node whose refit sphere holds x
+        and whose lights do not all face away from it, and a leaf whose light's random sphere
+        holds x (``in_range``, as brute force) and that does not face away (``faces_away``);
+        ``copy``: the copy each point walks (mi.UInt32; None: copy 0)."""
         tree = self
 
         def test(node, topo, leaf, state):
-            inner, lid = ~leaf, topo.x
-            c, r = sphere(tree.node_sphere, copy_entry(node, tree.copies, copy), inner)
-            inside = inner & (dr.squared_norm(x - c) <= dr.square(r))
-            lc, lb = sphere(lights, lid, leaf)
-            dist = dr.norm(x - lc)
-            hit = leaf & in_range(dist, lb, dr.gather(mi.Float, lr, copy_entry(lid, tree.copies, copy), leaf))
-            return inside | hit, dist, state
+            s = dr.gather(mi.ArrayXf, tree.node_static, node, shape=(8, dr.width(node)))
+            c, g = mi.Point3f(s[0], s[1], s[2]), s[3]
+            r = dr.gather(mi.Float, tree.node_radius, copy_entry(node, tree.copies, copy))
+            dist = dr.norm(x - c)
+            inside = dr.select(leaf, in_range(dist, g, r), dr.squared_norm(x - c) <= dr.square(r))
+            away = faces_away(x, c, g, mi.Vector3f(s[4], s[5], s[6]), s[7], dr.select(leaf, _FACE_LIGHT, _FACE_NODE))
+            return inside & ~away, dist, state
 
         return self.traverse(x, test, visit, state, active)

@@ -34,7 +34,9 @@ def all_options() -> dict[str, tuple[Option, list[str]]]:
         for opt in cls.OPTIONS:
             if opt.name in out and out[opt.name][0] != opt:
                 raise TypeError(f"option {opt.name!r} is declared twice, differently ({sampler})")
-            out.setdefault(opt.name, (opt, []))[1].append(sampler)
+            owners = out.setdefault(opt.name, (opt, []))[1]
+            if sampler not in owners:  # auto forwards slc's and bvh's, which share light_samples
+                owners.append(sampler)
     return out
 
 

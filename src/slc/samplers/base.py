@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Optional
 
+from slc import args as A
 from slc.backend import mi
 
 if TYPE_CHECKING:
@@ -74,6 +75,11 @@ class Option:
         return "--" + self.name.replace("_", "-")
 
 
+#: Shared by every sampler that draws its choices at random (``LightSampler.estimate``).
+LIGHT_SAMPLES = Option("light_samples", A.positive_int, 1,
+                       "light samples per vertex: N independent draws of the sampler (N shadow rays for uniform, "
+                       "power and bvh; N walks of k each for slc), each weighted 1/N")
+
 #: ``connect(choice, u)``: the integrator's contribution of one choice, with two uniforms u.
 Connect = Callable[[LightChoice, mi.Point2f], mi.Spectrum]
 
@@ -87,25 +93,34 @@ class LightSampler:
     TAKES_SCENE = False               # __init__ takes ``scene`` (the Mitsuba scene; not a user option)
     chooses = False                   # picks among candidates by pilot passes first (auto: slc.render.choose)
 
-    def __init__(self, lights: LightSet):
+    def __init__(self, lights: LightSet, light_samples: int = 1):
         self.lights = lights
+        if int(light_samples) < 1:
+            raise ValueError(f"light_samples must be a positive integer, got {light_samples}")
+        #: N draws per vertex: ``estimate`` weighs each 1/N, and every mass (``sample``'s choices and
+        #: ``mass``) is N times one draw's, the multi-sample MIS count (Veach's n_i p_i).
+        self.light_samples = int(light_samples)
 
     def begin_pass(self, seed: int, pass_index: int) -> None:
         """Per-pass state (stochastic light culling draws new ranges here). Default: none."""
 
     def sample(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool) -> list[LightChoice]:
-        """-> list of ``slots`` LightChoice for shading points x with normals n."""
+        """-> list of ``slots`` LightChoice (one draw; masses already ``light_samples`` times one draw's)
+        for shading points x with normals n."""
         raise NotImplementedError
 
     def estimate(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool,
                  connect: Connect) -> mi.Spectrum:
-        """Next-event estimate: the sum of ``connect(choice, u2)`` over the sampled choices.
+        """Next-event estimate: the mean over ``light_samples`` independent draws of the sum of
+        ``connect(choice, u2)`` over the sampled choices.
 
         Samplers that connect to a number of lights not known in advance override this.
         """
-        total = mi.Spectrum(0.0)
-        for choice in self.sample(x, n, sampler, active):
-            total += connect(choice, sampler.next_2d(active))
+        total, N = mi.Spectrum(0.0), self.light_samples
+        for _ in range(N):
+            for c in self.sample(x, n, sampler, active):
+                total += connect(LightChoice(c.index, c.weight / N, c.mass, c.active) if N > 1 else c,
+                                 sampler.next_2d(active))
         return total
 
     def mass(self, x: mi.Point3f, n: mi.Normal3f, index: mi.UInt32, active: mi.Bool) -> mi.Float:

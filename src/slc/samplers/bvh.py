@@ -29,17 +29,22 @@ frequency off its pmf by up to ~1/64.
 root through the parent array, multiplying the same p_0 or 1 - p_0 (the product does not depend
 on the order, up to float64 rounding).
 """
+import math
 import time
 
 import numpy as np
 
 from slc.backend import dr, mi
-from slc.light_bounds import (BoundsTable, cone_union, light_bounds, orientation_measure,
+from slc.light_bounds import (Bounds, BoundsTable, cone_union, light_bounds, orientation_measure,
                               union_segments)
+from slc.sphere_tree import highest_bit, morton_codes
 from slc import args as A
-from slc.samplers.base import LightChoice, LightSampler, Option
+from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
 
 BUCKETS = 12
+#: Nodes of more lights than this are split by the SAOH, estimated from this many of their lights
+#: (docs/bvh.md: build time and the equal-time RMSE it costs).
+SAOH_MIN, SAOH_SAMPLES = 64, 512
 NONE = np.uint32(0xFFFFFFFF)
 
 
@@ -94,8 +99,8 @@ def _cost(phi, lo, hi, theta_o, theta_e):
 def _best_splits(b, seg, nseg, node_lo, node_hi):
     """SAOH over 12 buckets x 3 axes for the members ``b`` of segments ``seg`` (0..nseg-1).
 
-    -> (axis, bucket, bucket id of each member along every axis); bucket -1 where no split
-    leaves both sides non-empty (all centroids equal)."""
+    -> (axis, bucket, per-segment centroid minimum and extent (nseg, 3)); bucket -1 where no
+    split leaves both sides non-empty (all centroids equal)."""
     c = 0.5 * (b.lo + b.hi)
     starts = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
     cmin, cmax = np.minimum.reduceat(c, starts), np.maximum.reduceat(c, starts)
@@ -103,12 +108,9 @@ def _best_splits(b, seg, nseg, node_lo, node_hi):
     best = np.full(nseg, np.inf)
     best_axis = np.zeros(nseg, np.int64)
     best_bucket = np.full(nseg, -1)
-    buckets = np.empty((3, len(seg)), np.int64)
     for a in range(3):
         ext = cmax[:, a] - cmin[:, a]
-        rel = (c[:, a] - cmin[seg, a]) / np.where(ext > 0, ext, 1.0)[seg]
-        buckets[a] = np.clip((rel * BUCKETS).astype(np.int64), 0, BUCKETS - 1)
-        stats = _bucket_bounds(b, seg * BUCKETS + buckets[a], nseg * BUCKETS)
+        stats = _bucket_bounds(b, seg * BUCKETS + _bucket(c[:, a], cmin[seg, a], ext[seg]), nseg * BUCKETS)
         # Bucket-major layout (BUCKETS, nseg, ...) so that the scans touch contiguous rows.
         stats = [np.ascontiguousarray(np.moveaxis(s.reshape((nseg, BUCKETS) + s.shape[1:]), 1, 0))
                  for s in stats]
@@ -122,7 +124,35 @@ def _best_splits(b, seg, nseg, node_lo, node_hi):
         cj = cost[j, np.arange(nseg)]
         better = cj < best
         best[better], best_axis[better], best_bucket[better] = cj[better], a, j[better]
-    return best_axis, best_bucket, buckets
+    return best_axis, best_bucket, cmin, cmax - cmin
+
+
+def _morton_splits(codes, starts, counts):
+    """Left sizes of segments split at their highest differing Morton bit (half where all codes
+    are equal); ``codes`` need only be sorted within each segment."""
+    a, b = codes[starts], codes[starts + counts - 1]
+    nleft = counts // 2
+    k = np.flatnonzero(a != b)
+    if len(k):
+        bit = highest_bit(a[k] ^ b[k])
+        prefix = (b[k] >> bit) << bit  # the first code with the bit set
+        rank = np.arange(len(k), dtype=np.uint64) << np.uint64(32)  # codes have 30 bits
+        key = np.repeat(rank, counts[k]) | codes[_segment_positions(starts[k], counts[k])]
+        nleft[k] = np.searchsorted(key, rank | prefix) - (np.cumsum(counts[k]) - counts[k])
+    return nleft
+
+
+def _bucket(c, cmin, ext):
+    """Bucket of centroid coordinates c in [cmin, cmin + ext] (12 equal buckets)."""
+    rel = (c - cmin) / np.where(ext > 0, ext, 1.0)
+    return np.clip((rel * BUCKETS).astype(np.int64), 0, BUCKETS - 1)
+
+
+def _union2(a, b):
+    """Bounds of the row pairs (a_i, b_i): what a parent bounds of its two children."""
+    w, t = cone_union(a.axis, a.theta_o, b.axis, b.theta_o)
+    return Bounds(np.minimum(a.lo, b.lo), np.maximum(a.hi, b.hi), w, np.minimum(t, math.pi),
+                  np.maximum(a.theta_e, b.theta_e), a.phi + b.phi, a.two_sided | b.two_sided)
 
 
 class LightTree:
@@ -133,58 +163,41 @@ class LightTree:
     def __init__(self, bounds, leaf_size=1):
         t0 = time.perf_counter()
         lights = np.flatnonzero(bounds.phi > 0)
-        self.order = lights.copy()
+        centroid = 0.5 * (bounds.lo + bounds.hi)
+        codes = morton_codes(centroid[lights])
+        perm = np.argsort(codes, kind="stable")
+        self.order, codes = lights[perm], codes[perm]  # Morton order inside every node, throughout
         N = len(lights)
         starts, counts = np.array([0]), np.array([N])
         ids, parent_of = np.array([0]), np.array([NONE])
-        node_bounds, parents, childs, firsts, cnts, level_ids = [], [], [], [], [], []
+        parents, childs, firsts, cnts, level_ids = [], [], [], [], []
         num_nodes, depth = 1, 0
         while len(starts):
-            pos = _segment_positions(starts, counts)
-            members = self.order[pos]
-            seg = np.repeat(np.arange(len(starts)), counts)
-            mb = bounds.take(members)
-            nb = union_segments(mb, np.cumsum(counts) - counts)
             split = counts > leaf_size
             child = np.full(len(starts), NONE)
             child[split] = num_nodes + 2 * np.arange(split.sum())
-            node_bounds.append(nb), parents.append(parent_of), childs.append(child)
+            parents.append(parent_of), childs.append(child)
             firsts.append(np.where(split, 0, starts)), cnts.append(np.where(split, 0, counts))
             level_ids.append(ids)
             if not split.any():
                 break
-            # Split the segments with too many lights; members of the others are dropped.
-            keep = split[seg]
-            sidx = np.cumsum(split) - 1
-            mseg = sidx[seg[keep]]
-            axis, bucket, bk = _best_splits(mb.take(keep), mseg, split.sum(),
-                                            nb.lo[split], nb.hi[split])
-            local = pos[keep] - np.repeat(starts[split], counts[split])
-            half = np.repeat(counts[split] // 2, counts[split])
-            mine = bk[axis[mseg], np.arange(len(mseg))]
-            right = np.where(bucket[mseg] >= 0, mine > bucket[mseg], local >= half)
-            perm = np.argsort(mseg * 2 + right, kind="stable")
-            self.order[pos[keep]] = members[keep][perm]
-            nleft = np.bincount(mseg, ~right, split.sum()).astype(np.int64)
             s, c = starts[split], counts[split]
+            nleft = self._split(bounds, codes, s, c)
             starts = np.stack([s, s + nleft], 1).ravel()
             counts = np.stack([nleft, c - nleft], 1).ravel()
-            ids = child[split][:, None] + np.array([0, 1])
-            ids = ids.ravel()
-            parent_of = np.repeat(np.flatnonzero(split), 2).astype(np.uint32)
-            parent_of = level_ids[-1][parent_of].astype(np.uint32)
+            ids = (child[split][:, None] + np.array([0, 1])).ravel()
+            parent_of = level_ids[-1][np.repeat(np.flatnonzero(split), 2)].astype(np.uint32)
             num_nodes += 2 * split.sum()
             depth += 1
         # Scatter the per-level rows into breadth-first node order.
         idx = np.concatenate(level_ids)
         inv = np.empty(num_nodes, np.int64)
         inv[idx] = np.arange(num_nodes)
-        cat = lambda arrs: np.concatenate(arrs)[inv]
-        self.bounds = type(bounds)(*(np.concatenate([getattr(b, f) for b in node_bounds])[inv]
-                                     for f in bounds.__dataclass_fields__))
+        cat = lambda arrs: np.concatenate(arrs)[inv]  # noqa: E731
         self.parent, self.child = cat(parents).astype(np.uint32), cat(childs).astype(np.uint32)
         self.first, self.count = cat(firsts).astype(np.uint32), cat(cnts).astype(np.uint32)
         self.num_nodes, self.depth, self.leaf_size = num_nodes, depth, leaf_size
+        self.bounds = self._bounds(bounds, level_ids)
         # Leaf of every light (NONE for the lights left out).
         self.leaf_of = np.full(len(bounds), NONE)
         leaves = np.flatnonzero(self.count > 0)
@@ -192,14 +205,61 @@ class LightTree:
             np.repeat(leaves, self.count[leaves])
         self.build_seconds = time.perf_counter() - t0
 
+    def _split(self, bounds, codes, starts, counts):
+        """Split the segments [start, start + count) of ``order`` in place (each side keeps its
+        Morton order) -> the left side's size. Segments of more than ``SAOH_MIN`` lights take the
+        SAOH split, estimated from at most ``SAOH_SAMPLES`` of their lights (evenly spaced in
+        Morton order: the costs of the buckets are sums, so a sample scales them all alike);
+        smaller ones, and those whose centroids all coincide, split at the highest differing
+        Morton bit (an LBVH's spatial median)."""
+        nleft = _morton_splits(codes, starts, counts)
+        big = np.flatnonzero(counts > SAOH_MIN)
+        if not len(big):
+            return nleft
+        s, c = starts[big], counts[big]
+        take = np.minimum(c, SAOH_SAMPLES)
+        pos = np.repeat(s, take) + (_segment_positions(np.zeros(len(big)), take) * np.repeat(c / take, take)).astype(np.int64)
+        every = _segment_positions(s, c)
+        lights, offsets = self.order[every], np.cumsum(c) - c
+        box_lo, box_hi = np.minimum.reduceat(bounds.lo[lights], offsets), np.maximum.reduceat(bounds.hi[lights], offsets)
+        axis, bucket, cmin, ext = _best_splits(bounds.take(self.order[pos]), np.repeat(np.arange(len(big)), take),
+                                               len(big), box_lo, box_hi)
+        seg = np.repeat(np.arange(len(big)), c)
+        a = axis[seg]
+        cen = 0.5 * (bounds.lo[lights, a] + bounds.hi[lights, a])
+        right = _bucket(cen, cmin[seg, a], ext[seg, a]) > bucket[seg]
+        right &= (bucket >= 0)[seg]  # no SAOH split: every light stays left, then the Morton split holds
+        perm = np.argsort(seg * 2 + right, kind="stable")
+        self.order[every], codes[every] = lights[perm], codes[every][perm]
+        ok = bucket >= 0
+        nleft[big[ok]] = np.bincount(seg, ~right, len(big)).astype(np.int64)[ok]
+        return nleft
+
+    def _bounds(self, bounds, level_ids):
+        """Node bounds bottom-up: a leaf's from its lights, a parent's from its two children."""
+        out = Bounds(*(np.zeros((self.num_nodes,) + getattr(bounds, f).shape[1:], getattr(bounds, f).dtype)
+                       for f in bounds.__dataclass_fields__))
+        leaves = np.flatnonzero(self.count > 0)
+        first, count = self.first[leaves].astype(np.int64), self.count[leaves].astype(np.int64)
+        lb = union_segments(bounds.take(self.order[_segment_positions(first, count)]), np.cumsum(count) - count)
+        for f in bounds.__dataclass_fields__:
+            getattr(out, f)[leaves] = getattr(lb, f)
+        for ids in reversed(level_ids):
+            inner = ids[self.count[ids] == 0]
+            if len(inner):
+                u = _union2(out.take(self.child[inner]), out.take(self.child[inner] + 1))
+                for f in bounds.__dataclass_fields__:
+                    getattr(out, f)[inner] = getattr(u, f)
+        return out
+
 
 class BVHSampler(LightSampler):
     name = "bvh"
     OPTIONS = (Option("leaf_size", A.positive_int, 1, "most lights in one leaf of the light BVH (a leaf of several "
-                                                      "chooses among them by importance)"),)
+                                                      "chooses among them by importance)"), LIGHT_SAMPLES)
 
-    def __init__(self, lights, leaf_size=1):
-        super().__init__(lights)
+    def __init__(self, lights, leaf_size=1, light_samples=1):
+        super().__init__(lights, light_samples)
         leaf_size = int(leaf_size)
         if leaf_size < 1:
             raise ValueError(f"leaf_size must be at least 1, got {leaf_size}")
@@ -280,7 +340,8 @@ class BVHSampler(LightSampler):
         else:
             light = dr.gather(mi.UInt32, self.order, dr.gather(mi.UInt32, self.first, leaf, ok), ok)
         ok &= pmf > 0
-        return [LightChoice(light, mi.Float(dr.select(ok, 1.0 / pmf, 0.0)), mi.Float(dr.select(ok, pmf, 0.0)), ok)]
+        return [LightChoice(light, mi.Float(dr.select(ok, 1.0 / pmf, 0.0)),
+                            mi.Float(dr.select(ok, self.light_samples * pmf, 0.0)), ok)]
 
     @dr.syntax
     def mass(self, x, n, index, active):
@@ -297,7 +358,7 @@ class BVHSampler(LightSampler):
             taken = dr.select(node == c0, p0, 1.0 - p0)
             m *= dr.select(taken > 0, taken, 0.0)  # NaN (both children 0) -> 0
             node = par
-        return mi.Float(dr.select(ok, m, 0.0))
+        return mi.Float(dr.select(ok, self.light_samples * m, 0.0))
 
     def stats(self):
         t = self.tree

@@ -14,7 +14,7 @@ often). The pmf the sampler claims is the one its quantised table realises,
 import numpy as np
 
 from slc.backend import dr, mi
-from slc.samplers.base import FIXED_BITS, LightChoice, LightSampler, fixed_point, uniform_index
+from slc.samplers.base import FIXED_BITS, LIGHT_SAMPLES, LightChoice, LightSampler, fixed_point, uniform_index
 
 
 def alias_table(weights):
@@ -50,9 +50,10 @@ def table_pmf(threshold, alias):
 
 class PowerSampler(LightSampler):
     name = "power"
+    OPTIONS = (LIGHT_SAMPLES,)
 
-    def __init__(self, lights):
-        super().__init__(lights)
+    def __init__(self, lights, light_samples=1):
+        super().__init__(lights, light_samples)
         power = lights.np_power
         if not power.sum() > 0:
             raise ValueError("power sampling needs at least one light with positive power")
@@ -69,7 +70,7 @@ class PowerSampler(LightSampler):
         stay = coin < dr.gather(mi.UInt64, self.threshold, i, active)
         idx = dr.select(stay, i, dr.gather(mi.UInt32, self.alias, i, active))
         m = dr.gather(mi.Float, self.pmf, idx, active)
-        return [LightChoice(idx, dr.select(active & (m > 0), 1.0 / m, 0.0), m, active)]
+        return [LightChoice(idx, dr.select(active & (m > 0), 1.0 / m, 0.0), self.light_samples * m, active)]
 
     def mass(self, x, n, index, active):
-        return dr.gather(mi.Float, self.pmf, index, active)
+        return self.light_samples * dr.gather(mi.Float, self.pmf, index, active)

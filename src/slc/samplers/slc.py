@@ -38,11 +38,11 @@ import numpy as np
 from slc import args as A
 from slc import ranges
 from slc import reservoir as reservoirs
-from slc.backend import dr, mi, upload
+from slc.backend import dr, mi, records, upload
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
-from slc.samplers.base import LightChoice, LightSampler, Option
-from slc.sphere_tree import SphereTree, copy_entry, in_range, light_records, sphere
+from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
+from slc.sphere_tree import _FACE_LIGHT, SphereTree, copy_entry, faces_away, in_range, light_records, sphere
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
 DEFAULT_K = 4
@@ -118,6 +118,7 @@ OPTIONS = (
            "BVH's one-light importance, with the emission and receiver cosines bounded over the light's sphere)",
            TARGETS),
     Option("exposure", A.positive_float, 1.0, "camera exposure E: scales the PNG and, for slc, the light ranges"),
+    LIGHT_SAMPLES,
 )
 
 
@@ -128,8 +129,8 @@ class SLCSampler(LightSampler):
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
-                 target="distance", pilot=None, calibrated=None, sets="auto"):
-        super().__init__(lights)
+                 target="distance", pilot=None, calibrated=None, sets="auto", light_samples=1):
+        super().__init__(lights, light_samples)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
         if culling not in ("tree", "naive"):
@@ -165,14 +166,19 @@ class SLCSampler(LightSampler):
         self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
         self.culling, self.xi, self.sets = culling, xi, int(sets)
         self.spheres = light_records(lights.center, lights.radius)  # (centre, R) per light: one packet gather
-        self.tree = self.hrr = None
+        self.tree = self.hrr = self.facing = None
+        # Shared-xi modes also skip lights that face away from x (an exact zero: sphere_tree).
+        cones = None if xi in PER_POINT else light_bounds(lights)
         if culling == "tree":
-            # every set's bounding radii, R_i repeated per set (light-major, as the tree's copies)
-            self.set_radius = lights.radius if sets == 1 else mi.Float(
-                np.repeat(np.asarray(lights.radius, np.float32), self.sets))
-            self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets)
+            self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets, radii=lights.np_radius,
+                                   normals=None if cones is None else cones.axis,
+                                   cone_angles=None if cones is None else cones.theta_o)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
+        elif cones is not None:  # naive: each light's normal and cone cosine, as the tree's leaves hold them
+            cos_o = np.where(cones.theta_o >= np.pi, -1.0, 1.0)
+            self.facing = records(tuple(mi.Float(np.ascontiguousarray(a, np.float32))
+                                        for a in (*cones.axis.T, cos_o)))
         self.range = None
         self.begin_pass(0, 0)
 
@@ -182,11 +188,11 @@ class SLCSampler(LightSampler):
         if self.xi in PER_POINT:
             return
         v = ranges.one_minus_xi(len(self.np_rt), seed, pass_index, self.xi)
-        if self.sets > 1:
-            v = ranges.rotate_sets(v, self.sets).T.ravel()  # light-major: light i's sets side by side
-        self.range = upload(mi.Float, ranges.range_from_survival(np.repeat(self.np_rt, self.sets), v).astype(np.float32))
+        rng = upload(mi.Float, ranges.set_ranges(self.np_rt, v, self.sets))  # light-major, as the tree's copies
         if self.tree is not None:
-            self.tree.refit(self.lights.center, self.set_radius + self.range)
+            self.tree.refit(rng)  # the tree keeps the ranges in its leaves
+        else:
+            self.range = rng
 
     # -- the estimator pieces -------------------------------------------------------------------
     def survival(self, x, index, active, dist=None):
@@ -227,7 +233,7 @@ class SLCSampler(LightSampler):
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
-            state, visited = self.tree.walk(x, self.spheres, self.range, visit, state, active, copy)
+            state, visited = self.tree.walk(x, visit, state, active, copy)
         else:
             state, visited = self._naive(x, visit, state, active, copy)
         return state[:-1], visited
@@ -245,6 +251,8 @@ class SLCSampler(LightSampler):
                 state = state[:-1] + (smp,)
             else:
                 hit = in_range(dist, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy)))
+                f = dr.gather(mi.Vector4f, self.facing, lid)
+                hit &= ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w, _FACE_LIGHT)
             return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),
@@ -259,11 +267,11 @@ class SLCSampler(LightSampler):
         for light, c, ok in self.res.kept(state):
             ok = active & ok
             p = self.survival(x, light, ok)
-            out.append(LightChoice(light, dr.select(ok & (p > 0), c / p, 0.0), p, ok))
+            out.append(LightChoice(light, dr.select(ok & (p > 0), c / p, 0.0), self.light_samples * p, ok))
         return out
 
     def mass(self, x, n, index, active):
-        return self.survival(x, index, active)  # 0 for zero-intensity lights (r_t = 0)
+        return self.light_samples * self.survival(x, index, active)  # 0 for zero-intensity lights (r_t = 0)
 
     def stats(self):
         s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
