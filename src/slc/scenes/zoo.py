@@ -40,7 +40,7 @@ def _surface(rng, albedo=(0.25, 0.65), glossy=0.0, conductor=0.0):
 def _colours(rng, palette, k):
     """``k`` of the ``palette``'s colours, per seed. Few (colour, level) groups, because each is one
     mesh with its own emitter and BSDF, and Dr.Jit's virtual calls cost per instance: merging the
-    18 light meshes of zoo-glossy-0 into one made its uniform pass 1.7x faster."""
+    33 light meshes of a glossy scene into one made its uniform pass 1.7-1.9x faster."""
     return palette[np.sort(rng.choice(len(palette), k, replace=False))]
 
 
