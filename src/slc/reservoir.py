@@ -12,9 +12,14 @@ memory, so the walk only offers survivors to a reservoir and shading happens aft
   sampling over the survivors).
 
 Both work on lanes of Dr.Jit arrays; a reservoir's state is a tuple so it can ride in a
-``dr.while_loop``.
+``dr.while_loop``. Each offer draws two float32 uniforms from the sampler and makes them one 46-bit
+number (``samplers.base.fixed_point``): with one (23 bits) the uniform reservoir's slot favoured
+some survivors by up to 6e-3 at 10^5 offers, and the weighted one could not take a light of 1e-9
+of the total but with the chance 2^-23 of u = 0 (expected weight 119 instead of 1). The weighted
+total is float64: in float32, 1e9 + 1 is 1e9.
 """
 from slc.backend import dr, mi
+from slc.samplers.base import FIXED_BITS, fixed_point, uniform_index
 
 
 class Uniform:
@@ -25,10 +30,12 @@ class Uniform:
     def initial(self):
         return (mi.UInt32(0),) + tuple(mi.UInt32(0) for _ in range(self.k))
 
-    def offer(self, state, light, hit, weight, u):
-        """Offer ``light`` where ``hit``; ``u`` is a uniform number per lane (weight unused)."""
+    def offer(self, state, light, hit, weight, sampler):
+        """Offer ``light`` where ``hit``, with two uniforms of ``sampler`` (weight unused)."""
         count = dr.select(hit, state[0] + 1, state[0])
-        slot = dr.select(count <= self.k, count - 1, mi.UInt32(u * mi.Float(count)))
+        # A slot uniform in [0, count) per lane, exact to count / 2^46.
+        slot = dr.select(count <= self.k, count - 1,
+                         uniform_index(sampler.next_1d(), sampler.next_1d(), mi.UInt64(count)))
         kept = tuple(dr.select(hit & (slot == s), light, old) for s, old in enumerate(state[1:]))
         return (count,) + kept
 
@@ -43,16 +50,18 @@ class Weighted:
     slots = 1
 
     def initial(self):
-        return (mi.UInt32(0), mi.Float(0.0), mi.UInt32(0), mi.Float(0.0))
+        return (mi.UInt32(0), mi.Float64(0.0), mi.UInt32(0), mi.Float(0.0))
 
-    def offer(self, state, light, hit, weight, u):
+    def offer(self, state, light, hit, weight, sampler):
+        """Keep ``light`` (where ``hit``) with probability weight / total, a 46-bit coin."""
         count, total, kept, kept_w = state
         hit = hit & (weight > 0)
-        total = dr.select(hit, total + weight, total)
-        take = hit & (u * total < weight)
+        total = dr.select(hit, total + mi.Float64(weight), total)
+        coin = mi.Float64(fixed_point(sampler.next_1d(), sampler.next_1d()))  # exact below 2^53
+        take = hit & (coin < mi.Float64(weight) / total * float(1 << FIXED_BITS))
         return (dr.select(hit, count + 1, count), total,
                 dr.select(take, light, kept), dr.select(take, weight, kept_w))
 
     def kept(self, state):
         count, total, light, w = state
-        return [(light, dr.select(count > 0, total / w, 0.0), count > 0)]
+        return [(light, mi.Float(dr.select(count > 0, total / mi.Float64(w), 0.0)), count > 0)]

@@ -224,7 +224,7 @@ class SLCSampler(LightSampler):
             w = self._target(x, n, light, dist, hit) if weighted or self.cones is not None else None
             if not weighted and w is not None:
                 hit = hit & (w > 0)  # the uniform reservoir offers only lights that can reach x
-            return res.offer(state[:-1], light, hit, w, smp.next_1d()) + (smp,)
+            return res.offer(state[:-1], light, hit, w, smp) + (smp,)  # it draws its own uniforms
 
         state = res.initial() + (sampler,)
         copy = None
