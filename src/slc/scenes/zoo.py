@@ -461,7 +461,8 @@ def dark(rng, res):
 
 def scale(rng, res, count=1000):
     """A floor plan of 8-12 x 8-12 rooms (80-170 m across) joined by doorways, lit by ``count`` small
-    ceiling triangles spread over all rooms with a random density per room (most lights far away)."""
+    ceiling triangles spread over all rooms with a random density per room (most lights far away;
+    the row of rooms the camera looks down has the mean density, so that it sees lit rooms)."""
     nx, nz, room, H = rng.integers(8, 13), rng.integers(8, 13), rng.uniform(10, 14), 3.0
     W, D = nx * room, nz * room
     lo = [np.array([[-0.2, -0.2, -0.2], [-0.2, H, -0.2]])]                  # floor and ceiling slabs
@@ -475,12 +476,13 @@ def scale(rng, res, count=1000):
                 wl, wh = wall(axis, i * room, (a, b), H, doors)
                 lo.append(wl)
                 hi.append(wh)
+    jc = nz // 2                                    # the camera looks down this row of rooms
     weight = rng.lognormal(0, 1, nx * nz)
+    weight[np.arange(nx * nz) % nz == jc] = weight.mean()  # ... of a typical light density
     cell = rng.choice(nx * nz, count, p=weight / weight.sum())
     pos = np.c_[(cell // nz + rng.uniform(0.03, 0.97, count)) * room, np.full(count, H - 0.01),
                 (cell % nz + rng.uniform(0.03, 0.97, count)) * room]
     area = 0.003 * W * D / count * rng.lognormal(0, 0.5, count) / np.exp(0.125)
-    jc = nz // 2
     s = _scene(camera([0.8, 1.6, (jc + 0.5) * room], [W, 1.2, (jc + 0.5) * room + 0.6], 75, res),
                structure=mesh("structure", *boxes(np.concatenate(lo), np.concatenate(hi)), _surface(rng, (0.4, 0.6))))
     s.update(light_groups(pos, np.sqrt(4 * area / np.sqrt(3)), rng.uniform(150, 350), rng,
