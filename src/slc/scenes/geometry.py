@@ -186,18 +186,6 @@ def emissive_meshes(prefix, V, F, group, radiance):
     return shapes
 
 
-def _look(origin, target):
-    d = np.asarray(target, np.float64) - np.asarray(origin, np.float64)
-    up = [1.0, 0, 0] if abs(d[1]) > 0.99 * np.linalg.norm(d) else [0, 1.0, 0]
-    return mi.ScalarTransform4f().look_at(origin=list(map(float, origin)), target=list(map(float, target)), up=up)
-
-
-def spot(origin, target, rgb, cutoff):
-    """A Mitsuba spot light at ``origin`` aimed at ``target``, full intensity inside 3/4 of ``cutoff`` (degrees)."""
-    return {"type": "spot", "to_world": _look(origin, target), "cutoff_angle": float(cutoff),
-            "beam_width": 0.75 * float(cutoff), "intensity": {"type": "rgb", "value": list(map(float, rgb))}}
-
-
 def point(position, rgb):
     return {"type": "point", "position": list(map(float, position)),
             "intensity": {"type": "rgb", "value": list(map(float, rgb))}}

@@ -10,11 +10,12 @@ import re
 
 import numpy as np
 
+from slc.backend import mi
 from slc.errors import InputError
 from slc.scenes.builtin import PALETTE, light_groups
 from slc.scenes.city import LAMP_PALETTE, WINDOW_PALETTE
 from slc.scenes.geometry import (area_emitter, boxes, camera, diffuse, emissive_meshes, facade_windows, merge,
-                                 mesh, point, quads, shell, spot, wall)
+                                 mesh, point, quads, shell, wall)
 
 DEFAULT_RES = (160, 90)
 X, Y, Z = np.eye(3)
@@ -199,6 +200,14 @@ def strings(rng, res):
     return s
 
 
+def _spot(x, z, height, rgb, cutoff):
+    """A Mitsuba spot light at (x, height, z) pointing straight down, full intensity inside 3/4 of
+    ``cutoff`` (degrees)."""
+    to_world = mi.ScalarTransform4f().look_at(origin=[x, height, z], target=[x, 0.0, z], up=[1.0, 0, 0])
+    return {"type": "spot", "to_world": to_world, "cutoff_angle": float(cutoff), "beam_width": 0.75 * float(cutoff),
+            "intensity": {"type": "rgb", "value": list(map(float, rgb))}}
+
+
 def garage(rng, res):
     """A parking garage under a grid of Mitsuba spot lights (and a few green point lights: exit signs)."""
     W, D, H = rng.uniform(40, 70), rng.uniform(30, 50), 2.6
@@ -221,8 +230,8 @@ def garage(rng, res):
                               _surface(rng, (0.1, 0.8), glossy=0.8))
     cutoff, level = rng.uniform(40, 60), rng.uniform(15, 40)
     for i, (x, z) in enumerate(grid):
-        s[f"spot_{i}"] = spot([x, H - 0.05, z], [x, 0.0, z], WHITES[rng.integers(0, 3)] * level * rng.uniform(0.7, 1.3),
-                              cutoff)
+        s[f"spot_{i}"] = _spot(float(x), float(z), H - 0.05, WHITES[rng.integers(0, 3)] * level * rng.uniform(0.7, 1.3),
+                               cutoff)
     for i in range(rng.integers(3, 9)):
         s[f"exit_{i}"] = point([rng.uniform(1, W - 1), 2.3, rng.choice([0.15, D - 0.15])],
                                np.array([0.2, 1.0, 0.3]) * rng.uniform(0.5, 2))
