@@ -224,12 +224,14 @@ def _worker_lost(exc):
     return isinstance(exc, (KilledWorker, CommClosedError, OSError))
 
 
-def job_spec(config, sampler: str, fingerprint: dict) -> dict:
-    """What a worker needs to rebuild the job: its ``session.JobConfig`` (a scene file by absolute
-    path: the workers must see the same file there) and the fingerprint it must reproduce."""
+def job_spec(job_class, config, sampler: str, fingerprint: dict) -> dict:
+    """What a worker needs to rebuild the job: the class that builds it (``session.Job``, pickled by
+    name, so that this layer needs no import of the one above), its ``session.JobConfig`` (a scene
+    file by absolute path: the workers must see the same file there) and the fingerprint it must
+    reproduce."""
     if not scenes.is_builtin(config.scene):
         config = replace(config, scene=os.path.abspath(config.scene))
-    return {"config": config, "sampler": sampler, "fingerprint": fingerprint}
+    return {"job_class": job_class, "config": config, "sampler": sampler, "fingerprint": fingerprint}
 
 
 def _worker_job(spec):
@@ -238,10 +240,9 @@ def _worker_job(spec):
     fp = spec["fingerprint"]
     key = json.dumps({k: v for k, v in fp.items() if k != "sampler"}, sort_keys=True)
     if key not in _CACHE:
-        from slc.session import Job
         while len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = Job(spec["config"]), {}
+        _CACHE[key] = spec["job_class"](spec["config"]), {}
     job, integrators = _CACHE[key]
     if fp["sampler"] not in integrators:
         from slc import checkpoint

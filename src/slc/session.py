@@ -159,7 +159,7 @@ class Job:
                 acc.interrupted = stop["stop"]
                 return acc, integ
             name = acc.chosen or sampler_name  # auto: the workers render its choice
-            spec = cluster.job_spec(config, name, checkpoint.fingerprint(config, name, self.size))
+            spec = cluster.job_spec(Job, config, name, checkpoint.fingerprint(config, name, self.size))
             acc = self.cluster.render(spec, config.spp_per_pass, spp=spp, progress=progress, acc=acc,
                                       seconds=None if seconds is None else max(seconds - spent, 0.0), **kw)
         else:
