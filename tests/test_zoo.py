@@ -86,6 +86,7 @@ def test_default_resolution():
     ("zoo-nokind-1", "no zoo scene kind 'nokind'"),
     ("zoo-office-x", "bad seed 'x'"),
     ("zoo-office--1", "bad seed '-1'"),
+    ("zoo-office-03", "bad seed '03'"),
     ("zoo-office", "expected zoo-<kind>-<seed>"),
     ("zoo-ofice-2", "did you mean zoo-office-2?"),
 ])

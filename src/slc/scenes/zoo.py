@@ -534,8 +534,9 @@ def parse(name):
         close = difflib.get_close_matches(kind, list(KINDS), n=1, cutoff=0.5)
         hint = f"did you mean zoo-{close[0]}-{seed}?" if close else f"kinds: {', '.join(KINDS)}"
         raise InputError(f"no zoo scene kind {kind!r} in {name!r}; {hint}")
-    if not re.fullmatch(r"[0-9]+", seed):
-        raise InputError(f"bad seed {seed!r} in zoo scene {name!r}: expected a non-negative integer")
+    if not re.fullmatch(r"0|[1-9][0-9]*", seed):   # one name per scene: no leading zeros
+        raise InputError(f"bad seed {seed!r} in zoo scene {name!r}: expected a non-negative integer "
+                         "without leading zeros")
     return kind, int(seed)
 
 
