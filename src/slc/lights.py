@@ -77,7 +77,10 @@ def _triangles(emitter, shape, index, name):
     L = _rgb(mi.traverse(emitter), "radiance.value", f"emitter of {name!r}")
     P = V[F]
     area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
-    keep = area > 1e-12 * max(1.0, float(np.max(np.abs(V))) ** 2)
+    # Degenerate relative to the triangle's own size: a bound relative to the coordinates' magnitude
+    # dropped every 0.1 m lamp of a scene placed 10^5 from the origin.
+    edge2 = np.max(np.sum(np.square(P - np.roll(P, 1, axis=1)), axis=2), axis=1)
+    keep = area > 1e-12 * edge2
     if not np.all(keep):
         log.info("dropped %d zero-area emissive triangles of %r", int(np.sum(~keep)), name)
     c = P.mean(axis=1)
@@ -116,12 +119,14 @@ def _single(emitter, index, name):
 
 def _identity(emitter, *arrays) -> bytes:
     """A digest of an emitter's class, parameters and ``arrays``: equal only for lights that
-    render alike, so sorting by it gives an order that does not depend on how the scene loaded."""
+    render alike, so sorting by it gives an order that does not depend on how the scene loaded.
+    Positions enter only through ``arrays`` (the caller's, relative to the scene's corner) and
+    transforms by their linear part, so a scene moved as a whole keeps its order too."""
     h = hashlib.sha1(emitter.class_name().encode())
     params = mi.traverse(emitter)
-    for key in sorted(params.keys()):
+    for key in sorted(k for k in params.keys() if k != "position"):
         v = params[key]
-        v = getattr(v, "matrix", v)  # transforms
+        v = np.asarray(v.matrix)[:3, :3] if hasattr(v, "matrix") else v  # transforms
         h.update(key.encode() + np.ascontiguousarray(np.asarray(v, np.float64)).tobytes())
     for a in arrays:
         h.update(np.ascontiguousarray(a, np.float64).tobytes())
@@ -133,6 +138,7 @@ class PointSample:
     """A point y drawn on one light for a shading point x (``LightSet.sample_point``)."""
     d: mi.Vector3f       # unit direction x -> y
     p: mi.Point3f        # y, the end of the shadow ray
+    n: mi.Normal3f       # the light's normal at y (0 for a point light): the shadow ray's end offset
     pdf: mi.Float        # q(y), per unit solid angle at x
     weight: mi.Color3f   # Le(y -> x) / q(y)
     delta: mi.Bool       # a point or spot light: q is a Dirac delta, so no MIS
@@ -152,6 +158,7 @@ class LightSet:
         # emitter.get_shape() is a plain Shape; the scene's list has the Mesh with its buffers.
         meshes = {sh.emitter().ptr: sh for sh in scene.shapes() if sh.emitter() is not None and sh.is_mesh()}
         found, infinite = [], []
+        corner = np.array(scene.bbox().min, np.float64).ravel()
         for i, em in enumerate(emitters):
             name = em.id() or f"emitter {i}"
             if mi.has_flag(em.flags(), mi.EmitterFlags.Infinite):
@@ -163,10 +170,12 @@ class LightSet:
                 is_mesh[ids[i]] = True
             else:
                 part, keep = _single(em, i, name), np.ones(1, bool)
-            found.append((_identity(em, part.p0, part.p1, part.p2, part.radiance, part.side), i, part, keep))
+            found.append((_identity(em, part.p0 - corner, part.p1 - corner, part.p2 - corner, part.radiance,
+                                    part.side), i, part, keep))
         # Mitsuba lists a file's emitters in an order that changes from one load to the next (even
         # with parallel=False): order lights by content, so that light i is the same light in every
-        # process (a Dask worker's SLC ranges and sampler choices are drawn per light index).
+        # process (a Dask worker's SLC ranges and sampler choices are drawn per light index) and in
+        # the same scene moved elsewhere.
         found.sort(key=lambda f: f[0])
         self.infinite = [i for _, i in sorted(infinite)]
         parts, keep_mask, count = [], [], 0
@@ -246,15 +255,16 @@ class LightSet:
         y = (dr.gather(mi.Point3f, self.p0, j, active) * (1.0 - su)
              + dr.gather(mi.Point3f, self.p1, j, active) * (su * (1.0 - u.y))
              + dr.gather(mi.Point3f, self.p2, j, active) * (su * u.y))
+        n = mi.Normal3f(dr.gather(mi.Vector3f, self.normal, j, active))
         d, q, cos_l = self._triangle_pdf(j, y - si.p, active)
-        s = PointSample(d, y, q, dr.gather(mi.Color3f, self.radiance, j, active) / q, mi.Bool(False),
+        s = PointSample(d, y, n, q, dr.gather(mi.Color3f, self.radiance, j, active) / q, mi.Bool(False),
                         active & (cos_l > 0))
         if self.has_emitter_lights:
             em, is_em = self._emitter(j, active)
             ds, w = em.sample_direction(si, u, is_em)
             s = PointSample(dr.select(is_em, ds.d, s.d), dr.select(is_em, ds.p, s.p),
-                            dr.select(is_em, ds.pdf, s.pdf), dr.select(is_em, w, s.weight),
-                            is_em & ds.delta, dr.select(is_em, ds.pdf > 0, s.ok))
+                            dr.select(is_em, ds.n, s.n), dr.select(is_em, ds.pdf, s.pdf),
+                            dr.select(is_em, w, s.weight), is_em & ds.delta, dr.select(is_em, ds.pdf > 0, s.ok))
         return s
 
     def pdf_point(self, j: mi.UInt32, prev_si: mi.Interaction3f, si: mi.SurfaceInteraction3f,

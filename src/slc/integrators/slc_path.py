@@ -24,6 +24,17 @@ from slc.backend import dr, mi
 from slc.lights import EMITTER, LightSet
 from slc import samplers
 
+#: Ray offsets off a surface: OFFSET_ABS + OFFSET_REL * max|p| along the normal. Mitsuba's own
+#: spawn_ray offsets by (1 + max|p|) * 8.9e-5, 0.9 m at 10^4 from the origin (8.9 m at 10^5): a room
+#: there loses its contact shadows and leaks light. A float32 hit on a triangle is off its plane by
+#: < 1 ulp (measured: 0.77 * 2^-24 * max|p|); rays leaving a tilted quad at 10^4-10^5 at grazing
+#: angles hit it again at 2 * 2^-24 (0.05 %), never at 4 (of 800k): 8 is twice that. The absolute
+#: floor is Mitsuba's near the origin.
+OFFSET_ABS = 8.94e-5
+OFFSET_REL = 8 * 2.0 ** -24
+#: Mitsuba's math::ShadowEpsilon: a shadow ray ends this fraction of its length short of its target.
+SHADOW_EPSILON = 8.94e-4
+
 #: Ours, and those Mitsuba's ``SamplingIntegrator`` reads itself; the rest go to the light sampler.
 _OWN = ("max_depth", "rr_depth", "hide_emitters", "light_sampler", "block_size", "samples_per_pass", "timeout")
 DEFAULT_MAX_DEPTH = 5
@@ -39,6 +50,27 @@ def power_heuristic(a, b):
     r2 = dr.square(r)
     w = dr.select(a_big, 1.0, r2) / (1.0 + r2)
     return dr.select(a > 0, dr.select(a == b, 0.5, w), 0.0)
+
+
+def offset(p, n, d):
+    """p moved off its surface (unit normal n; 0: no surface) to the side that d points to."""
+    mag = OFFSET_ABS + OFFSET_REL * dr.max(dr.abs(p))
+    return p + n * dr.mulsign(mag, dr.dot(n, d))
+
+
+def spawn_ray(si, d):
+    """A ray leaving ``si`` along d, offset relative to the point's magnitude (``OFFSET_REL``)."""
+    return mi.Ray3f(offset(si.p, si.n, d), d, si.time, si.wavelengths)
+
+
+def spawn_ray_between(si, y, n_y):
+    """A shadow ray from ``si`` to the point y on a light with normal n_y (0 for a point light or
+    a far point): both ends are moved off their surfaces, so that a light point that float32 put
+    a little behind its own triangle cannot hide behind that triangle."""
+    o = offset(si.p, si.n, y - si.p)
+    d = offset(y, n_y, si.p - y) - o
+    dist = dr.norm(d)
+    return mi.Ray3f(o, d / dist, dist * (1.0 - SHADOW_EPSILON), si.time, si.wavelengths)
 
 
 class SlcPathIntegrator(mi.SamplingIntegrator):
@@ -94,7 +126,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
     def _connect(self, scene, si, bsdf, choice, u, active):
         """One explicit connection to light ``choice.index``: its MIS-weighted contribution."""
         y = self.lights.sample_point(choice.index, si, u, active & choice.active)
-        ok = y.ok & ~scene.ray_test(si.spawn_ray_to(y.p), y.ok)
+        ok = y.ok & ~scene.ray_test(spawn_ray_between(si, y.p, y.n), y.ok)
         f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(y.d), ok)
         w_mis = dr.select(y.delta, 1.0, power_heuristic(choice.mass * y.pdf, pf))
         return dr.select(ok, f * y.weight * (choice.weight * w_mis), 0.0)
@@ -103,7 +135,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         """One sample of an infinite emitter's own ``sample_direction`` (mass 1)."""
         ds, w = emitter.sample_direction(si, sampler.next_2d(active), active)
         ok = active & (ds.pdf > 0)
-        ok &= ~scene.ray_test(si.spawn_ray_to(ds.p), ok)
+        ok &= ~scene.ray_test(spawn_ray_between(si, ds.p, mi.Normal3f(0.0)), ok)
         f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(ds.d), ok)
         w_mis = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, pf))
         return dr.select(ok, f * w * w_mis, 0.0)
@@ -180,7 +212,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             prev_si, prev_n = mi.Interaction3f(si), si.sh_frame.n
             prev_pdf = bs.pdf
             prev_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-            ray = si.spawn_ray(si.to_world(bs.wo))
+            ray = spawn_ray(si, si.to_world(bs.wo))
             depth += 1
 
             # -------------------- Stopping criterion ---------------------
