@@ -2,10 +2,10 @@
 
 Per scene, ``slc_equal_time.measure_scene`` measures uniform, power, bvh and slc round robin
 (rmse@1s = sqrt(variance of one pass x seconds per pass), no reference needed: every sampler is
-unbiased). ``auto`` is then run as a user runs it, ``render.render(seconds=--auto-seconds)``: its
-pilot measures the candidates and it renders the rest of the budget with its choice, so its image is
-the chosen sampler's and its error after T seconds is the chosen sampler's after the T - P seconds
-left by the pilot. Its rmse@1s is therefore
+unbiased). ``auto``'s pilot is then run as ``slc render --time T`` runs it (``render.choose`` with
+T = --auto-seconds): it measures the candidates and the rest of the budget renders its choice, so
+its image is the chosen sampler's and its error after T seconds is the chosen sampler's after the
+T - P seconds left by the pilot. Its rmse@1s is therefore
 
     rmse@1s(auto) = rmse@1s(chosen, from the round robin) / sqrt(1 - P / T),
 
@@ -43,17 +43,20 @@ OUT = os.path.join("benchmarks", "results", "scene_zoo.json")
 
 
 def measure_auto(scene: str, depth: int, res: tuple, seconds: float, rows: dict) -> dict:
-    """``auto`` for ``seconds`` as ``slc render --time`` runs it; its rmse@1s from its choice's
-    round-robin figure and the share of the budget its pilot took (the module docstring)."""
+    """``auto``'s choice for a ``seconds`` budget, as ``slc render --time`` makes it; its rmse@1s from
+    its choice's round-robin figure and the share of the budget its pilot takes (the module docstring)."""
     job = Job(equal_time.experiments.job_config(scene, res, depth))
     integ = job.integrator("auto")
-    acc = render.render(job.scene, integ, seconds=seconds, seed=job.config.seed, progress=False)
+    with render.graceful_stop() as stop:
+        render.choose(job.scene, integ, job.config.seed, 1, seconds, render.Accumulation(), False, stop)
+    if stop["stop"]:
+        raise KeyboardInterrupt
     stats = integ.light_sampler.stats()
     chosen = stats["chosen"]
     warm = sum(m["passes"] * m["pass_seconds"] for m in stats["pilot"].values())
     share = min(warm / seconds, 0.99)
     return {"sampler": "auto", "chosen": chosen, "pilot_seconds": stats["pilot_seconds"], "pilot_warm_seconds": warm,
-            "pilot_share": share, "pilot": stats["pilot"], "passes": acc.passes,
+            "pilot_share": share, "pilot": stats["pilot"],
             "rmse_at_1s": rows[chosen]["rmse_at_1s"] / np.sqrt(1 - share)}
 
 
@@ -104,8 +107,8 @@ def main(argv=None):
     ap.add_argument("--seconds", type=float, default=4.0,
                     help="round-robin seconds per sampler and scene (default: %(default)s)")
     ap.add_argument("--passes", type=int, default=16, help="at least this many passes per sampler (default: %(default)s)")
-    ap.add_argument("--auto-seconds", type=float, default=8.0,
-                    help="the --time budget of auto's run, pilot included (default: %(default)s)")
+    ap.add_argument("--auto-seconds", type=float, default=60.0,
+                    help="the --time budget auto's pilot plans for (default: %(default)s)")
     ap.add_argument("--out", default=OUT, help="JSON path (default: %(default)s); the Markdown table goes beside it")
     a = ap.parse_args(argv)
     try:
