@@ -71,3 +71,15 @@ def test_candidates_option(job):
             samplers.make("auto", job.lights, scene=job.scene, candidates=bad)
     with pytest.raises(InputError, match="candidates must be"):
         Job(JobConfig("tiny", res=(8, 8), options={"candidates": "exhaustive"})).integrator("auto")
+
+
+def test_plain_mitsuba_render_runs_the_pilot_first(job):
+    """``mi.render`` with ``slc_path`` and auto (the Python API without slc.render): the first call
+    measures, and the image is the chosen sampler's for the same seed."""
+    from slc.backend import mi
+    integ = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": "auto", "hide_emitters": True})
+    img = np.array(mi.render(job.scene, integrator=integ, spp=2, seed=5))
+    chosen = integ.light_sampler.chosen
+    assert set(integ.light_sampler.measured) == {"uniform", "power", "bvh", "slc"}
+    alone = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": chosen, "hide_emitters": True})
+    assert np.array_equal(img, np.array(mi.render(job.scene, integrator=alone, spp=2, seed=5)))

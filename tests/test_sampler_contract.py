@@ -20,6 +20,7 @@ from slc import samplers
 from slc.backend import dr, mi
 from slc.lights import LightSet
 from slc.samplers import SAMPLERS, LightChoice, LightSampler
+from slc.samplers.auto import CANDIDATES
 from slc.samplers.base import uniform_index
 from slc.samplers.power import PowerSampler
 from slc.samplers.slc import SLCSampler
@@ -144,7 +145,9 @@ def check_frequency_is_mass(name, lights):
     assert dev.max() <= z, f"{name}: frequency of light {dev.argmax() % N} off its mass by {dev.max():.1f} SE > {z:.2f}"
 
 
-CONFIGS = [(name, ()) for name in sorted(SAMPLERS)] + [(name, tuple(o.items())) for name, o in EXTRA]
+#: ``auto`` is each of its candidates once it has chosen (one candidate: chosen at construction).
+CONFIGS = ([(name, ()) for name in sorted(SAMPLERS) if name != "auto"] + [(name, tuple(o.items())) for name, o in EXTRA]
+           + [("auto", (("candidates", c),)) for c in CANDIDATES])
 
 
 @pytest.mark.parametrize("name, options", CONFIGS, ids=[f"{n}{dict(o) or ''}" for n, o in CONFIGS])

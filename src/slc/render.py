@@ -226,8 +226,6 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
     if acc.chosen is not None:
         ls.decide(acc.chosen)
         return 0.0
-    if len(ls.candidates) == 1:
-        ls.decide(next(iter(ls.candidates)))
     if ls.chosen is not None:  # it chose in an earlier render (or has one candidate): it keeps that choice
         acc.chosen = ls.chosen
         return 0.0

@@ -22,7 +22,7 @@ any other parameter is an error.
 """
 from slc.backend import dr, mi
 from slc.lights import EMITTER, LightSet
-from slc import samplers
+from slc import render, samplers
 
 #: Ray offsets off a surface: OFFSET_ABS + OFFSET_REL * max|p| along the normal. Mitsuba's own
 #: spawn_ray offsets by (1 + max|p|) * 8.9e-5, 0.9 m at 10^4 from the origin (8.9 m at 10^5): a room
@@ -114,6 +114,9 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             return super().render(scene, sensor, seed, spp, develop, evaluate)
         if self._scene is not scene:
             self.prepare(scene)
+        if self.light_sampler is not None and self.light_sampler.chooses and self.light_sampler.inner is None:
+            render.choose(scene, self, int(dr.ravel(seed)[0]) if dr.is_array_v(seed) else int(seed), max(int(spp), 1),
+                          None, render.Accumulation(), False, {"stop": None, "in_pass": False})  # auto's pilot
         if not self._pass_ready and self.light_sampler is not None:
             self.light_sampler.begin_pass(int(dr.ravel(seed)[0]) if dr.is_array_v(seed) else int(seed), 0)
         self._pass_ready, self._in_render = False, True

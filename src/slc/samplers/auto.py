@@ -61,6 +61,8 @@ class AutoSampler(LightSampler):
             kw = {k: v for k, v in options.items() if k in own}
             self.candidates[name] = cls(lights, scene=scene, **kw) if cls.TAKES_SCENE else cls(lights, **kw)
         self.inner, self.chosen, self.measured, self.pilot_seconds = None, None, {}, 0.0
+        if len(self.candidates) == 1:  # nothing to measure
+            self.decide(next(iter(self.candidates)))
 
     def use(self, name):
         """Render the next passes with candidate ``name`` (the pilot's turn, or the choice)."""
@@ -85,8 +87,8 @@ class AutoSampler(LightSampler):
 
     def _current(self):
         if self.inner is None:
-            raise RuntimeError("auto chooses its sampler by pilot passes: render with slc.render.render "
-                               "(or call use / decide first)")
+            raise RuntimeError("auto chooses its sampler by pilot passes: render with slc_path (mi.render or "
+                               "slc.render.render), or call decide first")
         return self.inner
 
     def begin_pass(self, seed, pass_index):
