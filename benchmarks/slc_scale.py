@@ -3,11 +3,13 @@
 The scene is ``room`` (scenes/builtin.py) with N random small ceiling triangles. Every (sampler, N)
 runs in a process of its own, so that its peak RSS (``ru_maxrss``) is its own: scene, LightSet,
 sampler construction (timed; ``build_seconds`` is the tree build alone, from the sampler's stats), then ``--passes`` passes of ``--spp`` samples each (the first two compile
-and are left out of the median ms per pass). The sampler's memory is its peak RSS above the
+and are left out of the median ms per pass; ``cpu_ms_per_pass`` is the process's CPU time per
+pass, all threads, which a shared machine's load inflates less than the wall time). The sampler's memory is its peak RSS above the
 uniform run's at the same N (uniform keeps no per-light state beyond the LightSet).
 Samplers of one N run back to back, so compare ratios within one N of one run.
 
-    python benchmarks/slc_scale.py --lights 10000,100000,1000000 --out benchmarks/results/slc_scale.json
+    python benchmarks/slc_scale.py --lights 10000,100000,1000000 --samplers uniform bvh slc slc:sets=16 \
+        --out benchmarks/results/slc_scale.json
 """
 import argparse
 import json
@@ -19,8 +21,8 @@ import time
 SAMPLERS = ("uniform", "bvh", "slc")
 
 
-def worker(sampler, n, res, depth, spp, passes, seed):
-    """One (sampler, N) in this process -> a JSON line on stdout."""
+def worker(spec, n, res, depth, spp, passes, seed):
+    """One (sampler spec ``name[:opt=val,...]``, N) in this process -> a JSON line on stdout."""
     import numpy as np
 
     from slc import integrators  # noqa: F401
@@ -33,29 +35,32 @@ def worker(sampler, n, res, depth, spp, passes, seed):
     scene = mi.load_dict(room(n, res=res, seed=seed))
     lights = LightSet(scene)
     t0 = time.perf_counter()
-    ls = samplers.make(sampler, lights, scene=scene)
+    sampler, _, opts = spec.partition(":")
+    options = {k: int(v) if v.isdigit() else v for k, v in (o.split("=") for o in opts.split(",") if o)}
+    ls = samplers.make(sampler, lights, scene=scene, **options)
     dr.sync_thread()
     build = time.perf_counter() - t0
     integ = mi.load_dict({"type": "slc_path", "max_depth": depth, "light_sampler": sampler, "hide_emitters": True})
     integ.prepare(scene, light_sampler=ls, lights=lights)
-    ms = []
+    ms, cpu = [], []
     for r in range(passes + 2):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         integ.begin_pass(0, r)
         dr.eval(mi.render(scene, integrator=integ, spp=spp, seed=pass_seed(0, r)))
         dr.sync_thread()
         ms.append(1000 * (time.perf_counter() - t0))
+        cpu.append(1000 * (time.process_time() - c0))
     stats = ls.stats()
-    return {"sampler": sampler, "lights": lights.num_lights, "sampler_seconds": build,
+    return {"sampler": spec, "lights": lights.num_lights, "sampler_seconds": build,
             "build_seconds": stats.get("tree_build_seconds", stats.get("build_seconds", 0.0)),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "ms_per_pass": float(np.median(ms[2:])), "pass_ms": ms}
+            "ms_per_pass": float(np.median(ms[2:])), "cpu_ms_per_pass": float(np.median(cpu[2:])), "pass_ms": ms}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--lights", default="10000,100000,1000000", help="light counts N, comma-separated")
-    ap.add_argument("--samplers", default=",".join(SAMPLERS))
+    ap.add_argument("--samplers", nargs="+", default=list(SAMPLERS), help="sampler specs name[:opt=val,...]")
     ap.add_argument("--res", default="160x90")
     ap.add_argument("--max-depth", type=int, default=2)
     ap.add_argument("--spp", type=int, default=1, help="samples per pixel of one pass")
@@ -70,28 +75,28 @@ def main():
         print("ROW " + json.dumps(row), flush=True)
         return
     rows = []
-    print(f"{'N':>9s} {'sampler':8s} {'build s':>8s} {'RSS MB':>8s} {'above uniform':>14s} {'ms/pass':>8s}")
+    print(f"{'N':>9s} {'sampler':12s} {'build s':>8s} {'RSS MB':>8s} {'above uniform':>14s} {'ms/pass':>8s} {'cpu ms':>8s}")
     for n in map(int, a.lights.split(",")):
         base = None
-        for s in a.samplers.split(","):
+        for s in a.samplers:
             cmd = [sys.executable, __file__, "--worker", s, str(n), "--res", a.res, "--max-depth", str(a.max_depth),
                    "--spp", str(a.spp), "--passes", str(a.passes), "--seed", str(a.seed)]
             out = subprocess.run(cmd, capture_output=True, text=True)
             lines = [ln for ln in out.stdout.splitlines() if ln.startswith("ROW ")]
             if out.returncode or not lines:
-                print(f"{n:9d} {s:8s} failed (exit {out.returncode}): {out.stderr.strip()[-300:]}", flush=True)
+                print(f"{n:9d} {s:12s} failed (exit {out.returncode}): {out.stderr.strip()[-300:]}", flush=True)
                 rows.append({"sampler": s, "requested_lights": n, "error": out.stderr.strip()[-2000:]})
                 continue
             row = json.loads(lines[-1][4:])
-            if s == "uniform":
+            if s == "uniform":  # the memory baseline: keep it first
                 base = row["peak_rss_mb"]
             if base is not None:
                 row["rss_above_uniform_mb"] = row["peak_rss_mb"] - base
                 row["bytes_per_light_above_uniform"] = 2 ** 20 * row["rss_above_uniform_mb"] / row["lights"]
             rows.append(dict(row, requested_lights=n))
             above = f"{row['rss_above_uniform_mb']:8.0f} MB" if "rss_above_uniform_mb" in row else ""
-            print(f"{row['lights']:9d} {s:8s} {row['build_seconds']:8.2f} {row['peak_rss_mb']:8.0f} {above:>14s} "
-                  f"{row['ms_per_pass']:8.1f}", flush=True)
+            print(f"{row['lights']:9d} {s:12s} {row['build_seconds']:8.2f} {row['peak_rss_mb']:8.0f} {above:>14s} "
+                  f"{row['ms_per_pass']:8.1f} {row['cpu_ms_per_pass']:8.1f}", flush=True)
             with open(a.out, "w") as f:
                 json.dump({"res": list(res), "max_depth": a.max_depth, "spp": a.spp, "passes": a.passes,
                            "scene": "room", "rows": rows}, f, indent=1)

@@ -262,7 +262,7 @@ def test_refit_node_spheres_hold_their_lights(lights):
     c, bounds, r_t = lights
     tree = SphereTree(c, radii=bounds)
     radii = bounds.astype(np.float32).astype(np.float64) + r_t.astype(np.float32)
-    tree.refit(_f(r_t))
+    tree.refit(r_t.astype(np.float32).reshape(-1, 1))
     spheres = tree.spheres()
     nc, nr = spheres[:, :3], spheres[:, 3]
     c32 = c.astype(np.float32).astype(np.float64)

@@ -23,7 +23,7 @@ def tree_survivors(tree, x, centers, bounds, rng, copy=None):
     n_pts, n_lights = len(x), len(centers)
     out = dr.zeros(mi.UInt32, n_pts * n_lights)
     lane = dr.arange(mi.UInt32, n_pts)
-    tree.refit(_f(rng))
+    tree.refit(np.asarray(rng, np.float32).reshape(n_lights, -1))
 
     def visit(state, light, hit, dist):
         dr.scatter_add(out, mi.UInt32(1), lane * n_lights + light, hit)
@@ -149,7 +149,7 @@ def _contained_shortfall(offset):
     r = ranges.random_range(r_t, ranges.draw_xi(len(c), 0, 0)).astype(np.float32)
     tree = SphereTree(c, radii=b)
     radii = b.astype(np.float32).astype(np.float64) + r
-    tree.refit(_f(r))
+    tree.refit(r.reshape(-1, 1))
     spheres = tree.spheres()
     nc, nr = spheres[:, :3], spheres[:, 3]
     c32 = c.astype(np.float32).astype(np.float64)

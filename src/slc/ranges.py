@@ -134,7 +134,12 @@ def range_from_survival(r_t, v):
     return np.minimum(np.asarray(r_t, np.float64) / np.sqrt(np.asarray(v, np.float64)), _FLOAT32_MAX)
 
 
-def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=2.0, chunk=64):
+#: Lights the tolerance pilot sums over at most (``calibrate_tolerance``): more than every built-in scene has.
+PILOT_LIGHTS = 1 << 16
+
+
+def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=2.0, chunk=64,
+                        max_lights=PILOT_LIGHTS):
     """The eps at which the median of ``points`` expects ``target`` survivors (the pilot's rule).
 
     With r_t,i^2 = E I_i / (2 pi eps), the expected number of survivors at x is
@@ -145,12 +150,22 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
     are satisfied by any eps (eps_x = inf; when they are the majority, the largest finite eps_x
     is used). With n <= T lights culling has nothing to remove: eps = the smallest a_i(x), so
     every pilot point keeps every light (p = 1). None when no point gives an eps.
+
+    With more than ``max_lights`` lights the sum runs over a fixed random subset of m of them
+    (each standing for n/m lights: N_x = T becomes the subset's N_x = T m / n), and chunks of
+    points shrink so that one chunk's (points, lights) arrays stay near 2^19 entries: the pilot's
+    time and memory stop growing with n (10^6 lights: 512 x 10^6 distances, ~8 GB of temporaries).
     """
     pts, c = np.asarray(points, np.float64), np.asarray(centers, np.float64)
     R, I = np.asarray(radii, np.float64), np.asarray(intensity, np.float64)
     live = I > 0
     c, R, I = c[live], R[live], I[live]
     T = float(target)
+    if len(I) > max_lights:
+        keep = np.random.default_rng(0x5EED).choice(len(I), max_lights, replace=False)
+        T *= max_lights / len(I)
+        c, R, I = c[keep], R[keep], I[keep]
+    chunk = max(1, min(int(chunk), (1 << 19) // max(1, len(I))))
     K = min(int(math.ceil(T)) + 1, len(I))
     scale = exposure * I / (2.0 * math.pi)
     eps = []

@@ -50,7 +50,7 @@ import time
 
 import numpy as np
 
-from slc.backend import dr, mi, records, shifted
+from slc.backend import dr, mi, records
 from slc.light_bounds import cone_union
 
 NO_LIGHT = 0xFFFFFFFF
@@ -143,14 +143,19 @@ def sphere(table, i, active=True):
     return mi.Point3f(s.x, s.y, s.z), s.w
 
 
+def _aligned(shape):
+    """A zeroed float32 numpy array at a 64-byte boundary (the kernels that read it are compiled
+    for its alignment: the same every pass)."""
+    n = int(np.prod(shape))
+    buf = np.zeros(4 * n + 64, np.uint8)
+    start = -buf.ctypes.data % 64
+    return buf[start:start + 4 * n].view(np.float32).reshape(shape)
+
+
 def _up(v):
     """float64 -> the float32 values at or above it (as float64)."""
     f = np.asarray(v, np.float64).astype(np.float32)
     return np.where(f.astype(np.float64) < v, np.nextafter(f, np.float32(np.inf)), f).astype(np.float64)
-
-
-def _f32(a):
-    return mi.Float(np.ascontiguousarray(a, np.float32))
 
 
 class SphereTree:
@@ -203,9 +208,10 @@ class SphereTree:
         self.node_topology = mi.UInt32(np.stack([light, skip, parent, depth.astype(np.uint32)], 1).ravel())
         self._static(centers, radii, normals, cone_angles, levels)
         self.copies = int(copies)
-        self._leaf_nodes = mi.UInt32(np.nonzero(light != NO_LIGHT)[0].astype(np.uint32))
-        self._leaf_lights = mi.UInt32(light[light != NO_LIGHT])
-        self.node_radius = dr.zeros(mi.Float, M * self.copies)
+        self._leaf_nodes = np.nonzero(light != NO_LIGHT)[0].astype(np.int32)
+        self._leaf_lights = light[light != NO_LIGHT].astype(np.int32)
+        self._radius = _aligned((M, self.copies))  # refit in place, on the CPU
+        self.node_radius = mi.Float(self._radius.ravel())
         self.build_seconds = time.perf_counter() - t0
 
     def _static(self, centers, radii, normals, cone_angles, levels):
@@ -242,8 +248,8 @@ class SphereTree:
             dist = np.linalg.norm(center[front] - center[ids][:, None], axis=2)
             reach = _up(_up(dist * (1 + 1e-7)) + np.where(leaf[front], G[front], 0.0))  # + b: R_i below a leaf
             pad = _up(_ABS + _COORD * np.abs(center[ids]).sum(axis=1))
-            self._levels.append((mi.UInt32(ids.astype(np.uint32)), mi.UInt32(front.T.astype(np.uint32).ravel()),
-                                 _f32(reach.T.ravel()), _f32(pad)))
+            self._levels.append((ids.astype(np.int32), front.T.astype(np.int32), reach.T.astype(np.float32)[:, :, None],
+                                 pad.astype(np.float32)[:, None]))
         inner = ~leaf
         theta[inner] = np.where(theta[inner] + _CONE_PAD >= math.pi, math.pi, theta[inner] + _CONE_PAD)
         cos_o = np.where(theta >= math.pi, -1.0, np.cos(theta))
@@ -257,26 +263,22 @@ class SphereTree:
         return len(self._levels)
 
     def refit(self, ranges):
-        """Node radii from the lights' ranges (mi.Float, light-major: light i's copies side by side),
-        bottom-up: a leaf's radius is its light's range r, a parent's r_N = max over its children
-        of (D + b + r_child) inflated (module docstring); one packet-gather kernel per level,
-        every copy at once."""
-        k = self.copies
-        radius = self.node_radius
-        dr.scatter(radius, dr.gather(mi.ArrayXf, ranges, self._leaf_lights, shape=(k, dr.width(self._leaf_lights))),
-                   self._leaf_nodes)
-        dr.eval(radius)
-        for ids, front, reach, pad in self._levels:
-            n = dr.width(ids)
-            top = None
-            for j in range(1 << SKIP):
-                f = dr.gather(mi.ArrayXf, radius, shifted(front, j * n, n), shape=(k, n))
-                e = shifted(reach, j * n, n)
-                top = [f[m] + e for m in range(k)] if top is None else [dr.maximum(top[m], f[m] + e) for m in range(k)]
-            merged = mi.ArrayXf([dr.fma(t, 1 + _REL, pad) for t in top])
-            dr.eval(merged)  # before the scatter: a pending gather would make Dr.Jit copy the array
-            dr.scatter(radius, merged, ids)
-            dr.eval(radius)
+        """Node radii from the lights' ranges (numpy float32 (lights, copies): light i's copies side
+        by side), bottom-up: a leaf's radius is its light's range r, a parent's r_N = max over its
+        descendants ``SKIP`` levels down of (D + b + r) inflated (module docstring), every copy at
+        once. In numpy: a node's copies are one 64-byte row, and row gathers are plain copies, where
+        a Dr.Jit kernel spent ~1 us per node on 8 gathers of 16-float packets."""
+        radius = self._radius
+        radius[self._leaf_nodes] = ranges[self._leaf_lights]
+        with np.errstate(over="ignore"):  # ranges near float32's largest value: inf, which holds every point
+            for ids, front, reach, pad in self._levels:
+                top = radius[front[0]] + reach[0]
+                for f, e in zip(front[1:], reach[1:]):
+                    np.maximum(top, radius[f] + e, out=top)
+                radius[ids] = top * np.float32(1 + _REL) + pad
+        # The kernels read the refit radii through this array: on the CPU it maps the numpy memory
+        # (no copy), on a GPU it is this pass's upload.
+        self.node_radius = mi.Float(radius.ravel())
 
     def spheres(self, copy=0):
         """(centre, radius) per node as numpy (M, 4) float64 for copy ``copy``: a leaf's radius is

@@ -1,13 +1,18 @@
 """Light BVH sampler with pbrt-v4's importance (Conty Estevez & Kulla 2018): the modern baseline.
 
-Build (numpy, once): top-down, level by level over all nodes of a depth at once. A node with
-more than ``leaf_size`` lights is split by the surface-area-orientation heuristic: light
+Build (numpy, once): lights sorted by the Morton code of their centroids, then top-down, level by
+level over all nodes of a depth at once; every node is a range of that order and its two children
+keep it (a stable partition). A node of more than max(1, N >> SAOH_SHIFT) lights is split by the
+surface-area-orientation heuristic, estimated from at most SAOH_SAMPLES of its lights evenly spaced
+in Morton order (the buckets' costs are sums over lights, so a sample scales them all alike): light
 centroids are binned into 12 buckets along each of the 3 axes, and the split minimising
 
     cost(L) + cost(R),    cost(B) = phi_B * M_Omega(theta_o, theta_e) * area(box_B) * K_r,
 
 is taken (K_r = the node's longest box side over its side along the split axis penalises thin
-slabs). Lights with zero power are left out (they are never sampled; their mass is 0).
+slabs). Smaller nodes split at their highest differing Morton bit (an LBVH's spatial median).
+Node bounds are then merged bottom-up, a parent's from its two children (box, power, cone union).
+Lights with zero power are left out (they are never sampled; their mass is 0).
 
 Sampling at a shading point (p, n): from the root, the two children's importances I_0, I_1
 (``light_bounds``) give the first child with probability p_0 = I_0 / (I_0 + I_1) and the second
@@ -42,9 +47,12 @@ from slc import args as A
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
 
 BUCKETS = 12
-#: Nodes of more lights than this are split by the SAOH, estimated from this many of their lights
-#: (docs/bvh.md: build time and the equal-time RMSE it costs).
-SAOH_MIN, SAOH_SAMPLES = 64, 512
+#: The SAOH of a node is estimated from at most this many of its lights; nodes of at most
+#: max(1, N >> SAOH_SHIFT) lights (N in the tree) split at their Morton median instead, so that the
+#: build's per-level work over every light stops after ~SAOH_SHIFT levels (docs/bvh.md: 10^6 lights
+#: in 4.8 s of CPU, against 10 s with the SAOH down to 64 lights).
+SAOH_SAMPLES, SAOH_SHIFT = 128, 10
+_CONE_PAD = 1e-7
 NONE = np.uint32(0xFFFFFFFF)
 
 
@@ -149,9 +157,11 @@ def _bucket(c, cmin, ext):
 
 
 def _union2(a, b):
-    """Bounds of the row pairs (a_i, b_i): what a parent bounds of its two children."""
+    """Bounds of the row pairs (a_i, b_i): what a parent bounds of its two children. The cone is
+    widened by ``_CONE_PAD``: float64 arccos cannot resolve angles below ~1.5e-8, so two normals
+    that differ by rounding would otherwise fall just outside a cone of angle 0."""
     w, t = cone_union(a.axis, a.theta_o, b.axis, b.theta_o)
-    return Bounds(np.minimum(a.lo, b.lo), np.maximum(a.hi, b.hi), w, np.minimum(t, math.pi),
+    return Bounds(np.minimum(a.lo, b.lo), np.maximum(a.hi, b.hi), w, np.minimum(t + _CONE_PAD, math.pi),
                   np.maximum(a.theta_e, b.theta_e), a.phi + b.phi, a.two_sided | b.two_sided)
 
 
@@ -163,8 +173,8 @@ class LightTree:
     def __init__(self, bounds, leaf_size=1):
         t0 = time.perf_counter()
         lights = np.flatnonzero(bounds.phi > 0)
-        centroid = 0.5 * (bounds.lo + bounds.hi)
-        codes = morton_codes(centroid[lights])
+        self._centroid = 0.5 * (bounds.lo + bounds.hi)
+        codes = morton_codes(self._centroid[lights])
         perm = np.argsort(codes, kind="stable")
         self.order, codes = lights[perm], codes[perm]  # Morton order inside every node, throughout
         N = len(lights)
@@ -198,6 +208,7 @@ class LightTree:
         self.first, self.count = cat(firsts).astype(np.uint32), cat(cnts).astype(np.uint32)
         self.num_nodes, self.depth, self.leaf_size = num_nodes, depth, leaf_size
         self.bounds = self._bounds(bounds, level_ids)
+        del self._centroid
         # Leaf of every light (NONE for the lights left out).
         self.leaf_of = np.full(len(bounds), NONE)
         leaves = np.flatnonzero(self.count > 0)
@@ -207,32 +218,41 @@ class LightTree:
 
     def _split(self, bounds, codes, starts, counts):
         """Split the segments [start, start + count) of ``order`` in place (each side keeps its
-        Morton order) -> the left side's size. Segments of more than ``SAOH_MIN`` lights take the
-        SAOH split, estimated from at most ``SAOH_SAMPLES`` of their lights (evenly spaced in
+        Morton order) -> the left side's size. Segments of more than N >> ``SAOH_SHIFT`` lights take
+        the SAOH split, estimated from at most ``SAOH_SAMPLES`` of their lights (evenly spaced in
         Morton order: the costs of the buckets are sums, so a sample scales them all alike);
         smaller ones, and those whose centroids all coincide, split at the highest differing
         Morton bit (an LBVH's spatial median)."""
         nleft = _morton_splits(codes, starts, counts)
-        big = np.flatnonzero(counts > SAOH_MIN)
+        big = np.flatnonzero(counts > max(1, len(codes) >> SAOH_SHIFT))
         if not len(big):
             return nleft
         s, c = starts[big], counts[big]
         take = np.minimum(c, SAOH_SAMPLES)
         pos = np.repeat(s, take) + (_segment_positions(np.zeros(len(big)), take) * np.repeat(c / take, take)).astype(np.int64)
+        sample, first = bounds.take(self.order[pos]), np.cumsum(take) - take
+        # The node's box (for K_r) from its sample: exact below SAOH_SAMPLES lights, close above.
+        box_lo, box_hi = np.minimum.reduceat(sample.lo, first), np.maximum.reduceat(sample.hi, first)
+        axis, bucket, cmin, ext = _best_splits(sample, np.repeat(np.arange(len(big)), take), len(big), box_lo, box_hi)
+        ok = bucket >= 0  # else every light stays left, and the Morton split holds
+        s, c, axis, bucket, cmin, ext, big = s[ok], c[ok], axis[ok], bucket[ok], cmin[ok], ext[ok], big[ok]
         every = _segment_positions(s, c)
-        lights, offsets = self.order[every], np.cumsum(c) - c
-        box_lo, box_hi = np.minimum.reduceat(bounds.lo[lights], offsets), np.maximum.reduceat(bounds.hi[lights], offsets)
-        axis, bucket, cmin, ext = _best_splits(bounds.take(self.order[pos]), np.repeat(np.arange(len(big)), take),
-                                               len(big), box_lo, box_hi)
-        seg = np.repeat(np.arange(len(big)), c)
+        seg = np.repeat(np.arange(len(s)), c)
         a = axis[seg]
-        cen = 0.5 * (bounds.lo[lights, a] + bounds.hi[lights, a])
-        right = _bucket(cen, cmin[seg, a], ext[seg, a]) > bucket[seg]
-        right &= (bucket >= 0)[seg]  # no SAOH split: every light stays left, then the Morton split holds
-        perm = np.argsort(seg * 2 + right, kind="stable")
-        self.order[every], codes[every] = lights[perm], codes[every][perm]
-        ok = bucket >= 0
-        nleft[big[ok]] = np.bincount(seg, ~right, len(big)).astype(np.int64)[ok]
+        lights = self.order[every]
+        right = _bucket(self._centroid[lights, a], cmin[seg, a], ext[seg, a]) > bucket[seg]
+        # Stable partition by ranks (no sort): lefts first, each side in its Morton order.
+        off = np.cumsum(c) - c
+        rank_l = np.cumsum(~right) - 1
+        rank_r = np.cumsum(right) - 1
+        nl = np.bincount(seg, ~right, len(s)).astype(np.int64)
+        before_l = rank_l[off] + (right[off]).astype(np.int64)  # lefts before each segment
+        before_r = rank_r[off] + (~right[off]).astype(np.int64)
+        new = off[seg] + np.where(right, nl[seg] + rank_r - before_r[seg], rank_l - before_l[seg])
+        moved_l, moved_c = np.empty_like(lights), np.empty_like(codes[every])
+        moved_l[new], moved_c[new] = lights, codes[every]
+        self.order[every], codes[every] = moved_l, moved_c
+        nleft[big] = nl
         return nleft
 
     def _bounds(self, bounds, level_ids):

@@ -48,8 +48,10 @@ from slc.sphere_tree import _FACE_LIGHT, SphereTree, copy_entry, faces_away, in_
 DEFAULT_K = 4
 DEFAULT_TOLERANCE = "auto"
 DEFAULT_XI = "rqmc"
-#: xi sets per pass of the shared-xi modes when ``sets='auto'`` (docs/slc.md: pass swing 0.08-0.13 measured).
-DEFAULT_SETS = 16
+#: xi sets per pass of the shared-xi modes when ``sets='auto'`` (docs/slc.md: pass swing 0.08-0.13 measured),
+#: fewer where sets x lights would exceed ``SET_BUDGET``: every pass refits every set's radii (O(sets x
+#: lights)), which at 10^6 lights and 16 sets took longer than the rest of the pass.
+DEFAULT_SETS, SET_BUDGET = 16, 1 << 20
 #: The paper's method as this project first measured it: ``slc reproduce``'s talk rows use it.
 PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1}
 #: Per-point modes -> their ``HierarchicalRR`` walk.
@@ -106,7 +108,8 @@ OPTIONS = (
     Option("sets", A.positive_int_or_auto, "auto",
            f"xi sets per pass for independent and rqmc: each shading point uses one of them, chosen at random, "
            f"so that points share fewer decisions (one tree copy is refit per set, so memory and refit time grow "
-           f"with sets x lights); auto: {DEFAULT_SETS} for those two, 1 for the per-point modes"),
+           f"with sets x lights); auto: {DEFAULT_SETS} for those two (fewer above {SET_BUDGET // DEFAULT_SETS} lights: "
+           f"sets x lights <= {SET_BUDGET}), 1 for the per-point modes"),
     Option("culling", str, "tree",
            "how survivors are found: tree (a walk of the bounding-sphere tree) or naive (every light tested; "
            "the tree's reference)", ("tree", "naive")),
@@ -141,12 +144,12 @@ class SLCSampler(LightSampler):
             raise ValueError(f"reservoir must be 'uniform' or 'weighted', got {reservoir!r}")
         if target not in TARGETS:
             raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
+        I = lights.np_intensity
         if sets == "auto":
-            sets = 1 if xi in PER_POINT else DEFAULT_SETS
+            sets = 1 if xi in PER_POINT else int(np.clip(SET_BUDGET // max(1, int(np.sum(I > 0))), 1, DEFAULT_SETS))
         if sets <= 0 or (sets > 1 and xi in PER_POINT):
             raise ValueError(f"sets must be a positive integer, and 1 for xi={xi} (its draws are per point), "
                              f"got {sets}")
-        I = lights.np_intensity
         self.np_live = np.nonzero(I > 0)[0].astype(np.uint32)
         if len(self.np_live) == 0:
             raise ValueError("stochastic light culling needs at least one light with positive intensity")
@@ -188,11 +191,11 @@ class SLCSampler(LightSampler):
         if self.xi in PER_POINT:
             return
         v = ranges.one_minus_xi(len(self.np_rt), seed, pass_index, self.xi)
-        rng = upload(mi.Float, ranges.set_ranges(self.np_rt, v, self.sets))  # light-major, as the tree's copies
+        rng = ranges.set_ranges(self.np_rt, v, self.sets)  # light-major, as the tree's copies
         if self.tree is not None:
             self.tree.refit(rng)  # the tree keeps the ranges in its leaves
         else:
-            self.range = rng
+            self.range = upload(mi.Float, rng)
 
     # -- the estimator pieces -------------------------------------------------------------------
     def survival(self, x, index, active, dist=None):
