@@ -152,6 +152,11 @@ def _aligned(shape):
     return buf[start:start + 4 * n].view(np.float32).reshape(shape)
 
 
+def _length(v):
+    """Euclidean length along the last axis (faster than np.linalg.norm)."""
+    return np.sqrt(np.einsum("...i,...i->...", v, v))
+
+
 def _up(v):
     """float64 -> the float32 values at or above it (as float64)."""
     f = np.asarray(v, np.float64).astype(np.float32)
@@ -233,9 +238,8 @@ class SphereTree:
         center[leaf] = c32(centers[lid])  # a leaf's centre is its light's own float32 centre
         right = self.np_right
         for ids, r in reversed(levels):  # static G (the cone test's sphere) and cones, bottom-up
-            for ch in (ids + 1, r):
-                G[ids] = np.maximum(G[ids], _up((np.linalg.norm(center[ch] - center[ids], axis=1) + G[ch])
-                                                * (1 + _REL) + _ABS))
+            g = np.maximum(_length(center[ids + 1] - center[ids]) + G[ids + 1], _length(center[r] - center[ids]) + G[r])
+            G[ids] = _up(g * (1 + _REL) + _ABS)
             if normals is not None:
                 w, t = cone_union(axis[ids + 1], theta[ids + 1], axis[r], theta[r])
                 axis[ids], theta[ids] = w, np.minimum(t, math.pi)
@@ -245,8 +249,9 @@ class SphereTree:
             for _ in range(SKIP):
                 f_leaf = leaf[front]
                 front = np.concatenate([np.where(f_leaf, front, front + 1), np.where(f_leaf, front, right[front])], 1)
-            dist = np.linalg.norm(center[front] - center[ids][:, None], axis=2)
-            reach = _up(_up(dist * (1 + 1e-7)) + np.where(leaf[front], G[front], 0.0))  # + b: R_i below a leaf
+            # |c_N - c_d| + b (b = R_i below a leaf), rounded up with room for its own float64 rounding
+            reach = _up((_length(center[front] - center[ids][:, None]) + np.where(leaf[front], G[front], 0.0))
+                        * (1 + 1e-7))
             pad = _up(_ABS + _COORD * np.abs(center[ids]).sum(axis=1))
             self._levels.append((ids.astype(np.int32), front.T.astype(np.int32), reach.T.astype(np.float32)[:, :, None],
                                  pad.astype(np.float32)[:, None]))
