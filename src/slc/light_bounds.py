@@ -21,6 +21,27 @@ an optimistic bound, so I = 0 only where no light in B can reach p (which keeps 
 unbiased). One deliberate change from pbrt-v4: the distance is clamped to r^2 (the sphere's
 squared radius) instead of pbrt's ``|diagonal| / 2``, a length, so the importance does not depend
 on the scene's unit of length.
+
+Rounding. ``BoundsTable`` evaluates I in float32 (u = 2^-24), and a bound that rounds to 0 where a
+light reaches p loses that light for good. Two inputs did: (a) the float32 centre of a box far
+from the origin is up to half an ulp off per coordinate (2.4e-4 m at 10^4), as much as a
+sub-millimetre light's radius, so the sphere around it missed part of the light (of the grazing
+points that a 0.5 mm triangle at 10^4 reaches, 2-5 % got importance 0); (b) sin theta_w taken as
+sqrt(1 - cos^2 theta_w) is off by up to sqrt(2u) = 3.5e-4 where theta_w is near 0 or pi (a node cone
+of half angle pi/2 - 1e-4 seen from behind: importance 0 where the exact bound's cosine is 2e-4).
+So: the stored radius is r' = (r + |c32 - c|) (1 + 2^-20), a sphere around the float32 centre
+c32 that holds the exact one (and 2^-20 = 16 u covers the relative rounding of d^2 and r'^2 / d^2,
+so the float32 sin^2 theta_b is never below the exact one's; cos theta_b = sqrt(1 - sin^2 theta_b)
+is then no larger where sin^2 theta_b >= 1/2, the subtraction being exact there, and within 2u
+elsewhere); sin theta_w and sin theta_i are |a x b| of the unit vectors, within a few u at every
+angle. What remains are absolute errors of a few u per cosine and sine (unit vectors rounded to
+float32: <= 6u in each dot or cross product; the stored cos / sin theta_o: u; each rotation
+cos a cos b + sin a sin b: its inputs' errors times <= sqrt 2, plus 3u), which add up to
+|float32 cos theta' - exact| <= ``COS_ERROR`` = 64u. I is therefore 0 only where
+cos theta' <= cos theta_e - ``COS_MARGIN`` (2^-16 = 256u, four times that), and the two cosine
+factors are floored at ``COS_MARGIN``: a bound that is positive in exact arithmetic stays
+positive. Importance changes only below that cosine (and by the relative 2^-20 of the radius);
+tests/test_light_bounds.py checks the error bound on adversarial inputs.
 """
 import math
 from dataclasses import dataclass
@@ -29,6 +50,13 @@ import numpy as np
 
 from slc.backend import dr, mi
 from slc.lights import EMITTER
+
+#: Bound on |float32 cos theta' - exact cos theta'| (module docstring, "Rounding"), and the margin
+#: below cos theta_e within which a bound is still positive.
+COS_ERROR = 64 * 2.0 ** -24
+COS_MARGIN = 2.0 ** -16
+#: Relative widening of the stored bounding-sphere radius (16 u, module docstring).
+_R_REL = 2.0 ** -20
 
 
 @dataclass
@@ -118,15 +146,19 @@ def orientation_measure(theta_o, theta_e):
 
 
 class BoundsTable:
-    """Dr.Jit copy of a ``Bounds`` for kernels: bounding-sphere centre and squared radius,
-    cone axis, cos/sin theta_o, cos theta_e, phi and the two-sided flag."""
+    """Dr.Jit copy of a ``Bounds`` for kernels: bounding-sphere centre (float32) and squared radius
+    (widened to hold the exact sphere around that centre: module docstring, "Rounding"), cone
+    axis, cos/sin theta_o, cos theta_e, phi and the two-sided flag."""
 
     def __init__(self, b):
         f = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
         v = lambda a, T: T(f(a[:, 0]), f(a[:, 1]), f(a[:, 2]))
         center = 0.5 * (b.lo + b.hi)
-        self.center = v(center, mi.Point3f)
-        self.r2 = f(np.sum(np.square(0.5 * (b.hi - b.lo)), axis=1))
+        c32 = center.astype(np.float32)
+        shift = np.linalg.norm(c32.astype(np.float64) - center, axis=1)
+        r = (np.linalg.norm(0.5 * (b.hi - b.lo), axis=1) + shift) * (1 + _R_REL)
+        self.center = v(c32, mi.Point3f)
+        self.r2 = f(np.square(r) * (1 + _R_REL))
         self.axis = v(b.axis, mi.Vector3f)
         self.cos_o, self.sin_o = f(np.cos(b.theta_o)), f(np.sin(b.theta_o))
         self.cos_e = f(np.cos(b.theta_e))
@@ -135,15 +167,17 @@ class BoundsTable:
         dr.eval(self.center, self.r2, self.axis, self.cos_o, self.sin_o, self.cos_e, self.phi,
                 self.two_sided)
 
-    def importance(self, i, p, n, active):
-        """I(p, n) of row ``i`` (module docstring), in float32 with clamped cosines."""
+    def cosines(self, i, p, n, active):
+        """-> (cos theta', cos theta_i', d^2, r'^2) of row ``i`` at (p, n) in float32 (module
+        docstring): the emitter's and the receiver's cosines at their most favourable angles."""
         g = lambda T, a: dr.gather(T, a, i, active)
         d = p - g(mi.Point3f, self.center)
         d2, r2 = dr.squared_norm(d), g(mi.Float, self.r2)
         wi = d * dr.select(d2 > 0, dr.rsqrt(d2), 0.0)
-        cos_w = dr.dot(g(mi.Vector3f, self.axis), wi)
+        axis = g(mi.Vector3f, self.axis)
+        cos_w = dr.dot(axis, wi)
         cos_w = dr.select(g(mi.Bool, self.two_sided), dr.abs(cos_w), cos_w)
-        sin_w = dr.safe_sqrt(1.0 - dr.square(cos_w))
+        sin_w = dr.minimum(dr.norm(dr.cross(axis, wi)), 1.0)  # not sqrt(1 - cos^2): exact near 0 and pi
         inside = d2 <= r2
         sin2_b = r2 / d2
         cos_b = dr.select(inside, -1.0, dr.safe_sqrt(1.0 - sin2_b))
@@ -156,7 +190,14 @@ class BoundsTable:
         cos_p = dr.select(cos_x < cos_b, cos_x * cos_b + sin_x * sin_b, 1.0)
         # theta_i' = max(theta_i - theta_b, 0) for the receiver's cosine.
         cos_i = dr.abs(dr.dot(wi, n))
-        sin_i = dr.safe_sqrt(1.0 - dr.square(cos_i))
+        sin_i = dr.minimum(dr.norm(dr.cross(wi, n)), 1.0)
         cos_pi = dr.select(cos_i < cos_b, cos_i * cos_b + sin_i * sin_b, 1.0)
-        imp = g(mi.Float, self.phi) * cos_p * dr.maximum(cos_pi, 0.0) / dr.maximum(dr.maximum(d2, r2), 1e-30)
-        return dr.select(active & (cos_p > g(mi.Float, self.cos_e)), imp, 0.0)
+        return cos_p, cos_pi, d2, r2
+
+    def importance(self, i, p, n, active):
+        """I(p, n) of row ``i`` (module docstring), 0 only where cos theta' is below cos theta_e by
+        more than float32 rounding can explain (``COS_MARGIN``)."""
+        cos_p, cos_pi, d2, r2 = self.cosines(i, p, n, active)
+        imp = (dr.gather(mi.Float, self.phi, i, active) * dr.maximum(cos_p, COS_MARGIN)
+               * dr.maximum(cos_pi, COS_MARGIN) / dr.maximum(dr.maximum(d2, r2), 1e-30))
+        return dr.select(active & (cos_p > dr.gather(mi.Float, self.cos_e, i, active) - COS_MARGIN), imp, 0.0)
