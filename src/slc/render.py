@@ -31,8 +31,9 @@ PILOT_SHARE = 0.05
 #: Pilot passes per candidate: at least MIN (two for a variance, one more to time after compilation);
 #: exactly PILOT_PASSES for a render of a number of samples; at most MAX.
 MIN_PILOT_PASSES, PILOT_PASSES, MAX_PILOT_PASSES = 3, 4, 16
-#: Candidates whose pilot rmse@1s is within this factor of the best get more pilot passes.
-CONTENTION = 1.5
+#: Candidates whose pilot rmse@1s is within this factor of the best get more pilot passes (a few
+#: passes can underestimate a heavy-tailed sampler's rmse@1s by 2x and more: docs/auto.md).
+CONTENTION = 3.0
 #: The first pilot pass index: far above any image pass, below 2^31 with every seed's offset.
 PILOT_INDEX = 1 << 30
 
@@ -199,9 +200,16 @@ class _Pilot:
         self.times.append(seconds)
         self.compiled.append(compiled)
 
+    def pass_seconds(self) -> float:
+        """The median time of a pass that compiled no kernel (of all passes, if each one did)."""
+        return float(np.median([t for t, k in zip(self.times, self.compiled) if k == 0] or self.times))
+
+    def warm_seconds(self) -> float:
+        """What these passes would have cost with every kernel compiled already."""
+        return len(self.times) * self.pass_seconds()
+
     def measured(self) -> dict:
-        warm = [t for t, k in zip(self.times, self.compiled) if k == 0] or self.times
-        var, sec = metrics.pass_variance(self.s1, self.s2, len(self.times)), float(np.median(warm))
+        var, sec = metrics.pass_variance(self.s1, self.s2, len(self.times)), self.pass_seconds()
         return {"pixel_variance": var, "pass_seconds": sec, "rmse_at_1s": metrics.rmse_at_1s(var, sec),
                 "passes": len(self.times), "seconds": float(sum(self.times)),
                 "compiling_passes": sum(1 for k in self.compiled if k)}
@@ -252,7 +260,7 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
             one_pass(name)
         if min(len(p.times) for p in pilots.values()) < first:
             continue
-        if seconds is None or time.perf_counter() - t_start >= PILOT_SHARE * seconds:
+        if seconds is None or sum(p.warm_seconds() for p in pilots.values()) >= PILOT_SHARE * seconds:
             break
         est = {n: p.measured()["rmse_at_1s"] for n, p in pilots.items()}
         turn = [n for n in names if est[n] <= CONTENTION * min(est.values()) and len(pilots[n].times) < MAX_PILOT_PASSES]
