@@ -5,7 +5,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test setup llvm clean bench gpu-bundle
+.PHONY: demo test test-fast lint setup llvm clean bench gpu-bundle
 
 setup: $(STAMP) llvm
 
@@ -30,8 +30,15 @@ demo: setup
 
 # Two test processes (pytest-xdist): most tests are bound by Python and kernel compilation, one core each.
 TEST_WORKERS ?= 2
-test: setup
+test: setup lint
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) tests
+
+# The tests not marked slow (the statistical ones are): a quick check while editing.
+test-fast: setup lint
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) -m "not slow" tests
+
+lint: setup
+	$(BIN)/ruff check src tests benchmarks
 
 bench: setup
 	$(BIN)/python benchmarks/throughput.py --out benchmarks/results/throughput.json

@@ -18,7 +18,7 @@ import sys
 from dataclasses import replace
 
 from slc import experiments, fileio
-from slc.args import resolution
+from slc.values import resolution
 from slc.backend import dr, mi
 from slc.scenes import load
 from slc.vpl import pipeline, reference

@@ -21,7 +21,7 @@ from dataclasses import replace
 import numpy as np
 
 from slc import fileio
-from slc.args import resolution
+from slc.values import resolution
 from slc.backend import dr, mi
 from slc.scenes import load
 from slc.vpl import gbuffer, pipeline, shade

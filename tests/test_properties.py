@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from test_sphere_tree import _f, _p, brute_survivors, tree_survivors
+from test_sphere_tree import brute_survivors, tree_survivors
 
 from slc import ranges
 from slc.backend import mi

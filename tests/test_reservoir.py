@@ -8,7 +8,7 @@ the two agree it holds for every b, and for the (one or two) a where they differ
 import numpy as np
 import pytest
 
-from slc.backend import dr, mi
+from slc.backend import mi
 from slc.reservoir import Uniform, Weighted
 
 GRID = 1 << 23

@@ -21,7 +21,7 @@ from slc.backend import dr, mi
 from slc.lights import LightSet
 from slc.samplers import SAMPLERS, LightChoice, LightSampler
 from slc.samplers.auto import CANDIDATES
-from slc.samplers.base import uniform_index
+from slc.draws import uniform_index
 from slc.samplers.power import PowerSampler
 from slc.samplers.slc import SLCSampler
 from slc.samplers.uniform import UniformSampler

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from slc import samplers
-from slc.samplers.base import fixed_point, uniform_index
+from slc.draws import fixed_point, uniform_index
 from slc.backend import dr, mi
 from slc.samplers.power import alias_table, table_pmf
 from stattest import z_for

@@ -3,7 +3,7 @@ import argparse
 import logging
 import sys
 
-from slc import args as A
+from slc import values as A
 from slc.errors import InputError
 
 

@@ -13,13 +13,13 @@ memory, so the walk only offers survivors to a reservoir and shading happens aft
 
 Both work on lanes of Dr.Jit arrays; a reservoir's state is a tuple so it can ride in a
 ``dr.while_loop``. Each offer draws two float32 uniforms from the sampler and makes them one 46-bit
-number (``samplers.base.fixed_point``): with one (23 bits) the uniform reservoir's slot favoured
+number (``draws.fixed_point``): with one (23 bits) the uniform reservoir's slot favoured
 some survivors by up to 6e-3 at 10^5 offers, and the weighted one could not take a light of 1e-9
 of the total but with the chance 2^-23 of u = 0 (expected weight 119 instead of 1). The weighted
 total is float64: in float32, 1e9 + 1 is 1e9.
 """
 from slc.backend import dr, mi
-from slc.samplers.base import FIXED_BITS, fixed_point, uniform_index
+from slc.draws import FIXED_BITS, fixed_point, uniform_index
 
 
 class Uniform:

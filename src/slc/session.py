@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Callable, ContextManager, Optional
 
 import numpy as np
 
-from slc import args as A
+from slc import memory
 from slc import integrators  # noqa: F401 - registers slc_path
 from slc import checkpoint, fileio, metrics, oidn, render, samplers, scenes
 from slc.backend import mi
@@ -121,7 +121,7 @@ class Job:
             config, max_depth=own.get("max_depth", DEFAULT_MAX_DEPTH) if config.max_depth is None else config.max_depth,
             hide_emitters=own.get("hide_emitters", False) if config.hide_emitters is None else config.hide_emitters)
         w, h = self.size
-        A.check_resolution(w, h, BYTES_PER_PIXEL + BYTES_PER_SAMPLE * config.spp_per_pass)
+        memory.check_resolution(w, h, BYTES_PER_PIXEL + BYTES_PER_SAMPLE * config.spp_per_pass)
         self.lights = LightSet(self.scene)
         if self.lights.num_lights == 0 and not self.lights.infinite:
             raise InputError("the scene has no usable light")

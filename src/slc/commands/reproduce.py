@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from slc import args as A
+from slc import values as A
 from slc import experiments, fileio
 from slc.backend import dr, mi
 from slc.samplers import slc as slc_sampler

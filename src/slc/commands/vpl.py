@@ -5,7 +5,7 @@ The parsed arguments become a ``vpl.session.VplRun`` (its outputs and vpl.json: 
 """
 import argparse
 
-from slc import args as A
+from slc import values as A
 from slc.errors import InputError
 from slc.vpl import denoise, interleave, pictures, pipeline
 from slc.vpl import session as vpl_session

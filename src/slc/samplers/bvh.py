@@ -43,7 +43,7 @@ from slc.backend import dr, mi
 from slc.light_bounds import (Bounds, BoundsTable, cone_union, light_bounds, orientation_measure,
                               union_segments)
 from slc.sphere_tree import highest_bit, morton_codes
-from slc import args as A
+from slc import values as A
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
 
 BUCKETS = 12

@@ -14,7 +14,8 @@ often). The pmf the sampler claims is the one its quantised table realises,
 import numpy as np
 
 from slc.backend import dr, mi
-from slc.samplers.base import FIXED_BITS, LIGHT_SAMPLES, LightChoice, LightSampler, fixed_point, uniform_index
+from slc.draws import FIXED_BITS, fixed_point, uniform_index
+from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler
 
 
 def alias_table(weights):

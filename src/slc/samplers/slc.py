@@ -35,7 +35,7 @@ the eps at which the median point expects ``target_survivors`` (default ``AUTO_T
 """
 import numpy as np
 
-from slc import args as A
+from slc import values as A
 from slc import ranges
 from slc import reservoir as reservoirs
 from slc.backend import dr, mi, records, upload

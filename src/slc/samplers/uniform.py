@@ -1,6 +1,7 @@
 """Uniform light selection: every light with probability 1/N (the talk's "uniform sampling")."""
 from slc.backend import dr, mi
-from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, uniform_index
+from slc.draws import uniform_index
+from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler
 
 
 class UniformSampler(LightSampler):

@@ -18,7 +18,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from slc import args as A
+from slc import memory
 from slc import fileio, metrics, ranges, scenes
 from slc.errors import InputError
 from slc.vpl import pictures, pipeline, reference, rsm
@@ -57,7 +57,7 @@ def _check_memory(renderer, vpls):
     """Refuse a VPL count that cannot fit in memory at this resolution, before rendering anything."""
     w, h = renderer.width, renderer.height
     need = w * h * BYTES_PER_PIXEL + pipeline.memory_bytes(w, h, renderer.s)
-    have = int(os.environ.get("SLC_MEMORY_LIMIT", 0)) or A.available_memory()  # env: for tests
+    have = int(os.environ.get("SLC_MEMORY_LIMIT", 0)) or memory.available_memory()  # env: for tests
     if need > have:
         raise InputError(f"--vpls {vpls} at {w}x{h} needs about {need / 2**30:.1f} GiB for this VPL render "
                          f"but only {have / 2**30:.1f} GiB is available")
@@ -79,9 +79,9 @@ def renderer_for(run: VplRun) -> pipeline.Renderer:
     except ValueError as e:
         raise InputError(str(e)) from None
     if run.res is not None:
-        A.check_resolution(*run.res, BYTES_PER_PIXEL, "VPL render")
+        memory.check_resolution(*run.res, BYTES_PER_PIXEL, "VPL render")
     renderer = pipeline.Renderer(scenes.load(run.scene, run.res), s)
-    A.check_resolution(renderer.width, renderer.height, BYTES_PER_PIXEL, "VPL render")
+    memory.check_resolution(renderer.width, renderer.height, BYTES_PER_PIXEL, "VPL render")
     _check_memory(renderer, s.vpls)
     return renderer
 
