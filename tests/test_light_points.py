@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from slc.backend import dr, mi
-from slc.lights import TRIANGLE
+from slc.lights import EMITTER, TRIANGLE, LightSet
 from stattest import assert_unbiased
 from test_lights import lights_of, mixed  # noqa: F401 - the module fixture
 
@@ -141,3 +141,99 @@ def test_point_and_spot_are_deltas_with_weight_intensity_over_d2(mixed):
     want = np.array([[4, 5, 6], [1, 2, 3]]) / np.array([[4.0], [16.0]])
     np.testing.assert_allclose(np.array(s.weight).T, want, rtol=1e-5)
     np.testing.assert_allclose(np.array(s.p).T, [[1, 2, 3], [0, 5, 0]], atol=1e-6)
+
+
+# -- point and spot lights as data: Mitsuba's own emitter evaluation is the reference ----------------
+def spot(cutoff, to_world, rgb, beam=None, **extra):
+    d = {"type": "spot", "cutoff_angle": float(cutoff), "intensity": {"type": "rgb", "value": list(rgb)},
+         "to_world": to_world, **extra}
+    return d if beam is None else {**d, "beam_width": float(beam)}
+
+
+T = mi.ScalarTransform4f
+PUNCTUAL_LIGHTS = {
+    "narrow": spot(30, T().look_at(origin=[0, 5, 0], target=[0, 0, 0], up=[0, 0, 1]), [1, 2, 3], beam=10),
+    "default_beam": spot(20, T().translate([2, 1, -1]).rotate([1, 1, 0], 35), [3, 1, 1]),
+    # Non-uniform scale and shear: Mitsuba takes the angle in the light's own (unnormalised) frame.
+    "stretched": spot(45, T().translate([-2, 3, 1]).rotate([0, 1, 1], 70).scale([2.0, 0.5, 1.5]), [1, 1, 4], beam=40),
+    "wide": spot(120, T().translate([1, -2, 2]).rotate([1, 0, 0], -50), [2, 2, 2], beam=30),
+    "hard": spot(25, T().translate([0, 0, 3]), [1, 3, 2], beam=25),  # no ramp: beam = cutoff
+    "bulb": {"type": "point", "position": [1, 2, 3], "intensity": {"type": "rgb", "value": [4, 5, 6]}},
+}
+
+
+def frame_points(em, params, n, rng):
+    """Points x seen from the light at local angles that are random over the whole sphere and
+    within 1e-4..1e-2 rad of the cut-off and the beam edge, on both sides; -> (n + edges, 3)."""
+    to_world = np.array(params["to_world"].matrix, np.float64).reshape(4, 4) if "to_world" in params else np.eye(4)
+    pos = np.array(em.world_transform().translation() if "position" not in params else params["position"],
+                   np.float64).ravel()
+    theta = [np.arccos(rng.uniform(-1, 1, n))]
+    for key in ("cutoff_angle", "beam_width"):
+        if key in params:
+            edge = math.radians(float(np.array(params[key]).ravel()[0]))
+            theta.append(edge + np.outer([-1, 1], [1e-4, 1e-3, 1e-2]).ravel())
+    theta = np.concatenate(theta)
+    phi = rng.uniform(0, 2 * math.pi, len(theta))
+    local = np.c_[np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)]
+    world = local @ to_world[:3, :3].T
+    dist = rng.uniform(0.5, 6.0, len(theta))
+    return pos + world / np.linalg.norm(world, axis=1, keepdims=True) * dist[:, None]
+
+
+@pytest.fixture(scope="module")
+def punctual():
+    scene = mi.load_dict({"type": "scene", **PUNCTUAL_LIGHTS})
+    return scene, LightSet(scene)
+
+
+@pytest.mark.parametrize("name", list(PUNCTUAL_LIGHTS))
+def test_punctual_lights_evaluate_as_mitsuba_does(punctual, name):
+    """A point or spot light as data gives what its Mitsuba emitter's ``sample_direction`` gives,
+    on random directions and on both sides of the cut-off and beam edges: the same point, direction,
+    delta pdf, weight (intensity x falloff / d^2), zero exactly where Mitsuba's is zero."""
+    scene, L = punctual
+    ems = scene.emitters()
+    (i,) = [k for k, e in enumerate(ems) if e.id() == name]
+    (j,) = np.flatnonzero(L.np_emitter == i)
+    assert L.np_kind[j] == EMITTER and L.np_punctual[j]
+    em = ems[i]
+    x = frame_points(em, mi.traverse(em), 4096, np.random.default_rng(7))
+    si = interactions(x)
+    u = mi.Point2f(0.5, 0.5)
+    ours = L.sample_point(mi.UInt32(np.full(len(x), j, np.uint32)), si, u, mi.Bool(True))
+    ds, w = em.sample_direction(si, u, True)
+    w_ours = np.array(dr.select(ours.ok, ours.weight, 0.0)).T
+    w_mi = np.array(w).T
+    assert np.all(np.array(ours.delta)) and np.all(np.array(ours.pdf) == 1.0)
+    np.testing.assert_allclose(np.array(ours.p).T, np.broadcast_to(np.array(ds.p).T, x.shape), rtol=0, atol=0)
+    np.testing.assert_allclose(np.array(ours.d).T, np.array(ds.d).T, rtol=0, atol=2e-7)
+    np.testing.assert_array_equal(w_ours > 0, w_mi > 0)
+    np.testing.assert_array_equal(np.array(ours.ok), w_mi.max(axis=1) > 0)
+    np.testing.assert_allclose(w_ours, w_mi, rtol=2e-6, atol=0)
+    if name != "bulb":  # the test reaches both sides of the edge, and the ramp
+        falloff = w_mi[:, 0] * np.array(ds.dist) ** 2 / L.np_radiance[j, 0]
+        ramp = (falloff > 1e-3) & (falloff < 1 - 1e-3)
+        assert np.any(falloff == 0) and np.any(np.isclose(falloff, 1)) and np.any(ramp) == (name != "hard")
+
+
+def test_spot_with_a_projection_texture_stays_on_mitsubas_methods(tmp_path):
+    """A projection texture is more than the arrays hold: that spot is sampled by Mitsuba
+    (an EMITTER light) and still gives its emitter's own values; the plain spot beside it is data."""
+    tex = np.linspace(0.1, 1.0, 4 * 4 * 3).reshape(4, 4, 3).astype(np.float32)
+    scene = mi.load_dict({"type": "scene", "plain": PUNCTUAL_LIGHTS["narrow"],
+                          "projector": {**PUNCTUAL_LIGHTS["narrow"], "texture": {"type": "bitmap",
+                                                                                "bitmap": mi.Bitmap(tex)}}})
+    L = LightSet(scene)
+    ems = scene.emitters()
+    as_data = {ems[e].id(): bool(k) for e, k in zip(L.np_emitter, L.np_punctual)}
+    assert as_data == {"plain": True, "projector": False} and L.has_emitter_lights
+    assert L.summary()["spot_lights"] == 1 and L.summary()["emitter_lights"] == 2
+    (i,) = [k for k, e in enumerate(ems) if e.id() == "projector"]
+    x = frame_points(ems[i], mi.traverse(ems[i]), 1024, np.random.default_rng(3))
+    si = interactions(x)
+    ours = L.sample_point(mi.UInt32(np.full(len(x), np.flatnonzero(L.np_emitter == i)[0], np.uint32)), si,
+                          mi.Point2f(0.5, 0.5), mi.Bool(True))
+    _, w = ems[i].sample_direction(si, mi.Point2f(0.5, 0.5), True)
+    assert np.array(w).max() > 0
+    np.testing.assert_allclose(np.array(dr.select(ours.ok, ours.weight, 0.0)), np.array(w), rtol=1e-6)

@@ -78,7 +78,7 @@ def test_counts(mixed):
     """Each emissive triangle is a light (rectangle = 2), other finite emitters one each, env apart."""
     scene, L = mixed
     assert L.summary() == {"lights": 3 + 2 + 2 + 4, "triangle_lights": 7, "emitter_lights": 4,
-                           "infinite_lights": 1, "dropped_zero_area": 0}
+                           "point_lights": 1, "spot_lights": 1, "infinite_lights": 1, "dropped_zero_area": 0}
     assert len(L) == L.num_lights == 11
     assert scene.emitters()[L.infinite[0]].is_environment()
 

@@ -1,8 +1,8 @@
 """``slc_path`` against Mitsuba's own ``path`` integrator (independent code): the per-block image
 mean agrees within the measured standard error of both estimates, for every light sampler and
 every kind of light: triangle meshes (with and without ``flip_normals``), rectangle, disk and
-sphere area emitters, point, spot and directional lights, constant and bitmap environments, and
-scenes without any finite light.
+sphere area emitters, point, spot and directional lights, constant and bitmap environments,
+scenes without any finite light, and a room under many spot lights.
 
 Each side renders RUNS independent images (distinct seeds, disjoint between the sides; one pass
 each, so stochastic light culling draws new ranges per run and its per-pass correlation is in the
@@ -37,8 +37,8 @@ def flipped_mesh(name, V, F, bsdf, emitter):
 
 def mixed_scene():
     """Every finite light kind at once: rectangles (triangle lights; one wound up with
-    flip_normals), a flip_normals triangle mesh, disk and sphere area emitters, point and spot
-    lights (through Mitsuba's emitter methods), plus a directional light and a constant sky."""
+    flip_normals), a flip_normals triangle mesh, disk and sphere area emitters (through Mitsuba's
+    emitter methods), point and spot lights (as data), plus a directional light and a constant sky."""
     V, F = ceiling_triangles(np.array([[0.3, 1.4, -0.6], [-0.4, 1.3, 0.9]]), np.array([0.4, 0.3]),
                              np.random.default_rng(3), y_down=False)
     return mi.load_dict({
@@ -90,9 +90,40 @@ def sky_only():
     })
 
 
+def many_spots():
+    """A low room under 32 spot lights (point and spot lights are data in slc_path: their own
+    kernel, not Mitsuba's emitter methods) of random cut-off, beam width and tilt, some with a
+    stretched frame, 6 point lights, and one spot with a projection texture (Mitsuba's methods)."""
+    rng = np.random.default_rng(5)
+    spots = {}
+    for i in range(32):
+        x, z = rng.uniform(-1.8, 1.8, 2)
+        cutoff = rng.uniform(10, 80)
+        T = mi.ScalarTransform4f().look_at(origin=[x, 1.95, z], target=[x + rng.uniform(-1, 1), 0,
+                                                                           z + rng.uniform(-1, 1)], up=[1, 0, 0])
+        if i % 8 == 0:
+            T = T.scale([1.5, 0.7, 1.0])
+        spots[f"spot_{i}"] = {"type": "spot", "cutoff_angle": cutoff, "beam_width": cutoff * rng.uniform(0.2, 1.0),
+                              "intensity": rgb((rng.uniform(0.2, 1.0, 3) * 1.2).tolist()), "to_world": T}
+    for i in range(6):
+        spots[f"bulb_{i}"] = {"type": "point", "position": [*rng.uniform(-1.8, 1.8, 1), 1.5, *rng.uniform(-1.8, 1.8, 1)],
+                              "intensity": rgb([0.15, 0.12, 0.1])}
+    tex = np.linspace(0.2, 1.0, 8 * 8 * 3).reshape(8, 8, 3).astype(np.float32)
+    spots["projector"] = {"type": "spot", "cutoff_angle": 35.0, "intensity": rgb([2.0, 2.0, 2.0]),
+                          "texture": {"type": "bitmap", "bitmap": mi.Bitmap(tex)},
+                          "to_world": mi.ScalarTransform4f().look_at(origin=[0, 1.9, -1], target=[0, 0, 0.5], up=[0, 1, 0])}
+    room = boxes([[-2, -0.1, -2], [-2.1, 0, -2], [2, 0, -2], [-2, 0, 2], [-2, 2, -2]],
+                 [[2, 0, 2], [-2, 2, 2], [2.1, 2, 2], [2, 2, 2.1], [2, 2.1, 2]])
+    return mi.load_dict({"type": "scene", "sensor": camera([0, 1.2, -1.9], [0, 0.2, 1], 80, RES),
+                         "room": mesh("room", *room, diffuse([0.6, 0.6, 0.5])),
+                         "block": mesh("block", *boxes([[-0.4, 0, 0.2]], [[0.4, 0.5, 0.8]]),
+                                       {"type": "roughplastic", "alpha": 0.2}), **spots})
+
+
 SCENES = {"tiny": lambda: scenes.load("tiny", RES), "mixed": mixed_scene, "flipped": flipped_room,
-          "sky": sky_only}
-CASES = [("tiny", 2), ("tiny", 3), ("mixed", 2), ("mixed", 3), ("flipped", 3), ("sky", 3)]
+          "sky": sky_only, "spots": many_spots}
+CASES = [("tiny", 2), ("tiny", 3), ("mixed", 2), ("mixed", 3), ("flipped", 3), ("sky", 3),
+         pytest.param("spots", 3, marks=pytest.mark.slow)]
 
 
 @lru_cache(maxsize=None)

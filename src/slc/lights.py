@@ -1,10 +1,14 @@
 """LightSet: every light of a Mitsuba scene as one structure of arrays.
 
 Each emissive mesh triangle is one light (the paper's "area light"; a rectangle is a mesh of two); every other finite emitter
-(area emitters on disk / sphere shapes, point and spot lights) is one light too, and
-is sampled through Mitsuba's own emitter methods. Infinite emitters (environment, constant and
-directional) are kept apart as ``infinite`` lights, outside any light tree as in pbrt-v4: each is
-sampled once per vertex through its own ``sample_direction``.
+(area emitters on disk / sphere shapes, point and spot lights) is one light too. Point and spot
+lights are data (``np_punctual``): position, intensity and the spot's frame and falloff constants
+in arrays, evaluated for all of them by the same kernel as the triangles, because Mitsuba's emitter
+methods are virtual calls that cost per emitter instance (a thousand spots made a pass 5-9x slower
+than as many triangles). The rest (disk / sphere area emitters, a spot with a projection texture)
+are sampled through Mitsuba's own emitter methods. Infinite emitters (environment,
+constant and directional) are kept apart as ``infinite`` lights, outside any light tree as in
+pbrt-v4: each is sampled once per vertex through its own ``sample_direction``.
 
 Per light: centre c and bounding radius R (the conservative sphere: docs/slc.md, "One light sample"), normal,
 area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
@@ -16,9 +20,22 @@ light together): ``sample_point`` draws y on light j for a shading point x with 
 unit solid angle at x, and ``pdf_point`` returns that same q for a point a ray happened to hit,
 which MIS needs. On a triangle of area A, y is uniform in area, so
 
-    q(y) = |y - x|^2 / (cos_y A),   cos_y = -n_j . (y - x) / |y - x|   (0 where cos_y <= 0);
+    q(y) = |y - x|^2 / (|cos_y| A),   cos_y = n_j . (y - x) / |y - x|,
 
-other emitters use Mitsuba's own ``sample_direction`` / ``pdf_direction``.
+n_j the face normal, and y emits toward x where Mitsuba's area emitter says so (``area.cpp``:
+cos_theta(si.wi) > 0 in the shading frame): where n_s(y) . (x - y) > 0, n_s the normalised
+interpolation of the vertex normals at y (mesh.cpp's shading normal; negated with flip_normals),
+or the face normal for a mesh without vertex normals; q is 0 where y does not emit toward x.
+Mitsuba's own ``sample_direction`` divides by the shading cosine instead of cos_y; that is not the
+density of a point uniform in area, and NEE and BSDF hits then estimate different integrals unless
+n_s = +-n_j, so the face normal's cosine is kept;
+
+a point or spot light at y gives Mitsuba's ``sample_direction`` of its emitter,
+Le / q = I * falloff(-d) / |y - x|^2 with q a delta, where a spot's falloff is
+``spot.cpp``'s ``falloff_curve``: with cos = normalize(M^-1 (x - y)).z (M the linear part of
+``to_world``), 1 for cos >= cos(beam_width), (cutoff - acos(cos)) / (cutoff - beam_width) between,
+0 for cos <= cos(cutoff_angle); a point light's falloff is 1. Other emitters use Mitsuba's own
+``sample_direction`` / ``pdf_direction``.
 """
 from __future__ import annotations
 
@@ -29,13 +46,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 from slc.errors import InputError
 from slc.metrics import LUMINANCE
 
 log = logging.getLogger("slc")
 
-TRIANGLE, EMITTER = 0, 1   # light kinds
+TRIANGLE, EMITTER = 0, 1   # light kinds (an EMITTER light is any finite non-mesh emitter)
+#: A punctual light's record (``LightSet.punctual``, two 8-float packets): M^-1 row major (9 floats),
+#: cos(cutoff), cos(beam width), cutoff (radians), 1 / (cutoff - beam width), 3 unused.
+RECORD = 16
+_NO_CONE = -2.0  # a point light's cosines: every direction is inside its "beam"
 
 
 def luminance(rgb: np.typing.ArrayLike) -> np.ndarray:
@@ -67,6 +88,8 @@ class _Part:
     center: np.ndarray     # (n, 3) centre of the conservative bounding sphere
     radius: np.ndarray     # (n,) its radius R
     side: float = 1.0      # -1 for a mesh with flip_normals: it emits against its winding
+    record: np.ndarray = None  # (n, 13) for point and spot lights evaluated as data (``RECORD``)
+    shading: np.ndarray = None  # (n, 3, 3) a mesh's vertex normals per face (negated with flip_normals)
 
 
 def _triangles(emitter, shape, index, name):
@@ -85,10 +108,33 @@ def _triangles(emitter, shape, index, name):
         log.info("dropped %d zero-area emissive triangles of %r", int(np.sum(~keep)), name)
     c = P.mean(axis=1)
     R = np.linalg.norm(P - c[:, None], axis=2).max(axis=1) * (1 + 1e-6)
+    side = -1.0 if shape.has_flipped_normals() else 1.0
+    N = _vertex_normals(shape)
+    shading = None if N is None else side * N[F]
     part = _Part(P[:, 0], P[:, 1], P[:, 2], np.tile(L, (len(F), 1)), luminance(L) * area,
-                 math.pi * luminance(L) * area, TRIANGLE, index, c, R,
-                 -1.0 if shape.has_flipped_normals() else 1.0)
+                 math.pi * luminance(L) * area, TRIANGLE, index, c, R, side, shading=shading)
     return part, keep
+
+
+def _vertex_normals(shape):
+    """A mesh's vertex normals as stored (Mitsuba interpolates them, then normalises), or None."""
+    return np.array(shape.vertex_normals_buffer(), np.float64).reshape(-1, 3) if shape.has_vertex_normals() else None
+
+
+def _shading_cone(N):
+    """-> (axis, spread) of rows of three normals (n, 3, 3): the unit direction of their unit
+    vectors' sum and the largest angle between it and any of them (exactly that normal and 0 when
+    the three are equal; spread pi where a normal is zero)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = N / np.linalg.norm(N, axis=2, keepdims=True)
+        axis = unit.sum(axis=1)
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    same = np.all(N == N[:, :1], axis=(1, 2))
+    axis[same] = unit[same, 0]
+    angle = np.arctan2(np.linalg.norm(np.cross(axis[:, None], unit), axis=2), np.sum(axis[:, None] * unit, axis=2))
+    spread = np.where(same, 0.0, angle.max(axis=1))
+    bad = ~np.isfinite(spread) | ~np.all(np.isfinite(axis), axis=1)
+    return np.where(bad[:, None], 0.0, axis), np.where(bad, math.pi, spread)
 
 
 def _single(emitter, index, name):
@@ -114,7 +160,27 @@ def _single(emitter, index, name):
     if not np.all(np.isfinite(c)):
         raise InputError(f"NaN or Inf position for light {name!r}")
     one = c[None]
-    return _Part(one, one, one, L[None], np.array([I]), np.array([power]), EMITTER, index, one, np.array([R]))
+    record = _punctual(emitter, params) if shape is None else None
+    return _Part(one, one, one, L[None], np.array([I]), np.array([power]), EMITTER, index, one, np.array([R]),
+                 record=None if record is None else record[None])
+
+
+def _punctual(emitter, params):
+    """The ``RECORD`` floats (less the padding) of a Mitsuba point or spot light, computed in
+    float32 as ``spot.cpp``'s constructor does; None for what the arrays cannot express (a spot
+    with a projection texture, any other emitter class): it stays on Mitsuba's own methods."""
+    f32 = np.float32
+    if emitter.class_name() == "PointLight":
+        return np.r_[np.eye(3).ravel(), _NO_CONE, _NO_CONE, 0.0, 0.0].astype(f32)
+    if emitter.class_name() != "SpotLight" or "texture.value" not in params or "to_world" not in params:
+        return None
+    deg = f32(math.pi / 180)
+    cutoff = f32(np.array(params["cutoff_angle"]).ravel()[0]) * deg
+    beam = f32(np.array(params["beam_width"]).ravel()[0]) * deg
+    with np.errstate(divide="ignore"):  # cutoff = beam: Mitsuba's 1 / 0 too (only its cone's rim sees it)
+        inv_width = f32(1) / (cutoff - beam)
+    inverse = np.array(params["to_world"].inverse().matrix, np.float32).reshape(4, 4)[:3, :3]
+    return np.r_[inverse.ravel(), np.cos(cutoff), np.cos(beam), cutoff, inv_width].astype(f32)
 
 
 def _identity(emitter, *arrays) -> bytes:
@@ -204,6 +270,19 @@ class LightSet:
         # must follow, or next-event estimation lights one side and BSDF hits the other.
         side = np.concatenate([np.full(len(p.p0), p.side) for p in parts]) if parts else np.zeros(0)
         nrm = nrm * (side / np.maximum(area2, 1e-30))[:, None]
+        # The emitting side is Mitsuba's shading normal's (module docstring): a mesh's vertex normals
+        # where it has them. Their cone (``np_shading_axis``, ``np_shading_spread``) bounds the light's
+        # emitting normals; the face normal is turned to the side they point to.
+        shading = np.repeat(nrm[:, None], 3, axis=1)
+        for p, at in zip(parts, np.cumsum([0] + [len(p.p0) for p in parts])):
+            if p.shading is not None:
+                shading[at:at + len(p.p0)] = p.shading
+        tri = kind == TRIANGLE
+        axis, spread = _shading_cone(shading[tri])
+        self.np_shading_axis, self.np_shading_spread = np.zeros_like(nrm), np.zeros(len(kind))
+        self.np_shading_axis[tri], self.np_shading_spread[tri] = axis, spread
+        nrm = np.where((np.sum(nrm * self.np_shading_axis, axis=1) < 0)[:, None], -nrm, nrm)
+        self.has_shading_normals = any(p.shading is not None for p in parts)
         self.np_kind = kind.astype(np.uint32)
         self.np_p0, self.np_p1, self.np_p2 = p0, p1, p2
         self.np_center, self.np_radius = center, radius
@@ -215,17 +294,30 @@ class LightSet:
         self.np_emitter = np.concatenate([np.full(len(p.p0), p.emitter) for p in parts]).astype(np.uint32) \
             if parts else np.zeros(0, np.uint32)
         self.num_lights = len(kind)
-        self.has_emitter_lights = bool(np.any(kind == EMITTER))
+        # Point and spot lights as data: their records by light index (zeros for the other lights).
+        record = np.zeros((len(kind), RECORD), np.float32)
+        self.np_punctual = np.zeros(len(kind), bool)
+        for p, at in zip(parts, np.cumsum([0] + [len(p.p0) for p in parts])):
+            if p.record is not None:
+                record[at:at + len(p.p0), :p.record.shape[1]] = p.record
+                self.np_punctual[at:at + len(p.p0)] = True
+        self.np_record = record
+        self.has_emitter_lights = bool(np.any((kind == EMITTER) & ~self.np_punctual))  # on Mitsuba's methods
+        self.has_punctual_lights = bool(np.any(self.np_punctual))
+        self.num_spot_lights = int(np.sum(self.np_punctual & (record[:, 9] != _NO_CONE)))
         f = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
         v = lambda a, T=mi.Point3f: T(f(a[:, 0]), f(a[:, 1]), f(a[:, 2]))
         self.p0, self.p1, self.p2 = v(p0), v(p1), v(p2)
         self.center, self.radius = v(center), f(radius)
         self.normal = v(nrm, mi.Vector3f)
+        self.shading = tuple(v(shading[:, k], mi.Vector3f) for k in range(3)) if self.has_shading_normals else None
         self.area = f(self.np_area)
         self.radiance = v(self.np_radiance, mi.Color3f)
         self.intensity, self.power = f(self.np_intensity), f(self.np_power)
         self.kind, self.emitter = mi.UInt32(self.np_kind), mi.UInt32(self.np_emitter)
         self._first, self._is_mesh = mi.UInt32(first), mi.Bool(is_mesh)
+        self.punctual = upload(mi.Float, record.ravel()) if self.has_punctual_lights else None
+        self.is_punctual = mi.Bool(self.np_punctual)
         dr.eval(self.p0, self.p1, self.p2, self.center, self.radius, self.normal, self.area,
                 self.radiance, self.intensity, self.power, self.kind, self.emitter, self._first, self._is_mesh)
 
@@ -235,44 +327,78 @@ class LightSet:
     # -- point sampling and its density, in one place -------------------------------------------
     def _triangle_pdf(self, j: mi.UInt32, dv: mi.Vector3f, active: mi.Bool):
         """-> (direction, q, cos_y) for the point at the end of dv = y - x on triangle j (module
-        docstring); q is not a density where cos_y <= 0."""
+        docstring; cos_y > 0 on the emitting side of the face normal); q is not a density where y
+        does not emit toward x."""
         dist2 = dr.squared_norm(dv)
         d = dv * dr.rsqrt(dist2)
         cos_l = -dr.dot(dr.gather(mi.Vector3f, self.normal, j, active), d)
-        return d, dist2 / (cos_l * dr.gather(mi.Float, self.area, j, active)), cos_l
+        return d, dist2 / (dr.abs(cos_l) * dr.gather(mi.Float, self.area, j, active)), cos_l
 
     def _emitter(self, j: mi.UInt32, active: mi.Bool):
         """-> (Mitsuba emitter of light j, mask of the lanes where light j is one)."""
         is_em = active & (dr.gather(mi.UInt32, self.kind, j, active) == EMITTER)
+        if self.has_punctual_lights:
+            is_em &= ~dr.gather(mi.Bool, self.is_punctual, j, is_em)
         return dr.gather(mi.EmitterPtr, self._scene.emitters_dr(),
                          dr.gather(mi.UInt32, self.emitter, j, is_em), is_em), is_em
+
+    def _falloff(self, j: mi.UInt32, d: mi.Vector3f, active: mi.Bool) -> mi.Float:
+        """``spot.cpp``'s ``falloff_curve`` of punctual light j towards the unit direction d (from
+        the light; 1 for a point light), from its record: two packet gathers, no virtual call."""
+        w = dr.width(j)
+        a = dr.gather(mi.ArrayXf, self.punctual, 2 * j, active, shape=(8, w))
+        b = dr.gather(mi.ArrayXf, self.punctual, 2 * j + 1, active, shape=(8, w))
+        # Mitsuba's Transform * Vector: column 0 times x, then fused multiply-adds of columns 1 and 2.
+        row = lambda m0, m1, m2: dr.fma(m2, d.z, dr.fma(m1, d.y, m0 * d.x))
+        local = mi.Vector3f(row(a[0], a[1], a[2]), row(a[3], a[4], a[5]), row(a[6], a[7], b[0]))
+        cos_theta = dr.normalize(local).z
+        cos_cutoff, cos_beam, cutoff, inv_width = b[1], b[2], b[3], b[4]
+        beam = dr.select(cos_theta >= cos_beam, 1.0, (cutoff - dr.acos(cos_theta)) * inv_width)
+        return dr.select(cos_theta > cos_cutoff, beam, 0.0)
 
     def sample_point(self, j: mi.UInt32, si: mi.SurfaceInteraction3f, u: mi.Point2f,
                      active: mi.Bool) -> PointSample:
         """A point on light j for the shading point ``si`` from the uniforms u: uniform in area
-        on a triangle (sqrt-warped barycentrics), Mitsuba's ``sample_direction`` otherwise."""
+        on a triangle (sqrt-warped barycentrics), the light's position for a point or spot light
+        (the same values as Mitsuba's ``sample_direction``), Mitsuba's ``sample_direction`` otherwise."""
         su = dr.sqrt(u.x)
-        y = (dr.gather(mi.Point3f, self.p0, j, active) * (1.0 - su)
+        p0 = dr.gather(mi.Point3f, self.p0, j, active)
+        y = (p0 * (1.0 - su)
              + dr.gather(mi.Point3f, self.p1, j, active) * (su * (1.0 - u.y))
              + dr.gather(mi.Point3f, self.p2, j, active) * (su * u.y))
         n = mi.Normal3f(dr.gather(mi.Vector3f, self.normal, j, active))
         d, q, cos_l = self._triangle_pdf(j, y - si.p, active)
-        s = PointSample(d, y, n, q, dr.gather(mi.Color3f, self.radiance, j, active) / q, mi.Bool(False),
-                        active & (cos_l > 0))
+        emits = cos_l > 0
+        if self.has_shading_normals:  # Mitsuba's shading normal at y: the same interpolation
+            n0, n1, n2 = (dr.gather(mi.Vector3f, a, j, active) for a in self.shading)
+            emits = dr.dot(n0 * (1.0 - su) + n1 * (su * (1.0 - u.y)) + n2 * (su * u.y), d) < 0
+        radiance = dr.gather(mi.Color3f, self.radiance, j, active)
+        s = PointSample(d, y, n, q, radiance / q, mi.Bool(False), active & emits)
+        if self.has_punctual_lights:
+            pu = active & dr.gather(mi.Bool, self.is_punctual, j, active)
+            dv = p0 - si.p
+            inv_dist = dr.rcp(dr.norm(dv))
+            dp = dv * inv_dist
+            falloff = self._falloff(j, -dp, pu)
+            s = PointSample(dr.select(pu, dp, s.d), dr.select(pu, p0, s.p), dr.select(pu, mi.Normal3f(0.0), s.n),
+                            dr.select(pu, 1.0, s.pdf), dr.select(pu, radiance * (falloff * dr.square(inv_dist)), s.weight),
+                            pu, dr.select(pu, falloff > 0, s.ok))
         if self.has_emitter_lights:
             em, is_em = self._emitter(j, active)
             ds, w = em.sample_direction(si, u, is_em)
             s = PointSample(dr.select(is_em, ds.d, s.d), dr.select(is_em, ds.p, s.p),
                             dr.select(is_em, ds.n, s.n), dr.select(is_em, ds.pdf, s.pdf),
-                            dr.select(is_em, w, s.weight), is_em & ds.delta, dr.select(is_em, ds.pdf > 0, s.ok))
+                            dr.select(is_em, w, s.weight), dr.select(is_em, ds.delta, s.delta),
+                            dr.select(is_em, ds.pdf > 0, s.ok))
         return s
 
     def pdf_point(self, j: mi.UInt32, prev_si: mi.Interaction3f, si: mi.SurfaceInteraction3f,
                   active: mi.Bool) -> mi.Float:
         """q of the point ``si`` on light j (a ray hit) seen from ``prev_si``: the density with
-        which ``sample_point`` at ``prev_si`` draws it (0 on the back of a triangle)."""
-        _, q, cos_l = self._triangle_pdf(j, si.p - prev_si.p, active)
-        q = dr.select(active & (cos_l > 0), q, 0.0)
+        which ``sample_point`` at ``prev_si`` draws it (0 where the hit does not emit toward
+        ``prev_si``: its shading normal faces away, as for Mitsuba's area emitter)."""
+        _, q, _ = self._triangle_pdf(j, si.p - prev_si.p, active)
+        q = dr.select(active & (dr.dot(si.sh_frame.n, si.p - prev_si.p) < 0), q, 0.0)
         if self.has_emitter_lights:
             em, is_em = self._emitter(j, active)
             ds = mi.DirectionSample3f(self._scene, si, prev_si)
@@ -287,7 +413,11 @@ class LightSet:
         return first + dr.select(mesh, si.prim_index, 0)
 
     def summary(self) -> dict[str, int]:
+        """Light counts; ``emitter_lights`` are the finite non-mesh emitters, point and spot lights
+        (evaluated as data) among them."""
         kinds = np.bincount(self.np_kind, minlength=2) if self.num_lights else np.zeros(2, int)
+        punctual = int(np.sum(self.np_punctual))
         return {"lights": int(self.num_lights), "triangle_lights": int(kinds[TRIANGLE]),
-                "emitter_lights": int(kinds[EMITTER]), "infinite_lights": len(self.infinite),
-                "dropped_zero_area": self.num_dropped}
+                "emitter_lights": int(kinds[EMITTER]),
+                "point_lights": punctual - self.num_spot_lights, "spot_lights": self.num_spot_lights,
+                "infinite_lights": len(self.infinite), "dropped_zero_area": self.num_dropped}
