@@ -35,11 +35,12 @@ def fake_lights(num=300, omni=6, seed=2):
     power = rng.lognormal(0, 1.2, num) * area
     power[[omni, num - 1]] = 0.0
     P = np.stack([p0, p1, p2])
+    unit = nrm / np.linalg.norm(nrm, axis=1)[:, None]
     return SimpleNamespace(
         num_lights=num, np_kind=kind, np_p0=p0, np_p1=p1, np_p2=p2, np_center=P.mean(0),
         np_radius=np.where(kind == EMITTER, rng.uniform(0, 0.1, num),
                            np.linalg.norm(P - P.mean(0), axis=2).max(0)),
-        np_normal=nrm / np.linalg.norm(nrm, axis=1)[:, None], np_power=power)
+        np_normal=unit, np_shading_axis=unit, np_shading_spread=np.zeros(num), np_power=power)
 
 
 @pytest.fixture(scope="module", params=[1, 4], ids=["leaf1", "leaf4"])
@@ -228,6 +229,7 @@ def faint_lights():
     kind = np.full(16, EMITTER, np.uint32)
     return SimpleNamespace(num_lights=16, np_kind=kind, np_p0=c, np_p1=c, np_p2=c, np_center=c,
                            np_radius=np.full(16, 0.001), np_normal=np.tile([0.0, 0.0, 1.0], (16, 1)),
+                           np_shading_axis=np.tile([0.0, 0.0, 1.0], (16, 1)), np_shading_spread=np.zeros(16),
                            np_power=power)
 
 

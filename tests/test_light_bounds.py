@@ -27,11 +27,11 @@ def triangles(P):
     """The part of a LightSet that light_bounds and the BVH read, for triangles P (n, 3, 3)."""
     P = np.asarray(P, np.float64)
     nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    unit = nrm / np.linalg.norm(nrm, axis=1)[:, None]
     n = len(P)
     return SimpleNamespace(num_lights=n, np_kind=np.full(n, TRIANGLE, np.uint32), np_p0=P[:, 0], np_p1=P[:, 1],
                            np_p2=P[:, 2], np_center=P.mean(1), np_radius=np.linalg.norm(P - P.mean(1)[:, None], axis=2).max(1),
-                           np_normal=nrm / np.linalg.norm(nrm, axis=1)[:, None], np_normal_spread=np.zeros(n),
-                           np_power=np.ones(n))
+                           np_normal=unit, np_shading_axis=unit, np_shading_spread=np.zeros(n), np_power=np.ones(n))
 
 
 def reaches(P, normal, x):

@@ -57,6 +57,10 @@ COS_ERROR = 64 * 2.0 ** -24
 COS_MARGIN = 2.0 ** -16
 #: Relative widening of the stored bounding-sphere radius (16 u, module docstring).
 _R_REL = 2.0 ** -20
+#: The widest spread of a triangle's shading normals that keeps a cone (of that angle) rather than
+#: the whole sphere: the sphere tree's leaf test takes one normal per light, and its margin
+#: (1e-5 of |x - c|) holds a normal off by 1e-6 rad.
+FLAT_SPREAD = 1e-6
 
 
 @dataclass
@@ -78,17 +82,22 @@ class Bounds:
 
 
 def light_bounds(lights):
-    """Bounds of every light of a LightSet. Triangles emit one-sided along their face normal
-    (cone of angle 0, theta_e = pi/2); other emitters get their bounding sphere's box and the
-    whole sphere of directions (theta_o = pi), as pbrt-v4 does for point lights."""
+    """Bounds of every light of a LightSet. Triangles emit one-sided (theta_e = pi/2) along their
+    shading normals (``LightSet.np_shading_axis``: the face normal, or the vertex normals' cone
+    where the mesh has them): a cone of angle 0 when they are one direction, of their spread up to
+    ``FLAT_SPREAD``, and the whole sphere beyond (the sphere tree's leaves hold one normal each).
+    Other emitters get their bounding sphere's box and the whole sphere of directions
+    (theta_o = pi), as pbrt-v4 does for point lights."""
     other = lights.np_kind == EMITTER
     P = np.stack([lights.np_p0, lights.np_p1, lights.np_p2])
     R = lights.np_radius[:, None]
     lo = np.where(other[:, None], lights.np_center - R, P.min(axis=0))
     hi = np.where(other[:, None], lights.np_center + R, P.max(axis=0))
-    axis = np.where(other[:, None], np.array([0.0, 0.0, 1.0]), lights.np_normal)
+    axis = np.where(other[:, None], np.array([0.0, 0.0, 1.0]), lights.np_shading_axis)
+    spread = lights.np_shading_spread
+    theta_o = np.where(other | (spread > FLAT_SPREAD), math.pi, spread)
     n = lights.num_lights
-    return Bounds(lo, hi, axis, np.where(other, math.pi, 0.0), np.full(n, math.pi / 2),
+    return Bounds(lo, hi, axis, theta_o, np.full(n, math.pi / 2),
                   np.asarray(lights.np_power, np.float64), np.zeros(n, bool))
 
 

@@ -164,9 +164,10 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         m = mi.Float(0.0)  # and the light sampler's mass
         if lights.num_lights:
             j = lights.hit_index(si, em, surface)
-            # Triangle lights use the stored radiance on the side they face, as sample_point does.
+            # Triangle lights use the stored radiance on the side their shading normal faces, as
+            # Mitsuba's area emitter and sample_point do.
             tri = surface & (dr.gather(mi.UInt32, lights.kind, j, surface) != EMITTER)
-            Le = dr.select(tri, dr.select(dr.dot(si.n, ray.d) < 0, dr.gather(mi.Color3f, lights.radiance, j, tri), 0.0), Le)
+            Le = dr.select(tri, dr.select(dr.dot(si.sh_frame.n, ray.d) < 0, dr.gather(mi.Color3f, lights.radiance, j, tri), 0.0), Le)
             q = lights.pdf_point(j, prev_si, si, surface)
             if self.light_sampler is not None:
                 m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface), 0.0)
