@@ -38,9 +38,11 @@ def _add_render_options(p):
                    help="camera rays that hit a light see black (as Mitsuba's hide_emitters): removes the "
                         "pixel-coverage noise of small visible lights, which no light sampler affects; "
                         "default: the scene file's integrator hide_emitters, else shown")
+    experimental = p.add_argument_group("experimental sampler options",
+                                        "modes that measurement did not make defaults (docs/slc.md), kept to compare")
     for opt, owners in all_options().values():  # each sampler's declared options (samplers.base.Option)
-        p.add_argument(opt.flag, type=opt.type, default=opt.default, choices=opt.choices,
-                       help=f"[{', '.join(owners)}] {opt.help}")
+        (experimental if opt.experimental else p).add_argument(
+            opt.flag, type=opt.type, default=opt.default, choices=opt.choices, help=f"[{', '.join(owners)}] {opt.help}")
     p.add_argument("--seed", type=A.seed, default=0, help="random seed (passes and light ranges)")
     p.add_argument("--spp-per-pass", type=A.positive_int, default=1, help="samples per pixel in one pass")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

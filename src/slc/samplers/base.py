@@ -46,6 +46,7 @@ class Option:
     default: Any
     help: str
     choices: Optional[tuple] = None
+    experimental: bool = False     # a mode measurement did not make a default: --help lists it apart
 
     @property
     def flag(self) -> str:

@@ -104,7 +104,8 @@ OPTIONS = (
            "how survival is drawn: independent (the paper's: one xi per light per pass, shared by every pixel), "
            "rqmc (the same, xi on a golden-ratio sequence over passes), hierarchical (per-point Russian roulette "
            "down a static tree, TOG 2019: no shared decision, but lights of one subtree survive together), "
-           "poisson (the same walk, every light survives independently)", XI_MODES),
+           "poisson (the same walk, every light survives independently); hierarchical and poisson lost to rqmc "
+           "at equal time (docs/slc.md) and are kept to compare", XI_MODES),
     Option("sets", A.positive_int_or_auto, "auto",
            f"xi sets per pass for independent and rqmc: each shading point uses one of them, chosen at random, "
            f"so that points share fewer decisions (one tree copy is refit per set, so memory and refit time grow "
@@ -112,14 +113,15 @@ OPTIONS = (
            f"sets x lights <= {SET_BUDGET}), 1 for the per-point modes"),
     Option("culling", str, "tree",
            "how survivors are found: tree (a walk of the bounding-sphere tree) or naive (every light tested; "
-           "the tree's reference)", ("tree", "naive")),
+           "the tree's reference)", ("tree", "naive"), experimental=True),
     Option("reservoir", str, "uniform",
            "how the reservoir keeps survivors: uniform (k of them, each weighted max(1, |S|/k)) or "
-           "weighted (one, chosen in proportion to its target weight w_j, weighted W / w_j)", ("uniform", "weighted")),
+           "weighted (one, chosen in proportion to its target weight w_j, weighted W / w_j)", ("uniform", "weighted"),
+           experimental=True),
     Option("target", str, "distance",
            "the target weight that chooses among survivors: distance (unshadowed I / d^2) or cone (the light "
            "BVH's one-light importance, with the emission and receiver cosines bounded over the light's sphere)",
-           TARGETS),
+           TARGETS, experimental=True),
     Option("exposure", A.positive_float, 1.0, "camera exposure E: scales the PNG and, for slc, the light ranges"),
     LIGHT_SAMPLES,
 )
