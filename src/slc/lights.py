@@ -1,10 +1,14 @@
 """LightSet: every light of a Mitsuba scene as one structure of arrays.
 
 Each emissive mesh triangle is one light (the paper's "area light"; a rectangle is a mesh of two); every other finite emitter
-(area emitters on disk / sphere shapes, point and spot lights) is one light too, and
-is sampled through Mitsuba's own emitter methods. Infinite emitters (environment, constant and
-directional) are kept apart as ``infinite`` lights, outside any light tree as in pbrt-v4: each is
-sampled once per vertex through its own ``sample_direction``.
+(area emitters on disk / sphere shapes, point and spot lights) is one light too. Point and spot
+lights are data (``np_punctual``): position, intensity and the spot's frame and falloff constants
+in arrays, evaluated for all of them by the same kernel as the triangles, because Mitsuba's emitter
+methods are virtual calls that cost per emitter instance (a thousand spots made a pass 5-9x slower
+than as many triangles). The rest (disk / sphere area emitters, a spot with a projection texture)
+are sampled through Mitsuba's own emitter methods. Infinite emitters (environment,
+constant and directional) are kept apart as ``infinite`` lights, outside any light tree as in
+pbrt-v4: each is sampled once per vertex through its own ``sample_direction``.
 
 Per light: centre c and bounding radius R (the conservative sphere: docs/slc.md, "One light sample"), normal,
 area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
@@ -26,7 +30,12 @@ Mitsuba's own ``sample_direction`` divides by the shading cosine instead of cos_
 density of a point uniform in area, and NEE and BSDF hits then estimate different integrals unless
 n_s = +-n_j, so the face normal's cosine is kept;
 
-other emitters use Mitsuba's own ``sample_direction`` / ``pdf_direction``.
+a point or spot light at y gives Mitsuba's ``sample_direction`` of its emitter,
+Le / q = I * falloff(-d) / |y - x|^2 with q a delta, where a spot's falloff is
+``spot.cpp``'s ``falloff_curve``: with cos = normalize(M^-1 (x - y)).z (M the linear part of
+``to_world``), 1 for cos >= cos(beam_width), (cutoff - acos(cos)) / (cutoff - beam_width) between,
+0 for cos <= cos(cutoff_angle); a point light's falloff is 1. Other emitters use Mitsuba's own
+``sample_direction`` / ``pdf_direction``.
 """
 from __future__ import annotations
 
@@ -37,13 +46,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 from slc.errors import InputError
 from slc.metrics import LUMINANCE
 
 log = logging.getLogger("slc")
 
-TRIANGLE, EMITTER = 0, 1   # light kinds
+TRIANGLE, EMITTER = 0, 1   # light kinds (an EMITTER light is any finite non-mesh emitter)
+#: A punctual light's record (``LightSet.punctual``, two 8-float packets): M^-1 row major (9 floats),
+#: cos(cutoff), cos(beam width), cutoff (radians), 1 / (cutoff - beam width), 3 unused.
+RECORD = 16
+_NO_CONE = -2.0  # a point light's cosines: every direction is inside its "beam"
 
 
 def luminance(rgb: np.typing.ArrayLike) -> np.ndarray:
@@ -75,6 +88,7 @@ class _Part:
     center: np.ndarray     # (n, 3) centre of the conservative bounding sphere
     radius: np.ndarray     # (n,) its radius R
     side: float = 1.0      # -1 for a mesh with flip_normals: it emits against its winding
+    record: np.ndarray = None  # (n, 13) for point and spot lights evaluated as data (``RECORD``)
     shading: np.ndarray = None  # (n, 3, 3) a mesh's vertex normals per face (negated with flip_normals)
 
 
@@ -146,7 +160,27 @@ def _single(emitter, index, name):
     if not np.all(np.isfinite(c)):
         raise InputError(f"NaN or Inf position for light {name!r}")
     one = c[None]
-    return _Part(one, one, one, L[None], np.array([I]), np.array([power]), EMITTER, index, one, np.array([R]))
+    record = _punctual(emitter, params) if shape is None else None
+    return _Part(one, one, one, L[None], np.array([I]), np.array([power]), EMITTER, index, one, np.array([R]),
+                 record=None if record is None else record[None])
+
+
+def _punctual(emitter, params):
+    """The ``RECORD`` floats (less the padding) of a Mitsuba point or spot light, computed in
+    float32 as ``spot.cpp``'s constructor does; None for what the arrays cannot express (a spot
+    with a projection texture, any other emitter class): it stays on Mitsuba's own methods."""
+    f32 = np.float32
+    if emitter.class_name() == "PointLight":
+        return np.r_[np.eye(3).ravel(), _NO_CONE, _NO_CONE, 0.0, 0.0].astype(f32)
+    if emitter.class_name() != "SpotLight" or "texture.value" not in params or "to_world" not in params:
+        return None
+    deg = f32(math.pi / 180)
+    cutoff = f32(np.array(params["cutoff_angle"]).ravel()[0]) * deg
+    beam = f32(np.array(params["beam_width"]).ravel()[0]) * deg
+    with np.errstate(divide="ignore"):  # cutoff = beam: Mitsuba's 1 / 0 too (only its cone's rim sees it)
+        inv_width = f32(1) / (cutoff - beam)
+    inverse = np.array(params["to_world"].inverse().matrix, np.float32).reshape(4, 4)[:3, :3]
+    return np.r_[inverse.ravel(), np.cos(cutoff), np.cos(beam), cutoff, inv_width].astype(f32)
 
 
 def _identity(emitter, *arrays) -> bytes:
@@ -260,7 +294,17 @@ class LightSet:
         self.np_emitter = np.concatenate([np.full(len(p.p0), p.emitter) for p in parts]).astype(np.uint32) \
             if parts else np.zeros(0, np.uint32)
         self.num_lights = len(kind)
-        self.has_emitter_lights = bool(np.any(kind == EMITTER))
+        # Point and spot lights as data: their records by light index (zeros for the other lights).
+        record = np.zeros((len(kind), RECORD), np.float32)
+        self.np_punctual = np.zeros(len(kind), bool)
+        for p, at in zip(parts, np.cumsum([0] + [len(p.p0) for p in parts])):
+            if p.record is not None:
+                record[at:at + len(p.p0), :p.record.shape[1]] = p.record
+                self.np_punctual[at:at + len(p.p0)] = True
+        self.np_record = record
+        self.has_emitter_lights = bool(np.any((kind == EMITTER) & ~self.np_punctual))  # on Mitsuba's methods
+        self.has_punctual_lights = bool(np.any(self.np_punctual))
+        self.num_spot_lights = int(np.sum(self.np_punctual & (record[:, 9] != _NO_CONE)))
         f = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
         v = lambda a, T=mi.Point3f: T(f(a[:, 0]), f(a[:, 1]), f(a[:, 2]))
         self.p0, self.p1, self.p2 = v(p0), v(p1), v(p2)
@@ -272,6 +316,8 @@ class LightSet:
         self.intensity, self.power = f(self.np_intensity), f(self.np_power)
         self.kind, self.emitter = mi.UInt32(self.np_kind), mi.UInt32(self.np_emitter)
         self._first, self._is_mesh = mi.UInt32(first), mi.Bool(is_mesh)
+        self.punctual = upload(mi.Float, record.ravel()) if self.has_punctual_lights else None
+        self.is_punctual = mi.Bool(self.np_punctual)
         dr.eval(self.p0, self.p1, self.p2, self.center, self.radius, self.normal, self.area,
                 self.radiance, self.intensity, self.power, self.kind, self.emitter, self._first, self._is_mesh)
 
@@ -291,15 +337,33 @@ class LightSet:
     def _emitter(self, j: mi.UInt32, active: mi.Bool):
         """-> (Mitsuba emitter of light j, mask of the lanes where light j is one)."""
         is_em = active & (dr.gather(mi.UInt32, self.kind, j, active) == EMITTER)
+        if self.has_punctual_lights:
+            is_em &= ~dr.gather(mi.Bool, self.is_punctual, j, is_em)
         return dr.gather(mi.EmitterPtr, self._scene.emitters_dr(),
                          dr.gather(mi.UInt32, self.emitter, j, is_em), is_em), is_em
+
+    def _falloff(self, j: mi.UInt32, d: mi.Vector3f, active: mi.Bool) -> mi.Float:
+        """``spot.cpp``'s ``falloff_curve`` of punctual light j towards the unit direction d (from
+        the light; 1 for a point light), from its record: two packet gathers, no virtual call."""
+        w = dr.width(j)
+        a = dr.gather(mi.ArrayXf, self.punctual, 2 * j, active, shape=(8, w))
+        b = dr.gather(mi.ArrayXf, self.punctual, 2 * j + 1, active, shape=(8, w))
+        # Mitsuba's Transform * Vector: column 0 times x, then fused multiply-adds of columns 1 and 2.
+        row = lambda m0, m1, m2: dr.fma(m2, d.z, dr.fma(m1, d.y, m0 * d.x))
+        local = mi.Vector3f(row(a[0], a[1], a[2]), row(a[3], a[4], a[5]), row(a[6], a[7], b[0]))
+        cos_theta = dr.normalize(local).z
+        cos_cutoff, cos_beam, cutoff, inv_width = b[1], b[2], b[3], b[4]
+        beam = dr.select(cos_theta >= cos_beam, 1.0, (cutoff - dr.acos(cos_theta)) * inv_width)
+        return dr.select(cos_theta > cos_cutoff, beam, 0.0)
 
     def sample_point(self, j: mi.UInt32, si: mi.SurfaceInteraction3f, u: mi.Point2f,
                      active: mi.Bool) -> PointSample:
         """A point on light j for the shading point ``si`` from the uniforms u: uniform in area
-        on a triangle (sqrt-warped barycentrics), Mitsuba's ``sample_direction`` otherwise."""
+        on a triangle (sqrt-warped barycentrics), the light's position for a point or spot light
+        (the same values as Mitsuba's ``sample_direction``), Mitsuba's ``sample_direction`` otherwise."""
         su = dr.sqrt(u.x)
-        y = (dr.gather(mi.Point3f, self.p0, j, active) * (1.0 - su)
+        p0 = dr.gather(mi.Point3f, self.p0, j, active)
+        y = (p0 * (1.0 - su)
              + dr.gather(mi.Point3f, self.p1, j, active) * (su * (1.0 - u.y))
              + dr.gather(mi.Point3f, self.p2, j, active) * (su * u.y))
         n = mi.Normal3f(dr.gather(mi.Vector3f, self.normal, j, active))
@@ -308,14 +372,24 @@ class LightSet:
         if self.has_shading_normals:  # Mitsuba's shading normal at y: the same interpolation
             n0, n1, n2 = (dr.gather(mi.Vector3f, a, j, active) for a in self.shading)
             emits = dr.dot(n0 * (1.0 - su) + n1 * (su * (1.0 - u.y)) + n2 * (su * u.y), d) < 0
-        s = PointSample(d, y, n, q, dr.gather(mi.Color3f, self.radiance, j, active) / q, mi.Bool(False),
-                        active & emits)
+        radiance = dr.gather(mi.Color3f, self.radiance, j, active)
+        s = PointSample(d, y, n, q, radiance / q, mi.Bool(False), active & emits)
+        if self.has_punctual_lights:
+            pu = active & dr.gather(mi.Bool, self.is_punctual, j, active)
+            dv = p0 - si.p
+            inv_dist = dr.rcp(dr.norm(dv))
+            dp = dv * inv_dist
+            falloff = self._falloff(j, -dp, pu)
+            s = PointSample(dr.select(pu, dp, s.d), dr.select(pu, p0, s.p), dr.select(pu, mi.Normal3f(0.0), s.n),
+                            dr.select(pu, 1.0, s.pdf), dr.select(pu, radiance * (falloff * dr.square(inv_dist)), s.weight),
+                            pu, dr.select(pu, falloff > 0, s.ok))
         if self.has_emitter_lights:
             em, is_em = self._emitter(j, active)
             ds, w = em.sample_direction(si, u, is_em)
             s = PointSample(dr.select(is_em, ds.d, s.d), dr.select(is_em, ds.p, s.p),
                             dr.select(is_em, ds.n, s.n), dr.select(is_em, ds.pdf, s.pdf),
-                            dr.select(is_em, w, s.weight), is_em & ds.delta, dr.select(is_em, ds.pdf > 0, s.ok))
+                            dr.select(is_em, w, s.weight), dr.select(is_em, ds.delta, s.delta),
+                            dr.select(is_em, ds.pdf > 0, s.ok))
         return s
 
     def pdf_point(self, j: mi.UInt32, prev_si: mi.Interaction3f, si: mi.SurfaceInteraction3f,
@@ -339,7 +413,11 @@ class LightSet:
         return first + dr.select(mesh, si.prim_index, 0)
 
     def summary(self) -> dict[str, int]:
+        """Light counts; ``emitter_lights`` are the finite non-mesh emitters, point and spot lights
+        (evaluated as data) among them."""
         kinds = np.bincount(self.np_kind, minlength=2) if self.num_lights else np.zeros(2, int)
+        punctual = int(np.sum(self.np_punctual))
         return {"lights": int(self.num_lights), "triangle_lights": int(kinds[TRIANGLE]),
-                "emitter_lights": int(kinds[EMITTER]), "infinite_lights": len(self.infinite),
-                "dropped_zero_area": self.num_dropped}
+                "emitter_lights": int(kinds[EMITTER]),
+                "point_lights": punctual - self.num_spot_lights, "spot_lights": self.num_spot_lights,
+                "infinite_lights": len(self.infinite), "dropped_zero_area": self.num_dropped}
