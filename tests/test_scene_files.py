@@ -165,6 +165,84 @@ def test_gltf_mirroring_node_keeps_the_lamp_facing_down(tmp_path):
     assert np.cross(P[1] - P[0], P[2] - P[0])[1] < 0  # area lights emit on the front side only
 
 
+# glTF KHR_lights_punctual: one light of each type, placed through a hierarchy of nodes.
+SQRT_HALF = float(np.sqrt(0.5))
+LIGHTS = [{"type": "point", "color": [1.0, 0.5, 0.25], "intensity": 8.0, "range": 0.5, "name": "bulb"},
+          {"type": "spot", "color": [0.5, 1.0, 1.0], "intensity": 20.0, "spot": {"innerConeAngle": 0.3,
+                                                                                  "outerConeAngle": 0.6}},
+          {"type": "directional", "intensity": 3.0},
+          {"type": "spot"}]   # the defaults: white, 1 cd, cone 0 .. pi/4
+
+
+def gltf_with_lights(path, lights=LIGHTS, refs=(0, 1, 2, 3)):
+    """``gltf_scene`` plus light nodes: the point light at (0.5, 1, 0) in a parent node moved up by
+    1 and scaled 2x along x (a child at x = 0.25); the spot at (0, 2, 0) turned to look down (-z
+    rotated onto -y: -90 degrees about x); the directional light tilted 90 degrees about z
+    (it shines along -z, unchanged); the default spot at the origin of a node given by ``matrix``."""
+    gltf_scene(path)
+    doc = pygltflib.GLTF2.load(str(path))
+    first = len(doc.nodes)
+    ext = lambda i: {"KHR_lights_punctual": {"light": i}}
+    doc.nodes += [pygltflib.Node(translation=[0, 1, 0], scale=[2, 1, 1], children=[first + 1]),
+                  pygltflib.Node(translation=[0.25, 0, 0], extensions=ext(refs[0])),
+                  pygltflib.Node(translation=[0, 2, 0], rotation=[-SQRT_HALF, 0, 0, SQRT_HALF], extensions=ext(refs[1])),
+                  pygltflib.Node(rotation=[0, 0, SQRT_HALF, SQRT_HALF], extensions=ext(refs[2])),
+                  pygltflib.Node(matrix=[1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 3, 4, 5, 1], extensions=ext(refs[3]))]
+    doc.scenes[0].nodes += [first, first + 2, first + 3, first + 4]
+    doc.extensions = {"KHR_lights_punctual": {"lights": lights}}
+    doc.extensionsUsed = ["KHR_lights_punctual"]
+    doc.save(str(path))
+    return str(path)
+
+
+def emitted(emitter, x):
+    """Mitsuba's own (direction to the light, weight) of ``emitter`` at the points x (n, 3)."""
+    it = mi.Interaction3f()
+    it.p = mi.Point3f(*(np.asarray(x, np.float32).T))
+    ds, w = emitter.sample_direction(it, mi.Point2f(0.5, 0.5), True)
+    return np.array(ds.d).T, np.array(w).T
+
+
+@pytest.mark.parametrize("name", ["lights.gltf", "lights.glb"])
+def test_gltf_punctual_lights(tmp_path, name):
+    """KHR_lights_punctual point, spot and directional lights become Mitsuba emitters at their
+    node's world transform, with color x intensity (candela, lux) as Mitsuba's intensity and
+    irradiance, outer / inner cone as cutoff / beam width, range ignored; the light set lists them."""
+    from slc.lights import LightSet
+
+    scene = load_file(gltf_with_lights(tmp_path / name))
+    ems = {e.id(): e for e in scene.emitters() if e.id().startswith("gltf_light_")}
+    assert sorted(e.class_name() for e in ems.values()) == ["DirectionalEmitter", "PointLight", "SpotLight", "SpotLight"]
+    point, spot, sun, plain = (ems[f"gltf_light_{i}"] for i in (3, 4, 5, 6))
+    # Point: at the parent's (0, 1, 0) + 2 x (0.25, 0, 0); 1 m below it the weight is I / 1.
+    np.testing.assert_allclose(np.array(mi.traverse(point)["position"]).ravel(), [0.5, 1, 0], atol=1e-6)
+    _, w = emitted(point, [[0.5, 0.0, 0.0]])
+    np.testing.assert_allclose(w[0], [8.0, 4.0, 2.0], rtol=1e-6)  # range 0.5 ignored: 1 m away still lit
+    # Spot at (0, 2, 0) looking down: full on its axis, Mitsuba's linear ramp inside, 0 outside.
+    angles = np.array([0.0, 0.2, 0.45, 0.59, 0.61, 1.0])
+    x = np.c_[2 * np.tan(angles), np.zeros(6), np.zeros(6)]
+    d, w = emitted(spot, x)
+    np.testing.assert_allclose(d[0], [0, 1, 0], atol=1e-6)
+    falloff = w[:, 1] * (4 + x[:, 0] ** 2) / 20.0
+    want = np.clip((0.6 - angles) / (0.6 - 0.3), 0, 1)
+    np.testing.assert_allclose(falloff, want, atol=1e-5)
+    # Directional: the node's -z (a rotation about z keeps it), irradiance = intensity.
+    d, w = emitted(sun, [[0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(d[0], [0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(w[0], [3, 3, 3], rtol=1e-6)
+    # The default spot: at the matrix's translation, facing -z, cone pi/4, no ramp below 0 degrees.
+    params = mi.traverse(plain)
+    np.testing.assert_allclose(np.array(params["to_world"].matrix).reshape(4, 4)[:3, 3], [3, 4, 5], atol=1e-6)
+    assert float(np.array(params["cutoff_angle"]).ravel()[0]) == pytest.approx(45.0)
+    assert float(np.array(params["beam_width"]).ravel()[0]) == 0.0
+    d, w = emitted(plain, [[3.0, 4.0, 4.0]])
+    np.testing.assert_allclose(d[0], [0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(w[0], [1, 1, 1], rtol=1e-6)
+    summary = LightSet(scene).summary()
+    assert (summary["point_lights"], summary["spot_lights"], summary["infinite_lights"], summary["triangle_lights"]) \
+        == (1, 2, 1, 1)
+
+
 def camera_origin(scene):
     return np.array(scene.sensors()[0].world_transform().matrix).reshape(4, 4)[:3, 3]
 
@@ -257,6 +335,13 @@ BAD = {
     "Inf gltf vertex": (lambda t: gltf_scene(t / "s.gltf", V=LAMP_V * [1, np.inf, 1]), "NaN or Inf vertex"),
     "negative emissiveFactor": (lambda t: gltf_scene(t / "s.glb", emissive=(1, -1, 1)), "negative, NaN"),
     "negative emissiveStrength": (lambda t: gltf_scene(t / "s.gltf", strength=-2.0), "negative, NaN"),
+    "unknown gltf light type": (lambda t: gltf_with_lights(t / "l.gltf", [*LIGHTS[:3], {"type": "area"}]),
+                                "unknown KHR_lights_punctual type 'area'"),
+    "gltf spot cone inverted": (lambda t: gltf_with_lights(t / "l.gltf", [*LIGHTS[:3], {
+        "type": "spot", "spot": {"innerConeAngle": 0.5, "outerConeAngle": 0.2}}]), "innerConeAngle <= outerConeAngle"),
+    "negative gltf light": (lambda t: gltf_with_lights(t / "l.glb", [{**LIGHTS[0], "intensity": -1}, *LIGHTS[1:]]),
+                            "negative, NaN"),
+    "undefined gltf light": (lambda t: gltf_with_lights(t / "l.gltf", refs=(0, 1, 2, 9)), "light 9, which is not defined"),
 }
 
 

@@ -2,7 +2,9 @@
 
 OBJ and glTF carry no renderer settings, so their materials become a diffuse BSDF plus, when they
 emit, an area emitter, one in-memory mesh per material, seen by a default camera unless the glTF
-has one. Every problem with a file surfaces as one ``InputError`` line naming it, never a traceback.
+has one. A glTF's ``KHR_lights_punctual`` lights become Mitsuba ``point``, ``spot`` and
+``directional`` emitters (``_gltf_lights``). Every problem with a file surfaces as one
+``InputError`` line naming it, never a traceback.
 """
 import io
 import math
@@ -145,7 +147,7 @@ def _load_gltf(path, data, res):
             return "default", (GREY,) * 3, (0.0,) * 3
         return materials[int(mat.name)]
 
-    return _build(path, tm, material, res, _gltf_camera(doc, tm, res or DEFAULT_RES))
+    return _build(path, tm, material, res, _gltf_camera(doc, tm, res or DEFAULT_RES), _gltf_lights(path, doc))
 
 
 def _gltf_material(path, i, m):
@@ -170,6 +172,85 @@ def _gltf_camera(doc, tm, res):
     return camera(origin, origin - T[:3, 2], fov_x, res, up=T[:3, 1])
 
 
+def _node_matrix(node):
+    """A glTF node's local transform: its column-major ``matrix``, else T * R * S."""
+    if node.matrix is not None:
+        return np.asarray(node.matrix, np.float64).reshape(4, 4).T
+    x, y, z, w = node.rotation or (0.0, 0.0, 0.0, 1.0)
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    M = np.eye(4)
+    M[:3, :3] = R * np.asarray(node.scale or (1.0, 1.0, 1.0), np.float64)[None, :]
+    M[:3, 3] = node.translation or (0.0, 0.0, 0.0)
+    return M
+
+
+def _gltf_lights(path, doc):
+    """``KHR_lights_punctual`` lights of the nodes of the file's scene -> Mitsuba emitter dicts.
+
+    Units: glTF gives point and spot intensity in candela and directional in lux; they are taken
+    one to one as Mitsuba's radiant intensity (W/sr) and irradiance (W/m^2), times ``color``, as
+    the file's emissive materials are (a photometric reading, /683 lm/W at 555 nm, only scales the
+    image: ``--exposure``). Position and direction (the node's -z) come from the node's world
+    transform; the light ignores the node's scale, as the extension says. A spot's outerConeAngle
+    and innerConeAngle become Mitsuba's ``cutoff_angle`` and ``beam_width``: the extension suggests a
+    smooth ramp that is squared-linear in the cosine between them, Mitsuba's ramp is linear in the
+    angle, so the rim differs in shape but not in extent. ``range`` is ignored (the extension
+    allows that: it is a hint that a light may be culled there); the fall-off is inverse-square
+    everywhere, which is what the samplers' culling is built on."""
+    lights = (doc.extensions or {}).get("KHR_lights_punctual", {}).get("lights", [])
+    if not lights:
+        return {}
+    out = {}
+
+    def visit(i, parent, seen):
+        if i in seen or not 0 <= i < len(doc.nodes):
+            raise InputError(f"{path}: malformed glTF (node {i} is missing or in a cycle)")
+        node = doc.nodes[i]
+        M = parent @ _node_matrix(node)
+        ref = (node.extensions or {}).get("KHR_lights_punctual")
+        if ref is not None:
+            out[f"gltf_light_{i}"] = _gltf_light(path, lights, ref.get("light"), M)
+        for c in node.children or []:
+            visit(c, M, seen | {i})
+
+    for root in (doc.scenes[doc.scene or 0].nodes if doc.scenes else []) or []:
+        visit(root, np.eye(4), frozenset())
+    return out
+
+
+def _gltf_light(path, lights, index, M):
+    if not isinstance(index, int) or not 0 <= index < len(lights) or not isinstance(lights[index], dict):
+        raise InputError(f"{path}: a node refers to KHR_lights_punctual light {index!r}, which is not defined")
+    light = lights[index]
+    name = f"KHR_lights_punctual light {index}" + (f" ({light['name']!r})" if light.get("name") else "")
+    kind = light.get("type")
+    strength = _rgb(path, None, "intensity", light.get("intensity", 1.0), owner=name)
+    colour = _rgb(path, None, "color", light.get("color", 1.0), owner=name)
+    rgb = {"type": "rgb", "value": [float(c * v) for c, v in zip(colour, strength)]}
+    position = M[:3, 3]
+    axis = -M[:3, 2]
+    if not np.all(np.isfinite(M)) or not np.linalg.norm(axis) > 0:
+        raise InputError(f"{path}: {name}: its node's transform is singular or not finite")
+    axis = axis / np.linalg.norm(axis)
+    if kind == "point":
+        return {"type": "point", "position": position.tolist(), "intensity": rgb}
+    if kind == "directional":
+        return {"type": "directional", "direction": axis.tolist(), "irradiance": rgb}
+    if kind != "spot":
+        raise InputError(f"{path}: {name}: unknown KHR_lights_punctual type {kind!r} (point, spot or directional)")
+    cone = light.get("spot") or {}
+    inner, outer = cone.get("innerConeAngle", 0.0), cone.get("outerConeAngle", math.pi / 4)
+    if not (isinstance(inner, (int, float)) and isinstance(outer, (int, float)) and 0 <= inner <= outer <= math.pi / 2):
+        raise InputError(f"{path}: {name}: spot cone angles must satisfy 0 <= innerConeAngle <= outerConeAngle "
+                         f"<= pi/2, got {inner!r} and {outer!r}")
+    up = [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0]
+    to_world = mi.ScalarTransform4f().look_at(origin=position.tolist(), target=(position + axis).tolist(), up=up)
+    return {"type": "spot", "to_world": to_world, "cutoff_angle": math.degrees(outer),
+            "beam_width": math.degrees(inner), "intensity": rgb}
+
+
 def _trimesh_load(path, stream, file_type):
     try:
         return trimesh.load(stream, file_type=file_type, force="scene", process=False,
@@ -178,8 +259,9 @@ def _trimesh_load(path, stream, file_type):
         raise InputError(f"{path}: malformed {file_type.upper()} file ({_first_line(e)})") from None
 
 
-def _build(path, tm, material, res, sensor=None):
-    """World-space triangles grouped by material -> one mesh each (face order kept) -> mi.Scene."""
+def _build(path, tm, material, res, sensor=None, lights=None):
+    """World-space triangles grouped by material -> one mesh each (face order kept), plus the
+    file's other ``lights`` (Mitsuba emitter dicts) -> mi.Scene."""
     groups = {}
     for geom in tm.dump():  # copies with node transforms applied (winding flipped for mirrors)
         if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
@@ -197,19 +279,22 @@ def _build(path, tm, material, res, sensor=None):
         name = f"mesh_{i}"
         parts[name] = mesh(name, V, F, diffuse(kd), area_emitter(ke) if max(ke) > 0 else None)
     parts["sensor"] = sensor or _default_camera(lo, hi, res)
+    parts.update(lights or {})
     return mi.load_dict(parts)
 
 
-def _rgb(path, material, what, value):
-    """An MTL/glTF colour (one or three numbers, maybe strings) -> 3 floats, or one clear error."""
+def _rgb(path, material, what, value, owner=None):
+    """An MTL/glTF colour (one or three numbers, maybe strings) -> 3 floats, or one clear error
+    naming the ``material`` (or the ``owner``, e.g. a light)."""
+    owner = owner or f"material {material!r}"
     try:
         v = np.atleast_1d(np.asarray(value, dtype=np.float64))
     except (TypeError, ValueError):
-        raise InputError(f"{path}: material {material!r}: {what} is not a number: {value!r}") from None
+        raise InputError(f"{path}: {owner}: {what} is not a number: {value!r}") from None
     if len(v) not in (1, 3):
-        raise InputError(f"{path}: material {material!r}: {what} needs 1 or 3 numbers, got {len(v)}")
+        raise InputError(f"{path}: {owner}: {what} needs 1 or 3 numbers, got {len(v)}")
     if not np.all(np.isfinite(v) & (v >= 0)):
-        raise InputError(f"{path}: material {material!r}: negative, NaN or Inf {what} {v.tolist()}")
+        raise InputError(f"{path}: {owner}: negative, NaN or Inf {what} {v.tolist()}")
     return tuple(float(x) for x in np.broadcast_to(v, 3))
 
 
