@@ -24,10 +24,9 @@ import time
 
 import numpy as np
 
-from slc import cli, fileio, render
+from slc import fileio, render
 from slc.backend import dr, mi
-from slc.commands.render import job_config
-from slc.session import Job
+from slc.session import Job, JobConfig
 from slc.lights import LightSet
 from slc.light_bounds import light_bounds
 from slc.samplers.bvh import BVHSampler, LightTree
@@ -41,9 +40,7 @@ OUT = os.path.join(os.path.dirname(__file__), "results", "bvh_vs_baselines.json"
 
 def job_for(scene, res, seed, max_depth):
     """A Job with ``slc compare``'s defaults for every option not set here."""
-    args = cli._build_parser().parse_args(["compare", scene, "--res", f"{res[0]}x{res[1]}",
-                                           "--seed", str(seed), "--max-depth", str(max_depth), "--hide-emitters"])
-    return Job(job_config(args))
+    return Job(JobConfig(scene, res=tuple(res), seed=seed, max_depth=max_depth, hide_emitters=True))
 
 
 def integrator(job, name, options):

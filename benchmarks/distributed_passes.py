@@ -25,15 +25,14 @@ import platform
 import statistics
 import time
 
-from slc import cli, fileio
+from slc import fileio
 from slc.cluster import Cluster
-from slc.commands.render import job_config
-from slc.session import Job
+from slc.session import Job, JobConfig
+from slc.values import resolution
 
 
-def job(scene, res, sampler, cluster=None):
-    argv = ["render", scene, "--res", res, "--sampler", sampler, "--quiet"]
-    return Job(job_config(cli._build_parser().parse_args(argv)), cluster)
+def job(scene, res, cluster=None):
+    return Job(JobConfig(scene, res=resolution(res)), cluster)
 
 
 def timed(j, sampler, passes, **kw):
@@ -58,15 +57,15 @@ def main():
     ap.add_argument("--out", default="benchmarks/results/distributed.json")
     args = ap.parse_args()
 
-    main_jobs = {"single process": job(args.scene, args.res, args.sampler)}
+    main_jobs = {"single process": job(args.scene, args.res)}
     clusters, startup = {}, {}
     for n in (1, 2):
         t0 = time.perf_counter()
         clusters[n] = Cluster(workers=n)
         startup[n] = time.perf_counter() - t0
         print(f"{n} worker(s): cluster started in {startup[n]:.1f} s")
-        main_jobs[f"{n} worker{'s' if n > 1 else ''}"] = job(args.scene, args.res, args.sampler, clusters[n])
-    small = job(args.overhead_scene, args.overhead_res, args.sampler, clusters[1])
+        main_jobs[f"{n} worker{'s' if n > 1 else ''}"] = job(args.scene, args.res, clusters[n])
+    small = job(args.overhead_scene, args.overhead_res, clusters[1])
     b, p, q = args.big_block, args.passes, args.overhead_passes
     runs = {name: (j, p, {}) for name, j in main_jobs.items()}
     runs.update({"overhead, blocks of 1": (small, q, {"block": 1}),

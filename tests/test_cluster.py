@@ -15,7 +15,6 @@ import pytest
 
 from slc import cli, cluster, fileio
 from slc import session
-from slc.commands import render as render_cmd
 from ckpt_helpers import passes_in
 
 BASE = ["tiny", "--res", "8x8", "--max-depth", "2", "--quiet"]
@@ -29,7 +28,7 @@ def slc(*argv):
 
 
 def job(seed=3):
-    return session.Job(render_cmd.job_config(cli._build_parser().parse_args(["render", *BASE, "--seed", str(seed)])))
+    return session.Job(session.JobConfig("tiny", res=(8, 8), max_depth=2, seed=seed))
 
 
 @pytest.mark.parametrize("allowed_failures", [3, 0], ids=["dask-reschedules", "driver-resubmits"])
@@ -189,8 +188,7 @@ def test_scene_files_render_as_in_one_process(tmp_path, make, two_workers):
     """Mitsuba lists a file's emitters in an order that changes from one load to the next, and each
     worker loads the file itself: still, two workers sum the same passes as one process, bit for
     bit, with slc (its ranges are drawn per light index: lights out of order differ everywhere)."""
-    config = render_cmd.job_config(cli._build_parser().parse_args(
-        ["render", make(tmp_path), "--res", "12x10", "--max-depth", "2"]))
+    config = session.JobConfig(make(tmp_path), res=(12, 10), max_depth=2)
     one, _ = session.Job(config).render("slc", spp=6, progress=False)
     two, _ = session.Job(config, two_workers).render("slc", spp=6, progress=False)
     assert len(two.workers) == 2 and one.total.max() > 0

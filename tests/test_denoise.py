@@ -10,7 +10,6 @@ import pytest
 from slc import cli, fileio, integrators, metrics, oidn, render# noqa: F401 - integrators registers slc_path_aov
 from slc.backend import mi
 from slc import session
-from slc.commands import render as render_cmd
 
 BASE = ["tiny", "--res", "16x16", "--max-depth", "3", "--quiet"]
 
@@ -26,7 +25,7 @@ def test_aovs_are_first_hit_albedo_and_normal_of_the_same_samples():
     """One pass, box filter, one sample per pixel: each pixel's albedo is one of tiny's diffuse
     colours (lights are black) and its normal has unit length (both 0 on a miss); the radiance is
     slc_path's, bit for bit."""
-    scene = session.Job(render_cmd.job_config(cli._build_parser().parse_args(["render", *BASE]))).scene
+    scene = session.Job(session.JobConfig("tiny", res=(16, 16), max_depth=3)).scene
     imgs = {}
     for kind in ("slc_path", "slc_path_aov"):
         integ = mi.load_dict({"type": kind, "max_depth": 3, "light_sampler": "power"})

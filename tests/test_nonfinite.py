@@ -8,7 +8,6 @@ import pytest
 
 from slc import cli, render, samplers, session
 from slc.backend import dr, mi
-from slc.commands import render as render_cmd
 
 
 class _Poison(mi.SamplingIntegrator):
@@ -60,8 +59,7 @@ def test_no_nonfinite_samples_on_tiny(sampler):
     """10,000 samples per pixel, batched as 10 passes of 1,000 (one pass costs about 8 ms of tracing,
     so 10,000 one-sample passes would take minutes). A single NaN or Inf sample makes its pixel's
     pass value non-finite, so a count of zero pixel-passes means zero bad samples."""
-    args = cli._build_parser().parse_args(["render", "tiny", "--res", "8x8", "--spp-per-pass", "1000"])
-    job = session.Job(render_cmd.job_config(args))
+    job = session.Job(session.JobConfig("tiny", res=(8, 8), spp_per_pass=1000))
     acc, _ = job.render(sampler, spp=10_000, progress=False)
     assert acc.spp == 10_000 and acc.passes == 10
     assert acc.nonfinite == 0

@@ -229,7 +229,7 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
     variance and median pass time (passes that compiled kernels left out, where others remain) go to
     the sampler's ``choose``."""
     ls = integrator.light_sampler
-    if ls is None or not ls.chooses:
+    if not getattr(ls, "chooses", False):  # None, or a sampler that does not choose
         return 0.0
     if acc.chosen is not None:
         ls.decide(acc.chosen)
