@@ -11,6 +11,7 @@ released before the next is loaded: Dr.Jit's virtual calls span every live emitt
 BSDF instance. The budget is < 10 s to load and < 100 ms a pass.
 
     .venv/bin/python benchmarks/zoo_costs.py --seeds 0 1 --out benchmarks/results/zoo_costs.json
+    .venv/bin/python benchmarks/zoo_costs.py --names zoo-garage-0 zoo-garage-1 --out benchmarks/results/zoo_costs_garage.json
 """
 import argparse
 import gc
@@ -53,10 +54,12 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--scale-seeds", type=int, nargs="*", default=[0, 1, 2, 3],
                     help="seeds of zoo-scale (10^(3 + seed %% 4) lights)")
+    ap.add_argument("--names", nargs="+", help="only these scenes (instead of --seeds and --scale-seeds)")
     ap.add_argument("--out", default="benchmarks/results/zoo_costs.json")
     args = ap.parse_args(argv)
     names = [n for n in zoo.names(args.seeds) if not n.startswith("zoo-scale-")]
     names += [f"zoo-scale-{s}" for s in args.scale_seeds]
+    names = args.names or names
     rows = []
     for name in names:
         r = measure(name)

@@ -77,6 +77,15 @@ def test_scale_light_count_follows_the_seed():
     assert extent[0] > 70 and extent[2] > 70, "lights spread over a large floor plan"
 
 
+def test_garage_has_hundreds_of_spots_as_data():
+    """The garage's spot and point lights are all evaluated as data (none on Mitsuba's methods)."""
+    for seed in (0, 1):
+        _, L = loaded(f"zoo-garage-{seed}")
+        s = L.summary()
+        assert 200 <= s["spot_lights"] <= 600 and 3 <= s["point_lights"] <= 8
+        assert s["lights"] == s["spot_lights"] + s["point_lights"] and not L.has_emitter_lights
+
+
 def test_default_resolution():
     sc = scenes.load("zoo-dark-2")
     assert tuple(sc.sensors()[0].film().crop_size()) == zoo.DEFAULT_RES == (160, 90)

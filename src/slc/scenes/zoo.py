@@ -209,10 +209,12 @@ def _spot(x, z, height, rgb, cutoff):
 
 
 def garage(rng, res):
-    """A parking garage under a grid of Mitsuba spot lights (and a few green point lights: exit signs)."""
+    """A parking garage under a grid of hundreds of Mitsuba spot lights (and a few green point
+    lights: exit signs); spots and points are data in ``LightSet``, as cheap as triangles."""
     W, D, H = rng.uniform(40, 70), rng.uniform(30, 50), 2.6
     lo, hi = shell([0, 0, 0], [W, H, D])
-    grid = _grid([0, 0], [W, D], [rng.uniform(7.0, 9.0), rng.uniform(7.0, 9.0)])
+    step = np.sqrt(W * D / rng.uniform(230, 600))  # 200-600 spots
+    grid = _grid([0, 0], [W, D], [step, step])
     pil = _grid([0, 0], [W, D], [8.0, rng.uniform(6.0, 9.0)])
     bay = _grid([1, 2], [W - 1, D - 2], [2.6, 6.5])
     bay = bay[rng.uniform(size=len(bay)) < rng.uniform(0.4, 0.9)]
@@ -228,7 +230,7 @@ def garage(rng, res):
         s[f"cars_{c}"] = mesh(f"cars_{c}", *boxes(np.c_[b[:, 0] - 0.9, np.full(len(b), 0.2), b[:, 1] - 2.1],
                                                   np.c_[b[:, 0] + 0.9, np.full(len(b), 1.45), b[:, 1] + 2.1]),
                               _surface(rng, (0.1, 0.8), glossy=0.8))
-    cutoff, level = rng.uniform(40, 60), rng.uniform(15, 40)
+    cutoff, level = rng.uniform(40, 60), rng.uniform(15, 40) * step ** 2 / 64  # as bright as 8 m apart
     for i, (x, z) in enumerate(grid):
         s[f"spot_{i}"] = _spot(float(x), float(z), H - 0.05, WHITES[rng.integers(0, 3)] * level * rng.uniform(0.7, 1.3),
                                cutoff)
@@ -510,7 +512,7 @@ KINDS = {
     "lamps": Kind(lamps, "street lamps along parallel streets, some facing away or up to the sky"),
     "office": Kind(office, "office floor: rows of ceiling panels (2 triangles each), desks, pillars"),
     "strings": Kind(strings, "courtyard with string lights between poles: 1-4k tiny bulbs"),
-    "garage": Kind(garage, "parking garage under 16-42 spot lights and 3-8 point lights, glossy floor"),
+    "garage": Kind(garage, "parking garage under 200-600 spot lights and 3-8 point lights, glossy floor"),
     "warehouse": Kind(warehouse, "tall hall with shelving under high-bay lights (octagonal discs)"),
     "stadium": Kind(stadium, "4-8 towers of very bright flood panels, 2-6k dim lights: intensities over 10^5"),
     "signs": Kind(signs, "dark alley lit by neon letters (small quads) on and out from the walls"),
