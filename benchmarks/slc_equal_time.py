@@ -38,16 +38,15 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
 
 from slc import experiments, fileio, metrics, render, scenes
+from slc.experiments import Spec, parse_spec
 from slc.backend import dr, mi
 from slc.session import Job
 from slc.errors import InputError
-from slc.samplers import SAMPLERS
 
 SCENES = ["building-5k", "building-59k", "room-5k", "city", "city@2", "dim-room"]
 SAMPLER_SPECS = ["uniform", "power", "bvh", "slc"]
@@ -58,40 +57,6 @@ FULL = {"res": "160x90", "seconds": 10.0, "passes": 64, "reference_spp": 4096,
         "out": os.path.join("benchmarks", "results", "slc_equal_time.json")}
 QUICK = {"res": "48x27", "seconds": 0.3, "passes": 4, "reference_spp": 64,
          "out": os.path.join("out", "slc_equal_time_quick.json")}
-
-
-@dataclass(frozen=True)
-class Spec:
-    """A sampler spec: ``text`` as given, the sampler ``name`` and its keyword ``options``."""
-    text: str
-    name: str
-    options: dict
-
-
-def parse_value(text: str):
-    """'1' -> 1, '0.1' -> 0.1, anything else stays a string ('rqmc', 'auto')."""
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
-
-
-def parse_spec(text: str) -> Spec:
-    """``name[:opt=val,...]`` -> Spec; an unknown sampler or option is an InputError."""
-    name, _, rest = text.partition(":")
-    if name not in SAMPLERS:
-        raise InputError(f"unknown sampler {name!r} in {text!r}; choose from {', '.join(sorted(SAMPLERS))}")
-    options = {}
-    for item in filter(None, rest.split(",")):
-        key, eq, value = item.partition("=")
-        names = [o.name for o in SAMPLERS[name].OPTIONS]
-        if not eq or key not in names:
-            raise InputError(f"bad option {item!r} in {text!r}: {name} takes "
-                             f"{', '.join(f'{o}=VALUE' for o in names) or 'no options'}")
-        options[key] = parse_value(value)
-    return Spec(text, name, options)
 
 
 def parse_scene(text: str, max_depth: int):

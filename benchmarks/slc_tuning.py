@@ -3,6 +3,7 @@
 For each scene and sampler spec, passes are rendered for a fixed wall-clock time in this process;
 the error of the running mean is estimated without a reference from the per-pixel sample
 variance of the passes, scaled to one second: rmse@1s = sqrt(mean_pixels(Var_pass) * t_pass)
+(``metrics.pass_variance``, ``metrics.rmse_at_1s``; t_pass the median pass time after the first)
 (every sampler here is unbiased, so its error is all variance; for ``xi=rqmc`` the passes are
 not independent and this is the per-pass variance, an upper bound on its equal-time error).
 Also measured: the pass swing (relative standard deviation of the per-pass image means) and, for
@@ -21,7 +22,8 @@ import numpy as np
 from tqdm import tqdm
 
 from slc import integrators# noqa: F401
-from slc import fileio, samplers, scenes
+from slc import fileio, metrics, samplers, scenes
+from slc.experiments import parse_spec
 from slc.backend import dr, mi
 from slc.lights import LightSet
 from slc.render import pass_seed
@@ -30,23 +32,6 @@ from slc.samplers.slc import pilot_points
 DEFAULT_SPECS = ("uniform;power;bvh;slc:xi=independent,tolerance=1;slc:xi=rqmc,tolerance=1;"
                  "slc:xi=hierarchical,tolerance=1;slc:xi=independent,tolerance=auto;"
                  "slc:xi=rqmc,tolerance=auto;slc:xi=hierarchical,tolerance=auto")
-
-
-def parse_spec(spec):
-    """'slc:xi=rqmc,k=2' -> ('slc', {'xi': 'rqmc', 'k': 2}) (numbers become int / float)."""
-    name, _, rest = spec.partition(":")
-    opts = {}
-    for kv in filter(None, rest.split(",")):
-        k, v = kv.split("=")
-        try:
-            v = int(v)
-        except ValueError:
-            try:
-                v = float(v)
-            except ValueError:
-                pass
-        opts[k] = v
-    return name, opts
 
 
 def walk_profile(scene, ls, passes=4):
@@ -81,7 +66,8 @@ class Run:
 
     def __init__(self, scene, lights, spec, max_depth):
         self.spec = spec
-        self.name, self.opts = parse_spec(spec)
+        parsed = parse_spec(spec)
+        self.name, self.opts = parsed.name, parsed.options
         t0 = time.perf_counter()
         self.ls = samplers.make(self.name, lights, scene=scene, **self.opts)
         self.setup_seconds = time.perf_counter() - t0
@@ -102,12 +88,11 @@ class Run:
 
     def result(self):
         n, walls = self.n, self.walls[1:]  # the first pass compiles
-        t_pass = float(np.mean(walls))
-        var = (self.s2 - self.s * self.s / n) / (n - 1)
+        pass_seconds = float(np.median(walls))
         means = np.array(self.means)
         out = {"spec": self.spec, "sampler": self.name, "options": self.opts, "passes": n,
                "pass_ms": 1000 * float(np.median(walls)), "setup_seconds": self.setup_seconds,
-               "rmse_1s": float(np.sqrt(np.mean(var) * t_pass)),
+               "rmse_1s": metrics.rmse_at_1s(metrics.pass_variance(self.s, self.s2, n), pass_seconds),
                "pass_swing": float(means.std(ddof=1) / means.mean()), "image_mean": float(means.mean()),
                "sampler_stats": self.ls.stats()}
         if self.name == "slc":

@@ -7,12 +7,13 @@ Each experiment shows one progress bar and returns plain dicts (JSON-ready).
 """
 import os
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from tqdm import tqdm
 
-from slc import fileio, metrics, plots, scenes, session
+from slc import fileio, metrics, plots, samplers, scenes, session
+from slc.errors import InputError
 from slc.backend import dr, mi
 from slc.session import Job, equal_time
 from slc.vpl import pictures, pipeline
@@ -26,6 +27,40 @@ VPL_METHODS = {"none": ("none", "independent"), "slc": ("slc", "independent"),
                "slc_dithered": ("slc", "dithered"), "clamp": ("clamp", "independent")}
 #: Final images kept at every VPL count (the equal-time comparison); the largest count keeps all.
 EQUAL_TIME_IMAGES = ("final_slc", "final_slc_dithered", "final_clamp")
+
+
+@dataclass(frozen=True)
+class Spec:
+    """A sampler spec: ``text`` as given, the sampler ``name`` and its keyword ``options``."""
+    text: str
+    name: str
+    options: dict
+
+
+def parse_value(text: str):
+    """'1' -> 1, '0.1' -> 0.1, anything else stays a string ('rqmc', 'auto')."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_spec(text: str) -> Spec:
+    """``name[:opt=val,...]`` -> Spec; an unknown sampler or option is an InputError."""
+    name, _, rest = text.partition(":")
+    if name not in samplers.SAMPLERS:
+        raise InputError(f"unknown sampler {name!r} in {text!r}; choose from {', '.join(sorted(samplers.SAMPLERS))}")
+    options = {}
+    for item in filter(None, rest.split(",")):
+        key, eq, value = item.partition("=")
+        names = [o.name for o in samplers.SAMPLERS[name].OPTIONS]
+        if not eq or key not in names:
+            raise InputError(f"bad option {item!r} in {text!r}: {name} takes "
+                             f"{', '.join(f'{o}=VALUE' for o in names) or 'no options'}")
+        options[key] = parse_value(value)
+    return Spec(text, name, options)
 
 
 def job_config(scene, res, max_depth, seed=0, k=None, tolerance=None, xi=None, sets=None) -> session.JobConfig:
