@@ -7,9 +7,8 @@ time is noisy (each render's seconds are recorded beside). For each scene, spp a
 RMSE of the noisy and of the OIDN-denoised image against a power-sampler reference, and each
 one's ratio to the best sampler's at that spp (the gap). The reference is the mean of two
 independent halves A, B of ``--reference-spp`` samples; its own RMSE, about |A - B| / 2, is
-reported: a denoised RMSE near it is limited by the reference. Emitters are hidden from the
-camera (their pixel-coverage noise is the same for every sampler). Halves already in ``--work``
-are reused.
+reported: a denoised RMSE near it is limited by the reference (``experiments.reference``).
+Emitters are hidden from the camera (their pixel-coverage noise is the same for every sampler).
 
     .venv/bin/python benchmarks/denoise_gaps.py [--out benchmarks/results/denoise_gaps.json]
 """
@@ -19,7 +18,9 @@ import os
 
 import numpy as np
 
-from slc import cli, fileio, metrics
+from slc import cli, experiments, fileio, metrics
+from slc.session import Job, JobConfig
+from slc.values import resolution
 
 SAMPLERS = ("uniform", "power", "bvh", "slc")
 
@@ -30,18 +31,6 @@ def render(scene, res, sampler, spp, seed, out, denoise=False):
     assert (cli.main(argv) or 0) == 0
     with open(os.path.splitext(out)[0] + ".json") as f:
         return json.load(f)
-
-
-def reference(scene, res, spp, work):
-    """(A + B) / 2 of two independent power-sampler halves, and its RMSE estimate |A - B| / 2."""
-    halves = []
-    for s in (1, 2):
-        path = os.path.join(work, f"half{s}.exr")
-        if not os.path.isfile(path):
-            render(scene, res, "power", spp // 2, 1000 * s, path)
-        halves.append(fileio.read_exr(path).astype(np.float64))
-    a, b = halves
-    return (a + b) / 2, float(np.sqrt(np.mean((a - b) ** 2)) / 2)
 
 
 def figure(work, spp, ref, path):
@@ -69,7 +58,9 @@ def main():
               "note": "equal spp; seconds measured on a machine shared with other jobs"}
     for scene in args.scenes.split(","):
         work = os.path.join(args.work, scene)
-        ref, ref_rmse = reference(scene, args.res, args.reference_spp, work)
+        job = Job(JobConfig(scene, res=resolution(args.res), hide_emitters=True, max_depth=5))
+        ref, ref_rmse = experiments.reference(job, "power", args.reference_spp, os.path.join(work, "reference"),
+                                              progress=False)
         rows = {"reference_rmse_estimate": ref_rmse, "spp": {}}
         for spp in args.spp.split(","):
             row = {}
