@@ -1,13 +1,13 @@
-"""Build the Python packages that a GPU device machine lacks into one zip (``.gpu/site.zip``, git-ignored).
+"""Build the Python packages that a GPU machine lacks into one zip (``.gpu/site.zip``, git-ignored).
 
-The device machines lent to this project (docs/vpl.md, "The GPU run, prepared") have CUDA, Python 3.12, numpy, tqdm,
-matplotlib and pillow, but no Mitsuba or Dr.Jit, and cannot reach PyPI; what a call sends is capped
-at 64 MiB, working tree included. Mitsuba's wheel alone is 60 MiB with every variant, so this keeps
+For a CUDA machine (docs/vpl.md, "The GPU run") with Python 3.12, numpy, tqdm, matplotlib and
+pillow but no Mitsuba or Dr.Jit and no access to PyPI, where what can be copied over is limited to
+64 MiB, working tree included. Mitsuba's wheel alone is 60 MiB with every variant, so this keeps
 one variant (``cuda_ad_rgb``) and ``scalar_rgb``, drops headers, stubs and the spectral data, adds
 Dr.Jit, tqdm and the pure-Python packages of file scenes (trimesh, pygltflib and theirs), all at the
 versions installed here, and zips them (42 MiB). ``benchmarks/gpu/run.sh`` unpacks it there.
 
-    make gpu-bundle   (= .venv/bin/python benchmarks/gpu/bundle.py)  # for the device (cp312, CUDA)
+    make gpu-bundle   (= .venv/bin/python benchmarks/gpu/bundle.py)  # for the GPU machine (cp312, CUDA)
     .venv/bin/python benchmarks/gpu/bundle.py --python 3.11 --variant llvm_ad_rgb --out /tmp/local.zip
                                                                     # the same bundle for this machine (a dry run)
 """
@@ -27,7 +27,7 @@ PURE = ("tqdm", "trimesh", "pygltflib", "dataclasses-json", "marshmallow", "depr
 DROP = ("mitsuba/include/", "mitsuba/cmake/", "mitsuba/pkgconfig/", "mitsuba/mitsuba_stubs/", "mitsuba/data/sunsky/",
         "mitsuba/data/srgb.coeff", "drjit/include/", "drjit/cmake/")
 PLATFORMS = ("manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64")
-#: At most this much, so that the working tree (about 12 MiB) and the bundle fit one call's 64 MiB.
+#: At most this much, so that the working tree (about 12 MiB) and the bundle fit in 64 MiB together.
 LIMIT = 48 << 20
 
 
@@ -52,7 +52,7 @@ def keep(path, variant):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--python", default="3.12", help="the device's Python (default: %(default)s)")
+    ap.add_argument("--python", default="3.12", help="the GPU machine's Python (default: %(default)s)")
     ap.add_argument("--variant", default="cuda_ad_rgb", help="the Mitsuba variant kept (default: %(default)s)")
     ap.add_argument("--out", default=".gpu/site.zip", help="the zip (default: %(default)s)")
     a = ap.parse_args()

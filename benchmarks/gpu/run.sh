@@ -1,11 +1,10 @@
 #!/usr/bin/env bash
-# Issue #15's GPU numbers in one device call (docs/vpl.md, "The GPU run, prepared"): unpack the bundle that
+# The GPU tables in one run (docs/vpl.md, "The GPU run"): unpack the bundle that
 # benchmarks/gpu/bundle.py built, check that the variant works, then the VPL table (1920x1152,
 # 65,536 VPLs), the VPL stage split and the path-tracing equal-time table on it, each under its
-# own time limit (540 s in all, inside a 590-s call) so that a slow step still leaves the others'
-# JSON. Results go to $OUT.
+# own time limit (540 s in all) so that a slow step still leaves the others' JSON. Results go to $OUT.
 #
-#   device run:  command "bash benchmarks/gpu/run.sh", carry [".gpu/site.zip"], timeout_s 590
+#   on a CUDA machine:  OUT=results bash benchmarks/gpu/run.sh   (with .gpu/site.zip in the tree)
 #   dry run here (a bundle from bundle.py --python 3.11 --variant llvm_ad_rgb --out /tmp/local.zip):
 #                 BUNDLE=/tmp/local.zip VARIANT=llvm_ad_rgb RES=240x144 VPLS=1024 PT_SECONDS=0.3 PT_RES=48x27 \
 #                 PY=.venv/bin/python OUT=/tmp/gpu-dry bash benchmarks/gpu/run.sh  (52 s here)
@@ -23,7 +22,7 @@ SITE=$(mktemp -d)
 [ -f "$BUNDLE" ] || { echo "run.sh: no $BUNDLE: build it with benchmarks/gpu/bundle.py" >&2; exit 2; }
 "$PY" -m zipfile -e "$BUNDLE" "$SITE" || exit 2
 export PYTHONPATH="$SITE:$PWD/src" SLC_VARIANT=$VARIANT PYTHONUNBUFFERED=1 MPLBACKEND=Agg
-LOG="$OUT/log.txt"  # one log: a call brings back at most 8 files
+LOG="$OUT/log.txt"  # one log beside the JSON files
 # Dr.Jit opens libcuda and OptiX's libnvoptix itself; point it at the driver's copies where the
 # loader's cache does not list them (the driver may be a mount outside the usual paths).
 for lib in libcuda.so.1:DRJIT_LIBCUDA_PATH libnvoptix.so.1:DRJIT_LIBOPTIX_PATH; do
