@@ -12,9 +12,14 @@ The first two passes of each compile and are left out; the figure is the median 
 the ratio spot / triangle per code and sampler.
 
 ``--old-src DIR`` adds workers running the code at ``DIR`` (a ``src`` folder of a git worktree of an
-earlier commit) beside the current code, so "before" and "after" come from the same run.
+earlier commit) beside the current code (``--new-src``, default this checkout's), so "before" and
+"after" come from the same run. The "before" of ``results/punctual_lights.json`` is the "after"
+commit with ``src/slc/lights.py`` of 1c0c27b, the same file without point and spot lights as data
+(every non-mesh emitter through Mitsuba's ``sample_direction``):
 
-    .venv/bin/python benchmarks/punctual_lights.py --old-src /tmp/old/src \\
+    git worktree add --detach /tmp/new HEAD && git worktree add --detach /tmp/old HEAD
+    git -C /tmp/old checkout 1c0c27b -- src/slc/lights.py
+    .venv/bin/python benchmarks/punctual_lights.py --old-src /tmp/old/src --new-src /tmp/new/src \\
         --out benchmarks/results/punctual_lights.json
 """
 import argparse
@@ -110,6 +115,7 @@ def main():
     ap.add_argument("--max-depth", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=12, help="timed passes per (code, scene, sampler), after 2")
     ap.add_argument("--old-src", help="src folder of the earlier code to measure beside the current")
+    ap.add_argument("--new-src", help="src folder of the current code (default: this checkout's)")
     ap.add_argument("--out", default="benchmarks/results/punctual_lights.json")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -118,7 +124,7 @@ def main():
         return worker(a.worker, res, a.max_depth)
     folder = tempfile.mkdtemp(prefix="punctual_")
     paths = write_scenes(folder, a.lights, res, a.max_depth)
-    codes = {"current": os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src")}
+    codes = {"current": a.new_src or os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src")}
     if a.old_src:
         codes = {"before": os.path.abspath(a.old_src), **codes}
     procs, summaries = {}, {}
