@@ -28,7 +28,10 @@ def test_render_json_reports_no_recompilation(tmp_path, sampler):
     assert p.returncode == 0, p.stderr
     stats = json.loads((tmp_path / "r.json").read_text())
     assert stats["passes"] == 4
-    assert stats["kernels_compiled_first_pass"] >= 1
+    first = stats["kernels_compiled_first_pass"]
+    if sampler == "auto":  # its pilot passes compiled the chosen sampler's kernels before the image's first pass
+        first += sum(m["compiling_passes"] for m in stats["sampler_stats"]["pilot"].values())
+    assert first >= 1
     assert stats["kernels_compiled_later_passes"] == 0
 
 
