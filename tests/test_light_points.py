@@ -237,3 +237,28 @@ def test_spot_with_a_projection_texture_stays_on_mitsubas_methods(tmp_path):
     _, w = ems[i].sample_direction(si, mi.Point2f(0.5, 0.5), True)
     assert np.array(w).max() > 0
     np.testing.assert_allclose(np.array(dr.select(ours.ok, ours.weight, 0.0)), np.array(w), rtol=1e-6)
+
+
+def test_directional_lights_as_data_are_mitsubas():
+    """Directional lights of constant irradiance are data (``sample_directional``): the same
+    direction, far point and weight as their emitter's ``sample_direction``, from points inside
+    and outside the scene's bounding sphere; other infinite emitters stay on their own methods."""
+    scene = mi.load_dict({
+        "type": "scene", "floor": {"type": "rectangle", "to_world": T().scale(3)},
+        "sun": {"type": "directional", "direction": [0.4, -1.0, 0.3], "irradiance": {"type": "rgb", "value": [3, 2, 1]}},
+        "moon": {"type": "directional", "to_world": T().rotate([1, 0, 0], 120), "irradiance": {"type": "rgb", "value": 0.1}},
+        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [0.1, 0.1, 0.2]}}})
+    L = LightSet(scene)
+    ems = scene.emitters()
+    assert L.num_directional == 2 and [ems[i].class_name() for i in L.infinite_emitters] == ["ConstantBackgroundEmitter"]
+    assert L.summary()["infinite_lights"] == 3
+    x = np.random.default_rng(2).uniform(-20, 20, (512, 3))
+    si = interactions(x)
+    suns = [i for i in L.infinite if i not in L.infinite_emitters]
+    for k, i in enumerate(suns):
+        ours = L.sample_directional(mi.UInt32(np.full(len(x), k, np.uint32)), si, mi.Bool(True))
+        ds, w = ems[i].sample_direction(si, mi.Point2f(0.5, 0.5), True)
+        np.testing.assert_allclose(np.array(ours.d).T, np.broadcast_to(np.array(ds.d).T, x.shape), atol=1e-7)
+        np.testing.assert_allclose(np.array(ours.p).T, np.array(ds.p).T, rtol=1e-5, atol=1e-4)
+        np.testing.assert_allclose(np.array(ours.weight).T, np.broadcast_to(np.array(w).T, x.shape), rtol=1e-7)
+        assert np.all(np.array(ours.delta)) and np.all(np.array(ours.pdf) == 1)

@@ -77,7 +77,7 @@ def flipped_room():
 
 def sky_only():
     """No finite light: a bitmap environment with a bright patch (importance-sampled, so MIS
-    matters) and a directional sun, over a diffuse floor and a rough metal block."""
+    matters) and two directional lights, over a diffuse floor and a rough metal block."""
     env = np.full((16, 32, 3), 0.1, np.float32)
     env[3:5, 10:13] = [20.0, 15.0, 8.0]
     return mi.load_dict({
@@ -87,6 +87,7 @@ def sky_only():
                       {"type": "roughconductor", "alpha": 0.2}),
         "env": {"type": "envmap", "bitmap": mi.Bitmap(env)},
         "sun": {"type": "directional", "direction": [0.3, -1.0, 0.2], "irradiance": rgb([1.0, 1.0, 0.8])},
+        "moon": {"type": "directional", "direction": [-0.6, -0.5, 0.4], "irradiance": rgb([0.2, 0.3, 0.5])},
     })
 
 

@@ -8,7 +8,9 @@ methods are virtual calls that cost per emitter instance (a thousand spots made 
 than as many triangles). The rest (disk / sphere area emitters, a spot with a projection texture)
 are sampled through Mitsuba's own emitter methods. Infinite emitters (environment,
 constant and directional) are kept apart as ``infinite`` lights, outside any light tree as in
-pbrt-v4: each is sampled once per vertex through its own ``sample_direction``.
+pbrt-v4, each sampled once per vertex: directional lights as data too (``sample_directional``:
+direction and irradiance in arrays, one loop over all of them), the others through their own
+``sample_direction`` (``infinite_emitters``).
 
 Per light: centre c and bounding radius R (the conservative sphere: docs/slc.md, "One light sample"), normal,
 area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
@@ -244,6 +246,10 @@ class LightSet:
         # the same scene moved elsewhere.
         found.sort(key=lambda f: f[0])
         self.infinite = [i for _, i in sorted(infinite)]
+        suns = [i for i in self.infinite if emitters[i].class_name() == "DirectionalEmitter"
+                and "irradiance.value" in mi.traverse(emitters[i])]
+        self.infinite_emitters = [i for i in self.infinite if i not in suns]
+        self._directional(scene, [emitters[i] for i in suns])
         parts, keep_mask, count = [], [], 0
         for _, i, part, keep in found:
             first[ids[i]] = count
@@ -256,6 +262,26 @@ class LightSet:
         if parts and count == self.num_dropped and not self.infinite:
             raise InputError("every emissive triangle has zero area: the scene has no usable light")
         self._build(parts, keep_mask, first, is_mesh)
+
+    def _directional(self, scene, suns):
+        """Directional lights as data: the direction light travels (``to_world``'s z column, as
+        ``directional.cpp`` takes it), irradiance, and the scene's bounding sphere, which places the
+        far end of a shadow ray as Mitsuba does."""
+        self.num_directional = len(suns)
+        if not suns:
+            return
+        d = np.array([np.array(mi.traverse(e)["to_world"].matrix, np.float64).reshape(4, 4)[:3, 2] for e in suns])
+        E = np.array([_rgb(mi.traverse(e), "irradiance.value", f"light {e.id()!r}") for e in suns])
+        eps = 8.940697e-5  # Mitsuba's math::RayEpsilon<float>
+        box = scene.bbox()
+        sphere = box.bounding_sphere() if box.valid() else None
+        center = np.array(sphere.center, np.float64).ravel() if sphere else np.zeros(3)
+        self._sun_center = mi.Point3f(*map(float, center))
+        self._sun_radius = max(eps, float(sphere.radius) * (1 + eps)) if sphere else eps
+        f = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
+        self.sun_direction = mi.Vector3f(f(d[:, 0]), f(d[:, 1]), f(d[:, 2]))
+        self.sun_irradiance = mi.Color3f(f(E[:, 0]), f(E[:, 1]), f(E[:, 2]))
+        dr.eval(self.sun_direction, self.sun_irradiance)
 
     def _build(self, parts, keep_mask, first, is_mesh):
         def cat(field, width=3):
@@ -391,6 +417,14 @@ class LightSet:
                             dr.select(is_em, w, s.weight), dr.select(is_em, ds.delta, s.delta),
                             dr.select(is_em, ds.pdf > 0, s.ok))
         return s
+
+    def sample_directional(self, k: mi.UInt32, si: mi.SurfaceInteraction3f, active: mi.Bool) -> PointSample:
+        """Directional light k at ``si``: Mitsuba's ``sample_direction`` of that emitter (a delta
+        of weight E, its point twice the scene's bounding radius away against the light)."""
+        d = dr.gather(mi.Vector3f, self.sun_direction, k, active)
+        dist = 2.0 * dr.maximum(self._sun_radius, dr.norm(si.p - self._sun_center))
+        return PointSample(-d, si.p - d * dist, mi.Normal3f(0.0), mi.Float(1.0),
+                           dr.gather(mi.Color3f, self.sun_irradiance, k, active), mi.Bool(True), active)
 
     def pdf_point(self, j: mi.UInt32, prev_si: mi.Interaction3f, si: mi.SurfaceInteraction3f,
                   active: mi.Bool) -> mi.Float:

@@ -9,9 +9,10 @@ with y_j drawn on the chosen light j with density q per solid angle (``LightSet.
 BSDF hits read the same q from ``LightSet.pdf_point``), the sampler's weights (``samplers.base``)
 and the power heuristic w_L = (m q)^2 / ((m q)^2 + p_f^2), w_B = 1 - w_L, where m = m_i(x) is the
 sampler's deterministic selection mass and p_f the BSDF density (both per solid angle). Infinite
-lights (environment, constant, directional) are estimated separately, each with one sample of its
-own ``sample_direction`` per vertex and mass 1, MIS-weighted the same way (a directional light is
-a delta: weight 1). A scene without finite lights has no light sampler (``samplers.make`` gives
+lights (environment, constant, directional) are estimated separately, each with one sample per
+vertex and mass 1: environment and constant emitters through their own ``sample_direction``,
+MIS-weighted the same way, and directional lights (deltas: weight 1) as data, all of them in one
+loop (``LightSet.sample_directional``). A scene without finite lights has no light sampler (``samplers.make`` gives
 None) and only those terms. Paths end at ``max_depth`` vertices (-1: no limit, as in Mitsuba) or
 by Russian roulette after ``rr_depth``.
 
@@ -149,9 +150,26 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             result += self.light_sampler.estimate(
                 si.p, si.sh_frame.n, sampler, active,
                 lambda choice, u: self._connect(scene, si, bsdf, choice, u, active))
-        for i in self.lights.infinite:
+        for i in self.lights.infinite_emitters:
             result += self._infinite_nee(scene, scene.emitters()[i], si, bsdf, sampler, active)
+        if self.lights.num_directional:
+            result += self._directional_nee(scene, si, bsdf, active)
         return result
+
+    def _directional_nee(self, scene, si, bsdf, active):
+        """One shadow ray to each directional light, in one symbolic loop over their arrays."""
+        lights = self.lights
+
+        def body(k, acc):
+            y = lights.sample_directional(k, si, active)
+            ok = active & ~scene.ray_test(spawn_ray_between(si, y.p, y.n), active)
+            f = bsdf.eval(mi.BSDFContext(), si, si.to_local(y.d), ok)
+            return k + 1, acc + dr.select(ok, f * y.weight, 0.0)
+
+        n = dr.width(active)
+        _, acc = dr.while_loop((dr.zeros(mi.UInt32, n), dr.zeros(mi.Spectrum, n)),
+                               lambda k, acc: k < lights.num_directional, body, label="directional")
+        return acc
 
     def _hit_light(self, scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta, first, active):
         """Radiance of an emitter hit by the ray, MIS-weighted against explicit connections."""
