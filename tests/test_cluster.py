@@ -17,7 +17,7 @@ from slc import cli, cluster, fileio
 from slc import session
 from ckpt_helpers import passes_in
 
-BASE = ["tiny", "--res", "8x8", "--max-depth", "2", "--quiet"]
+BASE = ["tiny", "--res", "8x8", "--max-depth", "2", "--sampler", "slc", "--quiet"]  # auto may choose differently per run
 
 
 def slc(*argv):

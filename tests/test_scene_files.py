@@ -400,7 +400,8 @@ def test_render_uses_the_files_max_depth_and_hide_emitters(tmp_path):
 
     def run(name, *flags):
         out = tmp_path / f"{name}.exr"
-        assert (cli.main(["render", path, "--res", "16x12", "--spp", "4", "--quiet", "--out", str(out), *flags])
+        assert (cli.main(["render", path, "--res", "16x12", "--spp", "4", "--sampler", "power", "--quiet", "--out", str(out),
+                          *flags])
                 or 0) == 0
         return fileio.read_exr(str(out)), json.loads((tmp_path / f"{name}.json").read_text())
 
