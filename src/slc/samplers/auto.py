@@ -1,8 +1,8 @@
 """``auto``: the light sampler that measures best on this scene, chosen by pilot passes.
 
-Which sampler wins depends on the scene (docs/zoo.md: on some scenes stochastic light culling has
-a third of the BVH's error at equal time, on others uniform sampling beats both), and a model of
-the variance cannot see visibility, materials or the pass cost. So ``auto`` measures: before the
+Which sampler wins depends on the scene (docs/auto.md: on the scene zoo stochastic light culling
+has 0.41x to 4.8x the light BVH's error at equal time, and uniform sampling wins with one light),
+and a model of the variance cannot see visibility, materials or the pass cost. So ``auto`` measures: before the
 render, every candidate c renders a few pilot passes (``slc.render.choose``), and
 
     e_c = (mean over pixels of the variance of one pass) * (seconds per pass)
