@@ -36,13 +36,14 @@ def cast(scene, origins, directions):
     return np.array(dr.select(si.is_valid(), si.t, dr.inf))
 
 
-def light_names(scene):
-    """Mesh id per light, in LightSet order (mesh emitters only: one light per triangle)."""
-    names = []
+def light_names(scene, lights):
+    """Mesh id per light, in LightSet order (``np_emitter``: the scene emitter each light comes from;
+    a LightSet orders its lights by content, not by the scene's emitter order)."""
+    ids = []
     for em in scene.emitters():
-        sh = next(s for s in scene.shapes() if s.emitter() is not None and s.emitter().ptr == em.ptr)
-        names += [sh.id()] * sh.face_count()
-    return np.array(names)
+        sh = next((s for s in scene.shapes() if s.emitter() is not None and s.emitter().ptr == em.ptr), None)
+        ids.append(sh.id() if sh is not None else "")
+    return np.array(ids)[lights.np_emitter]
 
 
 def test_city_extent_and_light_count():
@@ -51,7 +52,7 @@ def test_city_extent_and_light_count():
     assert L.num_dropped == 0 and not L.infinite
     lo, hi = L.np_center.min(axis=0), L.np_center.max(axis=0)
     assert hi[0] - lo[0] >= 100 and hi[2] - lo[2] >= 100, "lights spread over at least 100 x 100 units"
-    names = light_names(sc)
+    names = light_names(sc, L)
     lamps, windows = np.char.startswith(names, "lamps"), np.char.startswith(names, "windows")
     assert lamps.sum() == 480 and 6000 < windows.sum() < 8000 and (lamps | windows).all()
     # varied colours and powers
@@ -62,7 +63,7 @@ def test_city_lamps_face_down_and_windows_face_out():
     """A lamp lights the street below it; a window sits 2 cm in front of a facade and faces away
     from it: a ray from its centre back along -n hits the wall at once, one along +n runs free."""
     sc, L = loaded("city")
-    names = light_names(sc)
+    names = light_names(sc, L)
     lamps, windows = np.char.startswith(names, "lamps"), np.char.startswith(names, "windows")
     np.testing.assert_allclose(L.np_normal[lamps], np.tile([0, -1, 0], (lamps.sum(), 1)), atol=1e-5)
     n, c = L.np_normal[windows], L.np_center[windows]
@@ -126,9 +127,9 @@ def test_dim_room_deterministic():
     assert all(x[0] == y[0] and np.array_equal(x[1], y[1]) and np.array_equal(x[2], y[2]) for x, y in zip(a, b))
 
 
-def kinds(scene):
+def kinds(scene, lights):
     """Per light, the kind of light (the mesh name's prefix: lamps, bulbs, signs, windows)."""
-    return np.array([n.split("_")[0] for n in light_names(scene)])
+    return np.array([n.split("_")[0] for n in light_names(scene, lights)])
 
 
 def visible(scene, lights, p):
@@ -146,7 +147,7 @@ def test_street_extent_and_light_count():
     assert L.num_dropped == 0 and not L.infinite
     lo, hi = L.np_center.min(axis=0), L.np_center.max(axis=0)
     assert hi[0] - lo[0] >= 100 and hi[2] - lo[2] >= 100, "lights spread over at least 100 x 100 units"
-    k = kinds(sc)
+    k = kinds(sc, L)
     count = {name: int((k == name).sum()) for name in ("lamps", "bulbs", "signs", "windows")}
     assert sum(count.values()) == L.num_lights
     assert count["lamps"] % 5 == 0 and count["lamps"] >= 500, "five triangles per lamp head"
@@ -164,7 +165,7 @@ def test_street_lights_face_as_intended():
     window lights sit 2 cm in front of a surface (a ray back along -n hits it at once) and emit
     into free space (one along +n runs at least 0.4 units); nothing is under a down-facing lamp."""
     sc, L = loaded("street")
-    k, n, c = kinds(sc), L.np_normal, L.np_center
+    k, n, c = kinds(sc, L), L.np_normal, L.np_center
     lamp_down = (k == "lamps") & (n[:, 1] < -0.999)
     assert 5 * lamp_down.sum() == (k == "lamps").sum()
     np.testing.assert_allclose(np.abs(n[(k == "lamps") & ~lamp_down][:, 1]), 0, atol=1e-5)
