@@ -33,7 +33,7 @@ TEST_WORKERS ?= 2
 test: setup lint
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) tests
 
-# The tests not marked slow (the statistical ones are): a quick check while editing.
+# The unit-level tests (tests/conftest.py FAST_MODULES; about a minute on 2 cores): a quick check while editing.
 test-fast: setup lint
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) -m "not slow" tests
 

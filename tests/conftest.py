@@ -30,3 +30,19 @@ def _release_scenes(request):
         if callable(getattr(value, "cache_clear", None)):
             value.cache_clear()
     gc.collect()
+
+
+#: The modules of ``make test-fast`` (unit tests, bad input, small renders: about a minute on 2
+#: cores). Every other module's tests are statistical, end-to-end or multi-process and count as
+#: ``slow``, so a new module joins the quick target only by being listed here.
+FAST_MODULES = {
+    "test_auto_sampler", "test_bad_inputs", "test_bvh", "test_compare", "test_export_blender", "test_gpu_bundle",
+    "test_layers", "test_light_bounds", "test_lights", "test_reservoir", "test_results_cited", "test_sampler_options",
+    "test_samplers", "test_sphere_tree", "test_vpl_culling", "test_vpl_interleave", "test_vpl_rsm", "test_zoo",
+}
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.module.__name__ not in FAST_MODULES:
+            item.add_marker(pytest.mark.slow)
