@@ -222,9 +222,10 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
     A resumed accumulation keeps the choice it was rendered with, a sampler that has chosen keeps
     its choice. Otherwise the candidates render pilot passes in turn (indices from ``PILOT_INDEX``,
     whose seeds the image's passes never use): MIN_PILOT_PASSES each for a ``seconds`` budget,
-    PILOT_PASSES each for a number of samples. With a budget, while the pilot has used less than
-    ``PILOT_SHARE * seconds``, the candidates whose rmse@1s is within ``CONTENTION`` times the best so
-    far render one more pass each (at most MAX_PILOT_PASSES): a rare bright path that a few passes
+    PILOT_PASSES each for a number of samples. With a budget, while the pilot's passes at their
+    compiled-kernel times (compilation is a cost of any render) sum to less than ``PILOT_SHARE *
+    seconds``, the candidates whose rmse@1s is within ``CONTENTION`` times the best so far render
+    one more pass each (at most MAX_PILOT_PASSES): a rare bright path that a few passes
     miss makes a sampler look better than it is, so the close calls get the passes. Each one's pixel
     variance and median pass time (passes that compiled kernels left out, where others remain) go to
     the sampler's ``choose``."""
