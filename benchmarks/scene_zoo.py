@@ -31,6 +31,7 @@ from slc.backend import dr, mi
 from slc.errors import InputError
 from slc.scenes import zoo
 from slc.session import Job
+from slc.values import resolution
 
 _here = os.path.dirname(os.path.abspath(__file__))
 _spec = importlib.util.spec_from_file_location("slc_equal_time", os.path.join(_here, "slc_equal_time.py"))
@@ -102,7 +103,7 @@ def main(argv=None):
     ap.add_argument("--scenes", nargs="+", default=None,
                     help="scenes, SCENE@DEPTH overrides --max-depth (default: every zoo kind with --seeds)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="zoo seeds (default: %(default)s)")
-    ap.add_argument("--res", default="160x90", help="WxH (default: %(default)s)")
+    ap.add_argument("--res", type=resolution, default=(160, 90), help="WxH (default: 160x90)")
     ap.add_argument("--max-depth", type=int, default=3, help="path vertices (default: %(default)s)")
     ap.add_argument("--seconds", type=float, default=4.0,
                     help="round-robin seconds per sampler and scene (default: %(default)s)")
@@ -111,12 +112,7 @@ def main(argv=None):
                     help="the --time budget auto's pilot plans for (default: %(default)s)")
     ap.add_argument("--out", default=OUT, help="JSON path (default: %(default)s); the Markdown table goes beside it")
     a = ap.parse_args(argv)
-    try:
-        res = tuple(int(v) for v in a.res.lower().split("x"))
-        if len(res) != 2 or min(res) < 1:
-            raise ValueError
-    except ValueError:
-        raise InputError(f"--res must be WxH, got {a.res!r}") from None
+    res = a.res
     if a.passes < 2 or a.seconds < 0 or a.auto_seconds <= 0:
         raise InputError("--passes must be >= 2, --seconds >= 0 and --auto-seconds > 0")
     todo = [equal_time.parse_scene(s, a.max_depth) for s in (a.scenes or zoo.names(tuple(a.seeds)))]

@@ -208,9 +208,12 @@ class _Pilot:
         """What these passes would have cost with every kernel compiled already."""
         return len(self.times) * self.pass_seconds()
 
+    def pixel_variance(self) -> float:
+        return metrics.pass_variance(self.s1, self.s2, len(self.times))
+
     def measured(self) -> dict:
-        var, sec = metrics.pass_variance(self.s1, self.s2, len(self.times)), self.pass_seconds()
-        return {"pixel_variance": var, "pass_seconds": sec, "rmse_at_1s": metrics.rmse_at_1s(var, sec),
+        """What the sampler's ``choose`` gets (it adds the rmse@1s)."""
+        return {"pixel_variance": self.pixel_variance(), "pass_seconds": self.pass_seconds(),
                 "passes": len(self.times), "seconds": float(sum(self.times)),
                 "compiling_passes": sum(1 for k in self.compiled if k)}
 
@@ -263,7 +266,7 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
             continue
         if seconds is None or sum(p.warm_seconds() for p in pilots.values()) >= PILOT_SHARE * seconds:
             break
-        est = {n: p.measured()["rmse_at_1s"] for n, p in pilots.items()}
+        est = {n: metrics.rmse_at_1s(p.pixel_variance(), p.pass_seconds()) for n, p in pilots.items()}
         turn = [n for n in names if est[n] <= CONTENTION * min(est.values()) and len(pilots[n].times) < MAX_PILOT_PASSES]
     bar.close()
     ls.pilot_seconds = time.perf_counter() - t_start

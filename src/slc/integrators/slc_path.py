@@ -115,11 +115,12 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             return super().render(scene, sensor, seed, spp, develop, evaluate)
         if self._scene is not scene:
             self.prepare(scene)
+        first_seed = int(dr.ravel(seed)[0]) if dr.is_array_v(seed) else int(seed)
         if self.light_sampler is not None and self.light_sampler.chooses and self.light_sampler.inner is None:
-            render.choose(scene, self, int(dr.ravel(seed)[0]) if dr.is_array_v(seed) else int(seed), max(int(spp), 1),
-                          None, render.Accumulation(), False, {"stop": None, "in_pass": False})  # auto's pilot
+            render.choose(scene, self, first_seed, max(int(spp), 1), None, render.Accumulation(), False,
+                          {"stop": None, "in_pass": False})  # auto's pilot
         if not self._pass_ready and self.light_sampler is not None:
-            self.light_sampler.begin_pass(int(dr.ravel(seed)[0]) if dr.is_array_v(seed) else int(seed), 0)
+            self.light_sampler.begin_pass(first_seed, 0)
         self._pass_ready, self._in_render = False, True
         try:
             return super().render(scene, sensor, seed, spp, develop, evaluate)
