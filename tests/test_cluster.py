@@ -131,7 +131,9 @@ LAMPS = [(-0.6, -0.4), (0.5, -0.5), (-0.2, 0.6), (0.6, 0.3), (0.0, 0.0), (-0.7, 
 
 
 def xml_file(tmp_path):
-    """Six rectangle lamps of different radiance, a point light and the file's own <sampler>."""
+    """Six rectangle lamps of different radiance, a point light and the file's own <sampler>; a box
+    pixel filter, since Mitsuba splats a wider filter's samples with atomic adds whose order (and so
+    the last float32 bit) changes from one run to the next even in one process."""
     lamps = "".join(
         f'<shape type="rectangle"><transform name="to_world"><scale value="0.1"/><rotate x="1" angle="90"/>'
         f'<translate x="{x}" y="1.5" z="{z}"/></transform><emitter type="area"><rgb name="radiance" value="{i + 1}"/>'
@@ -139,7 +141,7 @@ def xml_file(tmp_path):
     path = tmp_path / "lamps.xml"
     path.write_text(f"""<scene version="3.0.0">
   <sensor type="perspective"><transform name="to_world"><lookat origin="0,1,3" target="0,0.5,0" up="0,1,0"/></transform>
-    <film type="hdrfilm"><integer name="width" value="12"/><integer name="height" value="10"/></film>
+    <film type="hdrfilm"><rfilter type="box"/><integer name="width" value="12"/><integer name="height" value="10"/></film>
     <sampler type="stratified"><integer name="sample_count" value="16"/></sampler></sensor>
   <shape type="rectangle"><transform name="to_world"><rotate x="1" angle="-90"/><scale value="3"/></transform>
     <bsdf type="diffuse"/></shape>{lamps}
