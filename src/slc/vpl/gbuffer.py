@@ -35,9 +35,11 @@ class GBuffer:
         return tuple(with_slack(x, pad, self.pad) for x in base)
 
 
-def render_gbuffer(scene, pad=0):
+def render_gbuffer(scene, pad=0, materials=None):
     """Primary hits of the scene's first sensor at its film resolution, rendered with ``pad`` lanes
-    of masked pixels before and after (``GBuffer.around``: the denoiser's neighbours as views)."""
+    of masked pixels before and after (``GBuffer.around``: the denoiser's neighbours as views).
+    ``materials`` (a ``materials.Materials`` when the scene has BSDFs with other lobes than diffuse
+    reflection): their albedo is their diffuse part."""
     sensor = scene.sensors()[0]
     w, h = (int(x) for x in sensor.film().crop_size())
     i = dr.arange(mi.Int32, w * h + 2 * pad) - pad
@@ -49,7 +51,10 @@ def render_gbuffer(scene, pad=0):
     mask = si.is_valid() & inside
     n = si.sh_frame.n
     n = dr.select(dr.dot(n, ray.d) > 0, -n, n)
-    albedo = mi.Color3f(dr.select(mask, si.bsdf().eval_diffuse_reflectance(si, mask), 0.0))
+    if materials:
+        albedo = mi.Color3f(dr.select(mask, materials.albedo(si, n, -ray.d, mask), 0.0))
+    else:
+        albedo = mi.Color3f(dr.select(mask, si.bsdf().eval_diffuse_reflectance(si, mask), 0.0))
     m = sensor.world_transform().matrix
     origin = mi.Point3f(m[0, 3], m[1, 3], m[2, 3])
     forward = dr.normalize(mi.Vector3f(m[0, 2], m[1, 2], m[2, 2]))

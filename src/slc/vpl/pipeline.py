@@ -15,7 +15,7 @@ import numpy as np
 from slc import ranges
 from slc.backend import columns, dr, mi, shifted, upload
 from slc.metrics import LUMINANCE
-from slc.vpl import denoise, gbuffer, interleave, resample, rsm, shade, tiles
+from slc.vpl import denoise, gbuffer, interleave, materials, resample, rsm, shade, tiles
 
 METHODS = ("slc", "none", "clamp")
 CULLING = ("tiled", "clustered", "brute")
@@ -164,6 +164,8 @@ class Renderer:
         bb = scene.bbox()
         diagonal = float(dr.norm(bb.max - bb.min)) if bb.valid() else 1.0
         self.min_distance_value = settings.min_distance or MIN_DISTANCE_FRACTION * diagonal
+        self.materials = materials.Materials(scene)
+        self.materials.warn()
 
     @property
     def candidate_rsm_res(self):
@@ -172,7 +174,11 @@ class Renderer:
 
     def candidates(self, spot):
         """The RSM's VPLs; with resampling, the finer RSM's candidates (the exact sum's VPLs)."""
-        return rsm.render_rsm(self.scene, spot, self.candidate_rsm_res)
+        return rsm.render_rsm(self.scene, spot, self.candidate_rsm_res, self.materials)
+
+    def gbuffer(self, pad=0):
+        """The camera's G-buffer (``gbuffer.render_gbuffer``) with this scene's materials."""
+        return gbuffer.render_gbuffer(self.scene, pad, self.materials)
 
     def vpls(self, spot, gb, index):
         """This frame's VPLs: the RSM's, or drawn from the candidates by camera importance."""
@@ -188,7 +194,7 @@ class Renderer:
         spot = spot or self.spot
         clamp_scale = self.clamp_scale(spot) if method == "clamp" else None
         clock = _Clock()
-        gb = gbuffer.render_gbuffer(self.scene, il.pad)
+        gb = self.gbuffer(il.pad)
         clock.lap("gbuffer")
         v = self.vpls(spot, gb, index)
         clock.lap("rsm")
@@ -234,7 +240,7 @@ class Renderer:
 
         A one-off choice of the baseline's parameter, so it is not part of the frame time."""
         if self._clamp_scale is None:
-            gb = gbuffer.render_gbuffer(self.scene)
+            gb = self.gbuffer()
             v = self.vpls(spot, gb, 0)
             v, start, count = interleave.by_subset(v, self.il)
             r_t = threshold_ranges(v.max_intensity, self.s)
@@ -251,7 +257,7 @@ class Renderer:
         after each: the progress of a sum that takes minutes at full resolution."""
         spot = spot or self.spot
         v = self.candidates(spot)
-        gb = gbuffer.render_gbuffer(self.scene)
+        gb = self.gbuffer()
         direct = gbuffer.direct_light(self.scene, gb, spot)
         inf = np.full(len(v), np.inf, np.float32)
         lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, inf, inf)

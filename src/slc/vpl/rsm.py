@@ -114,9 +114,10 @@ def _texel_order(res):
     return np.lexsort((tx, ty, (ty % PERIOD) * PERIOD + tx % PERIOD)).astype(np.uint32)
 
 
-def render_rsm(scene, spot, res):
+def render_rsm(scene, spot, res, materials=None):
     """Cast one ray per RSM texel from the spot light and turn each lit hit into a VPL (in
-    ``_texel_order``)."""
+    ``_texel_order``). ``materials`` (a ``materials.Materials`` when the scene has BSDFs with other
+    lobes than diffuse reflection): those reflect their diffuse part only."""
     t = math.tan(spot.cutoff)
     order = _texel_order(res)
     idx = mi.UInt32(order)
@@ -133,7 +134,10 @@ def render_rsm(scene, spot, res):
     valid = si.is_valid()
     n = si.sh_frame.n
     n = dr.select(dr.dot(n, d) > 0, -n, n)
-    albedo = si.bsdf().eval_diffuse_reflectance(si, valid)
+    if materials:
+        albedo = materials.albedo(si, n, -d, valid)
+    else:
+        albedo = si.bsdf().eval_diffuse_reflectance(si, valid)
     intensity = mi.Color3f(*map(float, spot.intensity)) * spot.falloff(dr.dot(d, mi.Vector3f(*map(float, F[2]))))
     flux = dr.select(valid, intensity * solid_angle * albedo, 0.0)
     dr.eval(si.p, n, flux)

@@ -1,0 +1,115 @@
+"""Scenes with glossy or specular materials: what the VPL renderer does with BSDFs beyond diffuse.
+
+A BSDF with lobes other than diffuse reflection reflects VPL light by its diffuse part only
+(``materials.albedo``), never by Mitsuba's ``eval_diffuse_reflectance``, which for a metal is
+near its specular peak; diffuse scenes take the unchanged diffuse path.
+"""
+import numpy as np
+import pytest
+
+from slc.backend import mi
+from slc.scenes import vpl_room
+from slc.scenes.geometry import boxes, diffuse, mesh
+from slc.vpl import materials, pipeline
+
+RES = (48, 32)
+#: Marks the boxes' pixels and VPLs: no other surface of vpl-room has this colour.
+MARKER = [0.0, 1.0, 0.0]
+
+
+BOX_LO = np.array([[3.6, 0.0, 3.4], [4.4, 0.0, 1.9], [0.9, 0.0, 1.2]])
+BOX_HI = np.array([[4.6, 1.6, 4.4], [5.2, 0.7, 2.7], [1.7, 0.5, 2.0]])
+
+
+def _room(boxes_bsdf):
+    """vpl-room with its boxes in ``boxes_bsdf``."""
+    d = vpl_room.scene(RES)
+    d["boxes"] = mesh("boxes", *boxes(BOX_LO, BOX_HI), boxes_bsdf)
+    return mi.load_dict(d)
+
+
+METAL = {"type": "roughconductor", "material": "Al", "alpha": 0.15}
+
+
+@pytest.fixture(scope="module")
+def marked():
+    """(box pixels, box test on VPL positions) from vpl-room with the boxes in the marker colour."""
+    r = pipeline.Renderer(_room(diffuse(MARKER)), pipeline.Settings(vpls=1024))
+    albedo = np.asarray(r.gbuffer().albedo).T
+    v = r.candidates(r.spot)
+    return np.all(albedo == MARKER, axis=1), _on_boxes(v.position), len(v)
+
+
+def _on_boxes(position):
+    """VPLs on the surface of one of vpl-room's boxes (their faces are within 1e-4 of the box)."""
+    p = position[:, None, :]
+    return np.any(np.all((p > BOX_LO - 1e-4) & (p < BOX_HI + 1e-4), axis=2), axis=1)
+
+
+def _metal_box_checks(r, box_pixels, box_vpls_diffuse):
+    """The metal boxes reflect no diffuse light: albedo 0, no VPL on them, and they are not white."""
+    gb = r.gbuffer()
+    albedo = np.asarray(gb.albedo).T
+    assert np.all(albedo[box_pixels] == 0), albedo[box_pixels].max()
+    v = r.candidates(r.spot)
+    assert box_vpls_diffuse > 0 and not np.any(_on_boxes(v.position)), "VPLs on the metal boxes"
+    final = r.frame().final.reshape(-1, 3)
+    assert final[box_pixels].mean() < 2 * final.mean(), (final[box_pixels].mean(), final.mean())
+
+
+def test_a_metal_box_is_not_white(marked, capsys):
+    box_pixels, _, _ = marked
+    assert box_pixels.sum() > 20
+    r = pipeline.Renderer(_room(METAL), pipeline.Settings(vpls=1024))
+    v_diffuse = pipeline.Renderer(_room(diffuse(MARKER)), pipeline.Settings(vpls=1024)).candidates(r.spot)
+    _metal_box_checks(r, box_pixels, _on_boxes(v_diffuse.position).sum())
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "boxes (RoughConductor)" in err[0], err
+
+
+def test_the_check_fails_with_eval_diffuse_reflectance(marked, monkeypatch):
+    """Negative control: Mitsuba's eval_diffuse_reflectance as the albedo (what a diffuse-only
+    pipeline reads) renders the metal boxes white, and the check above catches it."""
+    box_pixels, _, _ = marked
+    monkeypatch.setattr(materials.Materials, "albedo",
+                        lambda self, si, normal, wi, active: si.bsdf().eval_diffuse_reflectance(si, active))
+    r = pipeline.Renderer(_room(METAL), pipeline.Settings(vpls=1024))
+    with pytest.raises(AssertionError):
+        _metal_box_checks(r, box_pixels, 1)
+
+
+@pytest.mark.parametrize("bsdf, expected", [
+    ({"type": "roughplastic", "alpha": 0.08, "diffuse_reflectance": {"type": "rgb", "value": [0.5, 0.3, 0.1]}},
+     None),
+    ({"type": "principled", "base_color": {"type": "rgb", "value": [0.8, 0.4, 0.2]}, "metallic": 1.0}, [0, 0, 0]),
+    ({"type": "principled", "base_color": {"type": "rgb", "value": [0.8, 0.4, 0.2]}, "metallic": 0.25},
+     [0.6, 0.3, 0.15]),
+    ({"type": "conductor"}, [0, 0, 0]),
+    ({"type": "twosided", "bsdf": METAL}, [0, 0, 0]),
+])
+def test_diffuse_part_of_non_diffuse_bsdfs(bsdf, expected, marked):
+    """A plastic's diffuse part is its diffuse reflectance scaled by the coating's transmittance
+    (Mitsuba's model: about 1 facing the camera, less at grazing views); metals (conductors, a
+    fully metallic principled BSDF) have none."""
+    box_pixels, _, _ = marked
+    r = pipeline.Renderer(_room(bsdf), pipeline.Settings(vpls=1024))
+    assert r.materials.names == [f"boxes ({mi.load_dict(bsdf).class_name()})"]
+    albedo = np.asarray(r.gbuffer().albedo).T[box_pixels]
+    if expected is None:
+        ratio = albedo / [0.5, 0.3, 0.1]
+        assert np.allclose(ratio, ratio[:, :1], rtol=1e-4)  # a grey factor
+        assert np.all((ratio > 0.3) & (ratio < 1.1)) and np.median(ratio) > 0.8, (ratio.min(), np.median(ratio))
+    else:
+        assert np.allclose(albedo, expected, rtol=1e-6)
+
+
+def test_diffuse_scenes_take_the_diffuse_path(monkeypatch, capsys):
+    """A diffuse scene never reaches the non-diffuse code and warns nothing."""
+    def fail(*args):
+        raise AssertionError("materials.albedo called in a diffuse scene")
+    monkeypatch.setattr(materials.Materials, "albedo", fail)
+    r = pipeline.Renderer(mi.load_dict(vpl_room.scene(RES)), pipeline.Settings(vpls=1024, vpl_shadows=True))
+    assert not r.materials
+    r.frame()
+    r.exact()
+    assert capsys.readouterr().err == ""
