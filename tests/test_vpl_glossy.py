@@ -7,12 +7,14 @@ near its specular peak; diffuse scenes take the unchanged diffuse path.
 import numpy as np
 import pytest
 
+from stattest import assert_unbiased, block_means
 from slc.backend import mi
 from slc.scenes import vpl_room
 from slc.scenes.geometry import boxes, diffuse, mesh
 from slc.vpl import materials, pipeline
 
 RES = (48, 32)
+FRAMES = 32
 #: Marks the boxes' pixels and VPLs: no other surface of vpl-room has this colour.
 MARKER = [0.0, 1.0, 0.0]
 
@@ -113,3 +115,39 @@ def test_diffuse_scenes_take_the_diffuse_path(monkeypatch, capsys):
     r.frame()
     r.exact()
     assert capsys.readouterr().err == ""
+
+
+def _glossy_room(res=RES):
+    """vpl-room with a rough plastic floor (GGX, alpha 0.08, its checker as the diffuse part) and
+    rough aluminium boxes (alpha 0.15)."""
+    d = vpl_room.scene(res)
+    d["floor"]["bsdf"] = {"type": "roughplastic", "alpha": 0.08, "diffuse_reflectance": d["floor"]["bsdf"]["reflectance"]}
+    d["boxes"] = mesh("boxes", *boxes(BOX_LO, BOX_HI), METAL)
+    return mi.load_dict(d)
+
+
+@pytest.fixture(scope="module")
+def glossy_renderer():
+    return pipeline.Renderer(_glossy_room(), pipeline.Settings(vpls=1024, interleave=False, denoise=False))
+
+
+def test_glossy_receivers_are_unbiased(glossy_renderer):
+    """Over frames (new xi each) SLC with GGX receivers averages to the exact glossy VPL sum (every
+    VPL at every pixel through Mitsuba's eval), per 4 x 4 block within the measured SE; the ranges
+    of glossy pixels really are widened (reach > 1) and the frames really differ."""
+    r = glossy_renderer
+    reach = np.asarray(r.gbuffer().receiver.reach)
+    assert reach.max() > 2 and np.median(reach) == 1.0
+    exact, _ = r.exact()
+    raw = np.stack([r.frame(index=k).raw for k in range(FRAMES)])
+    assert np.std(raw, axis=0).max() > 0
+    assert_unbiased(block_means(raw, 4), block_means(exact[None], 4)[0], what="slc with GGX receivers")
+
+
+def test_glossy_culling_keeps_every_survivor(glossy_renderer):
+    """Tiled lists built with each bin's largest reach shade bit-identically to brute force."""
+    r = glossy_renderer
+    images = {c: pipeline.Renderer(r.scene, pipeline.Settings(vpls=1024, culling=c, denoise=False)).frame(index=3).raw
+              for c in ("brute", "tiled", "clustered")}
+    assert images["brute"].max() > 0
+    assert np.array_equal(images["brute"], images["tiled"]) and np.array_equal(images["brute"], images["clustered"])

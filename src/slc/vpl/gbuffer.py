@@ -2,10 +2,12 @@
 
 Deferred shading needs, per pixel: world position, a normal facing the camera, the diffuse albedo
 (applied after denoising, so texture detail is not blurred), view-space depth (for clusters and
-the denoiser) and a coverage mask. Arrays are flat Dr.Jit arrays in row-major pixel order.
+the denoiser) and a coverage mask. In a scene with BSDFs other than diffuse, also what evaluating
+the pixel's own BSDF needs (``Receiver``): light is then reflected by Mitsuba's ``eval`` of it, the
+albedo is not factored out. Arrays are flat Dr.Jit arrays in row-major pixel order.
 """
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from slc.backend import dr, mi, shifted, with_slack
 
@@ -13,6 +15,58 @@ from slc.backend import dr, mi, shifted, with_slack
 RAY_EPSILON = 1e-4
 #: ... and end this fraction of the distance short of the light (a VPL sits on a surface).
 SHADOW_RAY_END = 1e-3
+
+
+#: Outgoing directions in the plane of incidence at which a receiver's BSDF peak is looked for:
+#: polar angle a * theta_mirror + b * (pi/2 - theta_mirror) for each (a, b) (the normal, halfway, the
+#: mirror direction, and a quarter and half of the way on from it to the horizon).
+PEAK_DIRECTIONS = ((0.0, 0.0), (0.5, 0.0), (1.0, 0.0), (1.0, 0.25), (1.0, 0.5))
+
+
+@dataclass
+class Receiver:
+    """A pixel's BSDF for VPL shading: Mitsuba's instance id of it, the texture coordinates, the
+    shading tangent, the direction to the camera (world, unit) and ``reach`` = sqrt(k), where k =
+    max(1, pi x the BSDF's peak f cos over outgoing directions): the factor by which this pixel's
+    threshold and random ranges grow, so that a light beyond its range adds at most epsilon_max, as
+    k = 1 does for a diffuse receiver (docs/vpl.md). All floats (the id is exact below 2^24), so
+    they travel with the G-buffer's reorder and views."""
+    bsdf: mi.Float
+    u: mi.Float
+    v: mi.Float
+    tangent: mi.Vector3f
+    wi: mi.Vector3f
+    reach: mi.Float
+
+    def map(self, fn):
+        """The Receiver of ``fn`` applied to every field (a view, a reorder)."""
+        return Receiver(*fn(tuple(getattr(self, f.name) for f in fields(self))))
+
+    def interaction(self, position, normal):
+        """The surface interaction that Mitsuba's BSDF eval reads, in the frame of ``normal`` (the
+        side facing the camera: surfaces are two-sided, as in the diffuse path)."""
+        si = dr.zeros(mi.SurfaceInteraction3f, dr.width(position))
+        si.p, si.n, si.uv = position, normal, mi.Point2f(self.u, self.v)
+        t = dr.normalize(self.tangent - normal * dr.dot(normal, self.tangent))
+        si.sh_frame = mi.Frame3f(t, dr.cross(normal, t), normal)
+        si.wi = si.sh_frame.to_local(self.wi)
+        return si, dr.reinterpret_array(mi.BSDFPtr, mi.UInt32(self.bsdf))
+
+    def eval(self, si, bsdf, wo, active):
+        """f(wi, wo) cos(wo) of the pixel's BSDF towards ``wo`` (world, unit)."""
+        return bsdf.eval(mi.BSDFContext(), si, si.to_local(wo), active)
+
+
+def _reach(si, bsdf, active):
+    """sqrt(max(1, pi x the largest channel of f cos over ``PEAK_DIRECTIONS``)): ``Receiver.reach``."""
+    mirror = dr.acos(dr.clip(si.wi.z, -1.0, 1.0))
+    phi = dr.atan2(-si.wi.y, -si.wi.x)
+    peak = mi.Float(0.0)
+    for a, b in PEAK_DIRECTIONS:
+        t = a * mirror + b * (0.5 * math.pi - mirror)
+        wo = mi.Vector3f(dr.sin(t) * dr.cos(phi), dr.sin(t) * dr.sin(phi), dr.cos(t))
+        peak = dr.maximum(peak, dr.max(bsdf.eval(mi.BSDFContext(), si, wo, active)))
+    return dr.sqrt(dr.maximum(1.0, math.pi * peak))
 
 
 @dataclass
@@ -27,6 +81,7 @@ class GBuffer:
     scale: float          # scene bounding-box diagonal, for scale-aware epsilons
     pad: int = 0          # lanes of slack (masked pixels) around the arrays below
     padded: tuple = None  # (position, normal, depth, mask) with the slack; the fields are views of them
+    receiver: Receiver = None  # scenes with BSDFs other than diffuse: each pixel's BSDF
 
     def around(self, pad):
         """(position, normal, depth, mask) with ``pad`` lanes of masked pixels before and after, what
@@ -51,8 +106,13 @@ def render_gbuffer(scene, pad=0, materials=None):
     mask = si.is_valid() & inside
     n = si.sh_frame.n
     n = dr.select(dr.dot(n, ray.d) > 0, -n, n)
+    receiver = None
     if materials:
         albedo = mi.Color3f(dr.select(mask, materials.albedo(si, n, -ray.d, mask), 0.0))
+        key = dr.select(mask, mi.Float(dr.reinterpret_array(mi.UInt32, si.bsdf())), 0.0)
+        receiver = Receiver(key, si.uv.x, si.uv.y, si.sh_frame.s, -ray.d, mi.Float(1.0))
+        receiver.reach = dr.select(mask, _reach(*receiver.interaction(si.p, n), mask), 1.0)
+        dr.eval(receiver)
     else:
         albedo = mi.Color3f(dr.select(mask, si.bsdf().eval_diffuse_reflectance(si, mask), 0.0))
     m = sensor.world_transform().matrix
@@ -66,11 +126,13 @@ def render_gbuffer(scene, pad=0, materials=None):
     scale = float(dr.norm(bb.max - bb.min)) if bb.valid() else 1.0
     view = (lambda x: shifted(x, pad, w * h)) if pad else (lambda x: x)  # noqa: E731
     return GBuffer(w, h, view(p), view(n), view(albedo), view(depth), view(mask),
-                   scale if math.isfinite(scale) else 1.0, pad, (p, n, depth, mask) if pad else None)
+                   scale if math.isfinite(scale) else 1.0, pad, (p, n, depth, mask) if pad else None,
+                   receiver and receiver.map(lambda xs: [view(x) for x in xs]))
 
 
 def direct_light(scene, gb, spot):
-    """Diffuse direct light from the spot with one shadow ray per pixel: albedo/pi * I(w) cos / d^2."""
+    """Direct light from the spot with one shadow ray per pixel: albedo/pi * I(w) cos / d^2, or with
+    a ``Receiver`` the pixel's BSDF f cos * I(w) / d^2."""
     spec, w, dist = spot.radiance_to(gb.position)
     cos = dr.maximum(dr.dot(gb.normal, -w), 0.0)
     eps = RAY_EPSILON * gb.scale
@@ -78,6 +140,10 @@ def direct_light(scene, gb, spot):
     ray = mi.Ray3f(gb.position + gb.normal * eps, -w)
     ray.maxt = dist * (1.0 - SHADOW_RAY_END) - eps
     visible = active & ~scene.ray_test(ray, active)
-    out = dr.select(visible, gb.albedo * spec * cos / math.pi, 0.0)
+    if gb.receiver is None:
+        out = dr.select(visible, gb.albedo * spec * cos / math.pi, 0.0)
+    else:
+        si, bsdf = gb.receiver.interaction(gb.position, gb.normal)
+        out = dr.select(visible, gb.receiver.eval(si, bsdf, -w, visible) * spec, 0.0)
     dr.eval(out)
     return out

@@ -56,9 +56,9 @@ BYTES_PER_SLOT = 4
 
 @dataclass
 class Frame:
-    raw: np.ndarray             # indirect light before filtering (H, W, 3), no albedo
+    raw: np.ndarray             # indirect light before filtering (H, W, 3), no albedo (with receivers' BSDFs: applied)
     filtered: np.ndarray        # indirect light after filtering
-    final: np.ndarray           # direct + albedo x filtered indirect
+    final: np.ndarray           # direct + albedo x filtered indirect (with receivers' BSDFs: direct + filtered)
     timings_ms: dict
     lights_per_pixel: float     # survivors shaded per covered pixel
     list_per_pixel: float       # list entries visited per covered pixel
@@ -205,7 +205,8 @@ class Renderer:
             pos, mask, nrm, depth = interleave.reorder_all((gb.position, gb.mask, gb.normal, gb.depth), il)
         else:
             (pos, mask, nrm), depth = interleave.reorder_all((gb.position, gb.mask, gb.normal), il), None
-        dr.eval(pos, nrm, mask, depth)
+        receiver = gb.receiver and gb.receiver.map(lambda xs: interleave.reorder_all(xs, il))
+        dr.eval(pos, nrm, mask, depth, receiver)
         clock.lap("reorder")
         start, count, lights = frame_lights(v, il, s, method, index, clamp_scale)
         if s.culling == "clustered":
@@ -215,10 +216,11 @@ class Renderer:
         if method == "none" or s.culling == "brute":
             lists = tiles.every_light(bins, start, count)
         else:
-            lists = tiles.cull(tiles.bounds(bins, pos, mask), lights, start, count)
+            lists = tiles.cull(tiles.bounds(bins, pos, mask, receiver and receiver.reach), lights, start, count)
         clock.lap("culling")
         acc, n, visited = shade.shade(pos, nrm, mask, bins.pixel_bin, lists, lights, float(il.phases),
-                                      self.min_distance_value, self.scene if s.vpl_shadows else None, gb.scale)
+                                      self.min_distance_value, self.scene if s.vpl_shadows else None, gb.scale,
+                                      receiver)
         clock.lap("shading")
         padded = interleave.reorder_back(acc, il)  # with the denoiser's slack around the image
         dr.eval(padded)
@@ -226,7 +228,7 @@ class Renderer:
         clock.lap("reorder")
         filtered = denoise.denoise(padded, gb, mode=s.denoiser) if s.denoise else raw
         clock.lap("denoise")
-        final = direct + gb.albedo * filtered
+        final = direct + (filtered if receiver else gb.albedo * filtered)
         dr.eval(final)
         clock.lap("compose")
         clock.ms["total"] = sum(clock.ms.values())
@@ -265,13 +267,14 @@ class Renderer:
         acc = np.empty((n, 3), np.float32)
         for a in range(0, n, EXACT_CHUNK):
             m = min(EXACT_CHUNK, n - a)
-            part = shade.shade_every_light(*(shifted(x, a, m) for x in (gb.position, gb.normal, gb.mask)), lights,
+            chunk = lambda xs: [shifted(x, a, m) for x in xs]  # noqa: E731
+            part = shade.shade_every_light(*chunk((gb.position, gb.normal, gb.mask)), lights,
                                            self.min_distance_value, self.scene if self.s.vpl_shadows else None,
-                                           gb.scale)
+                                           gb.scale, gb.receiver and gb.receiver.map(chunk))
             acc[a:a + m] = np.asarray(part, np.float32).T
             if on_pixels:
                 on_pixels(m)
-        final = np.asarray(direct, np.float32).T + np.asarray(gb.albedo, np.float32).T * acc
+        final = np.asarray(direct, np.float32).T + (acc if gb.receiver else np.asarray(gb.albedo, np.float32).T * acc)
         return acc.reshape(gb.height, gb.width, 3), final.reshape(gb.height, gb.width, 3)
 
 

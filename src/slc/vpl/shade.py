@@ -10,6 +10,9 @@ A VPL at y with normal n_y and flux Phi lights a diffuse point x (normal n_x) wi
     Phi/pi * max(cos_y, 0) * max(cos_x, 0) / max(l^2, l_min^2) / pi,
 the indirect term; the pixel's final colour multiplies it by its albedo. l_min (the usual VPL
 clamp of the 1/l^2 singularity near corners) is the same for every method and for the exact sum.
+With a ``gbuffer.Receiver`` (scenes with BSDFs other than diffuse) the pixel's own BSDF, Mitsuba's
+eval, replaces cos_x / pi, so the term includes the BSDF (no albedo is applied after), and the
+pixel's test and weight use its ranges times ``Receiver.reach``.
 """
 import math
 from dataclasses import dataclass
@@ -70,8 +73,10 @@ def reaches(x, nx, light_pos, light_normal, light_range):
     return hit, w, dist, d2
 
 
-def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance, scene=None, scale=1.0):
-    """Indirect light (without the receiver's albedo) and the number of lights each pixel shaded.
+def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance, scene=None, scale=1.0,
+          receiver=None):
+    """Indirect light (without the receiver's albedo, or with ``receiver`` its BSDF applied) and
+    the number of lights each pixel shaded.
 
     ``weight`` scales the sum (64 for 8 x 8 interleaving). ``scene`` given: trace a shadow ray
     per survivor (VPL visibility); otherwise VPLs are unoccluded, as in the talk's real-time demo.
@@ -81,9 +86,14 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
     lmin2 = min_distance * min_distance
     eps = RAY_EPSILON * scale
 
+    if receiver is not None:
+        si, bsdf = receiver.interaction(position, normal)
+
     def body(k, acc, n):
         for i, valid in lists.entries(k, end):
             lp, ln, radius, r_t = lights.at(i, valid)
+            if receiver is not None:
+                radius, r_t = radius * receiver.reach, r_t * receiver.reach
             hit, w, dist, d2 = reaches(position, normal, lp, ln, radius)
             hit &= valid
             if scene is not None:
@@ -91,9 +101,13 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
                 ray.maxt = dist * (1.0 - SHADOW_RAY_END) - eps
                 hit &= ~scene.ray_test(ray, hit)
             p = survival_probability(dist, r_t)
-            g = dr.dot(normal, w) * -dr.dot(ln, w) / (dr.maximum(d2, lmin2) * p * (math.pi * math.pi))
             flux = dr.gather(mi.Vector4f, lights.flux, i, hit)
-            acc, n = acc + dr.select(hit, mi.Color3f(flux.x, flux.y, flux.z) * g, 0.0), n + dr.select(hit, 1, 0)
+            flux = mi.Color3f(flux.x, flux.y, flux.z)
+            if receiver is None:
+                g = dr.dot(normal, w) * -dr.dot(ln, w) / (dr.maximum(d2, lmin2) * p * (math.pi * math.pi))
+            else:
+                g = receiver.eval(si, bsdf, w, hit) * (-dr.dot(ln, w) / (dr.maximum(d2, lmin2) * p * math.pi))
+            acc, n = acc + dr.select(hit, flux * g, 0.0), n + dr.select(hit, 1, 0)
         return k + tiles.STEP, acc, n
 
     end = offset + count
@@ -103,10 +117,11 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
     return acc, n, count
 
 
-def shade_every_light(position, normal, mask, lights, min_distance, scene=None, scale=1.0):
+def shade_every_light(position, normal, mask, lights, min_distance, scene=None, scale=1.0, receiver=None):
     """Every light at every point, no ranges, weight 1: the exact VPL sum (``Renderer.exact``) and,
     with the roles swapped, the resampling importance (``resample.camera_importance``)."""
     one = tiles.Bins(dr.zeros(mi.UInt32, dr.width(mask)), mi.UInt32([0]), 1)
     lists = tiles.every_light(one, np.array([0], np.uint32), np.array([len(lights)], np.uint32))
-    acc, _, _ = shade(position, normal, mask, one.pixel_bin, lists, lights, 1.0, min_distance, scene, scale)
+    acc, _, _ = shade(position, normal, mask, one.pixel_bin, lists, lights, 1.0, min_distance, scene, scale,
+                      receiver)
     return acc

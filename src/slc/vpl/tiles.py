@@ -42,6 +42,7 @@ class Bins:
     count: int
     lo: mi.Point3f = None  # per bin bounds (set by bounds())
     hi: mi.Point3f = None
+    reach: mi.Float = None  # per bin the largest ``gbuffer.Receiver.reach`` of its pixels (None: 1)
     fanout: int = 1        # bins per bin of the coarse level: bin b's parent is b // fanout
     coarse: "Bins" = None  # the next level up (None: this level tests every light)
 
@@ -121,22 +122,27 @@ def clusters(il, depth, mask, tile=32, slices=16, levels=()):
                 fanout=slices, coarse=top)
 
 
-def bounds(bins, position, mask):
+def bounds(bins, position, mask, reach=None):
     """Axis-aligned box of the covered pixels of every bin (empty bins get lo > hi), and of every
-    bin above it (the box of its children's boxes: a block reduction, as children are consecutive)."""
+    bin above it (the box of its children's boxes: a block reduction, as children are consecutive);
+    with ``reach`` (per pixel, ``gbuffer.Receiver.reach``) also each bin's largest, likewise."""
     lo = [dr.full(mi.Float, math.inf, bins.count) for _ in range(3)]
     hi = [dr.full(mi.Float, -math.inf, bins.count) for _ in range(3)]
     for k in range(3):
         dr.scatter_reduce(dr.ReduceOp.Min, lo[k], position[k], bins.pixel_bin, mask)
         dr.scatter_reduce(dr.ReduceOp.Max, hi[k], position[k], bins.pixel_bin, mask)
     bins.lo, bins.hi = mi.Point3f(*lo), mi.Point3f(*hi)
-    dr.eval(bins.lo, bins.hi)
+    if reach is not None:
+        bins.reach = dr.full(mi.Float, 1.0, bins.count)
+        dr.scatter_reduce(dr.ReduceOp.Max, bins.reach, reach, bins.pixel_bin, mask)
+    dr.eval(bins.lo, bins.hi, bins.reach)
     b = bins
     while b.coarse is not None:
         c = b.coarse
         c.lo = mi.Point3f(*(dr.block_reduce(dr.ReduceOp.Min, b.lo[k], b.fanout) for k in range(3)))
         c.hi = mi.Point3f(*(dr.block_reduce(dr.ReduceOp.Max, b.hi[k], b.fanout) for k in range(3)))
-        dr.eval(c.lo, c.hi)
+        c.reach = None if reach is None else dr.block_reduce(dr.ReduceOp.Max, b.reach, b.fanout)
+        dr.eval(c.lo, c.hi, c.reach)
         b = c
     return bins
 
@@ -171,6 +177,8 @@ def _lists(bins, lights, cand, most):
     def body(k, n):
         for i, valid in cand.entries(k, end):
             position, normal, radius, _ = lights.at(i, valid)
+            if bins.reach is not None:
+                radius = radius * bins.reach
             hit = valid & overlaps(position, normal, radius, bins.lo, bins.hi)
             dr.scatter(index, i, slots + n, hit)
             n = n + dr.select(hit, 1, 0)
