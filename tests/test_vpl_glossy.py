@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stattest import assert_unbiased, block_means
-from slc.backend import mi
+from slc.backend import dr, mi
 from slc.scenes import vpl_room
 from slc.scenes.geometry import boxes, diffuse, mesh
 from slc.vpl import materials, pipeline
@@ -151,3 +151,45 @@ def test_glossy_culling_keeps_every_survivor(glossy_renderer):
               for c in ("brute", "tiled", "clustered")}
     assert images["brute"].max() > 0
     assert np.array_equal(images["brute"], images["tiled"]) and np.array_equal(images["brute"], images["clustered"])
+
+
+def _path_at_centres(scene, spp, seed=1):
+    """Mitsuba's ``path`` (max_depth 3: direct light and one bounce, what the VPL sum converges to)
+    through the pixel centres, the G-buffer's rays (a box-filtered film would differ at every edge)."""
+    sensor = scene.sensors()[0]
+    w, h = (int(x) for x in sensor.film().crop_size())
+    idx = dr.arange(mi.UInt32, w * h * spp) // spp
+    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h),
+                               mi.Point2f(0.5))
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, w * h * spp)
+    radiance, _, _ = mi.load_dict({"type": "path", "max_depth": 3}).sample(scene, sampler, mi.RayDifferential3f(ray))
+    return np.asarray(radiance, np.float64).T.reshape(h, w, spp, 3).mean(2)
+
+
+def _errors(final, ref):
+    """(mean error, RMSE), both relative to the reference's mean."""
+    m = ref.mean()
+    return final.mean() / m - 1, float(np.sqrt(((final - ref) ** 2).mean()) / m)
+
+
+def test_glossy_room_matches_mitsubas_path_tracer(monkeypatch):
+    """The glossy room at 96 x 64 with 16,384 RSM texels and VPL shadows, slc's default pipeline
+    (interleaved, denoised), against ``path`` at 512 spp: mean within 3 %, RMSE at most 15 % of the
+    mean (measured: -0.6 % and 11 %). The spot light is aimed at the red wall, so the light it
+    reflects comes from diffuse surfaces: a glossy surface's VPLs emit its diffuse part only
+    (docs/vpl.md). Negative control: albedos from eval_diffuse_reflectance and diffuse receivers
+    (a diffuse-only pipeline) fail it (RMSE 36 %)."""
+    d = vpl_room.scene((96, 64))
+    d["spot"]["to_world"] = mi.ScalarTransform4f().look_at(origin=list(vpl_room.SPOT_POSITION), target=[0.0, 1.2, 4.0],
+                                                           up=[0, 1, 0])
+    d["floor"]["bsdf"] = {"type": "roughplastic", "alpha": 0.08, "diffuse_reflectance": d["floor"]["bsdf"]["reflectance"]}
+    d["boxes"] = mesh("boxes", *boxes(BOX_LO, BOX_HI), METAL)
+    scene = mi.load_dict(d)
+    ref = _path_at_centres(scene, 512)
+    settings = pipeline.Settings(vpls=16384, vpl_shadows=True)
+    mean, rmse = _errors(pipeline.Renderer(scene, settings).frame().final, ref)
+    assert abs(mean) < 0.03 and rmse <= 0.15, (mean, rmse)
+    monkeypatch.setattr(materials.Materials, "__bool__", lambda self: False)
+    mean, rmse = _errors(pipeline.Renderer(scene, settings).frame().final, ref)
+    assert not (abs(mean) < 0.03 and rmse <= 0.15), (mean, rmse)
