@@ -27,7 +27,7 @@ from slc.errors import InputError
 #: Bumped when an entry's layout changes (the code that computes the sum is keyed by its source).
 FORMAT = 1
 #: The modules whose code computes the exact sum: an edit of any of them changes the key.
-MODULES = ("slc.vpl.pipeline", "slc.vpl.rsm", "slc.vpl.gbuffer", "slc.vpl.shade", "slc.vpl.tiles",
+MODULES = ("slc.vpl.pipeline", "slc.vpl.rsm", "slc.vpl.gbuffer", "slc.vpl.materials", "slc.vpl.shade", "slc.vpl.tiles",
            "slc.vpl.resample")
 
 
