@@ -98,10 +98,13 @@ def test_mis_scene_unbiased_with_light_samples(sampler, monkeypatch):
 # --- negative controls: each must fail ``check`` ----------------------------------------------------
 
 def drop_inverse_probability(monkeypatch, cls):
-    """NEE weight c / p (or 1 / pmf) -> c (or 1): the selection probability is not divided out."""
-    sample = cls.sample
-    monkeypatch.setattr(cls, "sample",
-                        lambda self, *a: [replace(c, weight=c.weight * c.mass) for c in sample(self, *a)])
+    """NEE weight times the mass (1 / pmf -> 1, slc's c / p -> 1): the selection probability is not divided out."""
+    draw = cls.draw
+
+    def weighted_one(self, *a):
+        choices, drawn = draw(self, *a)
+        return [replace(c, weight=c.weight * c.mass) for c in choices], drawn
+    monkeypatch.setattr(cls, "draw", weighted_one)
 
 
 def double_hit_mass(monkeypatch, cls):

@@ -92,7 +92,7 @@ def estimates(s, lights, runs=RUNS):
             def connect(choice, u, first=first):
                 return mi.Spectrum(*(dr.select(choice.active & (choice.index == i), choice.weight, 0.0)
                                      if i < N else mi.Float(0.0) for i in range(first, first + 3)))
-            total = s.estimate(x, n, smp, mi.Bool(True), connect)
+            total, _ = s.estimate(x, n, smp, mi.Bool(True), connect)
             est = np.array(total).T.reshape(P, PER_POINT, 3).mean(axis=1)
             width = min(3, N - first)
             out[r, :, first:first + width] = est[:, :width]
@@ -102,12 +102,18 @@ def estimates(s, lights, runs=RUNS):
 
 
 def _mass_gap(s, x, n, smp):
-    """Largest |choice.mass - mass(x, n, index)| / mass over the choices of one estimate."""
-    def connect(choice, u):
-        m = s.mass(x, n, choice.index, choice.active)
-        big = dr.maximum(m, choice.mass)
-        return mi.Spectrum(dr.select(choice.active & (big > 0), dr.abs(choice.mass - m) / big, 0.0))
-    return float(np.array(s.estimate(x, n, smp, mi.Bool(True), connect)).max())
+    """Largest |choice.mass - mass(x, n, index, drawn)| / mass over the choices of one draw (of one
+    estimate for a sampler that connects without drawing: drawn is then empty)."""
+    def gap(c, drawn):
+        m = s.mass(x, n, c.index, c.active, drawn)
+        big = dr.maximum(m, c.mass)
+        return dr.select(c.active & (big > 0), dr.abs(c.mass - m) / big, 0.0)
+
+    if type(s).sample is LightSampler.sample:
+        total, _ = s.estimate(x, n, smp, mi.Bool(True), lambda c, u: mi.Spectrum(gap(c, ())))
+        return float(np.array(total).max())
+    choices, drawn = s.draw(x, n, smp, mi.Bool(True))
+    return max(float(np.array(gap(c, drawn)).max()) for c in choices)
 
 
 def check_unbiased_selection(name, lights, options=(), runs=RUNS):
@@ -192,15 +198,15 @@ class ClaimsUniformMass(PowerSampler):
         (c,) = super().sample(x, n, sampler, active)
         return [LightChoice(c.index, c.weight, mi.Float(1.0 / self.lights.num_lights), c.active)]
 
-    def mass(self, x, n, index, active):
+    def mass(self, x, n, index, active, drawn=()):
         return mi.Float(1.0 / self.lights.num_lights)
 
 
 class HitMassDoubled(PowerSampler):
     """Right choices, but BSDF hits would see twice the mass the light side used."""
 
-    def mass(self, x, n, index, active):
-        return 2.0 * super().mass(x, n, index, active)
+    def mass(self, x, n, index, active, drawn=()):
+        return 2.0 * super().mass(x, n, index, active, drawn)
 
 
 def test_negative_control_biased_selection_fails(lights, monkeypatch):

@@ -161,8 +161,8 @@ def test_tree_and_naive_cull_the_same(tiny):
     assert np.array_equal(counts[0], counts[1])
 
 
-def test_mass_is_the_survival_probability(tiny):
-    """MIS uses p_i(x) = min(1, r_t^2 / d^2), d = max(|x - c| - R, 0): check against numpy."""
+def test_survival_probability(tiny):
+    """p_i(x) = min(1, r_t^2 / d^2), d = max(|x - c| - R, 0): check against numpy."""
     scene, lights = tiny
     ls = samplers.make("slc", lights, tolerance=0.05)
     rng = np.random.default_rng(6)
@@ -171,7 +171,7 @@ def test_mass_is_the_survival_probability(tiny):
     d = np.maximum(np.linalg.norm(x - lights.np_center[idx], axis=1) - lights.np_radius[idx], 0)
     want = np.minimum(1.0, ls.np_rt[idx] ** 2 / np.maximum(d * d, 1e-30))
     xp = mi.Point3f(*(mi.Float(x[:, i].astype(np.float32)) for i in range(3)))
-    got = np.array(ls.mass(xp, mi.Normal3f(0, 1, 0), mi.UInt32(idx.astype(np.uint32)), mi.Bool(True)))
+    got = np.array(ls.survival(xp, mi.UInt32(idx.astype(np.uint32)), mi.Bool(True)))
     assert np.allclose(got, want, rtol=1e-4, atol=1e-6)
     assert np.any(want < 1) and np.any(want == 1)
 
@@ -262,3 +262,33 @@ def test_auto_tolerance_from_the_camera_is_reported(tiny):
     given = samplers.make("slc", lights, scene=scene, tolerance=0.25).stats()
     assert (given["tolerance"], given["tolerance_rule"]) == (0.25, "given")
     assert samplers.make("slc", lights).stats()["tolerance"] == slc_sampler.FALLBACK_TOLERANCE
+
+
+@pytest.mark.parametrize("opts", [{"culling": "tree"}, {"culling": "naive"}, {"culling": "tree", "sets": 4},
+                                  {"culling": "naive", "sets": 4}, {"culling": "tree", "target": "cone"}],
+                         ids=["tree", "naive", "tree_sets", "naive_sets", "tree_cone"])
+def test_bsdf_side_finds_the_walks_survivors(tiny, opts):
+    """The BSDF side's mass counts the other survivors by each light's own test at x
+    (``_survives``): over every light those tests add up to the walk's |S| exactly, point by point,
+    and every kept light passes its own."""
+    scene, lights = tiny
+    ls = samplers.make("slc", lights, tolerance=0.05, xi="independent", **opts)
+    assert ls.conditional
+    ls.begin_pass(3, 11)
+    rng = np.random.default_rng(7)
+    x = rng.uniform(0, 1, (4096, 3)).astype(np.float32)
+    nrm = rng.normal(size=(4096, 3)).astype(np.float32)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    xp = mi.Point3f(*(mi.Float(x[:, i]) for i in range(3)))
+    nn = mi.Normal3f(*(mi.Float(nrm[:, i]) for i in range(3)))
+    smp = mi.load_dict({"type": "independent"})
+    smp.seed(0, len(x))
+    choices, drawn = ls.draw(xp, nn, smp, mi.Bool(True))
+    copy = drawn[1] if len(drawn) > 1 else None
+    found = sum(np.array(ls._survives(xp, nn, mi.UInt32(j), copy, mi.Bool(True))).astype(int)
+                for j in range(lights.num_lights))
+    count = np.array(drawn[0])
+    assert count.max() > ls.res.k and np.array_equal(found, count)
+    for c in choices:
+        kept = np.array(c.active)
+        assert np.all(np.array(ls._survives(xp, nn, c.index, copy, c.active))[kept])

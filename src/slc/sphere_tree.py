@@ -215,6 +215,9 @@ class SphereTree:
         self.copies = int(copies)
         self._leaf_nodes = np.nonzero(light != NO_LIGHT)[0].astype(np.int32)
         self._leaf_lights = light[light != NO_LIGHT].astype(np.int32)
+        leaf_of = np.full(len(centers), NO_LIGHT, np.uint32)  # light -> its leaf (``contains``)
+        leaf_of[self._leaf_lights] = self._leaf_nodes
+        self.leaf_of = mi.UInt32(leaf_of)
         self._radius = _aligned((M, self.copies))  # refit in place, on the CPU
         self.node_radius = mi.Float(self._radius.ravel())
         self.build_seconds = time.perf_counter() - t0
@@ -319,20 +322,30 @@ class SphereTree:
                                           body=body, labels=("node", "visited", "state"), label="sphere_tree_walk")
         return state, visited
 
-    def walk(self, x, visit, state, active, copy=None):
-        """``traverse`` with the random-range test: enter an inner node whose refit sphere holds x
-        and whose lights do not all face away from it, and a leaf whose light's random sphere
-        holds x (``in_range``, as brute force) and that does not face away (``faces_away``);
-        ``copy``: the copy each point walks (mi.UInt32; None: copy 0)."""
-        tree = self
+    def enters(self, x, node, leaf, copy=None):
+        """-> (entered, |x - c|) at ``node`` for points x: an inner node whose refit sphere holds x
+        and whose lights do not all face away from it, a leaf whose light's random sphere holds x
+        (``in_range``, as brute force) and that does not face away (``faces_away``); ``copy``: the
+        copy each point walks (mi.UInt32; None: copy 0)."""
+        s = dr.gather(mi.ArrayXf, self.node_static, node, shape=(8, dr.width(node)))
+        c, g = mi.Point3f(s[0], s[1], s[2]), s[3]
+        r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
+        dist = dr.norm(x - c)
+        inside = dr.select(leaf, in_range(dist, g, r), dr.squared_norm(x - c) <= dr.square(r))
+        away = faces_away(x, c, g, mi.Vector3f(s[4], s[5], s[6]), s[7], dr.select(leaf, _FACE_LIGHT, _FACE_NODE))
+        return inside & ~away, dist
 
+    def walk(self, x, visit, state, active, copy=None):
+        """``traverse`` with the random-range test ``enters``."""
         def test(node, topo, leaf, state):
-            s = dr.gather(mi.ArrayXf, tree.node_static, node, shape=(8, dr.width(node)))
-            c, g = mi.Point3f(s[0], s[1], s[2]), s[3]
-            r = dr.gather(mi.Float, tree.node_radius, copy_entry(node, tree.copies, copy))
-            dist = dr.norm(x - c)
-            inside = dr.select(leaf, in_range(dist, g, r), dr.squared_norm(x - c) <= dr.square(r))
-            away = faces_away(x, c, g, mi.Vector3f(s[4], s[5], s[6]), s[7], dr.select(leaf, _FACE_LIGHT, _FACE_NODE))
-            return inside & ~away, dist, state
+            return *self.enters(x, node, leaf, copy), state
 
         return self.traverse(x, test, visit, state, active)
+
+    def contains(self, x, light, copy=None, active=True):
+        """-> (the walk from x visits ``light`` as a survivor, |x - c_light|): its leaf's test alone,
+        the same expressions as in the walk (an inner node on the way holds x whenever the leaf does)."""
+        node = dr.gather(mi.UInt32, self.leaf_of, light, active)
+        ok = active & (node != NO_LIGHT)
+        entered, dist = self.enters(x, dr.select(ok, node, 0), mi.Bool(True), copy)
+        return ok & entered, dist

@@ -8,7 +8,8 @@ At every path vertex x with BSDF f and throughput beta, the estimate adds
 with y_j drawn on the chosen light j with density q per solid angle (``LightSet.sample_point``;
 BSDF hits read the same q from ``LightSet.pdf_point``), the sampler's weights (``samplers.base``)
 and the power heuristic w_L = (m q)^2 / ((m q)^2 + p_f^2), w_B = 1 - w_L, where m = m_i(x) is the
-sampler's deterministic selection mass and p_f the BSDF density (both per solid angle). Infinite
+sampler's selection mass (a BSDF hit's from the sampler's draw at x: ``samplers.base``) and p_f the
+BSDF density (both per solid angle). Infinite
 lights (environment, constant, directional) are estimated separately, each with one sample per
 vertex and mass 1: environment and constant emitters through their own ``sample_direction``,
 MIS-weighted the same way, and directional lights (deltas: weight 1) as data, all of them in one
@@ -146,16 +147,17 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         return dr.select(ok, f * w * w_mis, 0.0)
 
     def _nee(self, scene, sampler, si, bsdf, active):
-        result = mi.Spectrum(0.0)
+        """-> (next-event estimate at si, the light sampler's ``drawn`` for the BSDF side's mass)."""
+        result, drawn = mi.Spectrum(0.0), ()
         if self.light_sampler is not None:
-            result += self.light_sampler.estimate(
+            result, drawn = self.light_sampler.estimate(
                 si.p, si.sh_frame.n, sampler, active,
                 lambda choice, u: self._connect(scene, si, bsdf, choice, u, active))
         for i in self.lights.infinite_emitters:
             result += self._infinite_nee(scene, scene.emitters()[i], si, bsdf, sampler, active)
         if self.lights.num_directional:
             result += self._directional_nee(scene, si, bsdf, active)
-        return result
+        return result, drawn
 
     def _directional_nee(self, scene, si, bsdf, active):
         """One shadow ray to each directional light, in one symbolic loop over their arrays."""
@@ -172,7 +174,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
                                lambda k, acc: k < lights.num_directional, body, label="directional")
         return acc
 
-    def _hit_light(self, scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta, first, active):
+    def _hit_light(self, scene, si, ray, prev_si, prev_n, prev_drawn, prev_pdf, prev_delta, first, active):
         """Radiance of an emitter hit by the ray, MIS-weighted against explicit connections."""
         lights = self.lights
         em = si.emitter(scene, active)
@@ -189,7 +191,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             Le = dr.select(tri, dr.select(dr.dot(si.sh_frame.n, ray.d) < 0, dr.gather(mi.Color3f, lights.radiance, j, tri), 0.0), Le)
             q = lights.pdf_point(j, prev_si, si, surface)
             if self.light_sampler is not None:
-                m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface), 0.0)
+                m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface, prev_drawn), 0.0)
         if scene.environment() is not None:  # the one infinite emitter a ray can hit
             miss = hit & ~si.is_valid()
             ds = mi.DirectionSample3f(scene, si, prev_si)
@@ -211,6 +213,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         # What the previous vertex leaves for the MIS weight of an emitter the ray hits
         prev_si = dr.zeros(mi.Interaction3f)         # The previous vertex x (camera: unused)
         prev_n = mi.Normal3f(0.0, 0.0, 1.0)          # Its shading normal, for the light sampler's mass
+        prev_drawn = self.light_sampler.undrawn() if self.light_sampler is not None else ()  # and its draw there
         prev_pdf = mi.Float(1.0)                     # BSDF density of the ray's direction at x
         prev_delta = mi.Bool(True)                   # A delta BSDF lobe (or the camera): no MIS
         while dr.hint(active, max_iterations=self.max_depth, label="slc_path"):
@@ -218,21 +221,22 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
 
             # ---------------------- Direct emission ----------------------
             seen = active & ~((depth == 0) & self.hide_emitters)
-            result += beta * self._hit_light(scene, si, ray, prev_si, prev_n, prev_pdf, prev_delta,
+            result += beta * self._hit_light(scene, si, ray, prev_si, prev_n, prev_drawn, prev_pdf, prev_delta,
                                              depth == 0, seen)
 
             # ---------------------- Emitter sampling ----------------------
             active_next = active & si.is_valid() & (depth + 1 < self.max_depth)
             bsdf = si.bsdf(ray)
             smooth = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-            result += beta * self._nee(scene, sampler, si, bsdf, smooth)
+            nee, drawn = self._nee(scene, sampler, si, bsdf, smooth)
+            result += beta * nee
 
             # ------------------------ BSDF sampling ------------------------
             bs, bw = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
 
             # ---- Update loop variables based on current interaction -----
             beta *= bw
-            prev_si, prev_n = mi.Interaction3f(si), si.sh_frame.n
+            prev_si, prev_n, prev_drawn = mi.Interaction3f(si), si.sh_frame.n, drawn
             prev_pdf = bs.pdf
             prev_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             ray = spawn_ray(si, si.to_world(bs.wo))

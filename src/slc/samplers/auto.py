@@ -97,11 +97,17 @@ class AutoSampler(LightSampler):
     def sample(self, x, n, sampler, active):
         return self._current().sample(x, n, sampler, active)
 
+    def draw(self, x, n, sampler, active):
+        return self._current().draw(x, n, sampler, active)
+
+    def undrawn(self):
+        return self._current().undrawn()
+
     def estimate(self, x, n, sampler, active, connect):
         return self._current().estimate(x, n, sampler, active, connect)
 
-    def mass(self, x, n, index, active):
-        return self._current().mass(x, n, index, active)
+    def mass(self, x, n, index, active, drawn=()):
+        return self._current().mass(x, n, index, active, drawn)
 
     def stats(self):
         inner = self.candidates[self.chosen].stats() if self.chosen else {}

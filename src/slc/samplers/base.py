@@ -8,14 +8,17 @@ next-event estimate at x is
 
 and is unbiased when E[sum_j weight_j * [index_j = i]] = 1 for every light i that can contribute.
 For one-light samplers (uniform, power, light BVH) weight = 1 / pmf(i) and m_i = pmf(i). For
-stochastic light culling, weight = c_j / p_i(x) (c_j the reservoir's weight, e.g. max(1, |S|/k))
-and m_i = p_i(x), the survival probability; once |S| > k that is not the expected number of
-connections to light i (that is p_i(x) E[min(1, k/|S|) | i in S]), and it need not be. The MIS weights
-w_L = h(m_i q, p_f), w_B = h(p_f, m_i q) stay unbiased for any mass m_i(x) that depends on x and i
-alone and is used on both sides: each pair sums to one, so the light term (unbiased with any
-weight w_L) and the BSDF term (unbiased with w_B) add up to the full integrand. A mass that
-depended on the realised survivors (|S| or S) would make w_L + w_B != 1 in expectation: a bias
-(docs/architecture.md, "MIS with a light sampler's mass"). A better-matched mass only lowers the variance.
+stochastic light culling, weight = c_j / p_i(x) (c_j the reservoir's weight, e.g. max(1, |S|/k)).
+The MIS weights w_L = h(m_i q, p_f), w_B = h(p_f, m_i q) sum to one for any mass, so the light term
+(unbiased with any weight w_L) and the BSDF term (unbiased with w_B) add up to the full integrand
+as long as both sides use the same mass, in expectation: a mass may depend on the draw at x only
+through what is independent of light i's own selection. Stochastic light culling's survivals are
+independent across lights, so its mass may use the number of *other* survivors n_o:
+m_i = p_i(x) min(1, k / (n_o + 1)), the probability that light i is connected given them (for a
+kept light p_i / c_j, its weight's inverse). A BSDF-sampled hit of light j recomputes n_o
+from the draw at x (``draw``'s second result, passed to ``mass`` as ``drawn``): |S| less one if j's own
+range test at x passes. A mass depending on |S| itself (i included) would differ between the two sides
+and bias the image (docs/architecture.md, "MIS with a light sampler's mass").
 """
 from __future__ import annotations
 
@@ -87,22 +90,34 @@ class LightSampler:
         for shading points x with normals n."""
         raise NotImplementedError
 
+    def draw(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool) -> tuple[list[LightChoice], tuple]:
+        """``sample``'s choices and what ``mass`` needs of this draw at a BSDF-sampled hit from x
+        (its ``drawn``): nothing, for samplers whose mass depends on x and the light alone."""
+        return self.sample(x, n, sampler, active), ()
+
+    def undrawn(self) -> tuple:
+        """``drawn`` before any draw (the camera vertex, whose value no weight uses)."""
+        return ()
+
     def estimate(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool,
-                 connect: Connect) -> mi.Spectrum:
+                 connect: Connect) -> tuple[mi.Spectrum, tuple]:
         """Next-event estimate: the mean over ``light_samples`` independent draws of the sum of
-        ``connect(choice, u2)`` over the sampled choices.
+        ``connect(choice, u2)`` over the sampled choices, and the last draw's ``drawn`` (every draw
+        has the same distribution, so any one serves the BSDF side's mass).
 
         Samplers that connect to a number of lights not known in advance override this.
         """
-        total, N = mi.Spectrum(0.0), self.light_samples
+        total, N, drawn = mi.Spectrum(0.0), self.light_samples, ()
         for _ in range(N):
-            for c in self.sample(x, n, sampler, active):
+            choices, drawn = self.draw(x, n, sampler, active)
+            for c in choices:
                 total += connect(LightChoice(c.index, c.weight / N, c.mass, c.active) if N > 1 else c,
                                  sampler.next_2d(active))
-        return total
+        return total, drawn
 
-    def mass(self, x: mi.Point3f, n: mi.Normal3f, index: mi.UInt32, active: mi.Bool) -> mi.Float:
-        """Deterministic m_i(x) of light ``index`` at x, for the MIS weight of BSDF-sampled hits."""
+    def mass(self, x: mi.Point3f, n: mi.Normal3f, index: mi.UInt32, active: mi.Bool, drawn: tuple = ()) -> mi.Float:
+        """m_i(x) of light ``index`` at x for the MIS weight of BSDF-sampled hits, given ``drawn``
+        (``draw``'s second result at x); equal to a kept choice's mass."""
         raise NotImplementedError
 
     def stats(self) -> dict[str, Any]:

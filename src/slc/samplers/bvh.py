@@ -364,7 +364,7 @@ class BVHSampler(LightSampler):
                             mi.Float(dr.select(ok, self.light_samples * pmf, 0.0)), ok)]
 
     @dr.syntax
-    def mass(self, x, n, index, active):
+    def mass(self, x, n, index, active, drawn=()):
         node = dr.gather(mi.UInt32, self.leaf_of, index, active)
         ok = mi.Bool(active) & (node != NONE)
         m = mi.Float64(1.0)

@@ -23,7 +23,7 @@ class ExhaustiveSampler(LightSampler):
         _, total, _ = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(N)), mi.Spectrum(0.0), sampler),
                                     cond=lambda i, total, smp: i < N, body=body,
                                     labels=("i", "total", "sampler"), label="exhaustive")
-        return total
+        return total, ()
 
-    def mass(self, x, n, index, active):
+    def mass(self, x, n, index, active, drawn=()):
         return mi.Float(1.0)

@@ -73,5 +73,5 @@ class PowerSampler(LightSampler):
         m = dr.gather(mi.Float, self.pmf, idx, active)
         return [LightChoice(idx, dr.select(active & (m > 0), 1.0 / m, 0.0), self.light_samples * m, active)]
 
-    def mass(self, x, n, index, active):
+    def mass(self, x, n, index, active, drawn=()):
         return self.light_samples * dr.gather(mi.Float, self.pmf, index, active)

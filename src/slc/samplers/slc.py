@@ -166,6 +166,9 @@ class SLCSampler(LightSampler):
         self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
         self.res = reservoirs.Uniform(k) if reservoir == "uniform" else reservoirs.Weighted()
+        #: The mass given the other survivors (``samplers.base``): survivals independent across lights
+        #: (shared xi) and each survivor kept with probability min(1, k / |S|) (the uniform reservoir).
+        self.conditional = reservoir == "uniform" and xi not in PER_POINT
         self.slots = self.res.slots
         self.target = target
         self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
@@ -218,9 +221,16 @@ class SLCSampler(LightSampler):
         d2 = dr.maximum(dr.square(dist), dr.square(dr.gather(mi.Float, lights.radius, index, active)) + 1e-12)
         return dr.gather(mi.Float, lights.intensity, index, active) / d2 / p
 
-    def survivors(self, x, sampler, active, n=None):
+    def pick_copy(self, sampler, active):
+        """This point's xi set, by its own uniform (None with one set)."""
+        if self.sets == 1:
+            return None
+        return dr.minimum(mi.UInt32(sampler.next_1d(active) * self.sets), self.sets - 1)
+
+    def survivors(self, x, sampler, active, n=None, copy=None):
         """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited);
-        ``n``, the shading normal, is needed by the ``cone`` target only."""
+        ``n``, the shading normal, is needed by the ``cone`` target only; ``copy``: the xi set
+        (``pick_copy``; drawn here if not given)."""
         res = self.res
         weighted = isinstance(res, reservoirs.Weighted)
 
@@ -232,9 +242,8 @@ class SLCSampler(LightSampler):
             return res.offer(state[:-1], light, hit, w, smp) + (smp,)  # it draws its own uniforms
 
         state = res.initial() + (sampler,)
-        copy = None
-        if self.sets > 1:  # this point's xi set, by its own uniform
-            copy = dr.minimum(mi.UInt32(sampler.next_1d(active) * self.sets), self.sets - 1)
+        if copy is None:
+            copy = self.pick_copy(sampler, active)
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
@@ -248,16 +257,13 @@ class SLCSampler(LightSampler):
 
         def body(i, state):
             lid = dr.gather(mi.UInt32, live, i)
-            center, radius = sphere(self.spheres, lid)
-            dist = dr.norm(x - center)
             if self.xi in PER_POINT:  # this point's own roulette per light, 46-bit uniform
                 smp = state[-1]
+                dist = dr.norm(x - sphere(self.spheres, lid)[0])
                 hit = HierarchicalRR.below(HierarchicalRR.uniform(smp), self.survival(x, lid, mi.Bool(True), dist))
                 state = state[:-1] + (smp,)
             else:
-                hit = in_range(dist, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy)))
-                f = dr.gather(mi.Vector4f, self.facing, lid)
-                hit &= ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w, _FACE_LIGHT)
+                hit, dist = self._naive_hit(x, lid, copy)
             return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),
@@ -265,18 +271,60 @@ class SLCSampler(LightSampler):
                                  label="slc_naive")
         return state, mi.UInt32(n)
 
+    def _naive_hit(self, x, lid, copy, active=True):
+        """-> (light ``lid``'s random sphere holds x and it does not face away, |x - c|): the shared-xi
+        test of every light, as the tree's leaves test it."""
+        center, radius = sphere(self.spheres, lid, active)
+        dist = dr.norm(x - center)
+        hit = in_range(dist, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy), active))
+        f = dr.gather(mi.Vector4f, self.facing, lid, active)
+        return active & hit & ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w, _FACE_LIGHT), dist
+
+    def _survives(self, x, n, index, copy, active):
+        """Light ``index`` is in the survivor set S the walk from x builds (its range test, and for
+        the uniform reservoir with the ``cone`` target a bound > 0): for the BSDF side's n_o."""
+        if self.tree is not None:
+            hit, dist = self.tree.contains(x, index, copy, active)
+        else:
+            hit, dist = self._naive_hit(x, index, copy, active)
+        if self.cones is not None:
+            hit &= self._target(x, n, index, dist, hit) > 0
+        return hit
+
     # -- the sampler interface ------------------------------------------------------------------
-    def sample(self, x, n, sampler, active):
-        state, _ = self.survivors(x, sampler, active, n)
+    def draw(self, x, n, sampler, active):
+        """With the uniform reservoir and shared xi, a kept light's mass is N p_i / c (``samplers.base``),
+        and ``drawn`` is (|S|, the xi set) for the BSDF side; otherwise the mass is N p_i."""
+        copy = self.pick_copy(sampler, active)
+        state, _ = self.survivors(x, sampler, active, n, copy)
         out = []
         for light, c, ok in self.res.kept(state):
             ok = active & ok
             p = self.survival(x, light, ok)
-            out.append(LightChoice(light, dr.select(ok & (p > 0), c / p, 0.0), self.light_samples * p, ok))
-        return out
+            m = self.light_samples * (p / c if self.conditional else p)
+            out.append(LightChoice(light, dr.select(ok & (p > 0), c / p, 0.0), m, ok))
+        if not self.conditional:
+            return out, ()
+        return out, (state[0],) + (() if copy is None else (copy,))
 
-    def mass(self, x, n, index, active):
-        return self.light_samples * self.survival(x, index, active)  # 0 for zero-intensity lights (r_t = 0)
+    def undrawn(self):
+        return () if not self.conditional else (mi.UInt32(0),) + (() if self.sets == 1 else (mi.UInt32(0),))
+
+    def sample(self, x, n, sampler, active):
+        return self.draw(x, n, sampler, active)[0]
+
+    def mass(self, x, n, index, active, drawn=()):
+        """N p_i(x), times min(1, k / (n_o + 1)) given the draw's |S| with the uniform reservoir and
+        shared xi (n_o: the survivors other than ``index``); 0 for zero-intensity lights (r_t = 0)."""
+        p = self.survival(x, index, active)
+        if not self.conditional:
+            return self.light_samples * p
+        if not drawn:
+            raise ValueError("slc's mass needs the draw at x (draw's second result)")
+        count, copy = drawn[0], drawn[1] if len(drawn) > 1 else None
+        others = count - dr.select(self._survives(x, n, index, copy, active & (p > 0)), 1, 0)
+        keep = dr.minimum(1.0, self.res.k / mi.Float(others + 1))
+        return self.light_samples * p * keep
 
     def stats(self):
         s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,

@@ -13,5 +13,5 @@ class UniformSampler(LightSampler):
         idx = uniform_index(sampler.next_1d(active), sampler.next_1d(active), N)
         return [LightChoice(idx, dr.select(active, mi.Float(N), 0.0), mi.Float(self.light_samples / N), active)]
 
-    def mass(self, x, n, index, active):
+    def mass(self, x, n, index, active, drawn=()):
         return mi.Float(self.light_samples / self.lights.num_lights)
