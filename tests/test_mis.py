@@ -95,6 +95,12 @@ def test_mis_scene_unbiased_with_light_samples(sampler, monkeypatch):
     check(sampler)
 
 
+def test_mis_scene_unbiased_with_one_shadow_ray(monkeypatch):
+    """slc tracing one shadow ray per draw, to a kept light picked by its unshadowed contribution."""
+    monkeypatch.setitem(OPTIONS, "slc", {**OPTIONS["slc"], "shadow_rays": "one"})
+    check("slc")
+
+
 # --- negative controls: each must fail ``check`` ----------------------------------------------------
 
 def drop_inverse_probability(monkeypatch, cls):

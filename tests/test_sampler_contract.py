@@ -89,9 +89,10 @@ def estimates(s, lights, runs=RUNS):
         smp = mi.load_dict({"type": "independent"})
         smp.seed(r, P * PER_POINT)
         for first in range(0, N, 3):  # three lights per estimate, one per colour channel
-            def connect(choice, u, first=first):
-                return mi.Spectrum(*(dr.select(choice.active & (choice.index == i), choice.weight, 0.0)
-                                     if i < N else mi.Float(0.0) for i in range(first, first + 3)))
+            def connect(choices, smp, one_ray, first=first):
+                return sum((mi.Spectrum(*(dr.select(c.active & (c.index == i), c.weight, 0.0)
+                                          if i < N else mi.Float(0.0) for i in range(first, first + 3)))
+                            for c in choices), dr.zeros(mi.Spectrum, P * PER_POINT))
             total, _ = s.estimate(x, n, smp, mi.Bool(True), connect)
             est = np.array(total).T.reshape(P, PER_POINT, 3).mean(axis=1)
             width = min(3, N - first)
@@ -110,7 +111,7 @@ def _mass_gap(s, x, n, smp):
         return dr.select(c.active & (big > 0), dr.abs(c.mass - m) / big, 0.0)
 
     if type(s).sample is LightSampler.sample:
-        total, _ = s.estimate(x, n, smp, mi.Bool(True), lambda c, u: mi.Spectrum(gap(c, ())))
+        total, _ = s.estimate(x, n, smp, mi.Bool(True), lambda cs, smp, one: sum(mi.Spectrum(gap(c, ())) for c in cs))
         return float(np.array(total).max())
     choices, drawn = s.draw(x, n, smp, mi.Bool(True))
     return max(float(np.array(gap(c, drawn)).max()) for c in choices)

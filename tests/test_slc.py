@@ -63,6 +63,8 @@ CASES = {
     "weighted_cone": {"reservoir": "weighted", "xi": "independent", "target": "cone"},
     "uniform_cone": {"k": 2, "xi": "independent", "target": "cone"},
     "poisson_weighted_cone": {"reservoir": "weighted", "xi": "poisson", "target": "cone"},
+    "one_shadow_ray": {"k": 4, "xi": "independent", "shadow_rays": "one"},
+    "one_shadow_ray_rqmc_sets": {"k": 4, "xi": "rqmc", "sets": 4, "shadow_rays": "one"},
 }
 
 

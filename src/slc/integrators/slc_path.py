@@ -129,13 +129,35 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             self._in_render = False
 
     # -- light connections ----------------------------------------------------------------------
-    def _connect(self, scene, si, bsdf, choice, u, active):
-        """One explicit connection to light ``choice.index``: its MIS-weighted contribution."""
+    def _unshadowed(self, si, bsdf, choice, u, active):
+        """Light ``choice.index``'s point y and its MIS-weighted contribution without visibility."""
         y = self.lights.sample_point(choice.index, si, u, active & choice.active)
-        ok = y.ok & ~scene.ray_test(spawn_ray_between(si, y.p, y.n), y.ok)
-        f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(y.d), ok)
+        f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(y.d), y.ok)
         w_mis = dr.select(y.delta, 1.0, power_heuristic(choice.mass * y.pdf, pf))
-        return dr.select(ok, f * y.weight * (choice.weight * w_mis), 0.0)
+        return y, dr.select(y.ok, f * y.weight * (choice.weight * w_mis), 0.0)
+
+    def _connect(self, scene, si, bsdf, choices, sampler, one_ray, active):
+        """Explicit connections to a draw's choices: a shadow ray each, or with ``one_ray`` one
+        shadow ray to the choice j picked with probability F_j / sum F (F_j its unshadowed
+        contribution's largest channel), weighted sum F / F_j: E = sum_j F_j V_j, the same estimate
+        (resampled importance sampling of the sum; no extra variance where all are visible or none)."""
+        parts = [self._unshadowed(si, bsdf, c, sampler.next_2d(active), active) for c in choices]
+        if not one_ray or len(parts) == 1:
+            return sum((dr.select(y.ok & ~scene.ray_test(spawn_ray_between(si, y.p, y.n), y.ok), F, 0.0)
+                        for y, F in parts), mi.Spectrum(0.0))
+        lum = [dr.max(F) for _, F in parts]
+        total = sum(lum[1:], lum[0])
+        u = sampler.next_1d(active) * total
+        (y, F), pick, below = parts[0], lum[0], lum[0]
+        p, n, ok = y.p, y.n, y.ok
+        for (yj, Fj), lj in zip(parts[1:], lum[1:]):  # j such that lum_0 + ... + lum_j-1 <= u < ... + lum_j
+            take = (u >= below) & (lj > 0)
+            p, n, ok = dr.select(take, yj.p, p), dr.select(take, yj.n, n), dr.select(take, yj.ok, ok)
+            F, pick = dr.select(take, Fj, F), dr.select(take, lj, pick)
+            below += lj
+        ok &= pick > 0
+        ok &= ~scene.ray_test(spawn_ray_between(si, p, n), ok)
+        return dr.select(ok, F * (total / pick), 0.0)
 
     def _infinite_nee(self, scene, emitter, si, bsdf, sampler, active):
         """One sample of an infinite emitter's own ``sample_direction`` (mass 1)."""
@@ -152,7 +174,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         if self.light_sampler is not None:
             result, drawn = self.light_sampler.estimate(
                 si.p, si.sh_frame.n, sampler, active,
-                lambda choice, u: self._connect(scene, si, bsdf, choice, u, active))
+                lambda choices, smp, one_ray: self._connect(scene, si, bsdf, choices, smp, one_ray, active))
         for i in self.lights.infinite_emitters:
             result += self._infinite_nee(scene, scene.emitters()[i], si, bsdf, sampler, active)
         if self.lights.num_directional:

@@ -61,8 +61,9 @@ LIGHT_SAMPLES = Option("light_samples", A.positive_int, 1,
                        "light samples per vertex: N independent draws of the sampler (N shadow rays for uniform, "
                        "power and bvh; N walks of k each for slc), each weighted 1/N")
 
-#: ``connect(choice, u)``: the integrator's contribution of one choice, with two uniforms u.
-Connect = Callable[[LightChoice, mi.Point2f], mi.Spectrum]
+#: ``connect(choices, sampler, one_ray)``: the integrator's contribution of one draw's choices, its
+#: uniforms from ``sampler``; with ``one_ray`` one shadow ray among them (``LightSampler.one_ray``).
+Connect = Callable[[list, mi.Sampler, bool], mi.Spectrum]
 
 
 class LightSampler:
@@ -73,6 +74,7 @@ class LightSampler:
     OPTIONS: tuple[Option, ...] = ()  # the keyword options of __init__ (see ``Option``)
     TAKES_SCENE = False               # __init__ takes ``scene`` (the Mitsuba scene; not a user option)
     chooses = False                   # picks among candidates by pilot passes first (auto: slc.render.choose)
+    one_ray = False                   # a draw of several choices gets one shadow ray, chosen among them (slc)
 
     def __init__(self, lights: LightSet, light_samples: int = 1):
         self.lights = lights
@@ -101,18 +103,18 @@ class LightSampler:
 
     def estimate(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool,
                  connect: Connect) -> tuple[mi.Spectrum, tuple]:
-        """Next-event estimate: the mean over ``light_samples`` independent draws of the sum of
-        ``connect(choice, u2)`` over the sampled choices, and the last draw's ``drawn`` (every draw
-        has the same distribution, so any one serves the BSDF side's mass).
+        """Next-event estimate: the mean over ``light_samples`` independent draws of ``connect``'s
+        contribution of each draw's choices, and the last draw's ``drawn`` (every draw has the same
+        distribution, so any one serves the BSDF side's mass).
 
         Samplers that connect to a number of lights not known in advance override this.
         """
         total, N, drawn = mi.Spectrum(0.0), self.light_samples, ()
         for _ in range(N):
             choices, drawn = self.draw(x, n, sampler, active)
-            for c in choices:
-                total += connect(LightChoice(c.index, c.weight / N, c.mass, c.active) if N > 1 else c,
-                                 sampler.next_2d(active))
+            if N > 1:
+                choices = [LightChoice(c.index, c.weight / N, c.mass, c.active) for c in choices]
+            total += connect(choices, sampler, self.one_ray)
         return total, drawn
 
     def mass(self, x: mi.Point3f, n: mi.Normal3f, index: mi.UInt32, active: mi.Bool, drawn: tuple = ()) -> mi.Float:

@@ -17,7 +17,7 @@ class ExhaustiveSampler(LightSampler):
 
         def body(i, total, smp):
             ok = active & (dr.gather(mi.Float, power, i) > 0)
-            total += connect(LightChoice(i, mi.Float(1.0), mi.Float(1.0), ok), smp.next_2d())
+            total += connect([LightChoice(i, mi.Float(1.0), mi.Float(1.0), ok)], smp, False)
             return i + 1, total, smp
 
         _, total, _ = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(N)), mi.Spectrum(0.0), sampler),

@@ -12,7 +12,9 @@ importance of the light alone (``light_bounds``: emitter and receiver cosines at
 favourable angle over the light's bounding sphere, so it is 0 only where light j cannot reach x).
 With ``cone`` the uniform reservoir is offered only the survivors whose bound is > 0 (S is then
 the set of those), so no slot goes to a light facing away from x. For MIS the light strategy's
-mass is p_i(x): deterministic, independent of the realised survivors. How survival is decided (``xi``):
+mass is p_i(x) min(1, k / (n_o + 1)) with n_o the other survivors (uniform reservoir, shared xi;
+``samplers.base``), else p_i(x). ``shadow_rays='one'`` traces one shadow ray per draw, to a kept light
+picked by its unshadowed contribution (``slc_path._connect``). How survival is decided (``xi``):
 
 * ``independent`` (the paper's): one xi per light per pass, shared by every shading point, gives a
   random range r_i = r_t,i / sqrt(1 - xi_i); survive iff |x - c_i| - R_i < r_i. Found by a walk of
@@ -122,6 +124,10 @@ OPTIONS = (
            "the target weight that chooses among survivors: distance (unshadowed I / d^2) or cone (the light "
            "BVH's one-light importance, with the emission and receiver cosines bounded over the light's sphere)",
            TARGETS, experimental=True),
+    Option("shadow_rays", str, "all",
+           "shadow rays per draw: all (one per kept light) or one (to one kept light, picked in proportion to its "
+           "unshadowed contribution and weighted by their sum over its own: resampled importance sampling)",
+           ("all", "one")),
     Option("exposure", A.positive_float, 1.0, "camera exposure E: scales the PNG and, for slc, the light ranges"),
     LIGHT_SAMPLES,
 )
@@ -134,7 +140,7 @@ class SLCSampler(LightSampler):
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
-                 target="distance", pilot=None, calibrated=None, sets="auto", light_samples=1):
+                 target="distance", pilot=None, calibrated=None, sets="auto", light_samples=1, shadow_rays="all"):
         super().__init__(lights, light_samples)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -146,6 +152,9 @@ class SLCSampler(LightSampler):
             raise ValueError(f"reservoir must be 'uniform' or 'weighted', got {reservoir!r}")
         if target not in TARGETS:
             raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
+        if shadow_rays not in ("all", "one"):
+            raise ValueError(f"shadow_rays must be 'all' or 'one', got {shadow_rays!r}")
+        self.one_ray = shadow_rays == "one"
         I = lights.np_intensity
         if sets == "auto":
             sets = 1 if xi in PER_POINT else int(np.clip(SET_BUDGET // max(1, int(np.sum(I > 0))), 1, DEFAULT_SETS))
@@ -328,7 +337,7 @@ class SLCSampler(LightSampler):
 
     def stats(self):
         s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
-             "target": self.target,
+             "target": self.target, "shadow_rays": "one" if self.one_ray else "all",
              "xi": self.xi, "sets": self.sets, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}
         if self.tolerance_rule == "auto":
