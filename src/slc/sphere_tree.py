@@ -72,18 +72,32 @@ SKIP = 3
 _CONE_PAD = 1e-4
 
 
+def _spread(v):
+    """Bits 0..9 of v moved to bits 0, 3, 6, ..., 27."""
+    v = (v | (v << 16)) & 0x030000FF
+    v = (v | (v << 8)) & 0x0300F00F
+    v = (v | (v << 4)) & 0x030C30C3
+    return (v | (v << 2)) & 0x09249249
+
+
+#: ``_spread`` of every 10-bit value: a table lookup per coordinate.
+_SPREAD = _spread(np.arange(1024, dtype=np.uint64))
+
+
 def morton_codes(points):
     """30-bit Morton codes of points quantised to a 1024^3 grid over their bounding box."""
-    lo, ext = points.min(axis=0), np.ptp(points, axis=0)
-    q = ((points - lo) / np.where(ext > 0, ext, 1.0) * 1023.0).astype(np.uint64)
+    p = np.ascontiguousarray(np.asarray(points, np.float64).T)  # one row per axis: fast reductions
+    lo, hi = p.min(axis=1), p.max(axis=1)
+    ext = hi - lo
+    q = ((p - lo[:, None]) / np.where(ext > 0, ext, 1.0)[:, None] * 1023.0).astype(np.intp)
+    return (_SPREAD.take(q[0]) << 2) | (_SPREAD.take(q[1]) << 1) | _SPREAD.take(q[2])
 
-    def spread(v):
-        v = (v | (v << 16)) & 0x030000FF
-        v = (v | (v << 8)) & 0x0300F00F
-        v = (v | (v << 4)) & 0x030C30C3
-        return (v | (v << 2)) & 0x09249249
 
-    return (spread(q[:, 0]) << 2) | (spread(q[:, 1]) << 1) | spread(q[:, 2])
+def _sorted_codes(codes):
+    """(sorted codes, the stable argsort): one unstable sort of code << 32 | index (codes have 30
+    bits), whose keys are unique, in place of a stable argsort."""
+    key = np.sort((codes << np.uint64(32)) | np.arange(len(codes), dtype=np.uint64))
+    return key >> np.uint64(32), (key & np.uint64(0xFFFFFFFF)).astype(np.int64)
 
 
 def highest_bit(v):
@@ -100,10 +114,18 @@ def splits(codes, lo, hi):
     """Split each [lo, hi) of sorted codes at the highest differing bit (the middle if all equal)."""
     a, b = codes[lo], codes[hi - 1]
     mid = (lo + hi) // 2
-    diff = a != b
-    bit = highest_bit(a[diff] ^ b[diff])
-    prefix = (b[diff] >> bit) << bit  # the first code with the bit set
-    mid[diff] = np.searchsorted(codes, prefix, side="left")
+    todo = np.flatnonzero(a != b)
+    bit = highest_bit(a[todo] ^ b[todo])
+    prefix = (b[todo] >> bit) << bit  # the first code with the bit set
+    # A binary search within each range (codes[low] < prefix <= codes[high]), not over all codes.
+    low, high = lo[todo], hi[todo] - 1
+    while len(todo):
+        m = (low + high) >> 1
+        below = codes[m] < prefix
+        low, high = np.where(below, m, low), np.where(below, high, m)
+        done = high - low == 1
+        mid[todo[done]] = high[done]
+        todo, low, high, prefix = todo[~done], low[~done], high[~done], prefix[~done]
     return mid
 
 
@@ -157,10 +179,15 @@ def _length(v):
     return np.sqrt(np.einsum("...i,...i->...", v, v))
 
 
+def _up32(v):
+    """float64 -> the float32 values at or above it."""
+    f = np.asarray(v, np.float64).astype(np.float32)
+    return np.where(f < v, np.nextafter(f, np.float32(np.inf)), f)
+
+
 def _up(v):
     """float64 -> the float32 values at or above it (as float64)."""
-    f = np.asarray(v, np.float64).astype(np.float32)
-    return np.where(f.astype(np.float64) < v, np.nextafter(f, np.float32(np.inf)), f).astype(np.float64)
+    return _up32(v).astype(np.float64)
 
 
 class SphereTree:
@@ -178,9 +205,8 @@ class SphereTree:
         n = len(lights)
         if n == 0:
             raise ValueError("a sphere tree needs at least one light")
-        codes = morton_codes(centers[lights])
-        order = np.argsort(codes, kind="stable")
-        codes, sorted_lights = codes[order], lights[order]
+        codes, order = _sorted_codes(morton_codes(centers[lights]))
+        sorted_lights = lights[order]
         M = 2 * n - 1
         light = np.full(M, NO_LIGHT, np.uint32)
         skip = np.zeros(M, np.uint32)
@@ -188,11 +214,12 @@ class SphereTree:
         right = np.zeros(M, np.uint32)
         parent = np.zeros(M, np.uint32)  # the root's parent is itself (0)
         lo, hi, ids, d = np.array([0]), np.array([n]), np.array([0]), 0
-        levels = []  # (internal node ids, their right children) per depth
+        levels = []  # per depth: every node's id (the left children of the depth above, then the right ones), leaf mask
         while len(lo):
             depth[ids] = d
             skip[ids] = ids + 2 * (hi - lo) - 1
             one = hi - lo == 1
+            levels.append((ids, one))
             light[ids[one]] = sorted_lights[lo[one]]
             lo, hi, ids = lo[~one], hi[~one], ids[~one]
             if not len(lo):
@@ -201,7 +228,6 @@ class SphereTree:
             r = ids + 2 * (mid - lo)
             right[ids] = r
             parent[ids + 1] = parent[r] = ids
-            levels.append((ids, r))
             lo, hi, ids = np.concatenate([lo, mid]), np.concatenate([mid, hi]), np.concatenate([ids + 1, r])
             d += 1
         self.num_nodes, self.num_lights = M, n
@@ -223,48 +249,72 @@ class SphereTree:
         self.build_seconds = time.perf_counter() - t0
 
     def _static(self, centers, radii, normals, cone_angles, levels):
-        """Static node records (centre, G, cone) and the per-level refit constants."""
-        M, light = self.num_nodes, self.np_light
-        leaf = light != NO_LIGHT
-        lid = light[leaf].astype(np.int64)
+        """Static node records (centre, G, cone) and the per-level refit constants.
+
+        Computed in level order (the nodes of each depth side by side, in ``levels``' order): the
+        children of a depth's inner nodes are two slices of the next depth (left, right) and a
+        subtree's nodes a few monotone runs, so each bottom-up step reads contiguous memory where
+        preorder scattered it over the whole tree; one permutation at the end gives preorder."""
+        M = self.num_nodes
+        node = np.concatenate([ids for ids, _ in levels])  # level order -> preorder id
+        leaf = np.concatenate([one for _, one in levels])
+        start = np.cumsum([0] + [len(ids) for ids, _ in levels])
+        leaves = np.flatnonzero(leaf)
+        lid = self.np_light[node[leaves]].astype(np.int64)
         c32 = lambda a: np.asarray(a, np.float32).astype(np.float64)  # noqa: E731
-        lo, hi = np.zeros((M, 3)), np.zeros((M, 3))
+        lo, hi = np.empty((M, 3)), np.empty((M, 3))  # every inner node's is set below, from its children
         G, axis, theta = np.zeros(M), np.zeros((M, 3)), np.full(M, math.pi)
-        lo[leaf] = hi[leaf] = centers[lid]
-        G[leaf] = c32(np.zeros(len(lid)) if radii is None else np.asarray(radii, np.float64)[lid])
+        lo[leaves] = hi[leaves] = np.take(centers, lid, axis=0)
+        if radii is not None:
+            G[leaves] = c32(np.take(np.asarray(radii, np.float64), lid))
         if normals is not None:
-            axis[leaf] = np.asarray(normals, np.float64)[lid]
-            theta[leaf] = np.asarray(cone_angles, np.float64)[lid]
-        for ids, r in reversed(levels):  # deepest first: children are final
-            lo[ids], hi[ids] = np.minimum(lo[ids + 1], lo[r]), np.maximum(hi[ids + 1], hi[r])
-        center = c32(0.5 * (lo + hi))
-        center[leaf] = c32(centers[lid])  # a leaf's centre is its light's own float32 centre
-        right = self.np_right
-        for ids, r in reversed(levels):  # static G (the cone test's sphere) and cones, bottom-up
-            g = np.maximum(_length(center[ids + 1] - center[ids]) + G[ids + 1], _length(center[r] - center[ids]) + G[r])
-            G[ids] = _up(g * (1 + _REL) + _ABS)
+            axis[leaves] = np.take(np.asarray(normals, np.float64), lid, axis=0)
+            theta[leaves] = np.take(np.asarray(cone_angles, np.float64), lid)
+        # Per depth with inner nodes, deepest first: their level-order indices and their children's slices.
+        steps = []
+        for d in range(len(levels) - 2, -1, -1):
+            inner, k = start[d] + np.flatnonzero(~levels[d][1]), start[d + 1]
+            steps.append((inner, slice(k, k + len(inner)), slice(k + len(inner), k + 2 * len(inner))))
+        for inner, a, b in steps:  # children are final
+            lo[inner], hi[inner] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
+        center = c32(0.5 * (lo + hi))  # a leaf's: its light's own float32 centre
+        del lo, hi
+        left, right = np.arange(M), np.arange(M)  # a node's children; a leaf's: itself
+        for inner, a, b in steps:  # static G (the cone test's sphere) and cones
+            left[inner], right[inner] = np.arange(a.start, a.stop), np.arange(b.start, b.stop)
+            c = np.take(center, inner, axis=0)
+            g = np.maximum(_length(center[a] - c) + G[a], _length(center[b] - c) + G[b])
+            G[inner] = _up(g * (1 + _REL) + _ABS)
             if normals is not None:
-                w, t = cone_union(axis[ids + 1], theta[ids + 1], axis[r], theta[r])
-                axis[ids], theta[ids] = w, np.minimum(t, math.pi)
+                w, t = cone_union(axis[a], theta[a], axis[b], theta[b])
+                axis[inner], theta[inner] = w, np.minimum(t, math.pi)
         self._levels = []
-        for ids, _ in reversed(levels):  # each node's descendants SKIP levels down (or leaves above them)
-            front = ids[:, None]
+        g_leaf = np.where(leaf, G, 0.0)  # b: R_i below a leaf, 0 below an inner node
+        for inner, _, _ in steps:  # each node's descendants SKIP levels down (or leaves above them)
+            front = inner[None, :]  # (descendant, node)
             for _ in range(SKIP):
-                f_leaf = leaf[front]
-                front = np.concatenate([np.where(f_leaf, front, front + 1), np.where(f_leaf, front, right[front])], 1)
-            # |c_N - c_d| + b (b = R_i below a leaf), rounded up with room for its own float64 rounding
-            reach = _up((_length(center[front] - center[ids][:, None]) + np.where(leaf[front], G[front], 0.0))
-                        * (1 + 1e-7))
-            pad = _up(_ABS + _COORD * np.abs(center[ids]).sum(axis=1))
-            self._levels.append((ids.astype(np.int32), front.T.astype(np.int32), reach.T.astype(np.float32)[:, :, None],
-                                 pad.astype(np.float32)[:, None]))
-        inner = ~leaf
-        theta[inner] = np.where(theta[inner] + _CONE_PAD >= math.pi, math.pi, theta[inner] + _CONE_PAD)
-        cos_o = np.where(theta >= math.pi, -1.0, np.cos(theta))
-        cos_o[leaf] = np.where(theta[leaf] >= math.pi, -1.0, 1.0) if normals is not None else -1.0
-        rec = np.concatenate([center, G[:, None], axis, cos_o[:, None]], 1).astype(np.float32)
-        rec[leaf, 3] = G[leaf]  # exactly the light's float32 R (the in_range test's)
-        self.node_static = mi.Float(rec.ravel())
+                front = np.concatenate([left[front], right[front]])
+            c = np.take(center, inner, axis=0)
+            # |c_N - c_d| + b, rounded up with room for its own float64 rounding
+            v = np.take(center, front, axis=0)
+            v -= c
+            d = _length(v)
+            d += g_leaf[front]
+            d *= 1 + 1e-7
+            reach = _up32(d)
+            pad = _up32(_ABS + _COORD * np.abs(c).sum(axis=1))
+            self._levels.append((node[inner].astype(np.int32), node[front].astype(np.int32), reach[:, :, None],
+                                 pad[:, None]))
+        cos_o = np.full(M, -1.0)  # every direction (and every leaf without normals)
+        t = theta[~leaf] + _CONE_PAD
+        cos_o[~leaf] = np.where(t >= math.pi, -1.0, np.cos(t))
+        if normals is not None:
+            cos_o[leaves] = np.where(theta[leaves] >= math.pi, -1.0, 1.0)
+        rec = np.empty((M, 8), np.float32)  # a leaf's G: exactly its light's float32 R (the in_range test's)
+        rec[:, :3], rec[:, 3], rec[:, 4:7], rec[:, 7] = center, G, axis, cos_o
+        level_of = np.empty(M, np.int64)  # preorder id -> level order (a gather is faster than a scatter)
+        level_of[node] = np.arange(M)
+        self.node_static = mi.Float(np.take(rec, level_of, axis=0).ravel())
 
     @property
     def levels(self):
