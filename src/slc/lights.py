@@ -94,26 +94,45 @@ class _Part:
     shading: np.ndarray = None  # (n, 3, 3) a mesh's vertex normals per face (negated with flip_normals)
 
 
+def _cross(a, b):
+    """np.cross of (..., 3) arrays, the same products and differences without its axis shuffling
+    (3x faster at 10^6 rows)."""
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _dot(a, b):
+    """Sum over the last axis (3) of a * b in numpy's order, (x + y) + z, without a reduction over
+    a 3-long axis (several times faster at 10^6 rows): np.sum(a * b, axis=-1), bit for bit."""
+    return (a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]) + a[..., 2] * b[..., 2]
+
+
+def _norm(v):
+    """np.linalg.norm(v, axis=-1) of (..., 3), bit for bit (``_dot``)."""
+    return np.sqrt(_dot(v, v))
+
+
 def _triangles(emitter, shape, index, name):
     V = np.array(shape.vertex_positions_buffer(), np.float64).reshape(-1, 3)
     F = np.array(shape.faces_buffer(), np.int64).reshape(-1, 3)
     if not np.all(np.isfinite(V)):
         raise InputError(f"NaN or Inf vertex coordinates in emissive mesh {name!r}")
     L = _rgb(mi.traverse(emitter), "radiance.value", f"emitter of {name!r}")
-    P = V[F]
-    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    P = np.take(V, F, axis=0)
+    p0, p1, p2 = P[:, 0], P[:, 1], P[:, 2]
+    area = 0.5 * _norm(_cross(p1 - p0, p2 - p0))
     # Degenerate relative to the triangle's own size: a bound relative to the coordinates' magnitude
     # dropped every 0.1 m lamp of a scene placed 10^5 from the origin.
-    edge2 = np.max(np.sum(np.square(P - np.roll(P, 1, axis=1)), axis=2), axis=1)
+    edge2 = np.maximum(np.maximum(_dot(p0 - p2, p0 - p2), _dot(p1 - p0, p1 - p0)), _dot(p2 - p1, p2 - p1))
     keep = area > 1e-12 * edge2
     if not np.all(keep):
         log.info("dropped %d zero-area emissive triangles of %r", int(np.sum(~keep)), name)
-    c = P.mean(axis=1)
-    R = np.linalg.norm(P - c[:, None], axis=2).max(axis=1) * (1 + 1e-6)
+    c = (p0 + p1 + p2) / 3  # P.mean(axis=1): the same sum
+    R = np.maximum(np.maximum(_norm(p0 - c), _norm(p1 - c)), _norm(p2 - c)) * (1 + 1e-6)
     side = -1.0 if shape.has_flipped_normals() else 1.0
     N = _vertex_normals(shape)
     shading = None if N is None else side * N[F]
-    part = _Part(P[:, 0], P[:, 1], P[:, 2], np.tile(L, (len(F), 1)), luminance(L) * area,
+    part = _Part(p0, p1, p2, np.tile(L, (len(F), 1)), luminance(L) * area,
                  math.pi * luminance(L) * area, TRIANGLE, index, c, R, side, shading=shading)
     return part, keep
 
@@ -126,15 +145,19 @@ def _vertex_normals(shape):
 def _shading_cone(N):
     """-> (axis, spread) of rows of three normals (n, 3, 3): the unit direction of their unit
     vectors' sum and the largest angle between it and any of them (exactly that normal and 0 when
-    the three are equal; spread pi where a normal is zero)."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = N / np.linalg.norm(N, axis=2, keepdims=True)
-        axis = unit.sum(axis=1)
-        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    the three are equal; spread pi where a normal is zero). The angles are computed only where the
+    normals differ: a mesh without vertex normals has its face normal three times."""
     same = np.all(N == N[:, :1], axis=(1, 2))
-    axis[same] = unit[same, 0]
-    angle = np.arctan2(np.linalg.norm(np.cross(axis[:, None], unit), axis=2), np.sum(axis[:, None] * unit, axis=2))
-    spread = np.where(same, 0.0, angle.max(axis=1))
+    axis, spread = np.empty((len(N), 3)), np.zeros(len(N))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n0 = N[same, 0]
+        axis[same] = n0 / _norm(n0)[:, None]
+        unit = N[~same] / np.linalg.norm(N[~same], axis=2, keepdims=True)
+        w = unit.sum(axis=1)
+        w /= np.linalg.norm(w, axis=1, keepdims=True)
+        axis[~same] = w
+    angle = np.arctan2(np.linalg.norm(_cross(w[:, None], unit), axis=2), np.sum(w[:, None] * unit, axis=2))
+    spread[~same] = angle.max(axis=1)
     bad = ~np.isfinite(spread) | ~np.all(np.isfinite(axis), axis=1)
     return np.where(bad[:, None], 0.0, axis), np.where(bad, math.pi, spread)
 
@@ -290,8 +313,8 @@ class LightSet:
         p0, p1, p2 = cat("p0"), cat("p1"), cat("p2")
         kind = np.concatenate([np.full(len(p.p0), p.kind) for p in parts]) if parts else np.zeros(0, int)
         center, radius = cat("center"), cat("radius", 1)
-        nrm = np.cross(p1 - p0, p2 - p0)
-        area2 = np.linalg.norm(nrm, axis=1)
+        nrm = _cross(p1 - p0, p2 - p0)
+        area2 = _norm(nrm)
         # Mitsuba flips si.n (and so the emitting side) of a flip_normals mesh: the light's normal
         # must follow, or next-event estimation lights one side and BSDF hits the other.
         side = np.concatenate([np.full(len(p.p0), p.side) for p in parts]) if parts else np.zeros(0)
@@ -299,16 +322,18 @@ class LightSet:
         # The emitting side is Mitsuba's shading normal's (module docstring): a mesh's vertex normals
         # where it has them. Their cone (``np_shading_axis``, ``np_shading_spread``) bounds the light's
         # emitting normals; the face normal is turned to the side they point to.
-        shading = np.repeat(nrm[:, None], 3, axis=1)
-        for p, at in zip(parts, np.cumsum([0] + [len(p.p0) for p in parts])):
-            if p.shading is not None:
-                shading[at:at + len(p.p0)] = p.shading
+        self.has_shading_normals = any(p.shading is not None for p in parts)
+        shading = nrm[:, None]  # without vertex normals: one per light (the cone of three equal ones)
+        if self.has_shading_normals:
+            shading = np.repeat(shading, 3, axis=1)
+            for p, at in zip(parts, np.cumsum([0] + [len(p.p0) for p in parts])):
+                if p.shading is not None:
+                    shading[at:at + len(p.p0)] = p.shading
         tri = kind == TRIANGLE
         axis, spread = _shading_cone(shading[tri])
         self.np_shading_axis, self.np_shading_spread = np.zeros_like(nrm), np.zeros(len(kind))
         self.np_shading_axis[tri], self.np_shading_spread[tri] = axis, spread
-        nrm = np.where((np.sum(nrm * self.np_shading_axis, axis=1) < 0)[:, None], -nrm, nrm)
-        self.has_shading_normals = any(p.shading is not None for p in parts)
+        nrm = np.where((_dot(nrm, self.np_shading_axis) < 0)[:, None], -nrm, nrm)
         self.np_kind = kind.astype(np.uint32)
         self.np_p0, self.np_p1, self.np_p2 = p0, p1, p2
         self.np_center, self.np_radius = center, radius
