@@ -127,7 +127,7 @@ OPTIONS = (
     Option("shadow_rays", str, "all",
            "shadow rays per draw: all (one per kept light) or one (to one kept light, picked in proportion to its "
            "unshadowed contribution and weighted by their sum over its own: resampled importance sampling)",
-           ("all", "one")),
+           ("all", "one"), experimental=True),
     Option("exposure", A.positive_float, 1.0, "camera exposure E: scales the PNG and, for slc, the light ranges"),
     LIGHT_SAMPLES,
 )
