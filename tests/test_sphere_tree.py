@@ -220,3 +220,85 @@ def test_node_cones_hold_their_lights_normals():
         if cos_o > -1:
             assert np.all(n32[below] @ w / np.linalg.norm(w) >= cos_o) and np.all(cone[below] > 0)
         assert np.all(np.linalg.norm(c32[below] - rec[i, :3], axis=1) + b[below] <= rec[i, 3])
+
+
+def reference_build(centers, lights, radii, normals, cone_angles):
+    """The build spelled out one node at a time (recursive, preorder), the same float arithmetic:
+    -> (topology (light, skip, parent, depth) per node, static record per node, {inner node:
+    (front, reach, pad)} of the refit)."""
+    from slc.light_bounds import cone_union
+    from slc.sphere_tree import _ABS, _CONE_PAD, _COORD, _REL, NO_LIGHT, SKIP, _length, _up, _up32, morton_codes
+    order = np.argsort(morton_codes(centers[lights]), kind="stable")
+    codes, lights = morton_codes(centers[lights])[order], lights[order]
+    f32 = lambda a: np.float32(a).astype(np.float64)  # noqa: E731
+    topo, kids, box = [], {}, {}
+
+    def build(lo, hi, depth, parent):
+        i = len(topo)
+        topo.append([NO_LIGHT, 0, parent, depth])
+        if hi - lo == 1:
+            topo[i][0], topo[i][1] = lights[lo], i + 1
+            box[i] = (centers[lights[lo]], centers[lights[lo]])
+            return i
+        a, b = int(codes[lo]), int(codes[hi - 1])
+        bit = (a ^ b).bit_length() - 1
+        mid = (lo + hi) // 2 if a == b else lo + next(j for j in range(hi - lo) if int(codes[lo + j]) >> bit & 1)
+        kids[i] = (build(lo, mid, depth + 1, i), build(mid, hi, depth + 1, i))
+        topo[i][1] = len(topo)
+        box[i] = tuple(f(box[kids[i][0]][k], box[kids[i][1]][k]) for k, f in enumerate((np.minimum, np.maximum)))
+        return i
+
+    build(0, len(lights), 0, 0)
+    M = len(topo)
+    center = [f32(0.5 * (box[i][0] + box[i][1])) for i in range(M)]
+    G, axis, theta = np.zeros(M), np.zeros((M, 3)), np.full(M, np.pi)
+    for i in range(M):
+        if i not in kids:
+            G[i] = f32(radii[topo[i][0]])
+            axis[i], theta[i] = normals[topo[i][0]], cone_angles[topo[i][0]]
+    for i in range(M - 1, -1, -1):  # preorder backwards: children before parents
+        if i in kids:
+            a, b = kids[i]
+            g = max(_length(center[a] - center[i]) + G[a], _length(center[b] - center[i]) + G[b])
+            G[i] = _up(g * (1 + _REL) + _ABS)
+            w, t = cone_union(axis[a][None], theta[a:a + 1], axis[b][None], theta[b:b + 1])
+            axis[i], theta[i] = w[0], min(t[0], np.pi)
+    refit = {}
+    for i in kids:
+        front = []
+        for r in range(2 ** SKIP):  # bit j of r: the child taken at step j
+            node = i
+            for j in range(SKIP):
+                node = node if node not in kids else kids[node][r >> j & 1]
+            front.append(node)
+        reach = [_up32((_length(center[d] - center[i]) + (0.0 if d in kids else G[d])) * (1 + 1e-7)) for d in front]
+        refit[i] = (front, reach, _up32(_ABS + _COORD * np.abs(center[i]).sum()))
+    cos_o = [(-1.0 if theta[i] + _CONE_PAD >= np.pi else np.cos(theta[i] + _CONE_PAD)) if i in kids
+             else (-1.0 if theta[i] >= np.pi else 1.0) for i in range(M)]
+    static = np.array([[*center[i], G[i], *axis[i], cos_o[i]] for i in range(M)], np.float32)
+    return np.array(topo, np.uint32), static, refit
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_build_equals_a_node_by_node_reference(seed):
+    """The vectorised build (level by level, in level order) gives the reference's tree bit for
+    bit: topology, static records, each inner node's refit front, reach and pad, leaf_of."""
+    rng = np.random.default_rng(seed)
+    n = [1, 2, 37, 300][seed]
+    c = rng.uniform(-5, 5, (n, 3)) * 10.0 ** rng.uniform(-2, 3)
+    c[rng.integers(0, n, n // 3)] = c[0]  # equal centres (equal codes: split in the middle)
+    c, b, nrm, cone = c, rng.uniform(0, 0.2, n), *_facing_lights(n, rng, 0.5)[2:]
+    angles = np.where(cone < 0, np.pi, 0.0)
+    live = np.sort(rng.choice(n, max(1, n - n // 5), replace=False))
+    tree = SphereTree(c, live, radii=b, normals=nrm, cone_angles=angles)
+    topo, static, refit = reference_build(c, live, b, nrm, angles)
+    assert np.array_equal(np.array(tree.node_topology).reshape(-1, 4), topo)
+    assert np.array_equal(np.array(tree.node_static).reshape(-1, 8).view(np.uint32), static.view(np.uint32))
+    got = {}
+    for ids, front, reach, pad in tree._levels:
+        for k, i in enumerate(ids):
+            got[int(i)] = (front[:, k].tolist(), reach[:, k, 0].tolist(), float(pad[k, 0]))
+    assert got == {i: (f, [float(v) for v in r], float(p)) for i, (f, r, p) in refit.items()}
+    leaf_of = np.full(n, 0xFFFFFFFF, np.uint32)
+    leaf_of[topo[topo[:, 0] != 0xFFFFFFFF, 0]] = np.nonzero(topo[:, 0] != 0xFFFFFFFF)[0]
+    assert np.array_equal(np.array(tree.leaf_of), leaf_of)

@@ -182,7 +182,7 @@ def _length(v):
 def _up32(v):
     """float64 -> the float32 values at or above it."""
     f = np.asarray(v, np.float64).astype(np.float32)
-    return np.where(f < v, np.nextafter(f, np.float32(np.inf)), f)
+    return np.nextafter(f, np.float32(np.inf), out=f, where=f < v)
 
 
 def _up(v):
@@ -270,6 +270,7 @@ class SphereTree:
         if normals is not None:
             axis[leaves] = np.take(np.asarray(normals, np.float64), lid, axis=0)
             theta[leaves] = np.take(np.asarray(cone_angles, np.float64), lid)
+        del lid
         # Per depth with inner nodes, deepest first: their level-order indices and their children's slices.
         steps = []
         for d in range(len(levels) - 2, -1, -1):
@@ -288,8 +289,17 @@ class SphereTree:
             if normals is not None:
                 w, t = cone_union(axis[a], theta[a], axis[b], theta[b])
                 axis[inner], theta[inner] = w, np.minimum(t, math.pi)
-        self._levels = []
+        # The record (a leaf's G: exactly its light's float32 R, the in_range test's), filled as
+        # the float64 arrays are done with, which are then released: they set the build's peak memory.
+        rec = np.empty((M, 8), np.float32)
+        rec[:, 3], rec[:, 4:7], rec[:, 7] = G, axis, -1.0  # cos_o -1: every direction (and every leaf without normals)
+        t = theta[~leaf] + _CONE_PAD
+        rec[~leaf, 7] = np.where(t >= math.pi, -1.0, np.cos(t))
+        if normals is not None:
+            rec[leaves, 7] = np.where(theta[leaves] >= math.pi, -1.0, 1.0)
         g_leaf = np.where(leaf, G, 0.0)  # b: R_i below a leaf, 0 below an inner node
+        del G, axis, theta, t
+        self._levels = []
         for inner, _, _ in steps:  # each node's descendants SKIP levels down (or leaves above them)
             front = inner[None, :]  # (descendant, node)
             for _ in range(SKIP):
@@ -305,13 +315,9 @@ class SphereTree:
             pad = _up32(_ABS + _COORD * np.abs(c).sum(axis=1))
             self._levels.append((node[inner].astype(np.int32), node[front].astype(np.int32), reach[:, :, None],
                                  pad[:, None]))
-        cos_o = np.full(M, -1.0)  # every direction (and every leaf without normals)
-        t = theta[~leaf] + _CONE_PAD
-        cos_o[~leaf] = np.where(t >= math.pi, -1.0, np.cos(t))
-        if normals is not None:
-            cos_o[leaves] = np.where(theta[leaves] >= math.pi, -1.0, 1.0)
-        rec = np.empty((M, 8), np.float32)  # a leaf's G: exactly its light's float32 R (the in_range test's)
-        rec[:, :3], rec[:, 3], rec[:, 4:7], rec[:, 7] = center, G, axis, cos_o
+        del left, right, g_leaf
+        rec[:, :3] = center
+        del center
         level_of = np.empty(M, np.int64)  # preorder id -> level order (a gather is faster than a scatter)
         level_of[node] = np.arange(M)
         self.node_static = mi.Float(np.take(rec, level_of, axis=0).ravel())
