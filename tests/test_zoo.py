@@ -77,6 +77,22 @@ def test_scale_light_count_follows_the_seed():
     assert extent[0] > 70 and extent[2] > 70, "lights spread over a large floor plan"
 
 
+def test_light_arrays_are_numpys_own_expressions():
+    """LightSet spells its cross products, dots and norms out per component (several times faster
+    at 10^6 lights): on a zoo scene its per-light arrays are np.cross's, np.linalg.norm's and
+    mean's bit for bit."""
+    _, L = loaded("zoo-scale-4")
+    P = np.stack([L.np_p0, L.np_p1, L.np_p2], axis=1)
+    cross = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    length = np.linalg.norm(cross, axis=1)
+    c = P.mean(axis=1)
+    assert np.array_equal(L.np_area, 0.5 * length) and np.array_equal(L.np_center, c)
+    assert np.array_equal(L.np_radius, np.linalg.norm(P - c[:, None], axis=2).max(axis=1) * (1 + 1e-6))
+    assert np.array_equal(L.np_normal, cross * (1 / length)[:, None])
+    assert np.array_equal(L.np_shading_axis, L.np_normal / np.linalg.norm(L.np_normal, axis=1, keepdims=True))
+    assert not L.has_shading_normals and np.all(L.np_shading_spread == 0)
+
+
 def test_garage_has_hundreds_of_spots_as_data():
     """The garage's spot and point lights are all evaluated as data (none on Mitsuba's methods)."""
     for seed in (0, 1):
