@@ -67,6 +67,8 @@ _FACE_LIGHT, _FACE_NODE = 1e-5, 3e-5
 #: spheres grow by ~0.7 of their extent (measured: 139 nodes per walk on building-5k, against 106
 #: for 3 levels, 101 for 4 and 94 for the exact maximum over every light below).
 SKIP = 3
+#: Nodes whose refit reaches are computed at once: bounds the build's float64 temporaries (~6 MB).
+_CHUNK = 1 << 15
 #: Widening of a node's normal cone (radians): its float32 axis and cosine still hold every
 #: light's float32 normal.
 _CONE_PAD = 1e-4
@@ -230,6 +232,7 @@ class SphereTree:
             parent[ids + 1] = parent[r] = ids
             lo, hi, ids = np.concatenate([lo, mid]), np.concatenate([mid, hi]), np.concatenate([ids + 1, r])
             d += 1
+        del codes, order, sorted_lights
         self.num_nodes, self.num_lights = M, n
         self.np_light, self.np_skip, self.np_depth = light, skip, depth
         self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
@@ -276,11 +279,16 @@ class SphereTree:
         for d in range(len(levels) - 2, -1, -1):
             inner, k = start[d] + np.flatnonzero(~levels[d][1]), start[d + 1]
             steps.append((inner, slice(k, k + len(inner)), slice(k + len(inner), k + 2 * len(inner))))
+        levels.clear()  # consumed: ``node`` and ``leaf`` hold it (memory)
         for inner, a, b in steps:  # children are final
             lo[inner], hi[inner] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
-        center = c32(0.5 * (lo + hi))  # a leaf's: its light's own float32 centre
-        del lo, hi
-        left, right = np.arange(M), np.arange(M)  # a node's children; a leaf's: itself
+        lo += hi  # in place: this is the build's largest set of float64 arrays
+        del hi
+        lo *= 0.5
+        lo[...] = lo.astype(np.float32)
+        center = lo  # the box's middle in float32 (a leaf's: its light's own float32 centre)
+        del lo
+        left, right = np.arange(M, dtype=np.int32), np.arange(M, dtype=np.int32)  # a node's children; a leaf's: itself
         for inner, a, b in steps:  # static G (the cone test's sphere) and cones
             left[inner], right[inner] = np.arange(a.start, a.stop), np.arange(b.start, b.stop)
             c = np.take(center, inner, axis=0)
@@ -305,13 +313,16 @@ class SphereTree:
             for _ in range(SKIP):
                 front = np.concatenate([left[front], right[front]])
             c = np.take(center, inner, axis=0)
-            # |c_N - c_d| + b, rounded up with room for its own float64 rounding
-            v = np.take(center, front, axis=0)
-            v -= c
-            d = _length(v)
-            d += g_leaf[front]
-            d *= 1 + 1e-7
-            reach = _up32(d)
+            reach = np.empty(front.shape, np.float32)
+            for j in range(0, len(inner), _CHUNK):
+                # |c_N - c_d| + b, rounded up with room for its own float64 rounding
+                f = front[:, j:j + _CHUNK]
+                v = np.take(center, f, axis=0)
+                v -= c[j:j + _CHUNK]
+                d = _length(v)
+                d += g_leaf[f]
+                d *= 1 + 1e-7
+                reach[:, j:j + _CHUNK] = _up32(d)
             pad = _up32(_ABS + _COORD * np.abs(c).sum(axis=1))
             self._levels.append((node[inner].astype(np.int32), node[front].astype(np.int32), reach[:, :, None],
                                  pad[:, None]))
