@@ -8,11 +8,18 @@ pass, all threads, which a shared machine's load inflates less than the wall tim
 uniform run's at the same N (uniform keeps no per-light state beyond the LightSet).
 Samplers of one N run back to back, so compare ratios within one N of one run.
 
+``--tree-build``: instead, the sphere tree build alone at each N, on the inputs slc's sampler gives
+it (live lights' centres, bounding radii, normal cones; 1 set), in the ``room`` and in
+``zoo-scale-3`` (10^6 lights): CPU seconds of ``--repeats`` builds (a shared machine's load inflates
+wall time more) and the build's peak numpy memory above what it keeps (tracemalloc).
+
     python benchmarks/slc_scale.py --lights 10000,100000,1000000 --samplers uniform bvh slc slc:sets=16 \
         --out benchmarks/results/slc_scale.json
+    python benchmarks/slc_scale.py --tree-build --lights 1000000 --out benchmarks/results/slc_tree_build.json
 """
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -57,6 +64,53 @@ def worker(spec, n, res, depth, spp, passes, seed):
             "ms_per_pass": float(np.median(ms[2:])), "cpu_ms_per_pass": float(np.median(cpu[2:])), "pass_ms": ms}
 
 
+def tree_build(name, lights, repeats):
+    """CPU seconds of ``repeats`` sphere tree builds over ``lights`` (a LightSet) as ``SLCSampler``
+    builds it, and the build's transient numpy memory."""
+    import tracemalloc
+
+    import numpy as np
+
+    from slc.light_bounds import light_bounds
+    from slc.sphere_tree import SphereTree
+
+    cones = light_bounds(lights)
+    live = np.nonzero(lights.np_intensity > 0)[0].astype(np.uint32)
+    args = (lights.np_center, live)
+    kw = {"radii": lights.np_radius, "normals": cones.axis, "cone_angles": cones.theta_o}
+    cpu = []
+    for _ in range(repeats):
+        t = time.process_time()
+        SphereTree(*args, **kw)
+        cpu.append(time.process_time() - t)
+    tracemalloc.start()
+    tree = SphereTree(*args, **kw)
+    kept, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    del tree
+    return {"scene": name, "lights": len(live), "cpu_seconds": [round(c, 3) for c in cpu],
+            "cpu_seconds_best": round(min(cpu), 3), "cpu_seconds_median": round(float(np.median(cpu)), 3),
+            "numpy_peak_mb": round(peak / 2 ** 20, 1), "numpy_kept_mb": round(kept / 2 ** 20, 1),
+            "load_average": os.getloadavg()[0]}
+
+
+def tree_builds(counts, res, seed, repeats, out):
+    from slc import scenes
+    from slc.backend import mi
+    from slc.lights import LightSet
+    from slc.scenes.builtin import room
+
+    rows = []
+    for name, load in [*((f"room-{n}", lambda n=n: mi.load_dict(room(n, res=res, seed=seed))) for n in counts),
+                       ("zoo-scale-3", lambda: scenes.load("zoo-scale-3", res))]:
+        row = tree_build(name, LightSet(load()), repeats)
+        rows.append(row)
+        print(f"{name:14s} {row['lights']:9d} lights  build CPU s {row['cpu_seconds']}  "
+              f"numpy peak {row['numpy_peak_mb']:.0f} MB (keeps {row['numpy_kept_mb']:.0f})", flush=True)
+    with open(out, "w") as f:
+        json.dump({"res": list(res), "seed": seed, "repeats": repeats, "rows": rows}, f, indent=1)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--lights", default="10000,100000,1000000", help="light counts N, comma-separated")
@@ -67,9 +121,14 @@ def main():
     ap.add_argument("--passes", type=int, default=32, help="timed passes (after two that compile)")
     ap.add_argument("--seed", type=int, default=3, help="the room's seed")
     ap.add_argument("--out", default="benchmarks/results/slc_scale.json")
+    ap.add_argument("--tree-build", action="store_true", help="time the sphere tree build alone (module docstring)")
+    ap.add_argument("--repeats", type=int, default=5, help="--tree-build: builds per scene")
     ap.add_argument("--worker", nargs=2, metavar=("SAMPLER", "N"), help=argparse.SUPPRESS)
     a = ap.parse_args()
     res = tuple(map(int, a.res.split("x")))
+    if a.tree_build:
+        tree_builds([int(n) for n in a.lights.split(",")], res, a.seed, a.repeats, a.out)
+        return
     if a.worker:
         row = worker(a.worker[0], int(a.worker[1]), res, a.max_depth, a.spp, a.passes, a.seed)
         print("ROW " + json.dumps(row), flush=True)
