@@ -77,11 +77,12 @@ def test_scale_light_count_follows_the_seed():
     assert extent[0] > 70 and extent[2] > 70, "lights spread over a large floor plan"
 
 
-def test_light_arrays_are_numpys_own_expressions():
+@pytest.mark.parametrize("name", ["zoo-scale-4", "zoo-strings-0"])  # tilted bulbs: every component counts
+def test_light_arrays_are_numpys_own_expressions(name):
     """LightSet spells its cross products, dots and norms out per component (several times faster
     at 10^6 lights): on a zoo scene its per-light arrays are np.cross's, np.linalg.norm's and
     mean's bit for bit."""
-    _, L = loaded("zoo-scale-4")
+    _, L = loaded(name)
     P = np.stack([L.np_p0, L.np_p1, L.np_p2], axis=1)
     cross = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     length = np.linalg.norm(cross, axis=1)
