@@ -13,8 +13,9 @@ memory, so the walk only offers survivors to a reservoir and shading happens aft
 
 Both work on lanes of Dr.Jit arrays; a reservoir's state is a tuple so it can ride in a
 ``dr.while_loop``. An offer is a symbolic ``if`` on ``hit``: inside a walk its uniforms and arithmetic
-run only for packets where a lane meets a survivor, and most nodes visited are not survivors (the
-walk took 20-35 % less time than with the offer evaluated at every node). Each offer draws two float32 uniforms from the sampler and makes them one 46-bit
+run only for packets where a lane meets a survivor, and most nodes visited are not survivors (a pass
+took 0.71-1.04x the time of one with the offer evaluated at every node, median 0.83x over five scenes:
+``benchmarks/pass_ab.py``, docs/slc.md). Each offer draws two float32 uniforms from the sampler and makes them one 46-bit
 number (``draws.fixed_point``): with one (23 bits) the uniform reservoir's slot favoured
 some survivors by up to 6e-3 at 10^5 offers, and the weighted one could not take a light of 1e-9
 of the total but with the chance 2^-23 of u = 0 (expected weight 119 instead of 1). The weighted

@@ -1,0 +1,99 @@
+"""Pass time of two checkouts side by side: the same scenes and samplers, one pass at a time, round robin.
+
+Each (code, scene) pair lives in a worker process of its own, running the code of ``--old-src`` or
+``--new-src`` (``src`` folders of git worktrees), and the driver asks the workers for one pass at a
+time, round robin over every (code, scene, sampler): load on a shared machine then moves all of them
+alike, where two runs one after the other drift by tens of percent. The first two passes of each
+compile and are left out; the figure is the median ms per pass and the ratio new / old per scene and
+sampler. Images are not compared (a change may draw other random numbers).
+
+    git worktree add --detach /tmp/old OLD_COMMIT && git worktree add --detach /tmp/new HEAD
+    .venv/bin/python benchmarks/pass_ab.py --old-src /tmp/old/src --new-src /tmp/new/src \\
+        --scenes building-5k zoo-windows-0 --samplers slc --out benchmarks/results/NAME.json
+"""
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+
+
+def worker(scene, res, depth, specs):
+    """Serve passes of one scene: reads 'SPEC INDEX' lines, answers each with its ms."""
+    from slc import experiments, session
+    from slc.backend import dr
+    from slc.render import render_pass
+
+    job = session.Job(experiments.job_config(scene, res, depth))
+    integ = {s: job.integrator(experiments.parse_spec(s).name, **experiments.parse_spec(s).options) for s in specs}
+    print("READY", flush=True)
+    for line in sys.stdin:
+        spec, index = line.split()
+        t0 = time.perf_counter()
+        render_pass(job.scene, integ[spec], 1, int(index), 1)
+        dr.sync_thread()
+        print(json.dumps({"ms": 1000 * (time.perf_counter() - t0)}), flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--old-src", help="src folder of the earlier code")
+    ap.add_argument("--new-src", help="src folder of the later code")
+    ap.add_argument("--scenes", nargs="+", help="scene names (built-ins, zoo-KIND-SEED)")
+    ap.add_argument("--samplers", nargs="+", default=["slc"], help="sampler specs, NAME[:opt=val,...] (default: slc)")
+    ap.add_argument("--res", default="160x90", help="WxH (default: 160x90)")
+    ap.add_argument("--max-depth", type=int, default=3, help="path vertices (default: 3)")
+    ap.add_argument("--rounds", type=int, default=12, help="timed passes per (code, scene, sampler), after 2 (default: 12)")
+    ap.add_argument("--out", help="JSON file")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    res = tuple(map(int, a.res.split("x")))
+    if a.worker:
+        return worker(a.worker, res, a.max_depth, a.samplers)
+    if not (a.old_src and a.new_src and a.scenes and a.out):
+        ap.error("--old-src, --new-src, --scenes and --out are required")
+    codes = {"old": os.path.abspath(a.old_src), "new": os.path.abspath(a.new_src)}
+    procs = {}
+    for code, src in codes.items():
+        for scene in a.scenes:
+            env = {**os.environ, "PYTHONPATH": src}
+            p = subprocess.Popen([sys.executable, __file__, "--worker", scene, "--res", a.res, "--max-depth",
+                                  str(a.max_depth), "--samplers", *a.samplers],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+            if p.stdout.readline().strip() != "READY":
+                raise SystemExit(f"worker {code}/{scene} failed to start")
+            procs[code, scene] = p
+    ms = {(c, sc, s): [] for (c, sc) in procs for s in a.samplers}
+    for r in range(a.rounds + 2):
+        for (c, sc, s) in ms:
+            p = procs[c, sc]
+            p.stdin.write(f"{s} {r}\n")
+            p.stdin.flush()
+            reply = json.loads(p.stdout.readline())
+            if r >= 2:
+                ms[c, sc, s].append(reply["ms"])
+        print(f"round {r + 1}/{a.rounds + 2}", file=sys.stderr, flush=True)
+    for p in procs.values():
+        p.stdin.close()
+        p.wait()
+    rows = []
+    for sc in a.scenes:
+        for s in a.samplers:
+            old, new = statistics.median(ms["old", sc, s]), statistics.median(ms["new", sc, s])
+            rows.append({"scene": sc, "sampler": s, "old_ms": round(old, 1), "new_ms": round(new, 1),
+                         "new_over_old": round(new / old, 3), "old_pass_ms": [round(v, 1) for v in ms["old", sc, s]],
+                         "new_pass_ms": [round(v, 1) for v in ms["new", sc, s]]})
+            print(f"{sc:16s} {s:10s} old {old:7.1f} ms  new {new:7.1f} ms  new/old {new / old:5.3f}")
+    out = {"old_src": a.old_src, "new_src": a.new_src, "res": list(res), "max_depth": a.max_depth,
+           "rounds": a.rounds, "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+           "date": time.strftime("%Y-%m-%d %H:%M"), "load_average": os.getloadavg()[0], "results": rows}
+    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
+    with open(a.out, "w") as f:
+        json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
