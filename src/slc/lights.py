@@ -146,7 +146,8 @@ def _shading_cone(N):
     """-> (axis, spread) of rows of three normals (n, 3, 3): the unit direction of their unit
     vectors' sum and the largest angle between it and any of them (exactly that normal and 0 when
     the three are equal; spread pi where a normal is zero). The angles are computed only where the
-    normals differ: a mesh without vertex normals has its face normal three times."""
+    normals differ; rows of one normal (n, 1, 3) stand for three equal ones (a mesh without vertex
+    normals: its face normal)."""
     same = np.all(N == N[:, :1], axis=(1, 2))
     axis, spread = np.empty((len(N), 3)), np.zeros(len(N))
     with np.errstate(invalid="ignore", divide="ignore"):
