@@ -38,6 +38,36 @@ def worker(scene, res, depth, specs):
         print(json.dumps({"ms": 1000 * (time.perf_counter() - t0)}), flush=True)
 
 
+def start(args, src):
+    """A worker process of this script's ``args`` running the code of ``src``, once it said READY
+    (its first line, optionally followed by a JSON payload) -> (process, the payload text)."""
+    p = subprocess.Popen([sys.executable, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                         env={**os.environ, "PYTHONPATH": os.path.abspath(src)})
+    line = p.stdout.readline()
+    if not line.startswith("READY"):
+        raise SystemExit(f"worker {' '.join(args)} failed to start")
+    return p, line[5:].strip()
+
+
+def round_robin(procs, samplers, rounds):
+    """Ask each worker (``procs``: (code, scene) -> process) for one pass per sampler in turn, for
+    rounds + 2 rounds; -> {(code, scene, sampler): its replies, the two compiling rounds left out}."""
+    replies = {(c, sc, s): [] for (c, sc) in procs for s in samplers}
+    for r in range(rounds + 2):
+        for (c, sc, s) in replies:
+            p = procs[c, sc]
+            p.stdin.write(f"{s} {r}\n")
+            p.stdin.flush()
+            reply = json.loads(p.stdout.readline())
+            if r >= 2:
+                replies[c, sc, s].append(reply)
+        print(f"round {r + 1}/{rounds + 2}", file=sys.stderr, flush=True)
+    for p in procs.values():
+        p.stdin.close()
+        p.wait()
+    return replies
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--old-src", help="src folder of the earlier code")
@@ -56,29 +86,10 @@ def main():
     if not (a.old_src and a.new_src and a.scenes and a.out):
         ap.error("--old-src, --new-src, --scenes and --out are required")
     codes = {"old": os.path.abspath(a.old_src), "new": os.path.abspath(a.new_src)}
-    procs = {}
-    for code, src in codes.items():
-        for scene in a.scenes:
-            env = {**os.environ, "PYTHONPATH": src}
-            p = subprocess.Popen([sys.executable, __file__, "--worker", scene, "--res", a.res, "--max-depth",
-                                  str(a.max_depth), "--samplers", *a.samplers],
-                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
-            if p.stdout.readline().strip() != "READY":
-                raise SystemExit(f"worker {code}/{scene} failed to start")
-            procs[code, scene] = p
-    ms = {(c, sc, s): [] for (c, sc) in procs for s in a.samplers}
-    for r in range(a.rounds + 2):
-        for (c, sc, s) in ms:
-            p = procs[c, sc]
-            p.stdin.write(f"{s} {r}\n")
-            p.stdin.flush()
-            reply = json.loads(p.stdout.readline())
-            if r >= 2:
-                ms[c, sc, s].append(reply["ms"])
-        print(f"round {r + 1}/{a.rounds + 2}", file=sys.stderr, flush=True)
-    for p in procs.values():
-        p.stdin.close()
-        p.wait()
+    procs = {(code, scene): start([__file__, "--worker", scene, "--res", a.res, "--max-depth", str(a.max_depth),
+                                   "--samplers", *a.samplers], src)[0]
+             for code, src in codes.items() for scene in a.scenes}
+    ms = {key: [x["ms"] for x in v] for key, v in round_robin(procs, a.samplers, a.rounds).items()}
     rows = []
     for sc in a.scenes:
         for s in a.samplers:

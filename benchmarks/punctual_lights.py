@@ -27,12 +27,13 @@ import json
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 
 import numpy as np
+
+from pass_ab import round_robin, start
 
 SAMPLERS = ("uniform", "bvh", "slc")
 HALL = (60.0, 3.0, 40.0)   # x, height, z (metres)
@@ -130,29 +131,12 @@ def main():
     procs, summaries = {}, {}
     for code, src in codes.items():
         for kind, path in paths.items():
-            env = {**os.environ, "PYTHONPATH": os.path.abspath(src)}
-            p = subprocess.Popen([sys.executable, __file__, "--worker", path, "--res", a.res,
-                                  "--max-depth", str(a.max_depth)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                 text=True, env=env)
-            line = p.stdout.readline()
-            if not line.startswith("READY "):
-                raise SystemExit(f"worker {code}/{kind} failed to start")
-            procs[code, kind], summaries[f"{code}/{kind}"] = p, json.loads(line[6:])
-    ms = {(c, k, s): [] for (c, k) in procs for s in SAMPLERS}
-    means = {key: [] for key in ms}
-    for r in range(a.rounds + 2):
-        for (c, k, s) in ms:
-            p = procs[c, k]
-            p.stdin.write(f"{s} {r}\n")
-            p.stdin.flush()
-            reply = json.loads(p.stdout.readline())
-            if r >= 2:
-                ms[c, k, s].append(reply["ms"])
-                means[c, k, s].append(reply["mean"])
-        print(f"round {r + 1}/{a.rounds + 2}", file=sys.stderr, flush=True)
-    for p in procs.values():
-        p.stdin.close()
-        p.wait()
+            procs[code, kind], payload = start([__file__, "--worker", path, "--res", a.res,
+                                                "--max-depth", str(a.max_depth)], src)
+            summaries[f"{code}/{kind}"] = json.loads(payload)
+    replies = round_robin(procs, SAMPLERS, a.rounds)
+    ms = {key: [x["ms"] for x in v] for key, v in replies.items()}
+    means = {key: [x["mean"] for x in v] for key, v in replies.items()}
     rows = []
     for c in codes:
         for s in SAMPLERS:

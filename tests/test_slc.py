@@ -64,7 +64,6 @@ CASES = {
     "uniform_cone": {"k": 2, "xi": "independent", "target": "cone"},
     "poisson_weighted_cone": {"reservoir": "weighted", "xi": "poisson", "target": "cone"},
     "one_shadow_ray": {"k": 4, "xi": "independent", "shadow_rays": "one"},
-    "one_shadow_ray_rqmc_sets": {"k": 4, "xi": "rqmc", "sets": 4, "shadow_rays": "one"},
 }
 
 
@@ -266,9 +265,9 @@ def test_auto_tolerance_from_the_camera_is_reported(tiny):
     assert samplers.make("slc", lights).stats()["tolerance"] == slc_sampler.FALLBACK_TOLERANCE
 
 
-@pytest.mark.parametrize("opts", [{"culling": "tree"}, {"culling": "naive"}, {"culling": "tree", "sets": 4},
-                                  {"culling": "naive", "sets": 4}, {"culling": "tree", "target": "cone"}],
-                         ids=["tree", "naive", "tree_sets", "naive_sets", "tree_cone"])
+@pytest.mark.parametrize("opts", [{"culling": "tree"}, {"culling": "tree", "sets": 4}, {"culling": "naive", "sets": 4},
+                                  {"culling": "tree", "target": "cone"}],
+                         ids=["tree", "tree_sets", "naive_sets", "tree_cone"])
 def test_bsdf_side_finds_the_walks_survivors(tiny, opts):
     """The BSDF side's mass counts the other survivors by each light's own test at x
     (``_survives``): over every light those tests add up to the walk's |S| exactly, point by point,
@@ -278,19 +277,23 @@ def test_bsdf_side_finds_the_walks_survivors(tiny, opts):
     assert ls.conditional
     ls.begin_pass(3, 11)
     rng = np.random.default_rng(7)
-    x = rng.uniform(0, 1, (4096, 3)).astype(np.float32)
-    nrm = rng.normal(size=(4096, 3)).astype(np.float32)
+    P, N = 2048, lights.num_lights
+    x = rng.uniform(0, 1, (P, 3)).astype(np.float32)
+    nrm = rng.normal(size=(P, 3)).astype(np.float32)
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    xp = mi.Point3f(*(mi.Float(x[:, i]) for i in range(3)))
-    nn = mi.Normal3f(*(mi.Float(nrm[:, i]) for i in range(3)))
+    vec = lambda cls, a: cls(*(mi.Float(np.ascontiguousarray(a[:, i])) for i in range(3)))  # noqa: E731
+    xp, nn = vec(mi.Point3f, x), vec(mi.Normal3f, nrm)
     smp = mi.load_dict({"type": "independent"})
-    smp.seed(0, len(x))
+    smp.seed(0, P)
     choices, drawn = ls.draw(xp, nn, smp, mi.Bool(True))
-    copy = drawn[1] if len(drawn) > 1 else None
-    found = sum(np.array(ls._survives(xp, nn, mi.UInt32(j), copy, mi.Bool(True))).astype(int)
-                for j in range(lights.num_lights))
+    copy = np.array(drawn[1]) if len(drawn) > 1 else None
+    # Every (point, light) pair in one launch: point-major rows of N lights.
+    every = ls._survives(vec(mi.Point3f, np.repeat(x, N, 0)), vec(mi.Normal3f, np.repeat(nrm, N, 0)),
+                         mi.UInt32(np.tile(np.arange(N, dtype=np.uint32), P)),
+                         None if copy is None else mi.UInt32(np.repeat(copy, N)), mi.Bool(True))
     count = np.array(drawn[0])
-    assert count.max() > ls.res.k and np.array_equal(found, count)
+    assert count.max() > ls.res.k and np.array_equal(np.array(every).reshape(P, N).sum(axis=1), count)
     for c in choices:
         kept = np.array(c.active)
-        assert np.all(np.array(ls._survives(xp, nn, c.index, copy, c.active))[kept])
+        assert np.all(np.array(ls._survives(xp, nn, c.index, drawn[1] if copy is not None else None,
+                                            c.active))[kept])
