@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 class LightChoice:
     index: mi.UInt32   # light index into the LightSet
     weight: mi.Float   # Monte Carlo weight (0 where not active)
-    mass: mi.Float     # deterministic selection mass m_i(x) for MIS
+    mass: mi.Float     # selection mass m_i(x) for MIS (given the draw: ``mass``'s ``drawn``)
     active: mi.Bool
 
 
