@@ -28,7 +28,7 @@ def worker(scene, res, depth, specs):
     from slc.render import render_pass
 
     job = session.Job(experiments.job_config(scene, res, depth))
-    integ = {s: job.integrator(experiments.parse_spec(s).name, **experiments.parse_spec(s).options) for s in specs}
+    integ = {s.text: job.integrator(s.name, **s.options) for s in map(experiments.parse_spec, specs)}
     print("READY", flush=True)
     for line in sys.stdin:
         spec, index = line.split()

@@ -75,6 +75,11 @@ def spawn_ray_between(si, y, n_y):
     return mi.Ray3f(o, d / dist, dist * (1.0 - SHADOW_EPSILON), si.time, si.wavelengths)
 
 
+def visible(scene, si, y, n_y, active):
+    """``active`` where nothing blocks the shadow ray from ``si`` to y (``spawn_ray_between``)."""
+    return active & ~scene.ray_test(spawn_ray_between(si, y, n_y), active)
+
+
 class SlcPathIntegrator(mi.SamplingIntegrator):
     def __init__(self, props=mi.Properties()):
         super().__init__(props)
@@ -143,8 +148,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         (resampled importance sampling of the sum; no extra variance where all are visible or none)."""
         parts = [self._unshadowed(si, bsdf, c, sampler.next_2d(active), active) for c in choices]
         if not one_ray or len(parts) == 1:
-            return sum((dr.select(y.ok & ~scene.ray_test(spawn_ray_between(si, y.p, y.n), y.ok), F, 0.0)
-                        for y, F in parts), mi.Spectrum(0.0))
+            return sum((dr.select(visible(scene, si, y.p, y.n, y.ok), F, 0.0) for y, F in parts), mi.Spectrum(0.0))
         lum = [dr.max(F) for _, F in parts]
         total = sum(lum[1:], lum[0])
         u = sampler.next_1d(active) * total
@@ -155,15 +159,13 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             p, n, ok = dr.select(take, yj.p, p), dr.select(take, yj.n, n), dr.select(take, yj.ok, ok)
             F, pick = dr.select(take, Fj, F), dr.select(take, lj, pick)
             below += lj
-        ok &= pick > 0
-        ok &= ~scene.ray_test(spawn_ray_between(si, p, n), ok)
-        return dr.select(ok, F * (total / pick), 0.0)
+        return dr.select(visible(scene, si, p, n, ok & (pick > 0)), F * (total / pick), 0.0)
 
     def _infinite_nee(self, scene, emitter, si, bsdf, sampler, active):
         """One sample of an infinite emitter's own ``sample_direction`` (mass 1)."""
         ds, w = emitter.sample_direction(si, sampler.next_2d(active), active)
         ok = active & (ds.pdf > 0)
-        ok &= ~scene.ray_test(spawn_ray_between(si, ds.p, mi.Normal3f(0.0)), ok)
+        ok = visible(scene, si, ds.p, mi.Normal3f(0.0), ok)
         f, pf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(ds.d), ok)
         w_mis = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, pf))
         return dr.select(ok, f * w * w_mis, 0.0)
@@ -187,7 +189,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
 
         def body(k, acc):
             y = lights.sample_directional(k, si, active)
-            ok = active & ~scene.ray_test(spawn_ray_between(si, y.p, y.n), active)
+            ok = visible(scene, si, y.p, y.n, active)
             f = bsdf.eval(mi.BSDFContext(), si, si.to_local(y.d), ok)
             return k + 1, acc + dr.select(ok, f * y.weight, 0.0)
 

@@ -312,12 +312,14 @@ class SLCSampler(LightSampler):
             p = self.survival(x, light, ok)
             m = self.light_samples * (p / c if self.conditional else p)
             out.append(LightChoice(light, dr.select(ok & (p > 0), c / p, 0.0), m, ok))
-        if not self.conditional:
-            return out, ()
-        return out, (state[0],) + (() if copy is None else (copy,))
+        return out, self._drawn(state[0], copy)
 
     def undrawn(self):
-        return () if not self.conditional else (mi.UInt32(0),) + (() if self.sets == 1 else (mi.UInt32(0),))
+        return self._drawn(mi.UInt32(0), None if self.sets == 1 else mi.UInt32(0))
+
+    def _drawn(self, count, copy):
+        """What ``mass`` needs of a draw: (|S|, its xi set if there are several), with the conditional mass."""
+        return () if not self.conditional else (count,) + (() if copy is None else (copy,))
 
     def sample(self, x, n, sampler, active):
         return self.draw(x, n, sampler, active)[0]
