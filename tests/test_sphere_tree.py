@@ -5,7 +5,7 @@ import pytest
 
 from slc import ranges
 from slc.backend import dr, mi
-from slc.sphere_tree import _FACE_LIGHT, SphereTree, faces_away, in_range
+from slc.sphere_tree import SphereTree, faces_away, in_range
 
 
 def _f(a):
@@ -36,8 +36,7 @@ def tree_survivors(tree, x, centers, bounds, rng, copy=None):
 
 def brute_survivors(x, centers, bounds, rng, normals=None, cone=None):
     """The same float32 tests, evaluated for every (point, light) pair in Dr.Jit: in range, and
-    (with ``normals``, ``cone`` = cos theta_o per light: 1 one-sided, -1 every direction) not
-    facing away."""
+    (with ``normals``, ``cone`` per light: 1 one-sided, -1 every direction) not facing away."""
     n_pts, n_lights = len(x), len(centers)
     i = dr.arange(mi.UInt32, n_pts * n_lights)
     xp, lid = i // n_lights, i % n_lights
@@ -46,7 +45,7 @@ def brute_survivors(x, centers, bounds, rng, normals=None, cone=None):
     hit = in_range(d, R, dr.gather(mi.Float, _f(rng), lid))
     if normals is not None:
         w = dr.gather(mi.Vector3f, mi.Vector3f(_p(normals)), lid)
-        hit &= ~faces_away(px, c, R, w, dr.gather(mi.Float, _f(cone), lid), _FACE_LIGHT)
+        hit &= ~faces_away(px, c, R, w, dr.gather(mi.Float, _f(cone), lid))
     return np.array(mi.UInt32(hit)).reshape(n_pts, n_lights)
 
 
@@ -178,7 +177,7 @@ def _facing_lights(n, rng, spread):
 
 @pytest.mark.parametrize("spread", [0.0, 0.3, 10.0])
 def test_orientation_culling_equals_brute_force(spread):
-    """With normal cones the tree still returns exactly the brute-force survivors (in range and
+    """With one-sided lights the tree still returns exactly the brute-force survivors (in range and
     not facing away), and the orientation test removes survivors that the range test keeps."""
     rng = np.random.default_rng(5)
     c, b, nrm, cone = _facing_lights(400, rng, spread)
@@ -203,31 +202,11 @@ def test_lights_culled_by_orientation_cannot_light_the_point():
     assert np.all(np.sum((x[p] - c[li]) * nrm[li], axis=1) + b[li] < 0)
 
 
-def test_node_cones_hold_their_lights_normals():
-    """Every node's stored cone (float32 axis, cos theta_o) holds the float32 normal of every
-    light below it, and its static sphere holds their bounding spheres."""
-    from slc.sphere_tree import NO_LIGHT
-    rng = np.random.default_rng(7)
-    c, b, nrm, cone = _facing_lights(500, rng, 0.4)
-    tree = SphereTree(c, radii=b, normals=nrm, cone_angles=np.where(cone < 0, np.pi, 0.0))
-    rec = np.array(tree.node_static, np.float64).reshape(-1, 8)
-    n32 = nrm.astype(np.float32).astype(np.float64)
-    c32 = c.astype(np.float32).astype(np.float64)
-    for i in np.nonzero(tree.np_light == NO_LIGHT)[0][::7]:
-        below = tree.np_light[i:tree.np_skip[i]]
-        below = below[below != NO_LIGHT]
-        w, cos_o = rec[i, 4:7], rec[i, 7]
-        if cos_o > -1:
-            assert np.all(n32[below] @ w / np.linalg.norm(w) >= cos_o) and np.all(cone[below] > 0)
-        assert np.all(np.linalg.norm(c32[below] - rec[i, :3], axis=1) + b[below] <= rec[i, 3])
-
-
 def reference_build(centers, lights, radii, normals, cone_angles):
     """The build spelled out one node at a time (recursive, preorder), the same float arithmetic:
     -> (topology (light, skip, parent, depth) per node, static record per node, {inner node:
     (front, reach, pad)} of the refit)."""
-    from slc.light_bounds import cone_union
-    from slc.sphere_tree import _ABS, _CONE_PAD, _COORD, _REL, NO_LIGHT, SKIP, _length, _up, _up32, morton_codes
+    from slc.sphere_tree import _ABS, _COORD, NO_LIGHT, SKIP, _length, _up32, morton_codes
     order = np.argsort(morton_codes(centers[lights]), kind="stable")
     codes, lights = morton_codes(centers[lights])[order], lights[order]
     f32 = lambda a: np.float32(a).astype(np.float64)  # noqa: E731
@@ -251,18 +230,11 @@ def reference_build(centers, lights, radii, normals, cone_angles):
     build(0, len(lights), 0, 0)
     M = len(topo)
     center = [f32(0.5 * (box[i][0] + box[i][1])) for i in range(M)]
-    G, axis, theta = np.zeros(M), np.zeros((M, 3)), np.full(M, np.pi)
+    G, axis, flag = np.zeros(M), np.zeros((M, 3)), np.zeros(M)  # inner nodes: zeros
     for i in range(M):
         if i not in kids:
             G[i] = f32(radii[topo[i][0]])
-            axis[i], theta[i] = normals[topo[i][0]], cone_angles[topo[i][0]]
-    for i in range(M - 1, -1, -1):  # preorder backwards: children before parents
-        if i in kids:
-            a, b = kids[i]
-            g = max(_length(center[a] - center[i]) + G[a], _length(center[b] - center[i]) + G[b])
-            G[i] = _up(g * (1 + _REL) + _ABS)
-            w, t = cone_union(axis[a][None], theta[a:a + 1], axis[b][None], theta[b:b + 1])
-            axis[i], theta[i] = w[0], min(t[0], np.pi)
+            axis[i], flag[i] = normals[topo[i][0]], cone_angles[topo[i][0]] < np.pi
     refit = {}
     for i in kids:
         front = []
@@ -273,9 +245,7 @@ def reference_build(centers, lights, radii, normals, cone_angles):
             front.append(node)
         reach = [_up32((_length(center[d] - center[i]) + (0.0 if d in kids else G[d])) * (1 + 1e-7)) for d in front]
         refit[i] = (front, reach, _up32(_ABS + _COORD * np.abs(center[i]).sum()))
-    cos_o = [(-1.0 if theta[i] + _CONE_PAD >= np.pi else np.cos(theta[i] + _CONE_PAD)) if i in kids
-             else (-1.0 if theta[i] >= np.pi else 1.0) for i in range(M)]
-    static = np.array([[*center[i], G[i], *axis[i], cos_o[i]] for i in range(M)], np.float32)
+    static = np.array([[*center[i], G[i], *axis[i], flag[i]] for i in range(M)], np.float32)
     return np.array(topo, np.uint32), static, refit
 
 

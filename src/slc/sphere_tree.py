@@ -25,21 +25,15 @@ share the topology, the centres and the cones, and differ only in their radii, i
 the copies of one node are adjacent (copy m of node j is entry j * copies + m; one packet gather
 and one packet scatter per node in the refit).
 
-Orientation: every node also stores a cone bounding its one-sided emitters' normals (axis w, half
-angle theta_o; a light that emits in all directions has theta_o = pi) and a static sphere (c_N, G)
-around its lights' bounding spheres. No point of a light below N can light x when
-
-    max over y in the sphere, n in the cone of  n . (x - y)  =  |x - c| cos(max(phi - theta_o, 0)) + G  <=  -mu,
-
-phi the angle between w and x - c: then every light below faces away from x, its contribution is
-exactly 0, and the subtree is skipped (``faces_away``; mu, a margin for float32 rounding, is larger
-at inner nodes than at leaves, so that a culled node always holds only lights whose own test
-culls them). A light alone is the same test with its own normal, theta_o = 0 and G = R_i: x lies
-behind the light's plane by more than R_i + mu.
+Orientation: a one-sided emitter cannot light a point behind it, so a leaf whose light faces
+away from x is not a survivor (an exact zero: ``faces_away``, the light's plane pushed back by its
+bounding radius R_i and a float32 margin mu). Inner nodes are not tested for it: a cone of their
+lights' normals culled at most 5 % of the nodes a walk visits on 14 built-in and zoo scenes, and
+that test took about a third of the time of a node's visit (docs/slc.md).
 
 A node is one 4-word topology record (light, skip, parent, depth) and one 8-float static record
-(c, G, w, cos theta_o; a leaf's is its light's centre, R_i and normal), read by packet gathers, and
-one radius per copy.
+(c, R, normal, one-sided flag: a leaf's light's centre, bounding radius and normal; an inner
+node's centre and zeros), read by packet gathers, and one radius per copy.
 
 ``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
 test: the random-range test of this module (``walk``) or the per-point roulette of
@@ -51,7 +45,6 @@ import time
 import numpy as np
 
 from slc.backend import dr, mi, records
-from slc.light_bounds import cone_union
 
 NO_LIGHT = 0xFFFFFFFF
 # Node radii are inflated so that float32 rounding in the refit can never make a node exclude a
@@ -59,9 +52,8 @@ NO_LIGHT = 0xFFFFFFFF
 # rounding), absolute, and relative to the centre's coordinates (|c|_1 * 2^-21, 16 half-ulps: the
 # distance to a float32 centre has an error that grows with |c|, not with the radius).
 _REL, _ABS, _COORD = 1e-5, 1e-6, 2.0 ** -21
-#: Margins of the orientation test relative to |x - c|_1-scale quantities (module docstring):
-#: a light's own and a node's; the gap between them covers both tests' float32 rounding.
-_FACE_LIGHT, _FACE_NODE = 1e-5, 3e-5
+#: Margin of the orientation test relative to |x - c|_1-scale quantities (module docstring).
+_FACE_MARGIN = 1e-5
 #: A node's radius is refit from its descendants this many levels down (or the leaves above them):
 #: one level (the children) lets the distances between centres add up along every path, and the
 #: spheres grow by ~0.7 of their extent (measured: 139 nodes per walk on building-5k, against 106
@@ -69,9 +61,6 @@ _FACE_LIGHT, _FACE_NODE = 1e-5, 3e-5
 SKIP = 3
 #: Nodes whose refit reaches are computed at once: bounds the build's float64 temporaries (~6 MB).
 _CHUNK = 1 << 15
-#: Widening of a node's normal cone (radians): its float32 axis and cosine still hold every
-#: light's float32 normal.
-_CONE_PAD = 1e-4
 
 
 def _spread(v):
@@ -136,18 +125,13 @@ def in_range(dist, bound_radius, rng):
     return dist - bound_radius < rng
 
 
-def faces_away(x, c, g, w, cos_o, margin):
-    """No point within g of c emitting along a normal within theta_o of w lights x (module docstring).
-
-    ``margin``: ``_FACE_LIGHT`` for a light, ``_FACE_NODE`` for a node. A light that emits in all
-    directions (cos_o = -1) never faces away."""
+def faces_away(x, c, radius, n, one_sided):
+    """A one-sided light (``one_sided`` > 0) of centre c, bounding radius R and unit normal n cannot
+    light x: x lies behind its plane by more than R + mu, n . (x - c) + R <= -mu (module docstring).
+    Any other (one_sided <= 0: it emits in every direction) never faces away."""
     v = x - c
-    d = dr.norm(v)
-    along = dr.dot(w, v)
-    sin_o = dr.safe_sqrt(1.0 - dr.square(cos_o))
-    reach = dr.select(along >= d * cos_o, d, along * cos_o + dr.safe_sqrt(dr.square(d) - dr.square(along)) * sin_o)
-    mu = margin * (dr.abs(v.x) + dr.abs(v.y) + dr.abs(v.z) + g + dr.abs(x.x) + dr.abs(x.y) + dr.abs(x.z))
-    return reach + g <= -mu
+    mu = _FACE_MARGIN * (dr.abs(v.x) + dr.abs(v.y) + dr.abs(v.z) + radius + dr.abs(x.x) + dr.abs(x.y) + dr.abs(x.z))
+    return (one_sided > 0) & (dr.dot(n, v) + radius <= -mu)
 
 
 def copy_entry(i, copies, copy):
@@ -185,11 +169,6 @@ def _up32(v):
     """float64 -> the float32 values at or above it."""
     f = np.asarray(v, np.float64).astype(np.float32)
     return np.nextafter(f, np.float32(np.inf), out=f, where=f < v)
-
-
-def _up(v):
-    """float64 -> the float32 values at or above it (as float64)."""
-    return _up32(v).astype(np.float64)
 
 
 class SphereTree:
@@ -252,7 +231,8 @@ class SphereTree:
         self.build_seconds = time.perf_counter() - t0
 
     def _static(self, centers, radii, normals, cone_angles, levels):
-        """Static node records (centre, G, cone) and the per-level refit constants.
+        """Static node records (centre; a leaf's R, normal and one-sided flag) and the per-level
+        refit constants.
 
         Computed in level order (the nodes of each depth side by side, in ``levels``' order): the
         children of a depth's inner nodes are two slices of the next depth (left, right) and a
@@ -264,15 +244,16 @@ class SphereTree:
         start = np.cumsum([0] + [len(ids) for ids, _ in levels])
         leaves = np.flatnonzero(leaf)
         lid = self.np_light[node[leaves]].astype(np.int64)
-        c32 = lambda a: np.asarray(a, np.float32).astype(np.float64)  # noqa: E731
-        lo, hi = np.empty((M, 3)), np.empty((M, 3))  # every inner node's is set below, from its children
-        G, axis, theta = np.zeros(M), np.zeros((M, 3)), np.full(M, math.pi)
-        lo[leaves] = hi[leaves] = np.take(centers, lid, axis=0)
+        # The record: a leaf's R is exactly its light's float32 R (the in_range test's); a one-sided
+        # flag 1 for a light of one normal (theta_o < pi), 0 for an inner node or a light without one.
+        rec = np.zeros((M, 8), np.float32)
         if radii is not None:
-            G[leaves] = c32(np.take(np.asarray(radii, np.float64), lid))
+            rec[leaves, 3] = np.take(np.asarray(radii, np.float64), lid)
         if normals is not None:
-            axis[leaves] = np.take(np.asarray(normals, np.float64), lid, axis=0)
-            theta[leaves] = np.take(np.asarray(cone_angles, np.float64), lid)
+            rec[leaves, 4:7] = np.take(np.asarray(normals, np.float64), lid, axis=0)
+            rec[leaves, 7] = np.take(np.asarray(cone_angles, np.float64), lid) < math.pi
+        lo, hi = np.empty((M, 3)), np.empty((M, 3))  # every inner node's is set below, from its children
+        lo[leaves] = hi[leaves] = np.take(centers, lid, axis=0)
         del lid
         # Per depth with inner nodes, deepest first: their level-order indices and their children's slices.
         steps = []
@@ -289,24 +270,9 @@ class SphereTree:
         center = lo  # the box's middle in float32 (a leaf's: its light's own float32 centre)
         del lo
         left, right = np.arange(M, dtype=np.int32), np.arange(M, dtype=np.int32)  # a node's children; a leaf's: itself
-        for inner, a, b in steps:  # static G (the cone test's sphere) and cones
+        for inner, a, b in steps:
             left[inner], right[inner] = np.arange(a.start, a.stop), np.arange(b.start, b.stop)
-            c = np.take(center, inner, axis=0)
-            g = np.maximum(_length(center[a] - c) + G[a], _length(center[b] - c) + G[b])
-            G[inner] = _up(g * (1 + _REL) + _ABS)
-            if normals is not None:
-                w, t = cone_union(axis[a], theta[a], axis[b], theta[b])
-                axis[inner], theta[inner] = w, np.minimum(t, math.pi)
-        # The record (a leaf's G: exactly its light's float32 R, the in_range test's), filled as
-        # the float64 arrays are done with, which are then released: they set the build's peak memory.
-        rec = np.empty((M, 8), np.float32)
-        rec[:, 3], rec[:, 4:7], rec[:, 7] = G, axis, -1.0  # cos_o -1: every direction (and every leaf without normals)
-        t = theta[~leaf] + _CONE_PAD
-        rec[~leaf, 7] = np.where(t >= math.pi, -1.0, np.cos(t))
-        if normals is not None:
-            rec[leaves, 7] = np.where(theta[leaves] >= math.pi, -1.0, 1.0)
-        g_leaf = np.where(leaf, G, 0.0)  # b: R_i below a leaf, 0 below an inner node
-        del G, axis, theta, t
+        g_leaf = np.where(leaf, rec[:, 3], 0.0)  # b: R_i below a leaf, 0 below an inner node
         self._levels = []
         for inner, _, _ in steps:  # each node's descendants SKIP levels down (or leaves above them)
             front = inner[None, :]  # (descendant, node)
@@ -390,8 +356,8 @@ class SphereTree:
         return state, visited
 
     def enters(self, x, node, leaf, copy=None):
-        """-> (entered, |x - c|) at ``node`` for points x: an inner node whose refit sphere holds x
-        and whose lights do not all face away from it, a leaf whose light's random sphere holds x
+        """-> (entered, |x - c|) at ``node`` for points x: an inner node whose refit sphere holds x,
+        a leaf whose light's random sphere holds x
         (``in_range``, as brute force) and that does not face away (``faces_away``); ``copy``: the
         copy each point walks (mi.UInt32; None: copy 0)."""
         s = dr.gather(mi.ArrayXf, self.node_static, node, shape=(8, dr.width(node)))
@@ -399,7 +365,7 @@ class SphereTree:
         r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
         dist = dr.norm(x - c)
         inside = dr.select(leaf, in_range(dist, g, r), dr.squared_norm(x - c) <= dr.square(r))
-        away = faces_away(x, c, g, mi.Vector3f(s[4], s[5], s[6]), s[7], dr.select(leaf, _FACE_LIGHT, _FACE_NODE))
+        away = faces_away(x, c, g, mi.Vector3f(s[4], s[5], s[6]), s[7])  # inner nodes: flag 0
         return inside & ~away, dist
 
     def walk(self, x, visit, state, active, copy=None):

@@ -44,7 +44,7 @@ from slc.backend import dr, mi, records, upload
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
-from slc.sphere_tree import _FACE_LIGHT, SphereTree, copy_entry, faces_away, in_range, light_records, sphere
+from slc.sphere_tree import SphereTree, copy_entry, faces_away, in_range, light_records, sphere
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
 DEFAULT_K = 4
@@ -192,10 +192,9 @@ class SLCSampler(LightSampler):
                                    cone_angles=None if cones is None else cones.theta_o)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
-        elif cones is not None:  # naive: each light's normal and cone cosine, as the tree's leaves hold them
-            cos_o = np.where(cones.theta_o >= np.pi, -1.0, 1.0)
+        elif cones is not None:  # naive: each light's normal and one-sided flag, as the tree's leaves hold them
             self.facing = records(tuple(mi.Float(np.ascontiguousarray(a, np.float32))
-                                        for a in (*cones.axis.T, cos_o)))
+                                        for a in (*cones.axis.T, cones.theta_o < np.pi)))
         self.range = None
         self.begin_pass(0, 0)
 
@@ -287,7 +286,7 @@ class SLCSampler(LightSampler):
         dist = dr.norm(x - center)
         hit = in_range(dist, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy), active))
         f = dr.gather(mi.Vector4f, self.facing, lid, active)
-        return active & hit & ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w, _FACE_LIGHT), dist
+        return active & hit & ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w), dist
 
     def _survives(self, x, n, index, copy, active):
         """Light ``index`` is in the survivor set S the walk from x builds (its range test, and for
