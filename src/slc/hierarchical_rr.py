@@ -48,7 +48,7 @@ compared exactly in float32), so a light with p_i(x) = 1e-9 is still reached wit
 """
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 from slc.ranges import sphere_distance, survival_probability
 from slc.sphere_tree import _ABS, _COORD, _REL, NO_LIGHT, SphereTree
 
@@ -119,7 +119,7 @@ class HierarchicalRR:
         rec[:, 0:3] = np.where(leaf[:, None], c, lo)
         rec[:, 4:7] = np.where(leaf[:, None], np.stack([R, 0 * R, 0 * R], 1), hi)
         rec[:, 3], rec[:, 7] = rt, S
-        self.record, self.rest = mi.Float(rec.ravel()), mi.Float(rest)
+        self.record, self.rest = upload(mi.Float, rec), mi.Float(rest)
 
     def node_bound(self, x, node, active, leaf=None):
         """-> (p_N(x), d_N(x), r_t,N, |x - c_light|, S_N) of ``node``: d_N is the distance to an

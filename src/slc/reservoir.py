@@ -15,7 +15,7 @@ Both work on lanes of Dr.Jit arrays; a reservoir's state is a tuple so it can ri
 ``dr.while_loop``. An offer is a symbolic ``if`` on ``hit``: inside a walk its uniforms and arithmetic
 run only for packets where a lane meets a survivor, and most nodes visited are not survivors (a pass
 took 0.71-1.04x the time of one with the offer evaluated at every node, median 0.83x over five scenes:
-``benchmarks/pass_ab.py``, docs/slc.md). Each offer draws two float32 uniforms from the sampler and makes them one 46-bit
+``benchmarks/pass_ab.py``, docs/slc.md). A random draw takes two float32 uniforms from the sampler and makes them one 46-bit
 number (``draws.fixed_point``): with one (23 bits) the uniform reservoir's slot favoured
 some survivors by up to 6e-3 at 10^5 offers, and the weighted one could not take a light of 1e-9
 of the total but with the chance 2^-23 of u = 0 (expected weight 119 instead of 1). The weighted
@@ -34,14 +34,16 @@ class Uniform:
         return (mi.UInt32(0),) + tuple(mi.UInt32(0) for _ in range(self.k))
 
     def offer(self, state, light, hit, weight, sampler):
-        """Offer ``light`` where ``hit``, with two uniforms of ``sampler`` (weight unused)."""
+        """Offer ``light`` where ``hit`` (weight unused): the n-th survivor takes slot n - 1 while
+        n <= k, and after that a slot uniform in [0, n) (kept if it is one of the k), from two
+        uniforms of ``sampler`` drawn only then (exact to n / 2^46)."""
         k = self.k
 
         def met(count, kept, light, sampler):
             count = count + 1
-            # A slot uniform in [0, count) per lane, exact to count / 2^46.
-            slot = dr.select(count <= k, count - 1, uniform_index(sampler.next_1d(), sampler.next_1d(),
-                                                                  mi.UInt64(count)))
+            slot, _ = dr.if_stmt(args=(count, sampler), cond=count > k, true_fn=lambda count, sampler: (
+                uniform_index(sampler.next_1d(), sampler.next_1d(), mi.UInt64(count)), sampler),
+                false_fn=lambda count, sampler: (count - 1, sampler))
             return count, tuple(dr.select(slot == s, light, old) for s, old in enumerate(kept)), sampler
 
         count, kept, _ = dr.if_stmt(args=(state[0], tuple(state[1:]), light, sampler), cond=hit, true_fn=met,
