@@ -4,6 +4,8 @@ For each scene and ``--xi`` mode: the walk (survivors into the default reservoir
 ``--points`` camera first hits, timed as the median of ``--reps`` runs after one that compiles;
 nodes whose bound was computed per point (mean, p95), survivors per point, points with none.
 With ``--passes``, also the median time of a whole path-traced pass per mode and for uniform.
+With ``--offsets``, the default sampler's walk with its node records placed at those byte offsets
+from a 64-byte boundary, interleaved (a record that straddles two cache lines costs a walk dearly).
 Modes alternate within every repetition, so a change of machine load hits each alike; compare
 ratios within one run (or across runs of different checkouts made back to back).
 
@@ -44,6 +46,37 @@ def measure(scene, ls, points, reps):
             "survivors_mean": float(s.mean()), "survivors_zero_fraction": float(np.mean(s == 0))}
 
 
+def at_offset(values, offset):
+    """mi.Float over a copy of ``values`` placed ``offset`` bytes past a 64-byte boundary."""
+    values = np.asarray(values)
+    buf = np.empty(values.nbytes + 128, np.uint8)
+    start = -buf.ctypes.data % 64 + offset
+    view = buf[start:start + values.nbytes].view(values.dtype)
+    view[...] = values
+    return mi.Float(view)
+
+
+def offset_times(scene, ls, points, reps, offsets):
+    """Median walk ms per record offset, the offsets taking turns within every repetition."""
+    pts = pilot_points(scene, points)
+    x = mi.Point3f(*(mi.Float(pts[:, i].astype(np.float32)) for i in range(3)))
+    smp, tree = mi.load_dict({"type": "independent"}), ls.tree
+    records = {o: at_offset(np.array(tree.node_record), o) for o in offsets}
+    times = {o: [] for o in offsets}
+    for r in range(reps + 1):
+        for o in offsets:
+            tree.node_record = records[o]
+            ls.begin_pass(0, r)
+            smp.seed(dr.opaque(mi.UInt32, r), len(pts))
+            dr.sync_thread()
+            t0 = time.perf_counter()
+            dr.eval(*ls.survivors(x, smp, mi.Bool(True)))
+            dr.sync_thread()
+            if r:
+                times[o].append(time.perf_counter() - t0)
+    return {str(o): 1000 * float(np.median(t)) for o, t in times.items()}
+
+
 def pass_times(scene, lights, specs, passes, max_depth=5):
     """Median wall time of one path-traced pass (emitters hidden) per sampler spec, round robin."""
     runs = {}
@@ -73,6 +106,9 @@ def main():
     ap.add_argument("--res", default="160x90", help="film size: the camera's aspect, and the passes' size")
     ap.add_argument("--passes", type=int, default=0,
                     help="also time this many path-traced passes (depth 5) of uniform and of each mode, round robin")
+    ap.add_argument("--offsets", default="",
+                    help="also time the default walk with its node records at these byte offsets from a 64-byte "
+                         "boundary, comma-separated (for example 0,16,32,48)")
     ap.add_argument("--out", default="benchmarks/results/slc_walk.json")
     a = ap.parse_args()
     res = tuple(map(int, a.res.split("x")))
@@ -87,6 +123,12 @@ def main():
                   f"  nodes {row['nodes_mean']:6.1f} (p95 {row['nodes_p95']:.0f})  surv {row['survivors_mean']:.2f}",
                   flush=True)
             rows.append(row)
+        if a.offsets:
+            ms = offset_times(scene, samplers.make("slc", lights, scene=scene), a.points, a.reps,
+                              [int(o) for o in a.offsets.split(",")])
+            print(f"{name:13s} walk ms by record offset: " + ", ".join(f"{k} B {v:.1f}" for k, v in ms.items()),
+                  flush=True)
+            rows.append({"scene": name, "walk_ms_by_record_offset": ms})
         if a.passes:
             specs = [("uniform", {})] + [("slc", {"xi": xi}) for xi in a.xi.split(",")]
             ms = pass_times(scene, lights, specs, a.passes)

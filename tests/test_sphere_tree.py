@@ -45,7 +45,7 @@ def brute_survivors(x, centers, bounds, rng, normals=None, cone=None):
     hit = in_range(d, R, dr.gather(mi.Float, _f(rng), lid))
     if normals is not None:
         w = dr.gather(mi.Vector3f, mi.Vector3f(_p(normals)), lid)
-        hit &= ~faces_away(px, c, R, w, dr.gather(mi.Float, _f(cone), lid))
+        hit &= ~faces_away(px, c, R, w, dr.gather(mi.Float, _f(cone), lid) > 0)
     return np.array(mi.UInt32(hit)).reshape(n_pts, n_lights)
 
 
@@ -204,9 +204,9 @@ def test_lights_culled_by_orientation_cannot_light_the_point():
 
 def reference_build(centers, lights, radii, normals, cone_angles):
     """The build spelled out one node at a time (recursive, preorder), the same float arithmetic:
-    -> (topology (light, skip, parent, depth) per node, static record per node, {inner node:
+    -> (topology (light, skip, parent, depth) per node, 8-word record per node, {inner node:
     (front, reach, pad)} of the refit)."""
-    from slc.sphere_tree import _ABS, _COORD, NO_LIGHT, SKIP, _length, _up32, morton_codes
+    from slc.sphere_tree import _ABS, _COORD, NO_LIGHT, ONE_SIDED, SKIP, _length, _up32, morton_codes
     order = np.argsort(morton_codes(centers[lights]), kind="stable")
     codes, lights = morton_codes(centers[lights])[order], lights[order]
     f32 = lambda a: np.float32(a).astype(np.float64)  # noqa: E731
@@ -245,14 +245,19 @@ def reference_build(centers, lights, radii, normals, cone_angles):
             front.append(node)
         reach = [_up32((_length(center[d] - center[i]) + (0.0 if d in kids else G[d])) * (1 + 1e-7)) for d in front]
         refit[i] = (front, reach, _up32(_ABS + _COORD * np.abs(center[i]).sum()))
-    static = np.array([[*center[i], G[i], *axis[i], flag[i]] for i in range(M)], np.float32)
+    static = np.array([[*center[i], G[i], *axis[i], 0] for i in range(M)], np.float32)
+    word = static.view(np.uint32)
+    for i in range(M):  # a leaf's light and one-sided bit, an inner node's skip and NO_LIGHT
+        word[i, 7] = topo[i][0] | (ONE_SIDED if flag[i] else 0) if i not in kids else NO_LIGHT
+        if i in kids:
+            word[i, 4] = topo[i][1]
     return np.array(topo, np.uint32), static, refit
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_build_equals_a_node_by_node_reference(seed):
     """The vectorised build (level by level, in level order) gives the reference's tree bit for
-    bit: topology, static records, each inner node's refit front, reach and pad, leaf_of."""
+    bit: topology, node records, each inner node's refit front, reach and pad, leaf_of."""
     rng = np.random.default_rng(seed)
     n = [1, 2, 37, 300][seed]
     c = rng.uniform(-5, 5, (n, 3)) * 10.0 ** rng.uniform(-2, 3)
@@ -262,8 +267,8 @@ def test_build_equals_a_node_by_node_reference(seed):
     live = np.sort(rng.choice(n, max(1, n - n // 5), replace=False))
     tree = SphereTree(c, live, radii=b, normals=nrm, cone_angles=angles)
     topo, static, refit = reference_build(c, live, b, nrm, angles)
-    assert np.array_equal(np.array(tree.node_topology).reshape(-1, 4), topo)
-    assert np.array_equal(np.array(tree.node_static).reshape(-1, 8).view(np.uint32), static.view(np.uint32))
+    assert np.array_equal(np.stack([tree.np_light, tree.np_skip, tree.np_parent, tree.np_depth], 1), topo)
+    assert np.array_equal(np.array(tree.node_record).reshape(-1, 8).view(np.uint32), static.view(np.uint32))
     got = {}
     for ids, front, reach, pad in tree._levels:
         for k, i in enumerate(ids):

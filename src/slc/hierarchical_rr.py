@@ -120,6 +120,7 @@ class HierarchicalRR:
         rec[:, 4:7] = np.where(leaf[:, None], np.stack([R, 0 * R, 0 * R], 1), hi)
         rec[:, 3], rec[:, 7] = rt, S
         self.record, self.rest = upload(mi.Float, rec), mi.Float(rest)
+        self.parent_depth = upload(mi.UInt32, np.stack([tree.np_parent, tree.np_depth.astype(np.uint32)], 1))
 
     def node_bound(self, x, node, active, leaf=None):
         """-> (p_N(x), d_N(x), r_t,N, |x - c_light|, S_N) of ``node``: d_N is the distance to an
@@ -176,10 +177,11 @@ class HierarchicalRR:
         sampler that gives this point its uniforms; ``visit`` sees ``hit`` at reached leaves."""
         t, poisson = self.tree, self.mode == "poisson"
 
-        def test(node, topo, leaf, st):
+        def test(node, record, leaf, st):
             bits, smp = st[0], st[-1]
             p, d, rt, dist, s_node = self.node_bound(x, node, mi.Bool(True), leaf)
-            root, par = node == 0, topo.z
+            topo = dr.gather(mi.Vector2u, self.parent_depth, node)
+            root, par = node == 0, topo.x
             pp, dp, rtp, _, s_par = self.node_bound(x, par, ~root, leaf=False)
             u = self.uniform(smp)
             if not poisson:
@@ -189,7 +191,7 @@ class HierarchicalRR:
             e_par = _occupied(s_par * g_par)
             o_node = _occupied(s_node * g_par)
             left = ~root & (par + 1 == node)
-            depth = mi.UInt64(topo.w)
+            depth = mi.UInt64(topo.y)
             forced = ~left & (((bits >> depth) & 1) == 1)
             o_rest = _occupied(dr.gather(mi.Float, self.rest, node, forced) * g_par)
             enter, empty = self._poisson_step(u, root, left, forced, e_node, e_par, o_node, o_rest)

@@ -31,9 +31,11 @@ bounding radius R_i and a float32 margin mu). Inner nodes are not tested for it:
 lights' normals culled at most 5 % of the nodes a walk visits on 14 built-in and zoo scenes, and
 that test took about a third of the time of a node's visit (docs/slc.md).
 
-A node is one 4-word topology record (light, skip, parent, depth) and one 8-float static record
-(c, R, normal, one-sided flag: a leaf's light's centre, bounding radius and normal; an inner
-node's centre and zeros), read by packet gathers, and one radius per copy.
+A node is one 8-word record, read by one packet gather per step of the walk, and one radius per
+copy: a leaf's is its light's centre, bounding radius R and normal, and its light's index with a
+one-sided flag in the top bit; an inner node's is its centre, 0, its skip and NO_LIGHT. A walk
+over these records took 0.85-0.88x the time of one over separate topology and geometry records
+(five scenes; docs/slc.md).
 
 ``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
 test: the random-range test of this module (``walk``) or the per-point roulette of
@@ -47,6 +49,8 @@ import numpy as np
 from slc.backend import dr, mi, records
 
 NO_LIGHT = 0xFFFFFFFF
+#: A leaf record's last word: its light's index (below ONE_SIDED), and this bit when the light is one-sided.
+ONE_SIDED = 0x80000000
 # Node radii are inflated so that float32 rounding in the refit can never make a node exclude a
 # point that a child (or light) contains: relative to the radius (the distance test's own
 # rounding), absolute, and relative to the centre's coordinates (|c|_1 * 2^-21, 16 half-ulps: the
@@ -126,12 +130,12 @@ def in_range(dist, bound_radius, rng):
 
 
 def faces_away(x, c, radius, n, one_sided):
-    """A one-sided light (``one_sided`` > 0) of centre c, bounding radius R and unit normal n cannot
-    light x: x lies behind its plane by more than R + mu, n . (x - c) + R <= -mu (module docstring).
-    Any other (one_sided <= 0: it emits in every direction) never faces away."""
+    """A one-sided light (``one_sided``, mi.Bool) of centre c, bounding radius R and unit normal n
+    cannot light x: x lies behind its plane by more than R + mu, n . (x - c) + R <= -mu (module
+    docstring). Any other (it emits in every direction) never faces away."""
     v = x - c
     mu = _FACE_MARGIN * (dr.abs(v.x) + dr.abs(v.y) + dr.abs(v.z) + radius + dr.abs(x.x) + dr.abs(x.y) + dr.abs(x.z))
-    return (one_sided > 0) & (dr.dot(n, v) + radius <= -mu)
+    return one_sided & (dr.dot(n, v) + radius <= -mu)
 
 
 def copy_entry(i, copies, copy):
@@ -187,6 +191,8 @@ class SphereTree:
         n = len(lights)
         if n == 0:
             raise ValueError("a sphere tree needs at least one light")
+        if len(centers) > ONE_SIDED:
+            raise ValueError(f"a sphere tree indexes at most {ONE_SIDED} lights, got {len(centers)}")
         codes, order = _sorted_codes(morton_codes(centers[lights]))
         sorted_lights = lights[order]
         M = 2 * n - 1
@@ -218,10 +224,6 @@ class SphereTree:
         self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
         self.depth = int(depth.max())
         self.node_light, self.node_parent = mi.UInt32(light), mi.UInt32(parent)
-        # (light, skip, parent, depth) per node: one packet gather per step of the walk.
-        topology = _aligned((M, 4), np.uint32)
-        topology[:, 0], topology[:, 1], topology[:, 2], topology[:, 3] = light, skip, parent, depth
-        self.node_topology = mi.UInt32(topology.ravel())
         self._static(centers, radii, normals, cone_angles, levels)
         self.copies = int(copies)
         self._leaf_nodes = np.nonzero(light != NO_LIGHT)[0].astype(np.int32)
@@ -234,8 +236,7 @@ class SphereTree:
         self.build_seconds = time.perf_counter() - t0
 
     def _static(self, centers, radii, normals, cone_angles, levels):
-        """Static node records (centre; a leaf's R, normal and one-sided flag) and the per-level
-        refit constants.
+        """The node records (module docstring) and the per-level refit constants.
 
         Computed in level order (the nodes of each depth side by side, in ``levels``' order): the
         children of a depth's inner nodes are two slices of the next depth (left, right) and a
@@ -247,14 +248,19 @@ class SphereTree:
         start = np.cumsum([0] + [len(ids) for ids, _ in levels])
         leaves = np.flatnonzero(leaf)
         lid = self.np_light[node[leaves]].astype(np.int64)
-        # The record: a leaf's R is exactly its light's float32 R (the in_range test's); a one-sided
-        # flag 1 for a light of one normal (theta_o < pi), 0 for an inner node or a light without one.
+        # The record, in level order: a leaf's R is exactly its light's float32 R (the in_range
+        # test's); one-sided: a light of one normal (theta_o < pi).
         rec = np.zeros((M, 8), np.float32)
+        word = rec.view(np.uint32)
+        word[:, 7] = NO_LIGHT
+        word[~leaf, 4] = self.np_skip[node[~leaf]]
+        word[leaves, 7] = lid
         if radii is not None:
             rec[leaves, 3] = np.take(np.asarray(radii, np.float64), lid)
         if normals is not None:
             rec[leaves, 4:7] = np.take(np.asarray(normals, np.float64), lid, axis=0)
-            rec[leaves, 7] = np.take(np.asarray(cone_angles, np.float64), lid) < math.pi
+            word[leaves, 7] |= np.where(np.take(np.asarray(cone_angles, np.float64), lid) < math.pi, ONE_SIDED, 0
+                                        ).astype(np.uint32)
         lo, hi = np.empty((M, 3)), np.empty((M, 3))  # every inner node's is set below, from its children
         lo[leaves] = hi[leaves] = np.take(centers, lid, axis=0)
         del lid
@@ -300,7 +306,7 @@ class SphereTree:
         del center
         level_of = np.empty(M, np.int64)  # preorder id -> level order (a gather is faster than a scatter)
         level_of[node] = np.arange(M)
-        self.node_static = mi.Float(np.take(rec, level_of, axis=0, out=_aligned((M, 8))).ravel())
+        self.node_record = mi.Float(np.take(rec, level_of, axis=0, out=_aligned((M, 8))).ravel())
 
     @property
     def levels(self):
@@ -327,7 +333,7 @@ class SphereTree:
     def spheres(self, copy=0):
         """(centre, radius) per node as numpy (M, 4) float64 for copy ``copy``: a leaf's radius is
         R + r (its light's random sphere), an inner node's its refit radius (for tests)."""
-        rec = np.array(self.node_static, np.float64).reshape(-1, 8)
+        rec = np.array(self.node_record, np.float64).reshape(-1, 8)
         r = np.array(self.node_radius, np.float64).reshape(-1, self.copies)[:, copy]
         leaf = self.np_light != NO_LIGHT
         return np.c_[rec[:, :3], np.where(leaf, rec[:, 3] + r, r)]
@@ -335,9 +341,8 @@ class SphereTree:
     def traverse(self, x, test, visit, state, active):
         """The stackless walk from the root for points x, entering the nodes that ``test`` passes.
 
-        ``enter, dist, state = test(node, topo, leaf, state)`` decides per lane (``topo`` =
-        (light, skip, parent, depth) of the node, light NO_LIGHT at inner nodes; ``dist`` =
-        |x - c_light| at leaves); then
+        ``enter, dist, state = test(node, record, leaf, state)`` decides per lane (``record``: the
+        node's 8 words, as mi.Float; ``dist`` = |x - c_light| at leaves); then
         ``state = visit(state, light, leaf & enter, dist)`` is called once per node visited.
         An entered node continues at node + 1 (its left child, or for a leaf the next node, which
         is its skip), any other at its skip. ``state`` is the caller's loop state (a tuple of
@@ -346,35 +351,40 @@ class SphereTree:
         tree, M = self, self.num_nodes
 
         def body(node, visited, state):
-            topo = dr.gather(mi.Vector4u, tree.node_topology, node)
-            leaf = topo.x != NO_LIGHT
-            enter, dist, state = test(node, topo, leaf, state)
-            state = visit(state, topo.x, leaf & enter, dist)
-            node = dr.select(enter, node + 1, topo.y)
-            return node, visited + 1, state
+            record = tree.record(node)
+            word = dr.reinterpret_array(mi.UInt32, record[7])
+            leaf = word != NO_LIGHT
+            enter, dist, state = test(node, record, leaf, state)
+            state = visit(state, word & (ONE_SIDED - 1), leaf & enter, dist)
+            skip = dr.select(leaf, node + 1, dr.reinterpret_array(mi.UInt32, record[4]))
+            return dr.select(enter, node + 1, skip), visited + 1, state
 
         node0 = dr.select(active, mi.UInt32(0), mi.UInt32(M))
         _, visited, state = dr.while_loop(state=(node0, mi.UInt32(0), state), cond=lambda node, v, s: node < M,
                                           body=body, labels=("node", "visited", "state"), label="sphere_tree_walk")
         return state, visited
 
-    def enters(self, x, node, leaf, copy=None):
-        """-> (entered, |x - c|) at ``node`` for points x: an inner node whose refit sphere holds x,
-        a leaf whose light's random sphere holds x
-        (``in_range``, as brute force) and that does not face away (``faces_away``); ``copy``: the
-        copy each point walks (mi.UInt32; None: copy 0)."""
-        s = dr.gather(mi.ArrayXf, self.node_static, node, shape=(8, dr.width(node)))
-        c, g = mi.Point3f(s[0], s[1], s[2]), s[3]
+    def record(self, node, active=True):
+        """The 8-word record of ``node`` (mi.Float components; one packet gather)."""
+        return dr.gather(mi.ArrayXf, self.node_record, node, active, shape=(8, dr.width(node)))
+
+    def enters(self, x, node, record, leaf, copy=None):
+        """-> (entered, |x - c|) at ``node`` (its ``record``) for points x: an inner node whose
+        refit sphere holds x, a leaf whose light's random sphere holds x (``in_range``, as brute
+        force) and that does not face away (``faces_away``); ``copy``: the copy each point walks
+        (mi.UInt32; None: copy 0)."""
+        c, g = mi.Point3f(record[0], record[1], record[2]), record[3]
         r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
         dist = dr.norm(x - c)
         inside = dr.select(leaf, in_range(dist, g, r), dr.squared_norm(x - c) <= dr.square(r))
-        away = faces_away(x, c, g, mi.Vector3f(s[4], s[5], s[6]), s[7])  # inner nodes: flag 0
+        one_sided = leaf & (dr.reinterpret_array(mi.UInt32, record[7]) >= ONE_SIDED)
+        away = faces_away(x, c, g, mi.Vector3f(record[4], record[5], record[6]), one_sided)
         return inside & ~away, dist
 
     def walk(self, x, visit, state, active, copy=None):
         """``traverse`` with the random-range test ``enters``."""
-        def test(node, topo, leaf, state):
-            return *self.enters(x, node, leaf, copy), state
+        def test(node, record, leaf, state):
+            return *self.enters(x, node, record, leaf, copy), state
 
         return self.traverse(x, test, visit, state, active)
 
@@ -383,5 +393,6 @@ class SphereTree:
         the same expressions as in the walk (an inner node on the way holds x whenever the leaf does)."""
         node = dr.gather(mi.UInt32, self.leaf_of, light, active)
         ok = active & (node != NO_LIGHT)
-        entered, dist = self.enters(x, dr.select(ok, node, 0), mi.Bool(True), copy)
+        node = dr.select(ok, node, 0)
+        entered, dist = self.enters(x, node, self.record(node, ok), mi.Bool(True), copy)
         return ok & entered, dist

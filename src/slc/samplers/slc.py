@@ -286,7 +286,7 @@ class SLCSampler(LightSampler):
         dist = dr.norm(x - center)
         hit = in_range(dist, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy), active))
         f = dr.gather(mi.Vector4f, self.facing, lid, active)
-        return active & hit & ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w), dist
+        return active & hit & ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0), dist
 
     def _survives(self, x, n, index, copy, active):
         """Light ``index`` is in the survivor set S the walk from x builds (its range test, and for
