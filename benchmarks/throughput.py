@@ -78,8 +78,8 @@ class BareRayTest:
         j = dr.minimum(mi.UInt32(s.next_1d() * N), N - 1)
         u = s.next_2d()
         su = dr.sqrt(u.x)
-        y = (dr.gather(mi.Point3f, lights.p0, j) * (1 - su) + dr.gather(mi.Point3f, lights.p1, j) * (su * (1 - u.y))
-             + dr.gather(mi.Point3f, lights.p2, j) * (su * u.y))
+        p0, p1, p2, *_ = lights.triangle(j, mi.Bool(True))
+        y = p0 * (1 - su) + p1 * (su * (1 - u.y)) + p2 * (su * u.y)
         self.valid = si.is_valid()
         self.shadow = si.spawn_ray_to(y)
         self.camera, self.camera_size = ray, n

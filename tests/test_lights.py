@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from slc.backend import mi
+from slc.backend import dr, mi
 from slc.errors import InputError
 from slc.lights import EMITTER, TRIANGLE, LightSet
 from slc.scenes.geometry import area_emitter, diffuse, mesh
@@ -156,10 +156,14 @@ def test_point_and_spot(mixed):
 def test_drjit_copies_match_numpy(mixed):
     """Kernels read the Dr.Jit arrays: they must hold the same values as the numpy copies."""
     _, L = mixed
-    for name in ("center", "normal", "radiance", "p0", "p1", "p2"):
-        np.testing.assert_allclose(np.array(getattr(L, name)).T, getattr(L, "np_" + name), atol=1e-6, err_msg=name)
-    for name in ("radius", "area", "intensity", "power"):
+    np.testing.assert_allclose(np.array(L.center).T, L.np_center, atol=1e-6)
+    for name in ("radius", "intensity", "power"):
         np.testing.assert_allclose(np.array(getattr(L, name)), getattr(L, "np_" + name), rtol=1e-6, err_msg=name)
+    j = dr.arange(mi.UInt32, L.num_lights)
+    got = L.triangle(j, mi.Bool(True))
+    for name, v in zip(("p0", "p1", "p2", "normal", "area", "radiance"), got):
+        np.testing.assert_allclose(np.array(v).T, getattr(L, "np_" + name), rtol=1e-6, atol=1e-6, err_msg=name)
+    assert all(np.array_equal(np.array(a), np.array(b)) for a, b in zip(got[3:], L.triangle(j, mi.Bool(True), False)[3:]))
     assert np.array_equal(np.array(L.kind), L.np_kind) and np.array_equal(np.array(L.emitter), L.np_emitter)
 
 

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slc.backend import dr, mi
+from slc.backend import dr, mi, upload
 from slc.lights import EMITTER
 
 #: Bound on |float32 cos theta' - exact cos theta'| (module docstring, "Rounding"), and the margin
@@ -157,41 +157,43 @@ def orientation_measure(theta_o, theta_e):
 class BoundsTable:
     """Dr.Jit copy of a ``Bounds`` for kernels: bounding-sphere centre (float32) and squared radius
     (widened to hold the exact sphere around that centre: module docstring, "Rounding"), cone
-    axis, cos/sin theta_o, cos theta_e, phi and the two-sided flag."""
+    axis, the two-sided flag, cos/sin theta_o, cos theta_e and phi: one 16-float record per row, a
+    cache line (64-byte aligned) read by two packet gathers where separate arrays took 12 scalar
+    gathers."""
 
     def __init__(self, b):
-        f = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
-        v = lambda a, T: T(f(a[:, 0]), f(a[:, 1]), f(a[:, 2]))
         center = 0.5 * (b.lo + b.hi)
         c32 = center.astype(np.float32)
         shift = np.linalg.norm(c32.astype(np.float64) - center, axis=1)
         r = (np.linalg.norm(0.5 * (b.hi - b.lo), axis=1) + shift) * (1 + _R_REL)
-        self.center = v(c32, mi.Point3f)
-        self.r2 = f(np.square(r) * (1 + _R_REL))
-        self.axis = v(b.axis, mi.Vector3f)
-        self.cos_o, self.sin_o = f(np.cos(b.theta_o)), f(np.sin(b.theta_o))
-        self.cos_e = f(np.cos(b.theta_e))
-        self.phi = f(b.phi)
-        self.two_sided = mi.Bool(np.asarray(b.two_sided, bool))
-        dr.eval(self.center, self.r2, self.axis, self.cos_o, self.sin_o, self.cos_e, self.phi,
-                self.two_sided)
+        rec = np.zeros((len(b), 16), np.float32)
+        rec[:, 0:3], rec[:, 3] = c32, np.square(r) * (1 + _R_REL)
+        rec[:, 4:7], rec[:, 7] = b.axis, np.asarray(b.two_sided, bool)
+        rec[:, 8], rec[:, 9] = np.cos(b.theta_o), np.sin(b.theta_o)
+        rec[:, 10], rec[:, 11] = np.cos(b.theta_e), b.phi
+        self.records = upload(mi.Float, rec)
 
-    def cosines(self, i, p, n, active):
+    def _row(self, i, active):
+        """-> (centre, r^2, axis, two-sided, cos theta_o, sin theta_o, cos theta_e, phi) of row ``i``."""
+        w = dr.width(i)
+        a = dr.gather(mi.ArrayXf, self.records, 2 * i, active, shape=(8, w))
+        b = dr.gather(mi.ArrayXf, self.records, 2 * i + 1, active, shape=(8, w))
+        return (mi.Point3f(a[0], a[1], a[2]), a[3], mi.Vector3f(a[4], a[5], a[6]), a[7] > 0, b[0], b[1], b[2], b[3])
+
+    def cosines(self, i, p, n, active, row=None):
         """-> (cos theta', cos theta_i', d^2, r'^2) of row ``i`` at (p, n) in float32 (module
         docstring): the emitter's and the receiver's cosines at their most favourable angles."""
-        g = lambda T, a: dr.gather(T, a, i, active)
-        d = p - g(mi.Point3f, self.center)
-        d2, r2 = dr.squared_norm(d), g(mi.Float, self.r2)
+        center, r2, axis, two_sided, cos_o, sin_o, _, _ = row or self._row(i, active)
+        d = p - center
+        d2 = dr.squared_norm(d)
         wi = d * dr.select(d2 > 0, dr.rsqrt(d2), 0.0)
-        axis = g(mi.Vector3f, self.axis)
         cos_w = dr.dot(axis, wi)
-        cos_w = dr.select(g(mi.Bool, self.two_sided), dr.abs(cos_w), cos_w)
+        cos_w = dr.select(two_sided, dr.abs(cos_w), cos_w)
         sin_w = dr.minimum(dr.norm(dr.cross(axis, wi)), 1.0)  # not sqrt(1 - cos^2): exact near 0 and pi
         inside = d2 <= r2
         sin2_b = r2 / d2
         cos_b = dr.select(inside, -1.0, dr.safe_sqrt(1.0 - sin2_b))
         sin_b = dr.select(inside, 0.0, dr.safe_sqrt(sin2_b))
-        cos_o, sin_o = g(mi.Float, self.cos_o), g(mi.Float, self.sin_o)
         # theta_x = max(theta_w - theta_o, 0), then theta' = max(theta_x - theta_b, 0).
         beyond = cos_w < cos_o
         cos_x = dr.select(beyond, cos_w * cos_o + sin_w * sin_o, 1.0)
@@ -206,7 +208,8 @@ class BoundsTable:
     def importance(self, i, p, n, active):
         """I(p, n) of row ``i`` (module docstring), 0 only where cos theta' is below cos theta_e by
         more than float32 rounding can explain (``COS_MARGIN``)."""
-        cos_p, cos_pi, d2, r2 = self.cosines(i, p, n, active)
-        imp = (dr.gather(mi.Float, self.phi, i, active) * dr.maximum(cos_p, COS_MARGIN)
-               * dr.maximum(cos_pi, COS_MARGIN) / dr.maximum(dr.maximum(d2, r2), 1e-30))
-        return dr.select(active & (cos_p > dr.gather(mi.Float, self.cos_e, i, active) - COS_MARGIN), imp, 0.0)
+        row = self._row(i, active)
+        cos_p, cos_pi, d2, r2 = self.cosines(i, p, n, active, row)
+        cos_e, phi = row[6], row[7]
+        imp = phi * dr.maximum(cos_p, COS_MARGIN) * dr.maximum(cos_pi, COS_MARGIN) / dr.maximum(dr.maximum(d2, r2), 1e-30)
+        return dr.select(active & (cos_p > cos_e - COS_MARGIN), imp, 0.0)

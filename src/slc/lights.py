@@ -15,7 +15,9 @@ direction and irradiance in arrays, one loop over all of them), the others throu
 Per light: centre c and bounding radius R (the conservative sphere: docs/slc.md, "One light sample"), normal,
 area, radiance, maximum intensity I = lum(L) * A (a diffuse emitter's intensity peaks along its
 normal) and power. Numpy copies (``np_*``) serve one-time CPU work such as building trees;
-Dr.Jit copies serve kernels.
+Dr.Jit copies serve kernels. What a light sample reads of a triangle (vertices, normal, area,
+radiance) is one 16-float record, a cache line read by two packet gathers (``triangle``): 16
+scalar gathers cost several times as much on a CPU.
 
 Point sampling and its density live here side by side (pbrt-v4 keeps ``Sample`` and ``PMF`` of a
 light together): ``sample_point`` draws y on light j for a shading point x with density q(y) per
@@ -359,32 +361,44 @@ class LightSet:
         self.num_spot_lights = int(np.sum(self.np_punctual & (record[:, 9] != _NO_CONE)))
         f = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
         v = lambda a, T=mi.Point3f: T(f(a[:, 0]), f(a[:, 1]), f(a[:, 2]))
-        self.p0, self.p1, self.p2 = v(p0), v(p1), v(p2)
+        # (p0, p1, p2.xy) and (p2.z, normal, area, radiance) per light: ``triangle``.
+        self.triangles = upload(mi.Float, np.concatenate(
+            [p0, p1, p2, nrm, self.np_area[:, None], self.np_radiance], 1).astype(np.float32))
         self.center, self.radius = v(center), f(radius)
-        self.normal = v(nrm, mi.Vector3f)
         self.shading = tuple(v(shading[:, k], mi.Vector3f) for k in range(3)) if self.has_shading_normals else None
-        self.area = f(self.np_area)
-        self.radiance = v(self.np_radiance, mi.Color3f)
         self.intensity, self.power = f(self.np_intensity), f(self.np_power)
         self.kind, self.emitter = mi.UInt32(self.np_kind), mi.UInt32(self.np_emitter)
         self._first, self._is_mesh = mi.UInt32(first), mi.Bool(is_mesh)
         self.punctual = upload(mi.Float, record.ravel()) if self.has_punctual_lights else None
         self.is_punctual = mi.Bool(self.np_punctual)
-        dr.eval(self.p0, self.p1, self.p2, self.center, self.radius, self.normal, self.area,
-                self.radiance, self.intensity, self.power, self.kind, self.emitter, self._first, self._is_mesh)
+        dr.eval(self.center, self.radius, self.intensity, self.power, self.kind, self.emitter, self._first,
+                self._is_mesh)
 
     def __len__(self) -> int:
         return self.num_lights
 
     # -- point sampling and its density, in one place -------------------------------------------
-    def _triangle_pdf(self, j: mi.UInt32, dv: mi.Vector3f, active: mi.Bool):
-        """-> (direction, q, cos_y) for the point at the end of dv = y - x on triangle j (module
-        docstring; cos_y > 0 on the emitting side of the face normal); q is not a density where y
-        does not emit toward x."""
+    def triangle(self, j: mi.UInt32, active: mi.Bool, vertices: bool = True):
+        """-> (p0, p1, p2, face normal, area, radiance) of light j from its record (the vertices
+        None without ``vertices``: the second packet alone)."""
+        w = dr.width(j)
+        b = dr.gather(mi.ArrayXf, self.triangles, 2 * j + 1, active, shape=(8, w))
+        n, area, radiance = mi.Normal3f(b[1], b[2], b[3]), b[4], mi.Color3f(b[5], b[6], b[7])
+        if not vertices:
+            return None, None, None, n, area, radiance
+        a = dr.gather(mi.ArrayXf, self.triangles, 2 * j, active, shape=(8, w))
+        return (mi.Point3f(a[0], a[1], a[2]), mi.Point3f(a[3], a[4], a[5]), mi.Point3f(a[6], a[7], b[0]),
+                n, area, radiance)
+
+    @staticmethod
+    def _triangle_pdf(n: mi.Normal3f, area: mi.Float, dv: mi.Vector3f):
+        """-> (direction, q, cos_y) for the point at the end of dv = y - x on a triangle of face
+        normal n and area A (module docstring; cos_y > 0 on the emitting side of the face normal);
+        q is not a density where y does not emit toward x."""
         dist2 = dr.squared_norm(dv)
         d = dv * dr.rsqrt(dist2)
-        cos_l = -dr.dot(dr.gather(mi.Vector3f, self.normal, j, active), d)
-        return d, dist2 / (dr.abs(cos_l) * dr.gather(mi.Float, self.area, j, active)), cos_l
+        cos_l = -dr.dot(n, d)
+        return d, dist2 / (dr.abs(cos_l) * area), cos_l
 
     def _emitter(self, j: mi.UInt32, active: mi.Bool):
         """-> (Mitsuba emitter of light j, mask of the lanes where light j is one)."""
@@ -414,17 +428,13 @@ class LightSet:
         on a triangle (sqrt-warped barycentrics), the light's position for a point or spot light
         (the same values as Mitsuba's ``sample_direction``), Mitsuba's ``sample_direction`` otherwise."""
         su = dr.sqrt(u.x)
-        p0 = dr.gather(mi.Point3f, self.p0, j, active)
-        y = (p0 * (1.0 - su)
-             + dr.gather(mi.Point3f, self.p1, j, active) * (su * (1.0 - u.y))
-             + dr.gather(mi.Point3f, self.p2, j, active) * (su * u.y))
-        n = mi.Normal3f(dr.gather(mi.Vector3f, self.normal, j, active))
-        d, q, cos_l = self._triangle_pdf(j, y - si.p, active)
+        p0, p1, p2, n, area, radiance = self.triangle(j, active)
+        y = p0 * (1.0 - su) + p1 * (su * (1.0 - u.y)) + p2 * (su * u.y)
+        d, q, cos_l = self._triangle_pdf(n, area, y - si.p)
         emits = cos_l > 0
         if self.has_shading_normals:  # Mitsuba's shading normal at y: the same interpolation
             n0, n1, n2 = (dr.gather(mi.Vector3f, a, j, active) for a in self.shading)
             emits = dr.dot(n0 * (1.0 - su) + n1 * (su * (1.0 - u.y)) + n2 * (su * u.y), d) < 0
-        radiance = dr.gather(mi.Color3f, self.radiance, j, active)
         s = PointSample(d, y, n, q, radiance / q, mi.Bool(False), active & emits)
         if self.has_punctual_lights:
             pu = active & dr.gather(mi.Bool, self.is_punctual, j, active)
@@ -457,7 +467,8 @@ class LightSet:
         """q of the point ``si`` on light j (a ray hit) seen from ``prev_si``: the density with
         which ``sample_point`` at ``prev_si`` draws it (0 where the hit does not emit toward
         ``prev_si``: its shading normal faces away, as for Mitsuba's area emitter)."""
-        _, q, _ = self._triangle_pdf(j, si.p - prev_si.p, active)
+        _, _, _, n, area, _ = self.triangle(j, active, vertices=False)
+        _, q, _ = self._triangle_pdf(n, area, si.p - prev_si.p)
         q = dr.select(active & (dr.dot(si.sh_frame.n, si.p - prev_si.p) < 0), q, 0.0)
         if self.has_emitter_lights:
             em, is_em = self._emitter(j, active)

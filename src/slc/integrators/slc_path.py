@@ -212,7 +212,8 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             # Triangle lights use the stored radiance on the side their shading normal faces, as
             # Mitsuba's area emitter and sample_point do.
             tri = surface & (dr.gather(mi.UInt32, lights.kind, j, surface) != EMITTER)
-            Le = dr.select(tri, dr.select(dr.dot(si.sh_frame.n, ray.d) < 0, dr.gather(mi.Color3f, lights.radiance, j, tri), 0.0), Le)
+            radiance = lights.triangle(j, tri, vertices=False)[-1]
+            Le = dr.select(tri, dr.select(dr.dot(si.sh_frame.n, ray.d) < 0, radiance, 0.0), Le)
             q = lights.pdf_point(j, prev_si, si, surface)
             if self.light_sampler is not None:
                 m = dr.select(surface, self.light_sampler.mass(prev_si.p, prev_n, j, surface, prev_drawn), 0.0)
