@@ -41,8 +41,7 @@ def brute_survivors(x, centers, bounds, rng, normals=None, cone=None):
     i = dr.arange(mi.UInt32, n_pts * n_lights)
     xp, lid = i // n_lights, i % n_lights
     px, c, R = dr.gather(mi.Point3f, _p(x), xp), dr.gather(mi.Point3f, _p(centers), lid), dr.gather(mi.Float, _f(bounds), lid)
-    d = dr.norm(px - c)
-    hit = in_range(d, R, dr.gather(mi.Float, _f(rng), lid))
+    hit = in_range(dr.squared_norm(px - c), R, dr.gather(mi.Float, _f(rng), lid))
     if normals is not None:
         w = dr.gather(mi.Vector3f, mi.Vector3f(_p(normals)), lid)
         hit &= ~faces_away(px, c, R, w, dr.gather(mi.Float, _f(cone), lid) > 0)

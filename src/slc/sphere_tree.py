@@ -124,9 +124,10 @@ def splits(codes, lo, hi):
     return mid
 
 
-def in_range(dist, bound_radius, rng):
-    """The culling test of one light: its random sphere contains x (|x - c| - R < r)."""
-    return dist - bound_radius < rng
+def in_range(dist2, bound_radius, rng):
+    """The culling test of one light: its random sphere contains x, |x - c| - R < r, compared
+    squared (|x - c|^2 < (R + r)^2: no square root in the walk)."""
+    return dist2 < dr.square(bound_radius + rng)
 
 
 def faces_away(x, c, radius, n, one_sided):
@@ -342,7 +343,8 @@ class SphereTree:
         """The stackless walk from the root for points x, entering the nodes that ``test`` passes.
 
         ``enter, dist, state = test(node, record, leaf, state)`` decides per lane (``record``: the
-        node's 8 words, as mi.Float; ``dist`` = |x - c_light| at leaves); then
+        node's 8 words, as mi.Float; ``dist`` = |x - c_light| at leaves, or None if the test does
+        not compute it); then
         ``state = visit(state, light, leaf & enter, dist)`` is called once per node visited.
         An entered node continues at node + 1 (its left child, or for a leaf the next node, which
         is its skip), any other at its skip. ``state`` is the caller's loop state (a tuple of
@@ -368,23 +370,24 @@ class SphereTree:
         """The 8-word record of ``node`` (mi.Float components; one packet gather)."""
         return dr.gather(mi.ArrayXf, self.node_record, node, active, shape=(8, dr.width(node)))
 
-    def enters(self, x, node, record, leaf, copy=None):
-        """-> (entered, |x - c|) at ``node`` (its ``record``) for points x: an inner node whose
-        refit sphere holds x, a leaf whose light's random sphere holds x (``in_range``, as brute
-        force) and that does not face away (``faces_away``); ``copy``: the copy each point walks
-        (mi.UInt32; None: copy 0)."""
+    def enters(self, x, node, record, leaf, copy=None, distance=True):
+        """-> (entered, |x - c| or None without ``distance``) at ``node`` (its ``record``) for
+        points x: an inner node whose refit sphere holds x, a leaf whose light's random sphere
+        holds x (``in_range``, as brute force) and that does not face away (``faces_away``);
+        ``copy``: the copy each point walks (mi.UInt32; None: copy 0)."""
         c, g = mi.Point3f(record[0], record[1], record[2]), record[3]
         r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
-        dist = dr.norm(x - c)
-        inside = dr.select(leaf, in_range(dist, g, r), dr.squared_norm(x - c) <= dr.square(r))
+        d2 = dr.squared_norm(x - c)
+        inside = dr.select(leaf, in_range(d2, g, r), d2 <= dr.square(r))
         one_sided = leaf & (dr.reinterpret_array(mi.UInt32, record[7]) >= ONE_SIDED)
         away = faces_away(x, c, g, mi.Vector3f(record[4], record[5], record[6]), one_sided)
-        return inside & ~away, dist
+        return inside & ~away, dr.sqrt(d2) if distance else None
 
-    def walk(self, x, visit, state, active, copy=None):
-        """``traverse`` with the random-range test ``enters``."""
+    def walk(self, x, visit, state, active, copy=None, distance=False):
+        """``traverse`` with the random-range test ``enters``; ``visit`` sees the distance to a
+        leaf's light with ``distance`` (else None)."""
         def test(node, record, leaf, state):
-            return *self.enters(x, node, record, leaf, copy), state
+            return *self.enters(x, node, record, leaf, copy, distance), state
 
         return self.traverse(x, test, visit, state, active)
 

@@ -242,9 +242,11 @@ class SLCSampler(LightSampler):
         res = self.res
         weighted = isinstance(res, reservoirs.Weighted)
 
+        targeted = weighted or self.cones is not None  # the target needs |x - c| at every survivor
+
         def visit(state, light, hit, dist):
             smp = state[-1]
-            w = self._target(x, n, light, dist, hit) if weighted or self.cones is not None else None
+            w = self._target(x, n, light, dist, hit) if targeted else None
             if not weighted and w is not None:
                 hit = hit & (w > 0)  # the uniform reservoir offers only lights that can reach x
             return res.offer(state[:-1], light, hit, w, smp) + (smp,)  # it draws its own uniforms
@@ -255,7 +257,7 @@ class SLCSampler(LightSampler):
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
-            state, visited = self.tree.walk(x, visit, state, active, copy)
+            state, visited = self.tree.walk(x, visit, state, active, copy, distance=targeted)
         else:
             state, visited = self._naive(x, visit, state, active, copy)
         return state[:-1], visited
@@ -283,8 +285,9 @@ class SLCSampler(LightSampler):
         """-> (light ``lid``'s random sphere holds x and it does not face away, |x - c|): the shared-xi
         test of every light, as the tree's leaves test it."""
         center, radius = sphere(self.spheres, lid, active)
-        dist = dr.norm(x - center)
-        hit = in_range(dist, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy), active))
+        d2 = dr.squared_norm(x - center)
+        dist = dr.sqrt(d2)
+        hit = in_range(d2, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy), active))
         f = dr.gather(mi.Vector4f, self.facing, lid, active)
         return active & hit & ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0), dist
 
