@@ -60,7 +60,7 @@ PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1}
 PER_POINT = {"hierarchical": "tog", "poisson": "poisson"}
 XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
 #: Expected survivors at the median pilot point for ``tolerance='auto'`` (docs/slc.md).
-AUTO_TARGET = 4.0
+AUTO_TARGET = 6.0
 #: Camera first hits of the pilot, and the tolerance used when the pilot sees nothing.
 PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
 #: Targets of the choice among survivors (module docstring).
