@@ -126,6 +126,8 @@ def main():
     ap.add_argument("--worker", nargs=2, metavar=("SAMPLER", "N"), help=argparse.SUPPRESS)
     a = ap.parse_args()
     res = tuple(map(int, a.res.split("x")))
+    if not a.worker:  # before the runs, not after them
+        os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     if a.tree_build:
         tree_builds([int(n) for n in a.lights.split(",")], res, a.seed, a.repeats, a.out)
         return

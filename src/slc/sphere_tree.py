@@ -21,9 +21,8 @@ parent's, a refit is r_N = max over the two children of (D + b + r_child), b = R
 child (whose r is its light's range) and 0 for an inner one: a sphere around both children's
 spheres. The whole static part (centres, D + b, the float32 margins) is computed once, so a pass
 stores and refits one float per node and ``copies``: the sampler's xi sets (``ranges.rotate_sets``)
-share the topology, the centres and the cones, and differ only in their radii, interleaved so that
-the copies of one node are adjacent (copy m of node j is entry j * copies + m; one packet gather
-and one packet scatter per node in the refit).
+share the node records and differ only in their radii, interleaved so that the copies of one node
+are adjacent (copy m of node j is entry j * copies + m: one row of the refit).
 
 Orientation: a one-sided emitter cannot light a point behind it, so a leaf whose light faces
 away from x is not a survivor (an exact zero: ``faces_away``, the light's plane pushed back by its
