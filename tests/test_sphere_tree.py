@@ -256,7 +256,8 @@ def reference_build(centers, lights, radii, normals, cone_angles):
 @pytest.mark.parametrize("seed", range(4))
 def test_build_equals_a_node_by_node_reference(seed):
     """The vectorised build (level by level, in level order) gives the reference's tree bit for
-    bit: topology, node records, each inner node's refit front, reach and pad, leaf_of."""
+    bit: topology, node records, each inner node's refit front (cut where it is all leaves), reach
+    and pad, leaf_of."""
     rng = np.random.default_rng(seed)
     n = [1, 2, 37, 300][seed]
     c = rng.uniform(-5, 5, (n, 3)) * 10.0 ** rng.uniform(-2, 3)
@@ -269,9 +270,10 @@ def test_build_equals_a_node_by_node_reference(seed):
     assert np.array_equal(np.stack([tree.np_light, tree.np_skip, tree.np_parent, tree.np_depth], 1), topo)
     assert np.array_equal(np.array(tree.node_record).reshape(-1, 8).view(np.uint32), static.view(np.uint32))
     got = {}
-    for ids, front, reach, pad in tree._levels:
+    for ids, front, reach, pad in tree._levels:  # a front of w < 2^SKIP leaves stands for itself repeated
         for k, i in enumerate(ids):
-            got[int(i)] = (front[:, k].tolist(), reach[:, k, 0].tolist(), float(pad[k, 0]))
+            rep = len(refit[int(i)][0]) // len(front)
+            got[int(i)] = (np.tile(front[:, k], rep).tolist(), np.tile(reach[:, k, 0], rep).tolist(), float(pad[k, 0]))
     assert got == {i: (f, [float(v) for v in r], float(p)) for i, (f, r, p) in refit.items()}
     leaf_of = np.full(n, 0xFFFFFFFF, np.uint32)
     leaf_of[topo[topo[:, 0] != 0xFFFFFFFF, 0]] = np.nonzero(topo[:, 0] != 0xFFFFFFFF)[0]

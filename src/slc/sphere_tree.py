@@ -284,29 +284,43 @@ class SphereTree:
         g_leaf = np.where(leaf, rec[:, 3], 0.0)  # b: R_i below a leaf, 0 below an inner node
         self._levels = []
         for inner, _, _ in steps:  # each node's descendants SKIP levels down (or leaves above them)
-            front = inner[None, :]  # (descendant, node)
+            fronts = [inner[None, :]]  # (descendant, node) after 0, 1, ... SKIP steps down
             for _ in range(SKIP):
-                front = np.concatenate([left[front], right[front]])
-            c = np.take(center, inner, axis=0)
-            reach = np.empty(front.shape, np.float32)
-            for j in range(0, len(inner), _CHUNK):
-                # |c_N - c_d| + b, rounded up with room for its own float64 rounding
-                f = front[:, j:j + _CHUNK]
-                v = np.take(center, f, axis=0)
-                v -= c[j:j + _CHUNK]
-                d = _length(v)
-                d += g_leaf[f]
-                d *= 1 + 1e-7
-                reach[:, j:j + _CHUNK] = _up32(d)
-            pad = _up32(_ABS + _COORD * np.abs(c).sum(axis=1))
-            self._levels.append((node[inner].astype(np.int32), node[front].astype(np.int32), reach[:, :, None],
-                                 pad[:, None]))
+                fronts.append(np.concatenate([left[fronts[-1]], right[fronts[-1]]]))
+            # Below a front of leaves the next steps only repeat it (a leaf's children are itself),
+            # and a maximum over repeats is the same maximum: each node refits from its first such
+            # front (two descendants for a parent of two leaves instead of eight).
+            steps_down = np.full(len(inner), SKIP)
+            for t in range(SKIP - 1, 0, -1):
+                steps_down[np.all(leaf[fronts[t]], axis=0)] = t
+            for t in range(1, SKIP + 1):
+                here = steps_down == t
+                if here.any():
+                    self._levels.append(self._refit_step(node, inner[here], fronts[t][:, here], center, g_leaf))
         del left, right, g_leaf
         rec[:, :3] = center
         del center
         level_of = np.empty(M, np.int64)  # preorder id -> level order (a gather is faster than a scatter)
         level_of[node] = np.arange(M)
         self.node_record = mi.Float(np.take(rec, level_of, axis=0, out=_aligned((M, 8))).ravel())
+
+    @staticmethod
+    def _refit_step(node, inner, front, center, g_leaf):
+        """One refit step (level-order ``inner`` nodes, their descendants ``front`` (k, n)) ->
+        (preorder ids, preorder fronts, reach |c_N - c_d| + b rounded up, pad)."""
+        c = np.take(center, inner, axis=0)
+        reach = np.empty(front.shape, np.float32)
+        for j in range(0, len(inner), _CHUNK):
+            # |c_N - c_d| + b, rounded up with room for its own float64 rounding
+            f = front[:, j:j + _CHUNK]
+            v = np.take(center, f, axis=0)
+            v -= c[j:j + _CHUNK]
+            d = _length(v)
+            d += g_leaf[f]
+            d *= 1 + 1e-7
+            reach[:, j:j + _CHUNK] = _up32(d)
+        pad = _up32(_ABS + _COORD * np.abs(c).sum(axis=1))
+        return node[inner].astype(np.int32), node[front].astype(np.int32), reach[:, :, None], pad[:, None]
 
     @property
     def levels(self):
