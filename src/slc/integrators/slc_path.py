@@ -25,6 +25,7 @@ any other parameter is an error.
 from slc.backend import dr, mi
 from slc.lights import EMITTER, LightSet
 from slc import render, samplers
+from slc.samplers.base import LightChoice
 
 #: Ray offsets off a surface: OFFSET_ABS + OFFSET_REL * max|p| along the normal. Mitsuba's own
 #: spawn_ray offsets by (1 + max|p|) * 8.9e-5, 0.9 m at 10^4 from the origin (8.9 m at 10^5): a room
@@ -146,9 +147,19 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         shadow ray to the choice j picked with probability F_j / sum F (F_j its unshadowed
         contribution's largest channel), weighted sum F / F_j: E = sum_j F_j V_j, the same estimate
         (resampled importance sampling of the sum; no extra variance where all are visible or none)."""
+        if not one_ray or len(choices) == 1:
+            # Each choice in a symbolic ``if``: a packet none of whose lanes kept that many lights
+            # skips its sample, BSDF and shadow ray (the uniforms are drawn all the same).
+            def connect(index, weight, mass, u):
+                y, F = self._unshadowed(si, bsdf, LightChoice(index, weight, mass, mi.Bool(True)), u, active)
+                return dr.select(visible(scene, si, y.p, y.n, y.ok), F, 0.0)
+
+            total = mi.Spectrum(0.0)
+            for c in choices:
+                total += dr.if_stmt(args=(c.index, c.weight, c.mass, sampler.next_2d(active)), cond=active & c.active,
+                                    true_fn=connect, false_fn=lambda index, weight, mass, u: mi.Spectrum(0.0))
+            return total
         parts = [self._unshadowed(si, bsdf, c, sampler.next_2d(active), active) for c in choices]
-        if not one_ray or len(parts) == 1:
-            return sum((dr.select(visible(scene, si, y.p, y.n, y.ok), F, 0.0) for y, F in parts), mi.Spectrum(0.0))
         lum = [dr.max(F) for _, F in parts]
         total = sum(lum[1:], lum[0])
         u = sampler.next_1d(active) * total
