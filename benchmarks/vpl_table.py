@@ -8,7 +8,9 @@ machine load hits every row alike: compare rows within one run. The JSON holds m
 timings, the RMSE of the final image (mean over frames), flicker (mean |change| of the final image
 from frame to frame; the scene is static, so it is what new xi alone does), lights per pixel, and
 the ratios of the issue's goals. clamp's range is calibrated so that it shades as many lights per
-pixel as slc with the paper's xi (equal work). ``--sweep`` adds slc rows at other tolerances.
+pixel as slc with the paper's xi (equal work). ``--sweep`` adds slc rows at other tolerances. In a
+scene with glossy VPLs every slc row bounds their lobes by ellipsoids (the default), and the row
+``slc_dithered_sphere`` by the sphere of each lobe's peak range instead.
 
     .venv/bin/python benchmarks/vpl_table.py --res 1920x1152 --out benchmarks/results/vpl_table.json
 """
@@ -27,6 +29,8 @@ from slc.vpl import pipeline, reference
 #: separable denoiser (the default), these the 81-tap one, to measure its error next to its time.
 FULL_DENOISER_ROWS = {"none_full_denoiser": ("none", "dithered", "full"),
                       "slc_dithered_full_denoiser": ("slc", "dithered", "full")}
+#: The row of scenes with glossy VPLs that bounds their lobes by spheres: label -> (method, xi, denoiser, bound).
+SPHERE_ROWS = {"slc_dithered_sphere": ("slc", "dithered", "separable", "sphere")}
 
 
 def ratios(M):
@@ -44,6 +48,11 @@ def ratios(M):
         out[label] = {"shading_none_over_this": sh("none") / sh(label), "total_none_over_this": tot("none") / tot(label),
                       "rmse_this_over_none": err(label) / err("none"), "rmse_clamp_over_this": err("clamp") / err(label),
                       "culling_ms": M[label]["timings_ms"]["culling"], "denoise_ms": M[label]["timings_ms"]["denoise"]}
+    if "slc_dithered_sphere" in M:
+        lists = lambda k: M[k]["list_entries_per_pixel"]  # noqa: E731
+        out["glossy_bounds"] = {"lists_sphere_over_ellipsoid": lists("slc_dithered_sphere") / lists("slc_dithered"),
+                                "shading_sphere_over_ellipsoid": sh("slc_dithered_sphere") / sh("slc_dithered"),
+                                "rmse_sphere_over_ellipsoid": err("slc_dithered_sphere") / err("slc_dithered")}
     if "slc_dithered_full_denoiser" in M:
         out["full_denoiser"] = {f"{k}_{q}_full_over_separable": f(f"{k}_full_denoiser") / f(k)
                                 for k in ("none", "slc_dithered")
@@ -62,15 +71,19 @@ def measure(scene_name, a):
                  "methods": {}}
         print(f"{scene_name} {n} VPLs: reference {exact.seconds:.1f} s{' (cached)' * exact.cached}",
               file=sys.stderr, flush=True)
-        rows = {label: (method, xi, "separable") for label, (method, xi) in experiments.VPL_METHODS.items()}
-        rows.update(FULL_DENOISER_ROWS if a.denoisers else {})
+        ellipsoid = base.bound
+        rows = {label: (method, xi, "separable", ellipsoid) for label, (method, xi) in experiments.VPL_METHODS.items()}
+        rows.update({k: v + (ellipsoid,) for k, v in FULL_DENOISER_ROWS.items()} if a.denoisers else {})
         for tol in [float(x) for x in a.sweep.split(",") if x]:  # clamp recalibrated to each tolerance
-            rows.update({f"slc_{xi}_eps{tol:g}": ("slc", xi, "separable") for xi in pipeline.XI})
-            rows[f"clamp_eps{tol:g}"] = ("clamp", "dithered", "separable")
+            rows.update({f"slc_{xi}_eps{tol:g}": ("slc", xi, "separable", ellipsoid) for xi in pipeline.XI})
+            rows[f"clamp_eps{tol:g}"] = ("clamp", "dithered", "separable", ellipsoid)
+        if pipeline.Renderer(scene, base).materials.glossy:
+            rows.update(SPHERE_ROWS)
         runs = {}
-        for label, (method, xi, den) in rows.items():
+        for label, (method, xi, den, bound) in rows.items():
             tol = float(label.split("_eps")[1]) if "_eps" in label else a.tolerance
-            runs[label] = (pipeline.Renderer(scene, replace(base, xi=xi, denoiser=den, tolerance=tol)), method)
+            runs[label] = (pipeline.Renderer(scene, replace(base, xi=xi, denoiser=den, tolerance=tol, bound=bound)),
+                           method)
         measured = experiments.vpl_frames(runs, a.frames, ref_final, base.exposure)
         for label, (first, m) in measured.items():
             entry["methods"][label] = m
@@ -92,7 +105,7 @@ def measure(scene_name, a):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", default="vpl-room,vpl-house")
+    ap.add_argument("--scenes", default="vpl-room,vpl-house,vpl-room-glossy,vpl-house-glossy")
     ap.add_argument("--res", type=resolution, default=(1920, 1152))
     ap.add_argument("--vpls", default="65536", help="RSM texel counts, comma-separated")
     ap.add_argument("--frames", type=int, default=3, help="timed frames per row (new xi each)")

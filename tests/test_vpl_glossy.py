@@ -1,8 +1,10 @@
 """Scenes with glossy or specular materials: what the VPL renderer does with BSDFs beyond diffuse.
 
-A BSDF with lobes other than diffuse reflection reflects VPL light by its diffuse part only
-(``materials.albedo``), never by Mitsuba's ``eval_diffuse_reflectance``, which for a metal is
-near its specular peak; diffuse scenes take the unchanged diffuse path.
+A BSDF with a glossy microfacet lobe makes glossy VPLs (Mitsuba's eval of the BSDF, ranges bounded
+by the lobe's ellipsoid); other BSDFs with lobes beyond diffuse reflection (smooth metals, say)
+reflect VPL light by their diffuse part only (``materials.albedo``), never by Mitsuba's
+``eval_diffuse_reflectance``, which for a metal is near its specular peak; diffuse scenes take the
+unchanged diffuse path.
 """
 import numpy as np
 import pytest
@@ -31,6 +33,8 @@ def _room(boxes_bsdf):
 
 
 METAL = {"type": "roughconductor", "material": "Al", "alpha": 0.15}
+#: A metal whose lobe the VPLs do not reflect by (anisotropic): its diffuse part, 0, stands in.
+ANISOTROPIC_METAL = {"type": "roughconductor", "material": "Al", "alpha_u": 0.1, "alpha_v": 0.2}
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +53,7 @@ def _on_boxes(position):
 
 
 def _metal_box_checks(r, box_pixels, box_vpls_diffuse):
-    """The metal boxes reflect no diffuse light: albedo 0, no VPL on them, and they are not white."""
+    """The anisotropic metal boxes reflect no VPL light: albedo 0, no VPL on them, and they are not white."""
     gb = r.gbuffer()
     albedo = np.asarray(gb.albedo).T
     assert np.all(albedo[box_pixels] == 0), albedo[box_pixels].max()
@@ -62,7 +66,7 @@ def _metal_box_checks(r, box_pixels, box_vpls_diffuse):
 def test_a_metal_box_is_not_white(marked, capsys):
     box_pixels, _, _ = marked
     assert box_pixels.sum() > 20
-    r = pipeline.Renderer(_room(METAL), pipeline.Settings(vpls=1024))
+    r = pipeline.Renderer(_room(ANISOTROPIC_METAL), pipeline.Settings(vpls=1024))
     v_diffuse = pipeline.Renderer(_room(diffuse(MARKER)), pipeline.Settings(vpls=1024)).candidates(r.spot)
     _metal_box_checks(r, box_pixels, _on_boxes(v_diffuse.position).sum())
     err = capsys.readouterr().err.strip().splitlines()
@@ -75,7 +79,7 @@ def test_the_check_fails_with_eval_diffuse_reflectance(marked, monkeypatch):
     box_pixels, _, _ = marked
     monkeypatch.setattr(materials.Materials, "albedo",
                         lambda self, si, normal, wi, active: si.bsdf().eval_diffuse_reflectance(si, active))
-    r = pipeline.Renderer(_room(METAL), pipeline.Settings(vpls=1024))
+    r = pipeline.Renderer(_room(ANISOTROPIC_METAL), pipeline.Settings(vpls=1024))
     with pytest.raises(AssertionError):
         _metal_box_checks(r, box_pixels, 1)
 
@@ -126,31 +130,45 @@ def _glossy_room(res=RES):
     return mi.load_dict(d)
 
 
-@pytest.fixture(scope="module")
-def glossy_renderer():
-    return pipeline.Renderer(_glossy_room(), pipeline.Settings(vpls=1024, interleave=False, denoise=False))
+@pytest.fixture(scope="module", params=pipeline.BOUNDS)
+def glossy_renderer(request):
+    return pipeline.Renderer(_glossy_room(), pipeline.Settings(vpls=1024, interleave=False, denoise=False,
+                                                               bound=request.param))
 
 
-def test_glossy_receivers_are_unbiased(glossy_renderer):
-    """Over frames (new xi each) SLC with GGX receivers averages to the exact glossy VPL sum (every
-    VPL at every pixel through Mitsuba's eval), per 4 x 4 block within the measured SE; the ranges
-    of glossy pixels really are widened (reach > 1) and the frames really differ."""
+def test_glossy_vpls_are_unbiased(glossy_renderer):
+    """Over frames (new xi each) SLC with glossy VPLs (the spot light lands on the rough plastic
+    floor) and GGX receivers averages to the exact glossy VPL sum (every VPL at every pixel through
+    Mitsuba's eval at both ends), per 4 x 4 block within the measured SE, with either bound of the
+    lobes; the ranges of glossy pixels really are widened (reach > 1) and the frames really differ."""
     r = glossy_renderer
+    v = r.candidates(r.spot)
+    assert (v.lobe.alpha > 0).sum() > 100 and (v.lobe.alpha == 0).sum() > 100
     reach = np.asarray(r.gbuffer().receiver.reach)
     assert reach.max() > 2 and np.median(reach) == 1.0
     exact, _ = r.exact()
     raw = np.stack([r.frame(index=k).raw for k in range(FRAMES)])
     assert np.std(raw, axis=0).max() > 0
-    assert_unbiased(block_means(raw, 4), block_means(exact[None], 4)[0], what="slc with GGX receivers")
+    assert_unbiased(block_means(raw, 4), block_means(exact[None], 4)[0], what=f"slc with glossy VPLs ({r.s.bound})")
 
 
 def test_glossy_culling_keeps_every_survivor(glossy_renderer):
-    """Tiled lists built with each bin's largest reach shade bit-identically to brute force."""
+    """Tiled and clustered lists, built with each bin's largest reach and each glossy VPL's lobe
+    bound, shade bit-identically to brute force."""
     r = glossy_renderer
-    images = {c: pipeline.Renderer(r.scene, pipeline.Settings(vpls=1024, culling=c, denoise=False)).frame(index=3).raw
-              for c in ("brute", "tiled", "clustered")}
+    images = {c: pipeline.Renderer(r.scene, pipeline.Settings(vpls=1024, culling=c, denoise=False, bound=r.s.bound))
+              .frame(index=3).raw for c in ("brute", "tiled", "clustered")}
     assert images["brute"].max() > 0
     assert np.array_equal(images["brute"], images["tiled"]) and np.array_equal(images["brute"], images["clustered"])
+
+
+def test_the_ellipsoid_culls_more_than_the_sphere():
+    """At the same xi the lobe's ellipsoid lists fewer lights per pixel than its peak sphere (the point
+    of the bound), and both shade the same survivors' estimate in expectation (tests above)."""
+    scene = _glossy_room((160, 96))
+    n = {b: pipeline.Renderer(scene, pipeline.Settings(vpls=4096, bound=b)).frame(index=2) for b in pipeline.BOUNDS}
+    assert n["ellipsoid"].lights_per_pixel < n["sphere"].lights_per_pixel
+    assert n["ellipsoid"].list_per_pixel < n["sphere"].list_per_pixel
 
 
 def _path_at_centres(scene, spp, seed=1):
@@ -191,5 +209,21 @@ def test_glossy_room_matches_mitsubas_path_tracer(monkeypatch):
     mean, rmse = _errors(pipeline.Renderer(scene, settings).frame().final, ref)
     assert abs(mean) < 0.03 and rmse <= 0.15, (mean, rmse)
     monkeypatch.setattr(materials.Materials, "__bool__", lambda self: False)
+    mean, rmse = _errors(pipeline.Renderer(scene, settings).frame().final, ref)
+    assert not (abs(mean) < 0.03 and rmse <= 0.15), (mean, rmse)
+
+
+def test_glossy_vpls_match_mitsubas_path_tracer(monkeypatch):
+    """vpl-room-glossy (the spot light lands on the GGX floor, whose glossy lobes light the walls) at
+    96 x 64 with 65,536 RSM texels and VPL shadows, slc's default pipeline, against ``path`` at
+    1,024 spp (whose own noise is about 5 % RMSE): mean within 3 %, RMSE at most 15 % of the mean
+    (measured: -0.1 % and 14 %). Negative control: the same VPLs emitting their diffuse part only
+    (no glossy VPLs) miss the light of the floor's lobes (mean -8 %)."""
+    scene = mi.load_dict(vpl_room.scene((96, 64), glossy=True))
+    ref = _path_at_centres(scene, 1024)
+    settings = pipeline.Settings(vpls=65536, vpl_shadows=True)
+    mean, rmse = _errors(pipeline.Renderer(scene, settings).frame().final, ref)
+    assert abs(mean) < 0.03 and rmse <= 0.15, (mean, rmse)
+    monkeypatch.setattr(materials.Materials, "glossy", property(lambda self: False))
     mean, rmse = _errors(pipeline.Renderer(scene, settings).frame().final, ref)
     assert not (abs(mean) < 0.03 and rmse <= 0.15), (mean, rmse)

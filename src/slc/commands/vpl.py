@@ -46,6 +46,10 @@ def add_arguments(p):
     p.add_argument("--resample", action="store_true",
                    help="importance resampling: draw the VPLs from an RSM with 4x the texels in proportion to "
                         "what the camera sees of each (the reference is then the finer RSM's exact sum)")
+    p.add_argument("--glossy-bound", choices=pipeline.BOUNDS, default=d.bound,
+                   help="what bounds the range of a VPL on a glossy (GGX or Beckmann) surface, whose reflected "
+                        "lobe points one way: an ellipsoid about the lobe, or the sphere of its peak range "
+                        f"(default: {d.bound})")
     p.add_argument("--clamp-scale", type=A.positive_float, default=None,
                    help="clamp: range = scale x threshold range (default: chosen so that clamp shades as many "
                         "lights per pixel as slc, i.e. equal shading time)")
@@ -86,7 +90,7 @@ def settings(args) -> pipeline.Settings:
         tile=args.tile, cluster_tile=args.cluster_tile, slices=args.slices, tolerance=args.tolerance,
         exposure=args.exposure, seed=args.seed, vpl_shadows=args.vpl_shadows, min_distance=args.min_distance,
         clamp_scale=args.clamp_scale, denoise=not args.no_denoise, denoiser=args.denoiser, xi=args.xi,
-        resample=args.resample)
+        resample=args.resample, bound=args.glossy_bound)
 
 
 def run(args) -> None:

@@ -37,6 +37,10 @@ BUILTINS = {
                         lambda res: vpl_room.scene(res), (640, 384)),
     "vpl-house": Builtin("two furnished rooms lit by one spot light through a doorway (for slc vpl)",
                          lambda res: vpl_house.scene(res), (640, 384)),
+    "vpl-room-glossy": Builtin("vpl-room with a glossy floor and rough metal boxes: glossy VPLs (for slc vpl)",
+                               lambda res: vpl_room.scene(res, glossy=True), (640, 384)),
+    "vpl-house-glossy": Builtin("vpl-house with a varnished floor and table, copper and chrome: glossy VPLs (for slc vpl)",
+                                lambda res: vpl_house.scene(res, glossy=True), (640, 384)),
     "tiny": Builtin("1 m box with 48 ceiling lights, for tests", lambda res: builtin.tiny(res), (32, 32)),
 }
 

@@ -7,11 +7,16 @@ coffee table and bookshelf, gets no direct light at all: what lights it is the i
 comes back through the doorway and from the lit jambs. Most VPLs are therefore far from, or behind
 walls from, most shading points, and the on-screen indirect light is dim relative to the directly
 lit patch that the camera sees through the doorway.
+
+``vpl-house-glossy`` (``glossy=True``): the same house with a varnished floor (GGX rough plastic,
+alpha 0.1), a lacquered dining table (alpha 0.15), a copper vase and a chrome cabinet (rough conductors):
+the spot light lands on the glossy floor of the right room.
 """
 import numpy as np
 
 from slc.backend import mi
 from slc.scenes.geometry import boxes, camera, diffuse, mesh
+from slc.scenes.vpl_room import ggx
 
 SIZE = np.array([10.0, 3.0, 6.0])
 WALL_X, WALL, DOOR_Z, DOOR_H = 5.0, 0.2, (2.3, 3.7), 2.2   # dividing wall and its doorway
@@ -54,13 +59,21 @@ def _furniture():
     return {name: (np.array([a for a, _ in b]), np.array([c for _, c in b]), rgb) for name, (b, rgb) in parts.items()}
 
 
-def scene(res=(640, 384)):
+GLOSSY = {"floor_wood": ggx("roughplastic", 0.1, diffuse_reflectance={"type": "rgb", "value": [0.5, 0.36, 0.24]}),
+          "dining_table": ggx("roughplastic", 0.15, diffuse_reflectance={"type": "rgb", "value": [0.7, 0.6, 0.45]}),
+          "vase": ggx("roughconductor", 0.15, material="Cu"),
+          "cabinet": ggx("roughconductor", 0.2, material="Cr")}
+
+
+def scene(res=(640, 384), glossy=False):
+    material = (lambda key, bsdf: GLOSSY.get(key, bsdf)) if glossy else (lambda key, bsdf: bsdf)  # noqa: E731
     out = {
         "type": "scene",
         "sensor": camera(origin=[0.9, 1.65, 0.5], target=[6.0, 0.9, 3.6], fov=78, res=res),
         "structure": mesh("structure", *_structure(), diffuse([0.78, 0.76, 0.72])),
-        "floor_wood": mesh("floor_wood", *boxes([0.0, 0.0, 0.0], [SIZE[0], 0.005, SIZE[2]]), diffuse([0.5, 0.36, 0.24])),
-        "vase": {"type": "sphere", "center": [7.5, 0.93, 3.2], "radius": 0.15, "bsdf": diffuse([0.8, 0.75, 0.2])},
+        "floor_wood": mesh("floor_wood", *boxes([0.0, 0.0, 0.0], [SIZE[0], 0.005, SIZE[2]]),
+                           material("floor_wood", diffuse([0.5, 0.36, 0.24]))),
+        "vase": {"type": "sphere", "center": [7.5, 0.93, 3.2], "radius": 0.15, "bsdf": material("vase", diffuse([0.8, 0.75, 0.2]))},
         "ball": {"type": "sphere", "center": [3.9, 0.3, 1.3], "radius": 0.3, "bsdf": diffuse([0.75, 0.2, 0.2])},
         "spot": {"type": "spot", "cutoff_angle": 11.0, "beam_width": 7.0,
                  "intensity": {"type": "rgb", "value": [SPOT_INTENSITY, 0.92 * SPOT_INTENSITY, 0.78 * SPOT_INTENSITY]},
@@ -69,5 +82,5 @@ def scene(res=(640, 384)):
     }
     for name, (lo, hi, rgb) in _furniture().items():
         key = name.replace(" ", "_")
-        out[key] = mesh(key, *boxes(lo, hi), diffuse(rgb))
+        out[key] = mesh(key, *boxes(lo, hi), material(key, diffuse(rgb)))
     return out

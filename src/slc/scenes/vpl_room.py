@@ -5,6 +5,11 @@ objects. The spot light hangs near the ceiling and aims across the room at the f
 tall box; one-bounce indirect light from the reflective shadow map fills the rest of the room
 with the colours of the lit surfaces. Direct light dominates the picture: of the final image's
 mean (exposure 1) about a fifth is indirect light.
+
+``vpl-room-glossy`` (``glossy=True``) is the same room with glossy materials (GGX): a rough plastic
+floor (alpha 0.06, the checkerboard as its diffuse part), rough aluminium boxes (alpha 0.12) and a
+rough gold ball (alpha 0.2). The spot light lands on the glossy floor, whose VPLs reflect it up onto
+the back and side walls and the tall box in their lobes.
 """
 import numpy as np
 
@@ -25,7 +30,12 @@ def _wall(center, normal, up, half, bsdf):
     return {"type": "rectangle", "to_world": to_world, "bsdf": bsdf}
 
 
-def scene(res=(640, 384)):
+def ggx(kind, alpha, **params):
+    """A GGX microfacet BSDF (Mitsuba's rough plastics and conductors default to Beckmann)."""
+    return {"type": kind, "distribution": "ggx", "alpha": alpha, **params}
+
+
+def scene(res=(640, 384), glossy=False):
     X, Y, Z = SIZE
     checker = {"type": "diffuse", "reflectance": {
         "type": "checkerboard", "color0": {"type": "rgb", "value": [0.75, 0.72, 0.65]},
@@ -33,7 +43,7 @@ def scene(res=(640, 384)):
         "to_uv": mi.ScalarTransform4f().scale([4.0, 4.0, 1.0])}}
     objects = boxes(np.array([[3.6, 0.0, 3.4], [4.4, 0.0, 1.9], [0.9, 0.0, 1.2]]),
                     np.array([[4.6, 1.6, 4.4], [5.2, 0.7, 2.7], [1.7, 0.5, 2.0]]))
-    return {
+    out = {
         "type": "scene",
         "sensor": camera(origin=[3.0, 1.7, 0.15], target=[2.6, 1.0, 6.0], fov=80, res=res),
         "floor": _wall([X / 2, 0, Z / 2], [0, 1, 0], [0, 0, 1], [X / 2, Z / 2], checker),
@@ -49,3 +59,8 @@ def scene(res=(640, 384)):
                  "to_world": mi.ScalarTransform4f().look_at(origin=list(SPOT_POSITION), target=list(SPOT_TARGET),
                                                             up=[0, 1, 0])},
     }
+    if glossy:  # the floor and ball are dicts; the boxes a loaded mesh, made anew
+        out["floor"]["bsdf"] = ggx("roughplastic", 0.06, diffuse_reflectance=checker["reflectance"])
+        out["boxes"] = mesh("boxes", *objects, ggx("roughconductor", 0.12, material="Al"))
+        out["ball"]["bsdf"] = ggx("roughconductor", 0.2, material="Au")
+    return out

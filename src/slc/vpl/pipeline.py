@@ -15,9 +15,11 @@ import numpy as np
 from slc import ranges
 from slc.backend import columns, dr, mi, shifted, upload
 from slc.metrics import LUMINANCE
-from slc.vpl import denoise, gbuffer, interleave, materials, resample, rsm, shade, tiles
+from slc.vpl import denoise, ellipsoid, gbuffer, interleave, materials, resample, rsm, shade, tiles
 
 METHODS = ("slc", "none", "clamp")
+#: What bounds a glossy VPL's lobe: the ellipsoid about it, or the sphere of its peak threshold range.
+BOUNDS = ("ellipsoid", "sphere")
 CULLING = ("tiled", "clustered", "brute")
 XI = ("dithered", "independent")
 #: Pixel x light pairs used to choose the clamped range (enough for a stable mean count).
@@ -45,6 +47,7 @@ class Settings:
     denoiser: str = "separable"   # or "full": the 81-tap filter (denoise.MODES)
     xi: str = "dithered"          # a rotated dither lattice over the RSM; "independent": the paper's
     resample: bool = False        # draw the VPLs from a 4x finer RSM by camera importance
+    bound: str = "ellipsoid"      # or "sphere": what bounds a glossy VPL's lobe (BOUNDS)
 
 
 MIN_DISTANCE_FRACTION = 0.01
@@ -116,10 +119,40 @@ def frame_lights(vpls, il, settings, method, index, clamp_scale=None):
     LightArrays of the VPLs in subset order with this frame's ranges for ``method`` (the part of
     culling timed as set-up)."""
     v, start, count = interleave.by_subset(vpls, il)
+    return start, count, light_arrays(v, settings, method, frame_xi(v, settings, index), clamp_scale)
+
+
+def light_arrays(v, settings, method, xi=None, clamp_scale=None):
+    """The ``shade.LightArrays`` of VPLs ``v`` with ranges for ``method`` from ``xi`` (device)."""
     position, normal, flux = (mi.Vector3f(*columns(mi.Float, a)) for a in (v.position, v.normal, v.flux))
-    intensity = dr.dot(flux, mi.Vector3f(*LUMINANCE.tolist())) / math.pi  # VPLs.max_intensity
-    rng, r_t = light_ranges(method, threshold_ranges(intensity, settings), frame_xi(v, settings, index), clamp_scale)
-    return start, count, shade.LightArrays.make(position, normal, flux, rng, r_t)
+    lum = mi.Vector3f(*LUMINANCE.tolist())
+    if v.lobe is None:
+        intensity = dr.dot(flux, lum) / math.pi  # VPLs.max_intensity
+        rng, r_t = light_ranges(method, threshold_ranges(intensity, settings), xi, clamp_scale)
+        return shade.LightArrays.make(position, normal, flux, rng, r_t)
+    lobe = v.lobe
+    diffuse, mirror = (mi.Vector3f(*columns(mi.Float, a)) for a in (lobe.diffuse, lobe.mirror))
+    rng, r_t = light_ranges(method, threshold_ranges(dr.dot(flux * diffuse, lum) / math.pi, settings), xi, clamp_scale)
+    scale, _ = light_ranges(method, dr.ones(mi.Float, len(v)), xi, clamp_scale)
+    return shade.LightArrays.make(position, normal, flux, rng, r_t,
+                                  lobe_records(lobe, dr.dot(flux * mirror, lum), scale, settings))
+
+
+def lobe_records(lobe, peak, scale, settings):
+    """The two lobe records' floats of every VPL (``shade.LightArrays``): the lobe's ellipsoid (or
+    with ``bound`` "sphere" the ball) about the peak's threshold range, times the lobe's stretch;
+    a diffuse VPL (alpha 0) gets a zero ellipsoid."""
+    bsdf, u, v, alpha, stretch, cos_s = (upload(mi.Float, a) for a in (lobe.bsdf, *lobe.uv.T, lobe.alpha, lobe.stretch,
+                                                                       lobe.cos_s))
+    t = mi.Vector3f(*columns(mi.Float, lobe.tangent))
+    length = dr.select(alpha > 0, threshold_ranges(peak, settings) * stretch, 0.0)
+    if settings.bound == "sphere":
+        shape = (0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0)
+    else:
+        shape = ellipsoid.lobe_ellipsoid(dr.maximum(alpha, 1e-3), cos_s)
+    cx, cz, ax, az, a1, a2, a3 = (mi.Float(x) + dr.zeros(mi.Float, dr.width(alpha)) for x in shape)
+    return ((bsdf, u, v, scale, t.x, t.y, t.z, cos_s),
+            (cx * length, cz * length, ax, az, a1 * length, a2 * length, a3 * length, mi.Float(0.0)))
 
 
 def calibrate_clamp(vpls, r_t, gb, il, start, count, rng):
@@ -261,8 +294,7 @@ class Renderer:
         v = self.candidates(spot)
         gb = self.gbuffer()
         direct = gbuffer.direct_light(self.scene, gb, spot)
-        inf = np.full(len(v), np.inf, np.float32)
-        lights = shade.LightArrays.from_numpy(v.position, v.normal, v.flux, inf, inf)
+        lights = light_arrays(v, self.s, "none")
         n = gb.width * gb.height
         acc = np.empty((n, 3), np.float32)
         for a in range(0, n, EXACT_CHUNK):

@@ -28,7 +28,7 @@ from slc.errors import InputError
 FORMAT = 1
 #: The modules whose code computes the exact sum: an edit of any of them changes the key.
 MODULES = ("slc.vpl.pipeline", "slc.vpl.rsm", "slc.vpl.gbuffer", "slc.vpl.materials", "slc.vpl.shade", "slc.vpl.tiles",
-           "slc.vpl.resample")
+           "slc.vpl.ellipsoid", "slc.vpl.resample")
 
 
 @dataclass(frozen=True)

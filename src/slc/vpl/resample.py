@@ -19,12 +19,13 @@ on the RSM; draw k gets the virtual texel demorton(k). Its phase (texel mod 8) a
 interleaved subset, so each run of 64 neighbouring draws feeds all 64 subsets, as the RSM's
 8 x 8 blocks do without resampling.
 """
+from dataclasses import replace
+
 import numpy as np
 
 from slc.backend import dr, mi, upload
 from slc.vpl import shade
 from slc.metrics import LUMINANCE
-from slc.vpl.rsm import VPLs
 
 #: Candidate RSM texels per VPL (the candidate RSM is twice the resolution in each axis).
 CANDIDATES = 4
@@ -90,5 +91,6 @@ def resample(candidates, gb, count, seed, frame, min_distance):
     u = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(frame), 3]).random()
     cdf = np.cumsum(q)
     pick = np.minimum(np.searchsorted(cdf, (np.arange(count) + u) / count * cdf[-1], side="right"), len(q) - 1)
-    flux = (c.flux[pick] / (count * q[pick])[:, None]).astype(np.float32)
-    return VPLs(c.position[pick], c.normal[pick], flux, _demorton2(np.arange(count, dtype=np.int64)))
+    v = c.subset(pick)
+    flux = (v.flux / (count * q[pick])[:, None]).astype(np.float32)
+    return replace(v, flux=flux, texel=_demorton2(np.arange(count, dtype=np.int64)))

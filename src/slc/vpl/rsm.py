@@ -9,10 +9,14 @@ its maximum intensity, used for the random range, is lum(Phi) / pi. Texels that 
 the cone, carry no flux and are dropped (so N is R^2 minus those); each VPL keeps its texel
 coordinates, which assign it to an interleaved-sampling subset (a regular sub-grid of the RSM:
 every subset covers the whole cone).
+
+A texel on a BSDF with a glossy microfacet lobe (``materials``) makes a *glossy VPL*: its flux is
+the light arriving, Phi = I(w) * dOmega, and it emits I_vpl(w) = Phi f(w_s, w) cos, Mitsuba's eval
+of the BSDF with w_s the direction to the spot (``Lobe``).
 """
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -78,23 +82,49 @@ class Spot:
 
 
 @dataclass
+class Lobe:
+    """What a glossy VPL's emission and range need, one row per VPL (numpy, float32); rows with
+    alpha 0 are diffuse VPLs (flux already times their albedo, ``diffuse`` 1)."""
+    bsdf: np.ndarray       # (N,) Mitsuba's instance id of the BSDF, as a float (exact below 2^24)
+    uv: np.ndarray         # (N, 2) texture coordinates
+    tangent: np.ndarray    # (N, 3) unit, in the plane of incidence: w_s = sin * tangent + cos_s * normal
+    cos_s: np.ndarray      # (N,) cosine of the direction to the spot
+    alpha: np.ndarray      # (N,) GGX alpha of the glossy lobe (0: a diffuse VPL)
+    stretch: np.ndarray    # (N,) the lobe bound's scale (``materials.BECKMANN_STRETCH`` or 1)
+    diffuse: np.ndarray    # (N, 3) the diffuse part's albedo: flux x it is the VPL's diffuse flux
+    mirror: np.ndarray     # (N, 3) f cos towards the mirror direction, the lobe's peak
+
+    def subset(self, rows):
+        return Lobe(*(getattr(self, f.name)[rows] for f in fields(self)))
+
+
+@dataclass
 class VPLs:
     """Structure of arrays (numpy), one row per VPL."""
     position: np.ndarray   # (N, 3) float32
     normal: np.ndarray     # (N, 3) float32, facing the spot light
-    flux: np.ndarray       # (N, 3) float32, W
+    flux: np.ndarray       # (N, 3) float32, W (a glossy VPL: the flux arriving)
     texel: np.ndarray      # (N, 2) int: RSM texel (tx, ty)
+    lobe: Lobe = None      # scenes with glossy VPLs
 
     def __len__(self):
         return len(self.flux)
 
     @property
     def max_intensity(self):
-        """max_w I(w) = lum(Phi) / pi for the cosine lobe: the I_i of the tolerance (docs/vpl.md, "ranges")."""
-        return (self.flux @ LUMINANCE) / math.pi
+        """max_w I(w) = lum(Phi) / pi for the cosine lobe (a glossy VPL's diffuse part): the I_i of the
+        tolerance (docs/vpl.md, "ranges")."""
+        flux = self.flux if self.lobe is None else self.flux * self.lobe.diffuse
+        return (flux @ LUMINANCE) / math.pi
+
+    @property
+    def peak_intensity(self):
+        """A glossy VPL's largest intensity, lum(Phi f cos) towards the mirror direction."""
+        return (self.flux * self.lobe.mirror) @ LUMINANCE
 
     def subset(self, rows):
-        return VPLs(self.position[rows], self.normal[rows], self.flux[rows], self.texel[rows])
+        return VPLs(self.position[rows], self.normal[rows], self.flux[rows], self.texel[rows],
+                    self.lobe and self.lobe.subset(rows))
 
 
 def rsm_resolution(num_vpls):
@@ -117,7 +147,8 @@ def _texel_order(res):
 def render_rsm(scene, spot, res, materials=None):
     """Cast one ray per RSM texel from the spot light and turn each lit hit into a VPL (in
     ``_texel_order``). ``materials`` (a ``materials.Materials`` when the scene has BSDFs with other
-    lobes than diffuse reflection): those reflect their diffuse part only."""
+    lobes than diffuse reflection): those with a glossy lobe make glossy VPLs, the others reflect
+    their diffuse part only."""
     t = math.tan(spot.cutoff)
     order = _texel_order(res)
     idx = mi.UInt32(order)
@@ -134,17 +165,47 @@ def render_rsm(scene, spot, res, materials=None):
     valid = si.is_valid()
     n = si.sh_frame.n
     n = dr.select(dr.dot(n, d) > 0, -n, n)
+    intensity = mi.Color3f(*map(float, spot.intensity)) * spot.falloff(dr.dot(d, mi.Vector3f(*map(float, F[2]))))
+    arriving = dr.select(valid, intensity * solid_angle, 0.0)
+    lobe = None
     if materials:
         albedo = materials.albedo(si, n, -d, valid)
     else:
         albedo = si.bsdf().eval_diffuse_reflectance(si, valid)
-    intensity = mi.Color3f(*map(float, spot.intensity)) * spot.falloff(dr.dot(d, mi.Vector3f(*map(float, F[2]))))
-    flux = dr.select(valid, intensity * solid_angle * albedo, 0.0)
+    if materials and materials.glossy:
+        lobe, flux = _lobe(si, n, -d, valid, materials, arriving, albedo)
+    else:
+        flux = arriving * albedo
     dr.eval(si.p, n, flux)
     flux_np = np.array(flux, np.float32).T
-    keep = np.nonzero(flux_np @ LUMINANCE > 0)[0]
+    power = flux_np if lobe is None else flux_np * (lobe.diffuse + lobe.mirror)
+    keep = np.nonzero(power @ LUMINANCE > 0)[0]
     pos = np.array(si.p, np.float32).T[keep]
     nrm = np.array(n, np.float32).T[keep]
     texel = order[keep].astype(np.int32)  # int32: the per-frame subset split reads it (faster than int64)
     return VPLs(np.ascontiguousarray(pos), np.ascontiguousarray(nrm), np.ascontiguousarray(flux_np[keep]),
-                np.stack([texel % res, texel // res], 1))
+                np.stack([texel % res, texel // res], 1), lobe and lobe.subset(keep))
+
+
+def _lobe(si, n, ws, valid, materials, arriving, albedo):
+    """The texels' ``Lobe`` (the BSDF evaluated in a frame whose tangent lies in the plane of
+    incidence) and their flux: the light arriving for a glossy VPL, times the albedo for a diffuse one."""
+    alpha, stretch = materials.lobe(si, valid)
+    glossy = valid & (alpha > 0)
+    cos_s = dr.clip(dr.dot(n, ws), 0.0, 1.0)
+    t = ws - n * cos_s
+    t = dr.select(dr.squared_norm(t) > 1e-12, t, si.sh_frame.s - n * dr.dot(n, si.sh_frame.s))
+    t = dr.normalize(t)
+    s = mi.SurfaceInteraction3f(si)
+    s.sh_frame = mi.Frame3f(t, dr.cross(n, t), n)
+    sin_s = dr.safe_sqrt(1.0 - cos_s * cos_s)
+    s.wi = mi.Vector3f(sin_s, 0.0, cos_s)
+    mirror = si.bsdf().eval(mi.BSDFContext(), s, mi.Vector3f(-sin_s, 0.0, cos_s), glossy)
+    diffuse = dr.select(glossy, albedo, 1.0)
+    flux = dr.select(glossy, arriving, arriving * albedo)
+    key = dr.select(glossy, mi.Float(dr.reinterpret_array(mi.UInt32, si.bsdf())), 0.0)
+    dr.eval(t, cos_s, mirror, diffuse, flux, key, alpha, stretch)
+    host = lambda x: np.ascontiguousarray(np.array(x, np.float32).T)  # noqa: E731
+    lobe = Lobe(host(key), host(si.uv), host(t), host(cos_s), host(dr.select(glossy, alpha, 0.0)), host(stretch),
+                host(diffuse), host(dr.select(glossy, mirror, 0.0)))
+    return lobe, flux

@@ -147,18 +147,38 @@ def bounds(bins, position, mask, reach=None):
     return bins
 
 
-def overlaps(center, normal, radius, lo, hi):
-    """Sphere (center, radius) meets box [lo, hi], and part of the box is inside the light's
-    emission lobe (beyond its grazing cut-off, so a VPL lights no bin of its own flat surface)."""
+def overlaps(center, normal, radius, lo, hi, meets=None):
+    """Sphere (center, radius) meets box [lo, hi] (or ``meets``, a glossy VPL's ellipsoid test, holds),
+    and part of the box is inside the light's emission lobe (beyond its grazing cut-off, so a VPL
+    lights no bin of its own flat surface)."""
     q = dr.maximum(dr.maximum(lo - center, center - hi), 0.0)
     q2 = dr.squared_norm(q)
     near = q2 <= radius * radius * (1.0 + MARGIN)
+    if meets is not None:
+        near |= meets
     mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     # The most any box point x gets of normal . (x - center), against the emission lobe's cut-off
     # at the box's nearest point (no point of the box is closer): both grow with the box (monotone).
     support = dr.dot(normal, mid - center) + dr.dot(dr.abs(normal), half)
     front = support >= MIN_EMISSION_COS * (1.0 - MARGIN) * dr.sqrt(q2) - MARGIN * dr.norm(dr.abs(mid - center) + half)
     return near & front & (lo.x <= hi.x)
+
+
+def overlaps_lobe(center, lobe, scale, lo, hi):
+    """A glossy VPL's ellipsoid (``shade.Lobe``) scaled by ``scale`` about the VPL at ``center``
+    meets box [lo, hi]: in the ellipsoid's own coordinates (axes divided by their semi-axes, so the
+    ellipsoid is the unit ball) the box becomes a parallelepiped, whose exact bounding box is tested
+    against the unit ball (conservative, and monotone in the box as the sphere test is)."""
+    cx, cz, ax, az, *axes = lobe.shape
+    t, b, n = lobe.frame.s, lobe.frame.t, lobe.frame.n
+    e = (t * ax + n * az, n * ax - t * az, b)
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    m = mid - (center + (t * cx + n * cz) * scale)
+    q2 = 0.0
+    for ek, a in zip(e, axes):
+        q = dr.maximum(dr.abs(dr.dot(ek, m)) - dr.dot(dr.abs(ek), half), 0.0) / (a * scale)
+        q2 += q * q
+    return q2 <= 1.0 + MARGIN
 
 
 def _lists(bins, lights, cand, most):
@@ -177,9 +197,15 @@ def _lists(bins, lights, cand, most):
     def body(k, n):
         for i, valid in cand.entries(k, end):
             position, normal, radius, _ = lights.at(i, valid)
+            reach = 1.0 if bins.reach is None else bins.reach
             if bins.reach is not None:
-                radius = radius * bins.reach
-            hit = valid & overlaps(position, normal, radius, bins.lo, bins.hi)
+                radius = radius * reach
+            meets = None
+            if lights.lobes is not None:  # glossy VPLs: the union of the sphere and the lobe's ellipsoid
+                glossy = lights.glossy(i, valid)
+                lobe = lights.lobe(i, normal, glossy)
+                meets = glossy & overlaps_lobe(position, lobe, lobe.scale * reach, bins.lo, bins.hi)
+            hit = valid & overlaps(position, normal, radius, bins.lo, bins.hi, meets)
             dr.scatter(index, i, slots + n, hit)
             n = n + dr.select(hit, 1, 0)
         return k + STEP, n
