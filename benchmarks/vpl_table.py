@@ -65,7 +65,7 @@ def measure(scene_name, a):
     out = {"scene": scene_name, "counts": []}
     for n in [int(x) for x in a.vpls.split(",")]:
         base = pipeline.Settings(vpls=n, tolerance=a.tolerance)
-        exact = reference.exact(pipeline.Renderer(scene, base), scene_name)
+        exact = reference.exact(pipeline.Renderer(scene, base), scene_name, stride=a.reference_stride)
         ref_final = exact.final
         entry = {"vpls_requested": n, "reference_seconds": exact.seconds, "reference_cached": exact.cached,
                  "methods": {}}
@@ -84,7 +84,7 @@ def measure(scene_name, a):
             tol = float(label.split("_eps")[1]) if "_eps" in label else a.tolerance
             runs[label] = (pipeline.Renderer(scene, replace(base, xi=xi, denoiser=den, tolerance=tol, bound=bound)),
                            method)
-        measured = experiments.vpl_frames(runs, a.frames, ref_final, base.exposure)
+        measured = experiments.vpl_frames(runs, a.frames, ref_final, base.exposure, stride=a.reference_stride)
         for label, (first, m) in measured.items():
             entry["methods"][label] = m
             print(f"  {label:28s} shading {m['timings_ms']['shading']:8.1f}  culling {m['timings_ms']['culling']:6.1f}"
@@ -114,10 +114,12 @@ def main():
                     help="extra tolerances for slc rows (both xi), comma-separated (default 0.0005: the talk's)")
     ap.add_argument("--no-denoisers", dest="denoisers", action="store_false",
                     help="skip the rows with the 81-tap denoiser")
+    ap.add_argument("--reference-stride", type=int, default=1,
+                    help="exact sum (and RMSE) on every s-th pixel of every s-th row only: s^2 times cheaper (default 1)")
     ap.add_argument("--out", default="benchmarks/results/vpl_table.json")
     ap.add_argument("--images", default="out/vpl-images", help="PNG directory for benchmarks/vpl_figures.py ('' for none)")
     a = ap.parse_args()
-    result = {"width": a.res[0], "height": a.res[1], "tolerance": a.tolerance, "threads": dr.thread_count(),
+    result = {"width": a.res[0], "height": a.res[1], "tolerance": a.tolerance, "reference_stride": a.reference_stride, "threads": dr.thread_count(),
               "variant": mi.variant(), "frames": a.frames, "load_average_start": os.getloadavg(), "scenes": []}
     for name in a.scenes.split(","):
         result["scenes"].append(measure(name, a))

@@ -165,6 +165,20 @@ def test_the_chunked_sum_equals_one_kernel_over_every_pixel(monkeypatch):
     assert all(np.array_equal(a, b) for a, b in zip(whole, chunked))
 
 
+@pytest.mark.parametrize("name", ["vpl-room", "vpl-room-glossy"])
+def test_the_strided_sum_equals_those_pixels_of_the_whole(name, tmp_path):
+    """``stride`` s computes the pixels image[s//2::s, s//2::s] only, bit for bit, and is cached
+    apart from the whole image."""
+    r = pipeline.Renderer(scenes.load(name, (40, 26)), pipeline.Settings(vpls=1024))
+    whole = r.exact()
+    strided = r.exact(stride=4)
+    assert strided[1].shape == (6, 10, 3)
+    assert all(np.array_equal(a[2::4, 2::4], b) for a, b in zip(whole, strided))
+    cached = reference.exact(r, name, cache=str(tmp_path), progress=False, stride=4)
+    assert np.array_equal(cached.final, strided[1]) and len(_entries(tmp_path)) == 1
+    assert reference.exact(r, name, cache=str(tmp_path), progress=False).final.shape == (26, 40, 3)
+
+
 def test_cache_dir_follows_the_environment(monkeypatch):
     monkeypatch.setenv("SLC_CACHE", "/x/slc")
     assert reference.cache_dir() == "/x/slc/vpl" and reference.cache_dir("/y") == "/y"

@@ -163,12 +163,13 @@ def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, im
             "reference_passes": ref_steps, "reference_rmse": ref_rmse, "results": results}
 
 
-def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
+def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None, stride=1):
     """Frames of every labelled (renderer, method): one untimed warm-up each (JIT compilation),
     then ``frames`` frames with new xi, round-robin, so that a change of machine load hits every
     method alike. -> {label: (first timed Frame, stats)}: median stage timings, mean RMSE of the
-    final image x exposure against ``reference``, flicker (``pipeline.flicker``: the scene is
-    static), lights and list entries per pixel."""
+    final image x exposure against ``reference`` (a reference of every ``stride``-th pixel:
+    over those pixels), flicker (``pipeline.flicker``: the scene is static), lights and list
+    entries per pixel."""
     runs = {label: [] for label in runs_by_label}
     for k in [None] + list(range(frames)):  # None: the warm-up frame
         for label, (r, method) in runs_by_label.items():
@@ -179,7 +180,7 @@ def vpl_frames(runs_by_label, frames, reference, exposure, on_frame=None):
                 on_frame(label)
     out = {}
     for label, fs in runs.items():
-        errs = [metrics.rmse(f.final, reference, exposure) for f in fs]
+        errs = [metrics.rmse(f.final[stride // 2::stride, stride // 2::stride], reference, exposure) for f in fs]
         out[label] = (fs[0], {
             "timings_ms": {s: float(np.median([f.timings_ms[s] for f in fs])) for s in fs[0].timings_ms},
             "rmse": float(np.mean(errs)), "rmse_per_frame": errs,

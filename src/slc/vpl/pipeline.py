@@ -282,32 +282,42 @@ class Renderer:
             self._clamp_scale = calibrate_clamp(v, r_t, gb, self.il, start, count, self.rng)
         return self._clamp_scale
 
-    def exact(self, spot=None, on_pixels=None):
+    def exact(self, spot=None, on_pixels=None, stride=1):
         """The exact VPL sum: every VPL at every pixel, no culling, no interleaving, no denoising.
 
         With resampling, every candidate VPL (the finer RSM): the sum the resampled VPLs estimate.
         Returns (indirect, final) images; the reference of every method's RMSE (callers read it
         through ``reference.exact``, which caches it). The pixels go in chunks of ``EXACT_CHUNK``
         (each pixel's sum is the same arithmetic whatever the chunk), and ``on_pixels(n)`` is called
-        after each: the progress of a sum that takes minutes at full resolution."""
+        after each: the progress of a sum that takes minutes at full resolution. ``stride`` s > 1:
+        only the pixels (x, y) with x, y = s/2 mod s (``image[s//2::s, s//2::s]``), an s^2 times
+        cheaper reference for an RMSE over those pixels."""
         spot = spot or self.spot
         v = self.candidates(spot)
         gb = self.gbuffer()
-        direct = gbuffer.direct_light(self.scene, gb, spot)
+        direct = np.asarray(gbuffer.direct_light(self.scene, gb, spot), np.float32).T
+        albedo = np.asarray(gb.albedo, np.float32).T
         lights = light_arrays(v, self.s, "none")
-        n = gb.width * gb.height
+        h, w = len(range(stride // 2, gb.height, stride)), len(range(stride // 2, gb.width, stride))
+        pixels = (np.arange(stride // 2, gb.height, stride)[:, None] * gb.width
+                  + np.arange(stride // 2, gb.width, stride)[None, :]).ravel()
+        n = len(pixels)
         acc = np.empty((n, 3), np.float32)
         for a in range(0, n, EXACT_CHUNK):
             m = min(EXACT_CHUNK, n - a)
-            chunk = lambda xs: [shifted(x, a, m) for x in xs]  # noqa: E731
+            if stride == 1:
+                chunk = lambda xs: [shifted(x, a, m) for x in xs]  # noqa: E731
+            else:
+                idx = upload(mi.UInt32, pixels[a:a + m].astype(np.uint32))
+                chunk = lambda xs: [dr.gather(type(x), x, idx) for x in xs]  # noqa: E731
             part = shade.shade_every_light(*chunk((gb.position, gb.normal, gb.mask)), lights,
                                            self.min_distance_value, self.scene if self.s.vpl_shadows else None,
                                            gb.scale, gb.receiver and gb.receiver.map(chunk))
             acc[a:a + m] = np.asarray(part, np.float32).T
             if on_pixels:
                 on_pixels(m)
-        final = np.asarray(direct, np.float32).T + (acc if gb.receiver else np.asarray(gb.albedo, np.float32).T * acc)
-        return acc.reshape(gb.height, gb.width, 3), final.reshape(gb.height, gb.width, 3)
+        final = direct[pixels] + (acc if gb.receiver else albedo[pixels] * acc)
+        return acc.reshape(h, w, 3), final.reshape(h, w, 3)
 
 
 def memory_bytes(width, height, settings):

@@ -130,21 +130,25 @@ def _read(stem, k, shape) -> Optional[tuple[np.ndarray, float]]:
     return img, float(meta.get("seconds", 0.0))
 
 
-def exact(renderer, scene_arg, spot=None, cache: Optional[str] = None, progress=True) -> Reference:
+def exact(renderer, scene_arg, spot=None, cache: Optional[str] = None, progress=True, stride=1) -> Reference:
     """The final image with the exact VPL sum for ``renderer`` under ``spot`` (default: the scene's):
     read from the cache directory (``cache_dir(cache)``) or computed (a tqdm bar over pixel rows
-    when ``progress``) and stored there."""
+    when ``progress``) and stored there. ``stride`` > 1: on every stride-th pixel only
+    (``pipeline.Renderer.exact``)."""
     spot = spot or renderer.spot
     k = key(renderer, scene_arg, spot)
+    if stride != 1:
+        k["stride"] = stride
     stem = os.path.join(cache_dir(cache), _digest(k))
-    hit = _read(stem, k, (renderer.height, renderer.width, 3))
+    shape = (len(range(stride // 2, renderer.height, stride)), len(range(stride // 2, renderer.width, stride)), 3)
+    hit = _read(stem, k, shape)
     if hit is not None:
         return Reference(hit[0], True, hit[1], stem + ".exr")
     from tqdm import tqdm
-    with tqdm(total=renderer.width * renderer.height, desc="exact VPL sum", unit="px", unit_scale=True,
+    with tqdm(total=shape[0] * shape[1], desc="exact VPL sum", unit="px", unit_scale=True,
               leave=False, disable=not progress) as bar:
         t = time.perf_counter()
-        _, final = renderer.exact(spot, on_pixels=bar.update)
+        _, final = renderer.exact(spot, on_pixels=bar.update, stride=stride)
         seconds = time.perf_counter() - t
     final = np.ascontiguousarray(final, np.float32)
     fileio.write_exr(stem + ".exr", final)

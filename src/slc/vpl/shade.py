@@ -167,8 +167,7 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
                 p = dr.select(glossy & dr.isfinite(r_t), dr.maximum(p, dr.minimum(1.0, dr.square(reach / gauge))), p)
                 flux = mi.Color3f(flux4.x, flux4.y, flux4.z)
                 emitted = dr.select(glossy, lobe.emission(-w, hit & glossy), -dr.dot(ln, w) / math.pi)
-                received = dr.dot(normal, w) / math.pi if receiver is None else receiver.eval(si, bsdf, w, hit)
-                g = emitted * received / (dr.maximum(d2, lmin2) * p)
+                g = emitted * receiver.eval(si, bsdf, w, hit) / (dr.maximum(d2, lmin2) * p)  # glossy VPLs: receivers too
             acc, n = acc + dr.select(hit, flux * g, 0.0), n + dr.select(hit, 1, 0)
         return k + tiles.STEP, acc, n
 
