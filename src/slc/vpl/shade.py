@@ -33,7 +33,7 @@ from slc.vpl.rsm import MIN_EMISSION_COS
 
 
 @dataclass
-class Lobe:
+class GlossyLight:
     """A glossy VPL's frame, BSDF and range ellipsoid (world space, ellipsoid.lobe_ellipsoid's
     parameters times its peak threshold range), read from its two lobe records."""
     bsdf: mi.BSDFPtr
@@ -63,7 +63,7 @@ class LightArrays:
     geometry: mi.Float     # x, y, z, survival test radius, normal x, y, z, threshold range of the
     #                        1/p weight (inf: no reweighting) per light
     flux: mi.Float         # r, g, b, 1 for a glossy VPL (else 0)
-    lobes: tuple = None    # glossy VPLs in the scene: two 8-float records per light (``Lobe``):
+    lobes: tuple = None    # glossy VPLs in the scene: two 8-float records per light (``GlossyLight``):
     #                        bsdf, u, v, s, tangent x, y, z, cos_s; cx, cz, ax, az, a1, a2, a3, 0
 
     @staticmethod
@@ -94,17 +94,17 @@ class LightArrays:
         return active & (dr.gather(mi.Float, self.flux, i * 4 + 3, active) > 0)
 
     def lobe(self, i, normal, active):
-        """The ``Lobe`` of glossy lights ``i`` (``normal`` their normal)."""
+        """The ``GlossyLight`` of glossy lights ``i`` (``normal`` their normal)."""
         a, b = (dr.gather(mi.ArrayXf, r, i, active, shape=(8, dr.width(i))) for r in self.lobes)
         t = mi.Vector3f(a[4], a[5], a[6])
         sin_s = dr.safe_sqrt(1.0 - a[7] * a[7])
-        return Lobe(dr.reinterpret_array(mi.BSDFPtr, mi.UInt32(a[0])), mi.Point2f(a[1], a[2]), a[3],
+        return GlossyLight(dr.reinterpret_array(mi.BSDFPtr, mi.UInt32(a[0])), mi.Point2f(a[1], a[2]), a[3],
                     mi.Frame3f(t, dr.cross(normal, t), normal), mi.Vector3f(sin_s, 0.0, a[7]), tuple(b[:7]))
 
 
 def reaches(x, nx, light_pos, light_normal, light_range, lobe=None, glossy=False, reach=1.0):
     """The per-pixel survival test: inside the light's range, the pixel inside the VPL's emission
-    lobe (cos > rsm.MIN_EMISSION_COS) and facing the VPL. With a ``Lobe`` (lanes ``glossy``), inside
+    lobe (cos > rsm.MIN_EMISSION_COS) and facing the VPL. With a ``GlossyLight`` (lanes ``glossy``), inside
     the range sphere or the lobe's ellipsoid scaled by s x ``reach``.
 
     Shared by shading and the culling tests, so that "same survivors" is the same arithmetic.

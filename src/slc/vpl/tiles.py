@@ -165,7 +165,7 @@ def overlaps(center, normal, radius, lo, hi, meets=None):
 
 
 def overlaps_lobe(center, lobe, scale, lo, hi):
-    """A glossy VPL's ellipsoid (``shade.Lobe``) scaled by ``scale`` about the VPL at ``center``
+    """A glossy VPL's ellipsoid (``shade.GlossyLight``) scaled by ``scale`` about the VPL at ``center``
     meets box [lo, hi]: in the ellipsoid's own coordinates (axes divided by their semi-axes, so the
     ellipsoid is the unit ball) the box becomes a parallelepiped, whose exact bounding box is tested
     against the unit ball (conservative, and monotone in the box as the sphere test is)."""
