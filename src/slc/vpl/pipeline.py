@@ -138,26 +138,35 @@ def light_arrays(v, settings, method, xi=None, clamp_scale=None):
                                   lobe_records(lobe, dr.dot(flux * mirror, lum), scale, settings))
 
 
+def lobe_bound(alpha, cos_s, stretch, peak, settings):
+    """(cx, cz, ax, az, a1, a2, a3) of each glossy VPL's bound in its frame (``shade.GlossyLight``):
+    the lobe's ellipsoid (with ``bound`` "sphere" the ball) about the peak's threshold range, times
+    the lobe's stretch; a diffuse VPL (alpha 0) gets a zero one. numpy or device arrays."""
+    m, where = (np, np.where) if isinstance(alpha, np.ndarray) else (dr, dr.select)
+    length = where(alpha > 0, threshold_ranges(peak, settings) * stretch, 0.0)
+    if settings.bound == "sphere":
+        cx, cz, ax, az, a1, a2, a3 = (0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0)
+    else:
+        cx, cz, ax, az, a1, a2, a3 = ellipsoid.lobe_ellipsoid(m.maximum(alpha, 1e-3), cos_s)
+    zero = 0.0 * alpha
+    return (cx * length + zero, cz * length + zero, ax + zero, az + zero, a1 * length, a2 * length, a3 * length)
+
+
 def lobe_records(lobe, peak, scale, settings):
-    """The two lobe records' floats of every VPL (``shade.LightArrays``): the lobe's ellipsoid (or
-    with ``bound`` "sphere" the ball) about the peak's threshold range, times the lobe's stretch;
-    a diffuse VPL (alpha 0) gets a zero ellipsoid."""
+    """The two lobe records' floats of every VPL (``shade.LightArrays``)."""
     bsdf, u, v, alpha, stretch, cos_s = (upload(mi.Float, a) for a in (lobe.bsdf, *lobe.uv.T, lobe.alpha, lobe.stretch,
                                                                        lobe.cos_s))
     t = mi.Vector3f(*columns(mi.Float, lobe.tangent))
-    length = dr.select(alpha > 0, threshold_ranges(peak, settings) * stretch, 0.0)
-    if settings.bound == "sphere":
-        shape = (0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0)
-    else:
-        shape = ellipsoid.lobe_ellipsoid(dr.maximum(alpha, 1e-3), cos_s)
-    cx, cz, ax, az, a1, a2, a3 = (mi.Float(x) + dr.zeros(mi.Float, dr.width(alpha)) for x in shape)
     return ((bsdf, u, v, scale, t.x, t.y, t.z, cos_s),
-            (cx * length, cz * length, ax, az, a1 * length, a2 * length, a3 * length, mi.Float(0.0)))
+            lobe_bound(alpha, cos_s, stretch, peak, settings) + (mi.Float(0.0),))
 
 
-def calibrate_clamp(vpls, r_t, gb, il, start, count, rng):
+def calibrate_clamp(vpls, r_t, gb, il, start, count, rng, settings):
     """Clamped range = c * r_t with c chosen so that its mean lights per pixel equals slc's
-    expected count E[sum_i p_i(x)] (same shading work, so the same time), on sampled pixels."""
+    expected count E[sum_i p_i(x)] (same shading work, so the same time), on sampled pixels.
+    A pixel's ranges are times its receiver's reach, and a glossy VPL's range is the union of its
+    sphere and its lobe's bound (``shade``): slc keeps light i at x with p = min(1, 1 / rho^2), rho =
+    min(l / r_t, gauge) / reach, and the clamp with scale c where rho < c."""
     covered = np.nonzero(np.asarray(gb.mask))[0]
     pos = np.asarray(gb.position, np.float32).T
     nrm = np.asarray(gb.normal, np.float32).T
@@ -172,7 +181,19 @@ def calibrate_clamp(vpls, r_t, gb, il, start, count, rng):
     d = vpls.position[li] - pos[pix][:, None, :]
     d2 = np.einsum("mlk,mlk->ml", d, d)
     facing = (np.einsum("mlk,mlk->ml", vpls.normal[li], d) < 0) & (np.einsum("mk,mlk->ml", nrm[pix], d) > 0)
-    ratio2 = np.where(valid & facing, d2 / np.maximum(r_t[li] ** 2, 1e-30), np.inf)
+    ratio2 = d2 / np.maximum(r_t[li] ** 2, 1e-30)
+    if vpls.lobe is not None:
+        lb = vpls.lobe
+        bound = [b[li] for b in lobe_bound(lb.alpha.astype(np.float64), lb.cos_s.astype(np.float64),
+                                           lb.stretch.astype(np.float64), vpls.peak_intensity, settings)]
+        t, n = lb.tangent[li], vpls.normal[li]
+        q = [-np.einsum("mlk,mlk->ml", e, d) for e in (t, np.cross(n, t), n)]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = np.where(lb.alpha[li] > 0, ellipsoid.gauge(*q, *bound), np.inf)
+        ratio2 = np.minimum(ratio2, g * g)
+    if gb.receiver is not None:
+        ratio2 = ratio2 / np.asarray(gb.receiver.reach, np.float64)[pix][:, None] ** 2
+    ratio2 = np.where(valid & facing, ratio2, np.inf)
     expected = np.minimum(1.0, 1.0 / np.maximum(ratio2, 1e-30)).sum()
     flat = np.sort(ratio2.ravel())
     k = min(max(int(round(expected)), 1), len(flat))  # expected <= number of finite ratios
@@ -279,7 +300,7 @@ class Renderer:
             v = self.vpls(spot, gb, 0)
             v, start, count = interleave.by_subset(v, self.il)
             r_t = threshold_ranges(v.max_intensity, self.s)
-            self._clamp_scale = calibrate_clamp(v, r_t, gb, self.il, start, count, self.rng)
+            self._clamp_scale = calibrate_clamp(v, r_t, gb, self.il, start, count, self.rng, self.s)
         return self._clamp_scale
 
     def exact(self, spot=None, on_pixels=None, stride=1):
