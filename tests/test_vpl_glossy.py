@@ -13,10 +13,10 @@ import pytest
 
 from stattest import assert_unbiased, block_means
 from slc import scenes
-from slc.backend import dr, mi
+from slc.backend import mi
 from slc.scenes import vpl_room
 from slc.scenes.geometry import boxes, diffuse, mesh
-from slc.vpl import materials, pipeline
+from slc.vpl import materials, pipeline, reference
 
 RES = (48, 32)
 FRAMES = 32
@@ -174,20 +174,6 @@ def test_the_ellipsoid_culls_more_than_the_sphere():
     assert n["ellipsoid"].list_per_pixel < n["sphere"].list_per_pixel
 
 
-def _path_at_centres(scene, spp, seed=1):
-    """Mitsuba's ``path`` (max_depth 3: direct light and one bounce, what the VPL sum converges to)
-    through the pixel centres, the G-buffer's rays (a box-filtered film would differ at every edge)."""
-    sensor = scene.sensors()[0]
-    w, h = (int(x) for x in sensor.film().crop_size())
-    idx = dr.arange(mi.UInt32, w * h * spp) // spp
-    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h),
-                               mi.Point2f(0.5))
-    sampler = mi.load_dict({"type": "independent"})
-    sampler.seed(seed, w * h * spp)
-    radiance, _, _ = mi.load_dict({"type": "path", "max_depth": 3}).sample(scene, sampler, mi.RayDifferential3f(ray))
-    return np.asarray(radiance, np.float64).T.reshape(h, w, spp, 3).mean(2)
-
-
 def _errors(final, ref):
     """(mean error, RMSE), both relative to the reference's mean."""
     m = ref.mean()
@@ -207,7 +193,7 @@ def test_glossy_room_matches_mitsubas_path_tracer(monkeypatch):
     d["floor"]["bsdf"] = {"type": "roughplastic", "alpha": 0.08, "diffuse_reflectance": d["floor"]["bsdf"]["reflectance"]}
     d["boxes"] = mesh("boxes", *boxes(BOX_LO, BOX_HI), METAL)
     scene = mi.load_dict(d)
-    ref = _path_at_centres(scene, 512)
+    ref = reference.path_at_centres(scene, 512)
     settings = pipeline.Settings(vpls=16384, vpl_shadows=True)
     mean, rmse = _errors(pipeline.Renderer(scene, settings).frame().final, ref)
     assert abs(mean) < 0.03 and rmse <= 0.15, (mean, rmse)
@@ -223,7 +209,7 @@ def test_glossy_vpls_match_mitsubas_path_tracer(monkeypatch):
     (measured: -0.1 % and 14 %). Negative control: the same VPLs emitting their diffuse part only
     (no glossy VPLs) miss the light of the floor's lobes (mean -8 %)."""
     scene = mi.load_dict(vpl_room.scene((96, 64), glossy=True))
-    ref = _path_at_centres(scene, 1024)
+    ref = reference.path_at_centres(scene, 1024)
     settings = pipeline.Settings(vpls=65536, vpl_shadows=True)
     mean, rmse = _errors(pipeline.Renderer(scene, settings).frame().final, ref)
     assert abs(mean) < 0.03 and rmse <= 0.15, (mean, rmse)

@@ -39,6 +39,32 @@ class Reference:
     path: str           # the entry's EXR
 
 
+#: Samples per kernel of ``path_at_centres`` (its wavefront's memory).
+PATH_LANES = 1 << 23
+
+
+def path_at_centres(scene, spp, seed=1):
+    """Mitsuba's own ``path`` (max_depth 3: direct light and one bounce, what the VPL sum converges
+    to) through the pixel centres, the G-buffer's rays (a box-filtered film would differ at every
+    edge): the independent reference that the VPL renderer is checked against. (H, W, 3) float64,
+    in kernels of at most PATH_LANES samples (batch j seeded seed + j)."""
+    sensor = scene.sensors()[0]
+    w, h = (int(x) for x in sensor.film().crop_size())
+    integrator = mi.load_dict({"type": "path", "max_depth": 3})
+    per = max(1, min(spp, PATH_LANES // (w * h)))
+    total = np.zeros((h, w, 3))
+    for j, first in enumerate(range(0, spp, per)):
+        n = min(per, spp - first)
+        idx = dr.arange(mi.UInt32, w * h * n) // n
+        ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h),
+                                   mi.Point2f(0.5))
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(seed + j, w * h * n)
+        radiance, _, _ = integrator.sample(scene, sampler, mi.RayDifferential3f(ray))
+        total += np.asarray(radiance, np.float64).T.reshape(h, w, n, 3).sum(2)
+    return total / spp
+
+
 def cache_dir(cache: Optional[str] = None) -> str:
     """``cache``, else ``$SLC_CACHE/vpl``, else ``$XDG_CACHE_HOME/slc/vpl``, else ``~/.cache/slc/vpl``."""
     if cache:
