@@ -232,3 +232,16 @@ def test_the_clamp_shades_as_many_lights_as_slc(name, monkeypatch):
         replace(v, lobe=None), r_t, replace(gb, receiver=None), *a))
     r = pipeline.Renderer(r.scene, pipeline.Settings(vpls=16384))
     assert r.frame(method="clamp").lights_per_pixel != pytest.approx(slc, rel=0.2)
+
+
+def test_resampled_glossy_vpls_estimate_the_candidate_sum():
+    """Importance resampling draws glossy VPLs with their lobes (and their flux scaled by 1 / (N q)):
+    over frames, SLC on them averages to the exact glossy sum over every candidate, per 4 x 4 block
+    within the measured SE."""
+    r = pipeline.Renderer(scenes.load("vpl-room-glossy", (48, 32)),
+                          pipeline.Settings(vpls=1024, resample=True, interleave=False, denoise=False))
+    v = r.vpls(r.spot, r.gbuffer(), 0)
+    assert (v.lobe.alpha > 0).sum() > 100
+    exact, _ = r.exact()
+    raw = np.stack([r.frame(index=k).raw for k in range(FRAMES)])
+    assert_unbiased(block_means(raw, 4), block_means(exact[None], 4)[0], what="resampled glossy VPLs")
