@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, fields
 
 from slc.backend import dr, mi, shifted, with_slack
+from slc.vpl import ellipsoid
 
 #: Shadow rays start this far (relative to the scene size) off the surface.
 RAY_EPSILON = 1e-4
@@ -29,18 +30,22 @@ class Receiver:
     shading tangent, the direction to the camera (world, unit) and ``reach`` = sqrt(k), where k =
     max(1, pi x the BSDF's peak f cos over outgoing directions): the factor by which this pixel's
     threshold and random ranges grow, so that a light beyond its range adds at most epsilon_max, as
-    k = 1 does for a diffuse receiver (docs/vpl.md). All floats (the id is exact below 2^24), so
-    they travel with the G-buffer's reorder and views."""
+    k = 1 does for a diffuse receiver (docs/vpl.md), and ``lobe``, the ellipsoid of the BSDF's glossy
+    lobe about its mirror direction of ``wi`` (``ellipsoid.lobe_ellipsoid``, in the frame whose
+    tangent is ``wi``'s in the surface; infinite where the BSDF has no such lobe): ``reach_towards``.
+    All floats (the id is exact below 2^24), so they travel with the G-buffer's reorder and views."""
     bsdf: mi.Float
     u: mi.Float
     v: mi.Float
     tangent: mi.Vector3f
     wi: mi.Vector3f
     reach: mi.Float
+    lobe: tuple = (mi.Float(0.0),) * 4 + (mi.Float(dr.inf),) * 3
 
     def map(self, fn):
         """The Receiver of ``fn`` applied to every field (a view, a reorder)."""
-        return Receiver(*fn(tuple(getattr(self, f.name) for f in fields(self))))
+        flat = fn(tuple(getattr(self, f.name) for f in fields(self)[:-1]) + tuple(self.lobe))
+        return Receiver(*flat[:-7], tuple(flat[-7:]))
 
     def interaction(self, position, normal):
         """The surface interaction that Mitsuba's BSDF eval reads, in the frame of ``normal`` (the
@@ -55,6 +60,22 @@ class Receiver:
     def eval(self, si, bsdf, wo, active):
         """f(wi, wo) cos(wo) of the pixel's BSDF towards ``wo`` (world, unit)."""
         return bsdf.eval(mi.BSDFContext(), si, si.to_local(wo), active)
+
+    def lobe_frame(self, normal):
+        """The frame of ``lobe``: the tangent of ``wi`` in the surface, the bitangent and ``normal``."""
+        t = self.wi - normal * dr.dot(normal, self.wi)
+        t = dr.normalize(dr.select(dr.squared_norm(t) > 1e-12, t, self.tangent - normal * dr.dot(normal, self.tangent)))
+        return mi.Frame3f(t, dr.cross(normal, t), normal)
+
+    def reach_towards(self, frame, w):
+        """sqrt(k) towards the unit direction ``w``: k = 1 + k_peak / g^2, g the lobe ellipsoid's
+        gauge of w (``frame``: ``lobe_frame``), clamped to [1, k_peak]: pi f cos is at most the
+        diffuse part's 1 plus the glossy peak's k_peak times the lobe's fall-off T(w)^2 <= 1 / g^2
+        (``ellipsoid``), so a light outside the lobe keeps (nearly) its diffuse range; at most
+        ``reach``, so a bin culled with its pixels' largest reach keeps every light."""
+        local = frame.to_local(w)
+        peak = dr.square(self.reach)
+        return dr.sqrt(dr.clip(1.0 + peak / dr.square(ellipsoid.gauge(local.x, local.y, local.z, *self.lobe)), 1.0, peak))
 
 
 def _reach(si, bsdf, active):
@@ -112,6 +133,11 @@ def render_gbuffer(scene, pad=0, materials=None):
         key = dr.select(mask, mi.Float(dr.reinterpret_array(mi.UInt32, si.bsdf())), 0.0)
         receiver = Receiver(key, si.uv.x, si.uv.y, si.sh_frame.s, -ray.d, mi.Float(1.0))
         receiver.reach = dr.select(mask, _reach(*receiver.interaction(si.p, n), mask), 1.0)
+        alpha, stretch = materials.lobe(si, mask)
+        glossy = mask & (alpha > 0)
+        bound = ellipsoid.lobe_ellipsoid(dr.maximum(alpha, 1e-3), dr.clip(dr.dot(n, -ray.d), 0.0, 1.0))
+        receiver.lobe = tuple(dr.select(glossy, x * (1.0 if k in (2, 3) else stretch), 0.0 if k < 4 else dr.inf)
+                              for k, x in enumerate(bound))  # Beckmann: the whole ellipsoid times its stretch
         dr.eval(receiver)
     else:
         albedo = mi.Color3f(dr.select(mask, si.bsdf().eval_diffuse_reflectance(si, mask), 0.0))

@@ -164,7 +164,7 @@ def lobe_records(lobe, peak, scale, settings):
 def calibrate_clamp(vpls, r_t, gb, il, start, count, rng, settings):
     """Clamped range = c * r_t with c chosen so that its mean lights per pixel equals slc's
     expected count E[sum_i p_i(x)] (same shading work, so the same time), on sampled pixels.
-    A pixel's ranges are times its receiver's reach, and a glossy VPL's range is the union of its
+    A pixel's ranges are times its receiver's reach towards the light, and a glossy VPL's range is the union of its
     sphere and its lobe's bound (``shade``): slc keeps light i at x with p = min(1, 1 / rho^2), rho =
     min(l / r_t, gauge) / reach, and the clamp with scale c where rho < c."""
     covered = np.nonzero(np.asarray(gb.mask))[0]
@@ -191,8 +191,14 @@ def calibrate_clamp(vpls, r_t, gb, il, start, count, rng, settings):
         with np.errstate(divide="ignore", invalid="ignore"):
             g = np.where(lb.alpha[li] > 0, ellipsoid.gauge(*q, *bound), np.inf)
         ratio2 = np.minimum(ratio2, g * g)
-    if gb.receiver is not None:
-        ratio2 = ratio2 / np.asarray(gb.receiver.reach, np.float64)[pix][:, None] ** 2
+    if gb.receiver is not None:  # each pair's reach (``gbuffer.Receiver.reach_towards``), on the device
+        idx = upload(mi.UInt32, np.repeat(pix, per).astype(np.uint32))
+        receiver = gb.receiver.map(lambda xs: [dr.gather(type(x), x, idx) for x in xs])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = (d / np.sqrt(d2)[..., None]).reshape(-1, 3)
+        frame = receiver.lobe_frame(dr.gather(mi.Vector3f, gb.normal, idx))
+        reach = receiver.reach_towards(frame, mi.Vector3f(*columns(mi.Float, w)))
+        ratio2 = ratio2 / np.asarray(reach, np.float64).reshape(ratio2.shape) ** 2
     ratio2 = np.where(valid & facing, ratio2, np.inf)
     expected = np.minimum(1.0, 1.0 / np.maximum(ratio2, 1e-30)).sum()
     flat = np.sort(ratio2.ravel())

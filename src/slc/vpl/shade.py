@@ -138,19 +138,27 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
 
     if receiver is not None:
         si, bsdf = receiver.interaction(position, normal)
+        lobe_frame = receiver.lobe_frame(normal)
 
     def body(k, acc, n):
         for i, valid in lists.entries(k, end):
             lp, ln, radius, r_t = lights.at(i, valid)
-            if receiver is not None:
-                radius, r_t = radius * receiver.reach, r_t * receiver.reach
             lobe, glossy, reach = None, False, 1.0 if receiver is None else receiver.reach
             if lights.lobes is not None:
                 flux4 = dr.gather(mi.Vector4f, lights.flux, i, valid)
                 glossy = valid & (flux4.w > 0)
                 lobe = lights.lobe(i, ln, glossy)
-            hit, w, dist, d2, gauge = reaches(position, normal, lp, ln, radius, lobe, glossy, reach)
+            hit, w, dist, d2, gauge = reaches(position, normal, lp, ln, radius * reach, lobe, glossy, reach)
             hit &= valid
+            if receiver is not None:  # the pixel's reach towards this light, where its peak's let it pass
+                reach = dr.if_stmt(args=(w, receiver, lobe_frame), cond=hit & (receiver.reach > 1.0),
+                                   true_fn=lambda w, r, frame: r.reach_towards(frame, w),
+                                   false_fn=lambda w, r, frame: r.reach)
+                inside = d2 < dr.square(radius * reach)
+                if lobe is not None:
+                    inside |= glossy & (gauge < lobe.scale * reach)
+                hit &= inside
+            r_t = r_t * reach
             if scene is not None:
                 ray = mi.Ray3f(position + normal * eps, w)
                 ray.maxt = dist * (1.0 - SHADOW_RAY_END) - eps
