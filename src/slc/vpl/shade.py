@@ -151,6 +151,8 @@ def shade(position, normal, mask, pixel_bin, lists, lights, weight, min_distance
             hit, w, dist, d2, gauge = reaches(position, normal, lp, ln, radius * reach, lobe, glossy, reach)
             hit &= valid
             if receiver is not None:  # the pixel's reach towards this light, where its peak's let it pass
+                # (the receiver and frame go in as arguments: read as closure variables inside this loop,
+                # the symbolic if gave some lanes wrong values, and tiled culling then differed from brute force)
                 reach = dr.if_stmt(args=(w, receiver, lobe_frame), cond=hit & (receiver.reach > 1.0),
                                    true_fn=lambda w, r, frame: r.reach_towards(frame, w),
                                    false_fn=lambda w, r, frame: r.reach)
