@@ -26,7 +26,7 @@ S = {t w : w_z > 0, 0 <= t <= T(w)}, T = sqrt(D(h)/D(n)) = a^2 / (a^2 h_z^2 + |h
 """
 import numpy as np
 
-from slc.backend import dr
+from slc.backend import dr, mi
 
 #: Centre shift along om (step 3): the volume-optimal shift is 0.09..0.16 over alpha in [0.01, 1].
 BETA = 0.125
@@ -83,6 +83,23 @@ def lobe_ellipsoid(alpha, cos_s):
     nv = m.sqrt(vx * vx + vz * vz)
     ax, az = where(nv > 0.0, vx / m.maximum(nv, _TINY), 1.0), where(nv > 0.0, vz / m.maximum(nv, _TINY), 0.0)
     return cx, cz, ax, az, m.sqrt(l1), m.sqrt(m.maximum(l2, 0.0)), a3
+
+
+def frame(normal, w, fallback):
+    """The canonical frame of a lobe lit from (or seen from) the unit direction ``w`` (Dr.Jit): its
+    tangent is w's part in the surface (``fallback``'s where w is the normal), then the bitangent
+    and ``normal`` (z)."""
+    t = w - normal * dr.dot(normal, w)
+    t = dr.select(dr.squared_norm(t) > 1e-12, t, fallback - normal * dr.dot(normal, fallback))
+    t = dr.normalize(t)
+    return mi.Frame3f(t, dr.cross(normal, t), normal)
+
+
+def scaled(shape, length):
+    """``lobe_ellipsoid``'s (cx, cz, ax, az, a1, a2, a3) for a lobe ``length`` times as long: the
+    centre and semi-axes times it, the axis direction as it is."""
+    cx, cz, ax, az, a1, a2, a3 = shape
+    return cx * length, cz * length, ax, az, a1 * length, a2 * length, a3 * length
 
 
 def gauge(px, py, pz, cx, cz, ax, az, a1, a2, a3):

@@ -63,9 +63,7 @@ class Receiver:
 
     def lobe_frame(self, normal):
         """The frame of ``lobe``: the tangent of ``wi`` in the surface, the bitangent and ``normal``."""
-        t = self.wi - normal * dr.dot(normal, self.wi)
-        t = dr.normalize(dr.select(dr.squared_norm(t) > 1e-12, t, self.tangent - normal * dr.dot(normal, self.tangent)))
-        return mi.Frame3f(t, dr.cross(normal, t), normal)
+        return ellipsoid.frame(normal, self.wi, self.tangent)
 
     def reach_towards(self, frame, w):
         """sqrt(k) towards the unit direction ``w``: k = 1 + k_peak / g^2, g the lobe ellipsoid's
@@ -135,9 +133,9 @@ def render_gbuffer(scene, pad=0, materials=None):
         receiver.reach = dr.select(mask, _reach(*receiver.interaction(si.p, n), mask), 1.0)
         alpha, stretch = materials.lobe(si, mask)
         glossy = mask & (alpha > 0)
-        bound = ellipsoid.lobe_ellipsoid(dr.maximum(alpha, 1e-3), dr.clip(dr.dot(n, -ray.d), 0.0, 1.0))
-        receiver.lobe = tuple(dr.select(glossy, x * (1.0 if k in (2, 3) else stretch), 0.0 if k < 4 else dr.inf)
-                              for k, x in enumerate(bound))  # Beckmann: the whole ellipsoid times its stretch
+        bound = ellipsoid.scaled(ellipsoid.lobe_ellipsoid(dr.maximum(alpha, 1e-3), dr.clip(dr.dot(n, -ray.d), 0.0, 1.0)),
+                                 stretch)  # Beckmann: the whole ellipsoid times its stretch
+        receiver.lobe = tuple(dr.select(glossy, x, none) for x, none in zip(bound, Receiver.lobe))
         dr.eval(receiver)
     else:
         albedo = mi.Color3f(dr.select(mask, si.bsdf().eval_diffuse_reflectance(si, mask), 0.0))

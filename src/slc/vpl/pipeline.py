@@ -145,11 +145,11 @@ def lobe_bound(alpha, cos_s, stretch, peak, settings):
     m, where = (np, np.where) if isinstance(alpha, np.ndarray) else (dr, dr.select)
     length = where(alpha > 0, threshold_ranges(peak, settings) * stretch, 0.0)
     if settings.bound == "sphere":
-        cx, cz, ax, az, a1, a2, a3 = (0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0)
+        shape = (0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 1.0)
     else:
-        cx, cz, ax, az, a1, a2, a3 = ellipsoid.lobe_ellipsoid(m.maximum(alpha, 1e-3), cos_s)
-    zero = 0.0 * alpha
-    return (cx * length + zero, cz * length + zero, ax + zero, az + zero, a1 * length, a2 * length, a3 * length)
+        shape = ellipsoid.lobe_ellipsoid(m.maximum(alpha, 1e-3), cos_s)
+    zero = 0.0 * alpha  # every value an array of the VPLs' width
+    return tuple(x + zero for x in ellipsoid.scaled(shape, length))
 
 
 def lobe_records(lobe, peak, scale, settings):

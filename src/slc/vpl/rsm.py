@@ -23,6 +23,7 @@ import numpy as np
 from slc.backend import dr, mi
 from slc.errors import InputError
 from slc.metrics import LUMINANCE
+from slc.vpl import ellipsoid
 from slc.vpl.interleave import PERIOD
 
 #: A VPL's cosine lobe is cut off at this grazing cosine (0.06 degrees above its surface): it adds
@@ -193,11 +194,9 @@ def _lobe(si, n, ws, valid, materials, arriving, albedo):
     alpha, stretch = materials.lobe(si, valid)
     glossy = valid & (alpha > 0)
     cos_s = dr.clip(dr.dot(n, ws), 0.0, 1.0)
-    t = ws - n * cos_s
-    t = dr.select(dr.squared_norm(t) > 1e-12, t, si.sh_frame.s - n * dr.dot(n, si.sh_frame.s))
-    t = dr.normalize(t)
     s = mi.SurfaceInteraction3f(si)
-    s.sh_frame = mi.Frame3f(t, dr.cross(n, t), n)
+    s.sh_frame = ellipsoid.frame(n, ws, si.sh_frame.s)
+    t = s.sh_frame.s
     sin_s = dr.safe_sqrt(1.0 - cos_s * cos_s)
     s.wi = mi.Vector3f(sin_s, 0.0, cos_s)
     mirror = si.bsdf().eval(mi.BSDFContext(), s, mi.Vector3f(-sin_s, 0.0, cos_s), glossy)

@@ -198,8 +198,7 @@ def _lists(bins, lights, cand, most):
         for i, valid in cand.entries(k, end):
             position, normal, radius, _ = lights.at(i, valid)
             reach = 1.0 if bins.reach is None else bins.reach
-            if bins.reach is not None:
-                radius = radius * reach
+            radius = radius * reach
             meets = None
             if lights.lobes is not None:  # glossy VPLs: the union of the sphere and the lobe's ellipsoid
                 glossy = lights.glossy(i, valid)
