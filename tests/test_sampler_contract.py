@@ -78,9 +78,16 @@ def points(count):
     return mi.Point3f(*f(x)), mi.Normal3f(*f(n))
 
 
-def estimates(s, lights, runs=RUNS):
+def throughputs(count, seed=5):
+    """Path throughputs per point, channels in [0.02, 1.3] (slc scales its ranges by them)."""
+    rng = np.random.default_rng(seed)
+    return mi.Spectrum(*(mi.Float(rng.uniform(0.02, 1.3, len(POINTS) * count).astype(np.float32)) for _ in range(3)))
+
+
+def estimates(s, lights, runs=RUNS, throughput=None):
     """-> (runs, points x lights) per-pass means of sum_j weight_j 1[index_j = i], and the
-    largest relative gap between a choice's mass and mass(x, n, index)."""
+    largest relative gap between a choice's mass and mass(x, n, index), with ``throughput`` at
+    the points."""
     x, n = points(PER_POINT)
     N, P = lights.num_lights, len(POINTS)
     out, gap = np.zeros((runs, P, N)), 0.0
@@ -93,16 +100,16 @@ def estimates(s, lights, runs=RUNS):
                 return sum((mi.Spectrum(*(dr.select(c.active & (c.index == i), c.weight, 0.0)
                                           if i < N else mi.Float(0.0) for i in range(first, first + 3)))
                             for c in choices), dr.zeros(mi.Spectrum, P * PER_POINT))
-            total, _ = s.estimate(x, n, smp, mi.Bool(True), connect)
+            total, _ = s.estimate(x, n, smp, mi.Bool(True), connect, throughput)
             est = np.array(total).T.reshape(P, PER_POINT, 3).mean(axis=1)
             width = min(3, N - first)
             out[r, :, first:first + width] = est[:, :width]
         if r < 2:  # the gap is the same at every pass: check it on the first two
-            gap = max(gap, _mass_gap(s, x, n, smp))
+            gap = max(gap, _mass_gap(s, x, n, smp, throughput))
     return out.reshape(runs, -1), gap
 
 
-def _mass_gap(s, x, n, smp):
+def _mass_gap(s, x, n, smp, throughput=None):
     """Largest |choice.mass - mass(x, n, index, drawn)| / mass over the choices of one draw (of one
     estimate for a sampler that connects without drawing: drawn is then empty)."""
     def gap(c, drawn):
@@ -111,15 +118,16 @@ def _mass_gap(s, x, n, smp):
         return dr.select(c.active & (big > 0), dr.abs(c.mass - m) / big, 0.0)
 
     if type(s).sample is LightSampler.sample:
-        total, _ = s.estimate(x, n, smp, mi.Bool(True), lambda cs, smp, one: sum(mi.Spectrum(gap(c, ())) for c in cs))
+        total, _ = s.estimate(x, n, smp, mi.Bool(True), lambda cs, smp, one: sum(mi.Spectrum(gap(c, ())) for c in cs),
+                              throughput)
         return float(np.array(total).max())
-    choices, drawn = s.draw(x, n, smp, mi.Bool(True))
+    choices, drawn = s.draw(x, n, smp, mi.Bool(True), throughput)
     return max(float(np.array(gap(c, drawn)).max()) for c in choices)
 
 
-def check_unbiased_selection(name, lights, options=(), runs=RUNS):
+def check_unbiased_selection(name, lights, options=(), runs=RUNS, throughput=None):
     s = build(name, lights, options)
-    est, gap = estimates(s, lights, runs)
+    est, gap = estimates(s, lights, runs, throughput)
     assert_unbiased(est, np.ones(est.shape[1]), what=f"{name} {dict(options)}: E[sum weight 1[index = i]]")
     assert gap <= 1e-5, f"{name}: a choice's mass differs from mass(x, n, index) by {gap:.3g} (relative)"
 
@@ -160,6 +168,17 @@ CONFIGS = ([(name, ()) for name in sorted(SAMPLERS) if name != "auto"] + [(name,
 @pytest.mark.parametrize("name, options", CONFIGS, ids=[f"{n}{dict(o) or ''}" for n, o in CONFIGS])
 def test_unbiased_selection(name, options, lights):
     check_unbiased_selection(name, lights, options)
+
+
+#: slc scales its ranges by the path throughput (``range_scale``); the others ignore it.
+SCALED = [("slc", ()), ("slc", (("reservoir", "weighted"),)), ("slc", (("culling", "naive"),)),
+          ("slc", (("light_samples", 2),)), ("uniform", ())]
+
+
+@pytest.mark.parametrize("name, options", SCALED, ids=[f"{n}{dict(o) or ''}" for n, o in SCALED])
+def test_unbiased_selection_under_a_throughput(name, options, lights):
+    """The same contract at points whose path throughput is below 1 (and above, clamped)."""
+    check_unbiased_selection(name, lights, options, throughput=throughputs(PER_POINT))
 
 
 @pytest.mark.parametrize("name", sorted(SAMPLERS))

@@ -76,13 +76,42 @@ def test_slc_unbiased_against_exhaustive(tiny, exhaustive, case):
     assert_unbiased(est, exhaustive[0], exact_se=exhaustive[1], what=f"slc {case}")
 
 
-def test_slc_with_indirect_light_unbiased(tiny, exhaustive):
-    """Three-vertex paths: NEE at a secondary vertex and MIS hits there too."""
+@pytest.fixture(scope="module")
+def exhaustive3(tiny):
+    """The exhaustive sum over three-vertex paths: (block means, their standard errors)."""
     ref, _ = passes(*tiny, "exhaustive", {}, 30, 32, max_depth=3, seed=7)
-    for xi in ("independent", "hierarchical"):
-        est, _ = passes(*tiny, "slc", {"tolerance": 0.05, "k": 2, "xi": xi}, 150, 4, max_depth=3)
-        assert_unbiased(est, ref.mean(axis=0), exact_se=ref.std(axis=0, ddof=1) / np.sqrt(len(ref)),
-                        what=f"slc depth 3, xi {xi}")
+    return ref.mean(axis=0), ref.std(axis=0, ddof=1) / np.sqrt(len(ref))
+
+
+INDIRECT = {
+    "independent": {"k": 2, "xi": "independent"},
+    "hierarchical": {"k": 2, "xi": "hierarchical"},
+    "unscaled": {"k": 2, "xi": "independent", "range_scale": "none"},
+    "scaled_naive": {"k": 2, "xi": "independent", "culling": "naive"},
+    "scaled_weighted": {"reservoir": "weighted", "xi": "independent"},
+    "scaled_rqmc_sets": {"k": 2, "xi": "rqmc", "sets": 4},
+}
+
+
+@pytest.mark.parametrize("case", list(INDIRECT))
+def test_slc_with_indirect_light_unbiased(tiny, exhaustive3, case):
+    """Three-vertex paths: NEE at a secondary vertex and MIS hits there too; the shared-xi modes
+    scale the ranges there by the throughput (``range_scale``) unless told not to."""
+    opts = dict(INDIRECT[case], tolerance=0.05)
+    est, ls = passes(*tiny, "slc", opts, 150, 4, max_depth=3, group=5 if opts["xi"] == "rqmc" else 1)
+    assert ls.scaled == (case.startswith("scaled") or case == "independent")
+    assert_unbiased(est, exhaustive3[0], exact_se=exhaustive3[1], what=f"slc depth 3, {case}")
+
+
+def test_scaled_draw_with_unscaled_weights_fails(tiny, exhaustive3, monkeypatch):
+    """Negative control: walking with scaled ranges but weighting by the unscaled survival
+    probability is biased (too dark at secondary vertices), and the check above sees it."""
+    real = slc_sampler.SLCSampler.survival
+    monkeypatch.setattr(slc_sampler.SLCSampler, "survival",
+                        lambda self, x, index, active, dist=None, scale=None: real(self, x, index, active, dist))
+    est, _ = passes(*tiny, "slc", {"tolerance": 0.05, "k": 2, "xi": "independent"}, 150, 4, max_depth=3)
+    with pytest.raises(AssertionError, match="biased"):
+        assert_unbiased(est, exhaustive3[0], exact_se=exhaustive3[1], what="unscaled weights")
 
 
 def test_fixed_xi_fails_the_same_check(tiny, exhaustive):
@@ -105,8 +134,8 @@ def test_weighted_target_zero_for_a_contributing_light_fails(tiny, exhaustive, m
     from slc.backend import dr
     cone = slc_sampler.SLCSampler._target
 
-    def broken(self, x, n, index, dist, active):
-        return dr.select(index % 2 == 1, 0.0, cone(self, x, n, index, dist, active))
+    def broken(self, x, n, index, dist, active, scale=None):
+        return dr.select(index % 2 == 1, 0.0, cone(self, x, n, index, dist, active, scale))
 
     monkeypatch.setattr(slc_sampler.SLCSampler, "_target", broken)
     est, _ = passes(*tiny, "slc", {"tolerance": 0.05, "reservoir": "weighted", "target": "cone"}, 150, 4)
@@ -160,6 +189,24 @@ def test_tree_and_naive_cull_the_same(tiny):
         counts.append(np.array(state[0]))
     assert counts[0].sum() > 0
     assert np.array_equal(counts[0], counts[1])
+
+
+def test_range_scale_where_culling_saves_work(tiny):
+    """Ranges follow the throughput in the shared-xi modes with more lights than the target
+    survivors; the scale is sqrt(max channel), clamped to [0, 1]; survival is min(1, s^2 r_t^2 / d^2)."""
+    scene, lights = tiny
+    assert samplers.make("slc", lights, tolerance=0.05).scaled
+    assert not samplers.make("slc", lights, tolerance=0.05, range_scale="none").scaled
+    assert not samplers.make("slc", lights, tolerance=0.05, xi="poisson").scaled
+    assert not samplers.make("slc", lights, tolerance=0.05, target_survivors=lights.num_lights).scaled
+    ls = samplers.make("slc", lights, tolerance=0.05)
+    beta = mi.Spectrum(mi.Float([0.25, 0.0, 2.0, 0.04]), mi.Float([0.09, 0.0, 0.5, 0.01]), mi.Float(0.0))
+    assert np.allclose(np.array(ls.scale(beta)), [0.5, 0.0, 1.0, 0.2])
+    assert ls.scale(None) is None
+    x = mi.Point3f(0.5, 0.1, 0.5)
+    full = np.array(ls.survival(x, mi.UInt32(np.arange(lights.num_lights)), mi.Bool(True)))
+    half = np.array(ls.survival(x, mi.UInt32(np.arange(lights.num_lights)), mi.Bool(True), scale=mi.Float(0.5)))
+    assert np.allclose(half, np.minimum(1.0, np.where(full < 1, full / 4, half)), rtol=1e-5) and half.min() < full.min()
 
 
 def test_survival_probability(tiny):
@@ -266,13 +313,16 @@ def test_auto_tolerance_from_the_camera_is_reported(tiny):
 
 
 @pytest.mark.parametrize("opts", [{"culling": "tree"}, {"culling": "tree", "sets": 4}, {"culling": "naive", "sets": 4},
-                                  {"culling": "tree", "target": "cone"}],
-                         ids=["tree", "tree_sets", "naive_sets", "tree_cone"])
+                                  {"culling": "tree", "target": "cone"}, {"culling": "tree", "sets": 4, "scaled": True},
+                                  {"culling": "naive", "scaled": True}],
+                         ids=["tree", "tree_sets", "naive_sets", "tree_cone", "tree_sets_scaled", "naive_scaled"])
 def test_bsdf_side_finds_the_walks_survivors(tiny, opts):
     """The BSDF side's mass counts the other survivors by each light's own test at x
-    (``_survives``): over every light those tests add up to the walk's |S| exactly, point by point,
-    and every kept light passes its own."""
+    (``_survives``, with the draw's range scale): over every light those tests add up to the
+    walk's |S| exactly, point by point, and every kept light passes its own."""
     scene, lights = tiny
+    opts = dict(opts)
+    scaled = opts.pop("scaled", False)
     ls = samplers.make("slc", lights, tolerance=0.05, xi="independent", **opts)
     assert ls.conditional
     ls.begin_pass(3, 11)
@@ -285,15 +335,19 @@ def test_bsdf_side_finds_the_walks_survivors(tiny, opts):
     xp, nn = vec(mi.Point3f, x), vec(mi.Normal3f, nrm)
     smp = mi.load_dict({"type": "independent"})
     smp.seed(0, P)
-    choices, drawn = ls.draw(xp, nn, smp, mi.Bool(True))
-    copy = np.array(drawn[1]) if len(drawn) > 1 else None
+    beta = mi.Spectrum(*(mi.Float(rng.uniform(0.05, 1.2, P).astype(np.float32)) for _ in range(3))) if scaled else None
+    choices, drawn = ls.draw(xp, nn, smp, mi.Bool(True), beta)
+    copy = np.array(drawn[1]) if ls.sets > 1 else None
+    scale = np.array(drawn[-1]) if scaled else None
+    assert scale is None or 0.2 < scale.min() < 1 == scale.max()
     # Every (point, light) pair in one launch: point-major rows of N lights.
     every = ls._survives(vec(mi.Point3f, np.repeat(x, N, 0)), vec(mi.Normal3f, np.repeat(nrm, N, 0)),
                          mi.UInt32(np.tile(np.arange(N, dtype=np.uint32), P)),
-                         None if copy is None else mi.UInt32(np.repeat(copy, N)), mi.Bool(True))
+                         None if copy is None else mi.UInt32(np.repeat(copy, N)), mi.Bool(True),
+                         None if scale is None else mi.Float(np.repeat(scale, N)))
     count = np.array(drawn[0])
     assert count.max() > ls.res.k and np.array_equal(np.array(every).reshape(P, N).sum(axis=1), count)
     for c in choices:
         kept = np.array(c.active)
         assert np.all(np.array(ls._survives(xp, nn, c.index, drawn[1] if copy is not None else None,
-                                            c.active))[kept])
+                                            c.active, drawn[-1] if scaled else None))[kept])

@@ -17,9 +17,10 @@ def _p(a):
     return mi.Point3f(_f(a[:, 0]), _f(a[:, 1]), _f(a[:, 2]))
 
 
-def tree_survivors(tree, x, centers, bounds, rng, copy=None):
+def tree_survivors(tree, x, centers, bounds, rng, copy=None, scale=None):
     """Dense (points, lights) survivor matrix from a tree walk (scatter inside the loop); ``rng``
-    holds every copy's ranges (light-major), refit here, ``copy`` the copy each point walks."""
+    holds every copy's ranges (light-major), refit here, ``copy`` the copy each point walks,
+    ``scale`` each point's range scale."""
     n_pts, n_lights = len(x), len(centers)
     out = dr.zeros(mi.UInt32, n_pts * n_lights)
     lane = dr.arange(mi.UInt32, n_pts)
@@ -29,26 +30,31 @@ def tree_survivors(tree, x, centers, bounds, rng, copy=None):
         dr.scatter_add(out, mi.UInt32(1), lane * n_lights + light, hit)
         return state
 
-    _, visited = tree.walk(_p(x), visit, (mi.UInt32(0),), mi.Bool(True), None if copy is None else mi.UInt32(copy))
+    _, visited = tree.walk(_p(x), visit, (mi.UInt32(0),), mi.Bool(True), None if copy is None else mi.UInt32(copy),
+                           scale=None if scale is None else _f(scale))
     dr.eval(out)
     return np.array(out).reshape(n_pts, n_lights), np.array(visited)
 
 
-def brute_survivors(x, centers, bounds, rng, normals=None, cone=None):
-    """The same float32 tests, evaluated for every (point, light) pair in Dr.Jit: in range, and
-    (with ``normals``, ``cone`` per light: 1 one-sided, -1 every direction) not facing away."""
+def brute_survivors(x, centers, bounds, rng, normals=None, cone=None, scale=None):
+    """The same float32 tests, evaluated for every (point, light) pair in Dr.Jit: in range (times
+    the point's ``scale``), and (with ``normals``, ``cone`` per light: 1 one-sided, -1 every
+    direction) not facing away."""
     n_pts, n_lights = len(x), len(centers)
     i = dr.arange(mi.UInt32, n_pts * n_lights)
     xp, lid = i // n_lights, i % n_lights
     px, c, R = dr.gather(mi.Point3f, _p(x), xp), dr.gather(mi.Point3f, _p(centers), lid), dr.gather(mi.Float, _f(bounds), lid)
-    hit = in_range(dr.squared_norm(px - c), R, dr.gather(mi.Float, _f(rng), lid))
+    r = dr.gather(mi.Float, _f(rng), lid)
+    if scale is not None:
+        r = dr.gather(mi.Float, _f(scale), xp) * r
+    hit = in_range(dr.squared_norm(px - c), R, r)
     if normals is not None:
         w = dr.gather(mi.Vector3f, mi.Vector3f(_p(normals)), lid)
         hit &= ~faces_away(px, c, R, w, dr.gather(mi.Float, _f(cone), lid) > 0)
     return np.array(mi.UInt32(hit)).reshape(n_pts, n_lights)
 
 
-def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0, x=None, normals=None, cone=None):
+def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0, x=None, normals=None, cone=None, scale=None):
     rng_np = np.random.default_rng(seed)
     lo, hi = centers.min(0) - 1, centers.max(0) + 1
     if x is None:
@@ -59,8 +65,8 @@ def check(centers, bounds, r_t, passes=3, n_pts=300, seed=0, x=None, normals=Non
     total = 0
     for p in range(passes):
         r = ranges.random_range(r_t, ranges.draw_xi(len(centers), seed, p)).astype(np.float32)
-        got, visited = tree_survivors(tree, x, centers, bounds, r)
-        want = brute_survivors(x, centers, bounds, r, normals, cone)
+        got, visited = tree_survivors(tree, x, centers, bounds, r, scale=scale)
+        want = brute_survivors(x, centers, bounds, r, normals, cone, scale)
         assert np.array_equal(got, want), f"pass {p}: {np.sum(got != want)} (point, light) pairs differ"
         assert visited.max() <= tree.num_nodes
         total += want.sum()
@@ -140,6 +146,49 @@ def test_far_coordinates_small_radii_equal_brute_force(offset):
     assert check(c, b, r_t, passes=1, x=x) > 0
 
 
+def _scales(n, rng):
+    """Range scales in [0, 1]: uniform, and the edge cases 0, 1, 1 - 1 ulp and tiny ones."""
+    s = rng.uniform(0, 1, n).astype(np.float32)
+    s[:4] = [0.0, 1.0, np.nextafter(np.float32(1), np.float32(0)), 1e-6]
+    s[4:n // 4] = 1.0
+    return s
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e4])
+def test_scaled_ranges_equal_brute_force(offset):
+    """Each point walking with its own range scale s in [0, 1] (inner nodes test the chord
+    G + s (r_N - G)) gets exactly the brute-force survivors of the ranges times s: lights spread
+    out and far-off lights with points just inside their unscaled spheres."""
+    rng = np.random.default_rng(11)
+    if offset:
+        c, b, r_t, x = _far_lights(offset)
+    else:
+        c, b, r_t = rng.uniform(-5, 5, (500, 3)), rng.uniform(0, 0.2, 500), rng.uniform(0.05, 1.5, 500)
+        x = rng.uniform(-6, 6, (400, 3))
+        x[:100] = c[rng.integers(0, len(c), 100)]
+    scale = _scales(len(x), rng)
+    scaled = check(c, b, r_t, passes=2, x=x, scale=scale)
+    assert 0 < scaled < check(c, b, r_t, passes=2, x=x)  # the scale removed survivors, not all
+
+
+def test_scaled_inner_test_without_its_chord_loses_survivors(monkeypatch):
+    """Negative control: testing inner nodes with s r_N (the chord without G) is too small a sphere
+    and the tree misses survivors that brute force finds."""
+    import slc.sphere_tree as st
+    real = st.SphereTree.enters
+
+    def shrunk(self, x, node, record, leaf, copy=None, distance=True, scale=None):
+        g = dr.select(leaf, record[3], 0.0)  # inner nodes' G dropped, leaves' R kept
+        return real(self, x, node, [*record[:3], g, *record[4:]], leaf, copy, distance, scale)
+
+    monkeypatch.setattr(st.SphereTree, "enters", shrunk)
+    rng = np.random.default_rng(11)
+    c, b, r_t = rng.uniform(-5, 5, (500, 3)), rng.uniform(0, 0.2, 500), rng.uniform(0.05, 1.5, 500)
+    x = rng.uniform(-6, 6, (400, 3))
+    with pytest.raises(AssertionError, match="pairs differ"):
+        check(c, b, r_t, passes=2, x=x, scale=_scales(len(x), rng))
+
+
 def _contained_shortfall(offset):
     """Largest amount (float64) by which a refit node sphere misses a light sphere below it."""
     from slc.sphere_tree import NO_LIGHT
@@ -205,7 +254,7 @@ def reference_build(centers, lights, radii, normals, cone_angles):
     """The build spelled out one node at a time (recursive, preorder), the same float arithmetic:
     -> (topology (light, skip, parent, depth) per node, 8-word record per node, {inner node:
     (front, reach, pad)} of the refit)."""
-    from slc.sphere_tree import _ABS, _COORD, NO_LIGHT, ONE_SIDED, SKIP, _length, _up32, morton_codes
+    from slc.sphere_tree import _ABS, _COORD, _REL, NO_LIGHT, ONE_SIDED, SKIP, _length, _up32, morton_codes
     order = np.argsort(morton_codes(centers[lights]), kind="stable")
     codes, lights = morton_codes(centers[lights])[order], lights[order]
     f32 = lambda a: np.float32(a).astype(np.float64)  # noqa: E731
@@ -244,6 +293,13 @@ def reference_build(centers, lights, radii, normals, cone_angles):
             front.append(node)
         reach = [_up32((_length(center[d] - center[i]) + (0.0 if d in kids else G[d])) * (1 + 1e-7)) for d in front]
         refit[i] = (front, reach, _up32(_ABS + _COORD * np.abs(center[i]).sum()))
+    # An inner node's word 3: its refit radius with every range 0 (deepest first, in float32 as refit).
+    zero = np.zeros(M, np.float32)
+    for i in sorted(kids, key=lambda i: -topo[i][3]):
+        front, reach, pad = refit[i]
+        top = max(np.float32(reach[j]) + zero[d] for j, d in enumerate(front)) * np.float32(1 + _REL)
+        zero[i] = top + np.float32(pad)
+    G = np.where([i in kids for i in range(M)], zero, G)
     static = np.array([[*center[i], G[i], *axis[i], 0] for i in range(M)], np.float32)
     word = static.view(np.uint32)
     for i in range(M):  # a leaf's light and one-sided bit, an inner node's skip and NO_LIGHT

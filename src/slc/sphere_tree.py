@@ -32,9 +32,12 @@ that test took about a third of the time of a node's visit (docs/slc.md).
 
 A node is one 8-word record, read by one packet gather per step of the walk, and one radius per
 copy: a leaf's is its light's centre, bounding radius R and normal, and its light's index with a
-one-sided flag in the top bit; an inner node's is its centre, 0, its skip and NO_LIGHT. A walk
-over these records took 0.85-0.88x the time of one over separate topology and geometry records
-(five scenes; docs/slc.md).
+one-sided flag in the top bit; an inner node's is its centre, G (its radius were every range 0:
+the test of scaled ranges in ``enters``), its skip and NO_LIGHT. A walk over these records took
+0.85-0.88x the time of one over separate topology and geometry records (five scenes; docs/slc.md).
+
+Scaled ranges: a path vertex whose throughput is below 1 can walk with every range times s <= 1
+(``enters``); the same topology and radii serve every s.
 
 ``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
 test: the random-range test of this module (``walk``) or the per-point roulette of
@@ -62,6 +65,8 @@ _FACE_MARGIN = 1e-5
 #: spheres grow by ~0.7 of their extent (measured: 139 nodes per walk on building-5k, against 106
 #: for 3 levels, 101 for 4 and 94 for the exact maximum over every light below).
 SKIP = 3
+#: The scaled inner test's allowance for float32 rounding, relative to the node's radius (``enters``).
+_SCALE_PAD = 2.0 ** -22
 #: Nodes whose refit reaches are computed at once: bounds the build's float64 temporaries (~6 MB).
 _CHUNK = 1 << 15
 
@@ -224,10 +229,18 @@ class SphereTree:
         self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
         self.depth = int(depth.max())
         self.node_light, self.node_parent = mi.UInt32(light), mi.UInt32(parent)
-        self._static(centers, radii, normals, cone_angles, levels)
+        record = self._static(centers, radii, normals, cone_angles, levels)
         self.copies = int(copies)
         self._leaf_nodes = np.nonzero(light != NO_LIGHT)[0].astype(np.int32)
         self._leaf_lights = light[light != NO_LIGHT].astype(np.int32)
+        # An inner node's word 3: G_N, its radius with every range 0 (its lights' bounding spheres
+        # alone), for the scaled test (``enters``).
+        inner = light == NO_LIGHT
+        reach = _aligned((M, 1))
+        self._fit(reach, np.zeros((len(centers), 1), np.float32))
+        record[inner, 3] = reach[inner, 0]
+        del reach, inner
+        self.node_record = mi.Float(record.ravel())
         leaf_of = np.full(len(centers), NO_LIGHT, np.uint32)  # light -> its leaf (``contains``)
         leaf_of[self._leaf_lights] = self._leaf_nodes
         self.leaf_of = mi.UInt32(leaf_of)
@@ -236,7 +249,8 @@ class SphereTree:
         self.build_seconds = time.perf_counter() - t0
 
     def _static(self, centers, radii, normals, cone_angles, levels):
-        """The node records (module docstring) and the per-level refit constants.
+        """-> the node records in preorder (numpy (M, 8); module docstring), and the per-level
+        refit constants.
 
         Computed in level order (the nodes of each depth side by side, in ``levels``' order): the
         children of a depth's inner nodes are two slices of the next depth (left, right) and a
@@ -302,7 +316,7 @@ class SphereTree:
         del center
         level_of = np.empty(M, np.int64)  # preorder id -> level order (a gather is faster than a scatter)
         level_of[node] = np.arange(M)
-        self.node_record = mi.Float(np.take(rec, level_of, axis=0, out=_aligned((M, 8))).ravel())
+        return np.take(rec, level_of, axis=0, out=_aligned((M, 8)))
 
     @staticmethod
     def _refit_step(node, inner, front, center, g_leaf):
@@ -333,7 +347,13 @@ class SphereTree:
         once. In numpy: a node's copies are one 64-byte row, and row gathers are plain copies, where
         a Dr.Jit kernel spent ~1 us per node on 8 gathers of 16-float packets; one gather of a
         level's whole front took 0.8x the time of one per descendant (10^6 lights)."""
-        radius = self._radius
+        self._fit(self._radius, ranges)
+        # The kernels read the refit radii through this array: on the CPU it maps the numpy memory
+        # (no copy), on a GPU it is this pass's upload.
+        self.node_radius = mi.Float(self._radius.ravel())
+
+    def _fit(self, radius, ranges):
+        """``refit``'s bottom-up pass into ``radius`` (M, copies), in place."""
         radius[self._leaf_nodes] = ranges[self._leaf_lights]
         with np.errstate(over="ignore"):  # ranges near float32's largest value: inf, which holds every point
             for ids, front, reach, pad in self._levels:
@@ -343,9 +363,6 @@ class SphereTree:
                 top *= np.float32(1 + _REL)
                 top += pad
                 radius[ids] = top
-        # The kernels read the refit radii through this array: on the CPU it maps the numpy memory
-        # (no copy), on a GPU it is this pass's upload.
-        self.node_radius = mi.Float(radius.ravel())
 
     def spheres(self, copy=0):
         """(centre, radius) per node as numpy (M, 4) float64 for copy ``copy``: a leaf's radius is
@@ -386,32 +403,43 @@ class SphereTree:
         """The 8-word record of ``node`` (mi.Float components; one packet gather)."""
         return dr.gather(mi.ArrayXf, self.node_record, node, active, shape=(8, dr.width(node)))
 
-    def enters(self, x, node, record, leaf, copy=None, distance=True):
+    def enters(self, x, node, record, leaf, copy=None, distance=True, scale=None):
         """-> (entered, |x - c| or None without ``distance``) at ``node`` (its ``record``) for
         points x: an inner node whose refit sphere holds x, a leaf whose light's random sphere
         holds x (``in_range``, as brute force) and that does not face away (``faces_away``);
-        ``copy``: the copy each point walks (mi.UInt32; None: copy 0)."""
+        ``copy``: the copy each point walks (mi.UInt32; None: copy 0).
+
+        ``scale`` s in [0, 1] per point (mi.Float; None: 1) multiplies every range r_i: a leaf
+        tests R + s r, an inner node the radius G + s (r_N - G) + 2^-22 r_N, G its radius with
+        every range 0 (record word 3). That holds every scaled light sphere below it: the largest
+        |c_N - c_i| + R_i + s r_i over them is convex in s and at most G at s = 0 and r_N at s = 1,
+        so it stays below the chord; the 2^-22 r_N covers the float32 rounding of s r and of the
+        chord. At s = 1 the test is the unscaled one, bit for bit."""
         c, g = mi.Point3f(record[0], record[1], record[2]), record[3]
         r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
         d2 = dr.squared_norm(x - c)
-        inside = dr.select(leaf, in_range(d2, g, r), d2 <= dr.square(r))
+        if scale is None:
+            inside = dr.select(leaf, in_range(d2, g, r), d2 <= dr.square(r))
+        else:
+            chord = dr.select(scale < 1, dr.fma(scale, r - g, dr.fma(_SCALE_PAD, r, g)), r)
+            inside = dr.select(leaf, in_range(d2, g, scale * r), d2 <= dr.square(chord))
         one_sided = leaf & (dr.reinterpret_array(mi.UInt32, record[7]) >= ONE_SIDED)
         away = faces_away(x, c, g, mi.Vector3f(record[4], record[5], record[6]), one_sided)
         return inside & ~away, dr.sqrt(d2) if distance else None
 
-    def walk(self, x, visit, state, active, copy=None, distance=False):
-        """``traverse`` with the random-range test ``enters``; ``visit`` sees the distance to a
-        leaf's light with ``distance`` (else None)."""
+    def walk(self, x, visit, state, active, copy=None, distance=False, scale=None):
+        """``traverse`` with the random-range test ``enters`` (ranges times ``scale``); ``visit``
+        sees the distance to a leaf's light with ``distance`` (else None)."""
         def test(node, record, leaf, state):
-            return *self.enters(x, node, record, leaf, copy, distance), state
+            return *self.enters(x, node, record, leaf, copy, distance, scale), state
 
         return self.traverse(x, test, visit, state, active)
 
-    def contains(self, x, light, copy=None, active=True):
+    def contains(self, x, light, copy=None, active=True, scale=None):
         """-> (the walk from x visits ``light`` as a survivor, |x - c_light|): its leaf's test alone,
         the same expressions as in the walk (an inner node on the way holds x whenever the leaf does)."""
         node = dr.gather(mi.UInt32, self.leaf_of, light, active)
         ok = active & (node != NO_LIGHT)
         node = dr.select(ok, node, 0)
-        entered, dist = self.enters(x, node, self.record(node, ok), mi.Bool(True), copy)
+        entered, dist = self.enters(x, node, self.record(node, ok), mi.Bool(True), copy, scale=scale)
         return ok & entered, dist

@@ -97,14 +97,14 @@ class AutoSampler(LightSampler):
     def sample(self, x, n, sampler, active):
         return self._current().sample(x, n, sampler, active)
 
-    def draw(self, x, n, sampler, active):
-        return self._current().draw(x, n, sampler, active)
+    def draw(self, x, n, sampler, active, throughput=None):
+        return self._current().draw(x, n, sampler, active, throughput)
 
     def undrawn(self):
         return self._current().undrawn()
 
-    def estimate(self, x, n, sampler, active, connect):
-        return self._current().estimate(x, n, sampler, active, connect)
+    def estimate(self, x, n, sampler, active, connect, throughput=None):
+        return self._current().estimate(x, n, sampler, active, connect, throughput)
 
     def mass(self, x, n, index, active, drawn=()):
         return self._current().mass(x, n, index, active, drawn)

@@ -92,9 +92,11 @@ class LightSampler:
         for shading points x with normals n."""
         raise NotImplementedError
 
-    def draw(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool) -> tuple[list[LightChoice], tuple]:
+    def draw(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool,
+             throughput: Optional[mi.Spectrum] = None) -> tuple[list[LightChoice], tuple]:
         """``sample``'s choices and what ``mass`` needs of this draw at a BSDF-sampled hit from x
-        (its ``drawn``): nothing, for samplers whose mass depends on x and the light alone."""
+        (its ``drawn``): nothing, for samplers whose mass depends on x and the light alone.
+        ``throughput``: the path's throughput at x (slc scales its ranges by it); others ignore it."""
         return self.sample(x, n, sampler, active), ()
 
     def undrawn(self) -> tuple:
@@ -102,7 +104,7 @@ class LightSampler:
         return ()
 
     def estimate(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool,
-                 connect: Connect) -> tuple[mi.Spectrum, tuple]:
+                 connect: Connect, throughput: Optional[mi.Spectrum] = None) -> tuple[mi.Spectrum, tuple]:
         """Next-event estimate: the mean over ``light_samples`` independent draws of ``connect``'s
         contribution of each draw's choices, and the last draw's ``drawn`` (every draw has the same
         distribution, so any one serves the BSDF side's mass).
@@ -111,7 +113,7 @@ class LightSampler:
         """
         total, N, drawn = mi.Spectrum(0.0), self.light_samples, ()
         for _ in range(N):
-            choices, drawn = self.draw(x, n, sampler, active)
+            choices, drawn = self.draw(x, n, sampler, active, throughput)
             if N > 1:
                 choices = [LightChoice(c.index, c.weight / N, c.mass, c.active) for c in choices]
             total += connect(choices, sampler, self.one_ray)

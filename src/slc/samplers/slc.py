@@ -31,6 +31,11 @@ picked by its unshadowed contribution (``slc_path._connect``). How survival is d
   (Poisson splitting, ``hierarchical_rr``). ``naive`` with either plays each light's roulette
   with the point's own uniform.
 
+Ranges at later bounces (``range_scale='throughput'``, shared-xi modes): at a vertex of path throughput
+beta every range is times s = sqrt(min(1, max channel of beta)), so p_i(x) = min(1, s^2 r_t,i^2 / d_i^2):
+a light culled there would add beta times what it adds at a first hit, and the tolerance keeps its
+meaning in the pixel. The tree serves every s (``SphereTree.enters``); the draw keeps s for the mass.
+
 Tolerance eps (display units; r_t,i^2 = E I_i / (2 pi eps)): a number, or ``'auto'``: the pilot
 (``ranges.calibrate_tolerance`` at camera first hits, when the sampler is given the scene) picks
 the eps at which the median point expects ``target_survivors`` (default ``AUTO_TARGET``) survivors.
@@ -65,6 +70,9 @@ AUTO_TARGET = 6.0
 PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
 #: Targets of the choice among survivors (module docstring).
 TARGETS = ("distance", "cone")
+#: How a path vertex scales the ranges (``range_scale``: ``throughput`` or ``none``; docs/slc.md).
+RANGE_SCALES = ("throughput", "none")
+DEFAULT_RANGE_SCALE = "throughput"
 
 
 def pilot_points(scene, count=PILOT_POINTS):
@@ -124,6 +132,12 @@ OPTIONS = (
            "the target weight that chooses among survivors: distance (unshadowed I / d^2) or cone (the light "
            "BVH's one-light importance, with the emission and receiver cosines bounded over the light's sphere)",
            TARGETS, experimental=True),
+    Option("range_scale", str, DEFAULT_RANGE_SCALE,
+           "how a path vertex scales the light ranges (independent and rqmc): throughput: by the square root of "
+           "the path throughput's largest channel, at most 1, so that a culled light adds at most the tolerance to "
+           "the pixel at every bounce (camera first hits keep their ranges; later vertices keep fewer lights and "
+           "walk fewer nodes; not with no more lights than --target-survivors); none: every vertex uses the ranges "
+           "of a first hit", RANGE_SCALES),
     Option("shadow_rays", str, "all",
            "shadow rays per draw: all (one per kept light) or one (to one kept light, picked in proportion to its "
            "unshadowed contribution and weighted by their sum over its own: resampled importance sampling)",
@@ -140,7 +154,8 @@ class SLCSampler(LightSampler):
 
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
-                 target="distance", pilot=None, calibrated=None, sets="auto", light_samples=1, shadow_rays="all"):
+                 target="distance", pilot=None, calibrated=None, sets="auto", light_samples=1, shadow_rays="all",
+                 range_scale=DEFAULT_RANGE_SCALE):
         super().__init__(lights, light_samples)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -154,6 +169,8 @@ class SLCSampler(LightSampler):
             raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
         if shadow_rays not in ("all", "one"):
             raise ValueError(f"shadow_rays must be 'all' or 'one', got {shadow_rays!r}")
+        if range_scale not in RANGE_SCALES:
+            raise ValueError(f"range_scale must be one of {', '.join(RANGE_SCALES)}, got {range_scale!r}")
         self.one_ray = shadow_rays == "one"
         I = lights.np_intensity
         if sets == "auto":
@@ -164,6 +181,11 @@ class SLCSampler(LightSampler):
         self.np_live = np.nonzero(I > 0)[0].astype(np.uint32)
         if len(self.np_live) == 0:
             raise ValueError("stochastic light culling needs at least one light with positive intensity")
+        #: Ranges times sqrt(min(1, max beta)) at each vertex (``scale``), where culling can save work: not in
+        #: the per-point modes, nor with no more lights than the target survivors (a dark room of one light
+        #: would only trade its p = 1 for variance).
+        self.scaled = (range_scale == "throughput" and xi not in PER_POINT
+                       and len(self.np_live) > float(target_survivors))
         self.tolerance_rule, self.pilot_size = ("auto", 0) if tolerance == "auto" else ("given", None)
         self.target_survivors = float(target_survivors)
         if tolerance == "auto":
@@ -211,18 +233,30 @@ class SLCSampler(LightSampler):
             self.range = upload(mi.Float, rng)
 
     # -- the estimator pieces -------------------------------------------------------------------
-    def survival(self, x, index, active, dist=None):
-        """p_i(x) for the conservative sphere of light ``index`` (``dist`` = |x - c_i| if known)."""
+    def scale(self, throughput):
+        """The vertex's range scale s = sqrt(min(1, max channel of the path throughput)) (None: 1).
+
+        A light culled at a vertex of throughput beta would have added beta times what it adds at a
+        first hit, so ranges r_t sqrt(beta) keep the paper's tolerance: at most eps per culled light
+        in the pixel. Ranges only shrink (Russian roulette can lift beta above 1)."""
+        if not self.scaled or throughput is None:
+            return None
+        return dr.sqrt(dr.clip(dr.max(throughput), 0.0, 1.0))
+
+    def survival(self, x, index, active, dist=None, scale=None):
+        """p_i(x) for the conservative sphere of light ``index`` (``dist`` = |x - c_i| if known),
+        the ranges times ``scale`` (None: 1): min(1, s^2 r_t^2 / d^2)."""
         center, radius = sphere(self.spheres, index, active)
         if dist is None:
             dist = dr.norm(x - center)
         d = ranges.sphere_distance(dist, radius)
-        return ranges.survival_probability(d, dr.gather(mi.Float, self.r_t, index, active))
+        r_t = dr.gather(mi.Float, self.r_t, index, active)
+        return ranges.survival_probability(d, r_t if scale is None else scale * r_t)
 
-    def _target(self, x, n, index, dist, active):
+    def _target(self, x, n, index, dist, active, scale=None):
         """Weighted reservoir's w_j over p_j: unshadowed I_j / dist^2 (``distance``), or the light's
         cone-bounded importance at (x, n) (``cone``); either is > 0 wherever light j can contribute."""
-        p = self.survival(x, index, active, dist)
+        p = self.survival(x, index, active, dist, scale)
         if self.cones is not None:
             return self.cones.importance(index, x, n, active) / p
         lights = self.lights
@@ -235,10 +269,10 @@ class SLCSampler(LightSampler):
             return None
         return dr.minimum(mi.UInt32(sampler.next_1d(active) * self.sets), self.sets - 1)
 
-    def survivors(self, x, sampler, active, n=None, copy=None):
+    def survivors(self, x, sampler, active, n=None, copy=None, scale=None):
         """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited);
         ``n``, the shading normal, is needed by the ``cone`` target only; ``copy``: the xi set
-        (``pick_copy``; drawn here if not given)."""
+        (``pick_copy``; drawn here if not given); ``scale``: the vertex's range scale (``scale``)."""
         res = self.res
         weighted = isinstance(res, reservoirs.Weighted)
 
@@ -246,7 +280,7 @@ class SLCSampler(LightSampler):
 
         def visit(state, light, hit, dist):
             smp = state[-1]
-            w = self._target(x, n, light, dist, hit) if targeted else None
+            w = self._target(x, n, light, dist, hit, scale) if targeted else None
             if not weighted and w is not None:
                 hit = hit & (w > 0)  # the uniform reservoir offers only lights that can reach x
             return res.offer(state[:-1], light, hit, w, smp) + (smp,)  # it draws its own uniforms
@@ -257,12 +291,12 @@ class SLCSampler(LightSampler):
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
-            state, visited = self.tree.walk(x, visit, state, active, copy, distance=targeted)
+            state, visited = self.tree.walk(x, visit, state, active, copy, distance=targeted, scale=scale)
         else:
-            state, visited = self._naive(x, visit, state, active, copy)
+            state, visited = self._naive(x, visit, state, active, copy, scale)
         return state[:-1], visited
 
-    def _naive(self, x, visit, state, active, copy=None):
+    def _naive(self, x, visit, state, active, copy=None, scale=None):
         live, n = self.live, len(self.np_live)
 
         def body(i, state):
@@ -273,7 +307,7 @@ class SLCSampler(LightSampler):
                 hit = HierarchicalRR.below(HierarchicalRR.uniform(smp), self.survival(x, lid, mi.Bool(True), dist))
                 state = state[:-1] + (smp,)
             else:
-                hit, dist = self._naive_hit(x, lid, copy)
+                hit, dist = self._naive_hit(x, lid, copy, scale=scale)
             return i + 1, visit(state, lid, hit, dist)
 
         i, state = dr.while_loop(state=(dr.select(active, mi.UInt32(0), mi.UInt32(n)), state),
@@ -281,47 +315,51 @@ class SLCSampler(LightSampler):
                                  label="slc_naive")
         return state, mi.UInt32(n)
 
-    def _naive_hit(self, x, lid, copy, active=True):
+    def _naive_hit(self, x, lid, copy, active=True, scale=None):
         """-> (light ``lid``'s random sphere holds x and it does not face away, |x - c|): the shared-xi
-        test of every light, as the tree's leaves test it."""
+        test of every light, as the tree's leaves test it (ranges times ``scale``)."""
         center, radius = sphere(self.spheres, lid, active)
         d2 = dr.squared_norm(x - center)
         dist = dr.sqrt(d2)
-        hit = in_range(d2, radius, dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy), active))
+        r = dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy), active)
+        hit = in_range(d2, radius, r if scale is None else scale * r)
         f = dr.gather(mi.Vector4f, self.facing, lid, active)
         return active & hit & ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0), dist
 
-    def _survives(self, x, n, index, copy, active):
+    def _survives(self, x, n, index, copy, active, scale=None):
         """Light ``index`` is in the survivor set S the walk from x builds (its range test, and for
         the uniform reservoir with the ``cone`` target a bound > 0): for the BSDF side's n_o."""
         if self.tree is not None:
-            hit, dist = self.tree.contains(x, index, copy, active)
+            hit, dist = self.tree.contains(x, index, copy, active, scale)
         else:
-            hit, dist = self._naive_hit(x, index, copy, active)
+            hit, dist = self._naive_hit(x, index, copy, active, scale)
         if self.cones is not None:
-            hit &= self._target(x, n, index, dist, hit) > 0
+            hit &= self._target(x, n, index, dist, hit, scale) > 0
         return hit
 
     # -- the sampler interface ------------------------------------------------------------------
-    def draw(self, x, n, sampler, active):
+    def draw(self, x, n, sampler, active, throughput=None):
         """With the uniform reservoir and shared xi, a kept light's mass is N p_i / c (``samplers.base``),
-        and ``drawn`` is (|S|, the xi set) for the BSDF side; otherwise the mass is N p_i."""
-        copy = self.pick_copy(sampler, active)
-        state, _ = self.survivors(x, sampler, active, n, copy)
+        and ``drawn`` is (|S|, the xi set) for the BSDF side; otherwise the mass is N p_i. p_i uses the
+        ranges scaled by the path ``throughput`` at x (``scale``), and ``drawn`` keeps that scale."""
+        copy, scale = self.pick_copy(sampler, active), self.scale(throughput)
+        state, _ = self.survivors(x, sampler, active, n, copy, scale)
         out = []
         for light, c, ok in self.res.kept(state):
             ok = active & ok
-            p = self.survival(x, light, ok)
+            p = self.survival(x, light, ok, scale=scale)
             m = self.light_samples * (p / c if self.conditional else p)
             out.append(LightChoice(light, dr.select(ok & (p > 0), c / p, 0.0), m, ok))
-        return out, self._drawn(state[0], copy)
+        return out, self._drawn(state[0], copy, scale)
 
     def undrawn(self):
-        return self._drawn(mi.UInt32(0), None if self.sets == 1 else mi.UInt32(0))
+        return self._drawn(mi.UInt32(0), None if self.sets == 1 else mi.UInt32(0), mi.Float(1.0))
 
-    def _drawn(self, count, copy):
-        """What ``mass`` needs of a draw: (|S|, its xi set if there are several), with the conditional mass."""
-        return () if not self.conditional else (count,) + (() if copy is None else (copy,))
+    def _drawn(self, count, copy, scale):
+        """What ``mass`` needs of a draw: (|S|, its xi set if there are several) with the conditional
+        mass, then the range scale if ranges are scaled."""
+        out = () if not self.conditional else (count,) + (() if copy is None else (copy,))
+        return out + ((mi.Float(1.0) if scale is None else scale,) if self.scaled else ())
 
     def sample(self, x, n, sampler, active):
         return self.draw(x, n, sampler, active)[0]
@@ -329,19 +367,21 @@ class SLCSampler(LightSampler):
     def mass(self, x, n, index, active, drawn=()):
         """N p_i(x), times min(1, k / (n_o + 1)) given the draw's |S| with the uniform reservoir and
         shared xi (n_o: the survivors other than ``index``); 0 for zero-intensity lights (r_t = 0)."""
-        p = self.survival(x, index, active)
+        if len(drawn) != (self.conditional * (1 + (self.sets > 1)) + self.scaled):
+            raise ValueError("slc's mass needs the draw at x (draw's second result)")
+        scale = drawn[-1] if self.scaled else None
+        p = self.survival(x, index, active, scale=scale)
         if not self.conditional:
             return self.light_samples * p
-        if not drawn:
-            raise ValueError("slc's mass needs the draw at x (draw's second result)")
-        count, copy = drawn[0], drawn[1] if len(drawn) > 1 else None
-        others = count - dr.select(self._survives(x, n, index, copy, active & (p > 0)), 1, 0)
+        count, copy = drawn[0], drawn[1] if self.sets > 1 else None
+        others = count - dr.select(self._survives(x, n, index, copy, active & (p > 0), scale), 1, 0)
         keep = dr.minimum(1.0, self.res.k / mi.Float(others + 1))
         return self.light_samples * p * keep
 
     def stats(self):
         s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
              "target": self.target, "shadow_rays": "one" if self.one_ray else "all",
+             "range_scale": "throughput" if self.scaled else "none",
              "xi": self.xi, "sets": self.sets, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}
         if self.tolerance_rule == "auto":
