@@ -73,6 +73,16 @@ def test_candidates_option(job):
         Job(JobConfig("tiny", res=(8, 8), options={"candidates": "exhaustive"})).integrator("auto")
 
 
+def test_one_light_takes_uniform_without_a_pilot():
+    """With one light every candidate draws it at every vertex; uniform's draw is the cheapest, so
+    auto takes it and runs no pilot (unless uniform is not a candidate)."""
+    one = Job(JobConfig("zoo-dark-1", res=(16, 9), max_depth=3))
+    assert one.lights.num_lights == 1
+    acc, integ = one.render("auto", spp=2, progress=False)
+    assert acc.chosen == "uniform" and integ.light_sampler.measured == {}
+    assert samplers.make("auto", one.lights, scene=one.scene, candidates="power,bvh").chosen is None
+
+
 def test_plain_mitsuba_render_runs_the_pilot_first(job):
     """``mi.render`` with ``slc_path`` and auto (the Python API without slc.render): the first call
     measures, and the image is the chosen sampler's for the same seed."""

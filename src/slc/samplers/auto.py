@@ -63,6 +63,10 @@ class AutoSampler(LightSampler):
         self.inner, self.chosen, self.measured, self.pilot_seconds = None, None, {}, 0.0
         if len(self.candidates) == 1:  # nothing to measure
             self.decide(next(iter(self.candidates)))
+        elif lights.num_lights == 1 and "uniform" in self.candidates:
+            # One light: every candidate connects to it at every vertex (slc with a probability of at
+            # most 1), so they differ only in what a draw costs, and uniform's costs least.
+            self.decide("uniform")
 
     def use(self, name):
         """Render the next passes with candidate ``name`` (the pilot's turn, or the choice)."""

@@ -60,7 +60,7 @@ DEFAULT_XI = "rqmc"
 #: lights)), which at 10^6 lights and 16 sets took longer than the rest of the pass.
 DEFAULT_SETS, SET_BUDGET = 16, 1 << 20
 #: The paper's method as this project first measured it: ``slc reproduce``'s talk rows use it.
-PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1}
+PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1, "range_scale": "none"}
 #: Per-point modes -> their ``HierarchicalRR`` walk.
 PER_POINT = {"hierarchical": "tog", "poisson": "poisson"}
 XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
