@@ -202,6 +202,20 @@ def test_rotated_sets_are_uniform_each_and_a_lattice_per_light():
     assert np.allclose(np.diff(np.sort(w, axis=0), axis=0), 1 / M, atol=1e-12)
 
 
+def test_set_ranges_are_each_sets_range_from_survival(monkeypatch):
+    """``set_ranges`` (all sets of a chunk of lights at once) gives bit for bit set m's
+    range_from_survival(r_t, rotate_set(v, m)), across chunk boundaries, huge ranges clamped."""
+    monkeypatch.setattr(ranges, "_SET_CHUNK", 1000)
+    n, M = 2500, 16
+    v = ranges.one_minus_xi(n, 5, 3)
+    v[:3] = [1e-300, 1.0, 2.0 ** -52]
+    r_t = np.random.default_rng(2).uniform(0.01, 5.0, n)
+    got = ranges.set_ranges(r_t, v, M)
+    want = np.stack([ranges.range_from_survival(r_t, ranges.rotate_set(v, m, M)).astype(np.float32)
+                     for m in range(M)], axis=1)
+    assert got.dtype == np.float32 and np.array_equal(got, want)
+
+
 def test_rqmc_xi_is_uniform_each_pass_and_stratified_over_passes():
     """Each pass's xi_i = frac(phi_i + pass g) is uniform over lights; over passes one light's xi
     fill [0, 1) evenly (gaps of a golden-ratio sequence), unlike independent draws."""

@@ -118,13 +118,24 @@ def rotate_set(v, m, sets):
     return np.where(w > 0, w, w + 1.0)
 
 
+#: Lights whose sets ``set_ranges`` computes at once: bounds its float64 temporaries (16 sets: ~8 MB each).
+_SET_CHUNK = 1 << 16
+
+
 def set_ranges(r_t, v, sets):
     """float32 (n, sets) random ranges of every light in every set of ``rotate_sets`` (light-major:
-    light i's sets side by side, as the sphere tree's copies), one set at a time, so that no
-    float64 (sets, n) temporary is made (10^6 lights x 16 sets: 128 MB each)."""
-    out = np.empty((len(v), int(sets)), np.float32)
-    for m in range(int(sets)):
-        out[:, m] = range_from_survival(r_t, rotate_set(v, m, sets))
+    light i's sets side by side, as the sphere tree's copies), the same values as
+    ``range_from_survival(r_t, rotate_set(v, m, sets))`` for each set m, computed for all sets of
+    ``_SET_CHUNK`` lights at a time (a numpy call per set took most of a pass's refit time at a
+    few thousand lights; no float64 (n, sets) temporary at 10^6 lights)."""
+    sets = int(sets)
+    r_t, v = np.asarray(r_t, np.float64), np.asarray(v, np.float64)
+    out = np.empty((len(v), sets), np.float32)
+    shift = np.arange(sets) / sets  # m / sets, as rotate_set divides
+    for a in range(0, len(v), _SET_CHUNK):
+        w = v[a:a + _SET_CHUNK, None] - shift
+        w = np.where(w > 0, w, w + 1.0)
+        out[a:a + _SET_CHUNK] = range_from_survival(r_t[a:a + _SET_CHUNK, None], w)
     return out
 
 

@@ -296,8 +296,12 @@ class SphereTree:
         for inner, a, b in steps:
             left[inner], right[inner] = np.arange(a.start, a.stop), np.arange(b.start, b.stop)
         g_leaf = np.where(leaf, rec[:, 3], 0.0)  # b: R_i below a leaf, 0 below an inner node
-        self._levels = []
-        for inner, _, _ in steps:  # each node's descendants SKIP levels down (or leaves above them)
+        # Refit steps, bottom-up. SKIP consecutive depths make one step: a node refits from inner
+        # descendants SKIP depths down (in an earlier step) or from leaves (final from the start), so
+        # nodes of those depths never read each other. One step per (SKIP depths, steps down): with
+        # a step per depth, numpy's cost per call made most of a pass's refit at a few thousand lights.
+        groups = {}
+        for j, (inner, _, _) in enumerate(steps):  # each node's descendants SKIP levels down (or leaves above them)
             fronts = [inner[None, :]]  # (descendant, node) after 0, 1, ... SKIP steps down
             for _ in range(SKIP):
                 fronts.append(np.concatenate([left[fronts[-1]], right[fronts[-1]]]))
@@ -310,8 +314,11 @@ class SphereTree:
             for t in range(1, SKIP + 1):
                 here = steps_down == t
                 if here.any():
-                    self._levels.append(self._refit_step(node, inner[here], fronts[t][:, here], center, g_leaf))
-        del left, right, g_leaf
+                    groups.setdefault((j // SKIP, t), []).append(
+                        self._refit_step(node, inner[here], fronts[t][:, here], center, g_leaf))
+        self._levels = [tuple(np.concatenate(part, axis=int(k in (1, 2))) for k, part in enumerate(zip(*parts)))
+                        for _, parts in sorted(groups.items())]
+        del groups, left, right, g_leaf
         rec[:, :3] = center
         del center
         level_of = np.empty(M, np.int64)  # preorder id -> level order (a gather is faster than a scatter)
