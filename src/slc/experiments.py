@@ -63,13 +63,12 @@ def parse_spec(text: str) -> Spec:
     return Spec(text, name, options)
 
 
-def job_config(scene, res, max_depth, seed=0, k=None, tolerance=None, xi=None, sets=None) -> session.JobConfig:
+def job_config(scene, res, max_depth, seed=0, **slc_options) -> session.JobConfig:
     """The job of an equal-time run; emitters are hidden from the camera because the pixel-coverage
-    noise of small visible lights is the same for every light sampler. Unset slc options (None)
-    keep the sampler's defaults."""
+    noise of small visible lights is the same for every light sampler. ``slc_options`` (k,
+    tolerance, xi, sets, range_scale, ...) override the sampler's defaults; None keeps a default."""
     return session.JobConfig(scene=scene, res=res, max_depth=max_depth, rr_depth=5, hide_emitters=True,
-                             options={"k": k, "tolerance": tolerance, "xi": xi, "sets": sets, "exposure": 1.0}, seed=seed,
-                             spp_per_pass=1)
+                             options={"exposure": 1.0, **slc_options}, seed=seed, spp_per_pass=1)
 
 
 def _save(stem, img, exr, exposure=1.0):
@@ -129,7 +128,7 @@ def walk_stats(job, sampler):
 def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, images,
                   reference_samplers=("bvh", "slc"), exr=True, progress=True, slc_options=None):
     """Every sampler renders ``scene`` for ``seconds`` in this process; RMSE against a long reference.
-    ``slc_options`` (k, tolerance, xi, sets) override slc's defaults (reproduce: the paper's method).
+    ``slc_options`` (k, tolerance, xi, sets, range_scale) override slc's defaults (reproduce: the paper's method).
 
     The reference's halves come from two different ``reference_samplers`` (``reference``).
     Writes ``images/SCENE-{reference,SAMPLER}.png`` (and .exr with ``exr``) and
