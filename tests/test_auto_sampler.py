@@ -81,6 +81,7 @@ def test_one_light_takes_uniform_without_a_pilot():
     acc, integ = one.render("auto", spp=2, progress=False)
     assert acc.chosen == "uniform" and integ.light_sampler.measured == {}
     assert samplers.make("auto", one.lights, scene=one.scene, candidates="power,bvh").chosen is None
+    assert samplers.make("slc", one.lights, scene=one.scene).slots == 1  # no more slots than lights
 
 
 def test_plain_mitsuba_render_runs_the_pilot_first(job):

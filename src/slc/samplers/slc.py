@@ -52,7 +52,7 @@ from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
 from slc.sphere_tree import SphereTree, copy_entry, faces_away, in_range, light_records, sphere
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
-DEFAULT_K = 6
+DEFAULT_K = 4
 DEFAULT_TOLERANCE = "auto"
 DEFAULT_XI = "rqmc"
 #: xi sets per pass of the shared-xi modes when ``sets='auto'`` (docs/slc.md: pass swing 0.08-0.13 measured),
@@ -65,7 +65,7 @@ PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1, "range_scale"
 PER_POINT = {"hierarchical": "tog", "poisson": "poisson"}
 XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
 #: Expected survivors at the median pilot point for ``tolerance='auto'`` (docs/slc.md).
-AUTO_TARGET = 9.0
+AUTO_TARGET = 6.0
 #: Camera first hits of the pilot, and the tolerance used when the pilot sees nothing.
 PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
 #: Targets of the choice among survivors (module docstring).
