@@ -113,7 +113,8 @@ def rotate_sets(v, sets):
 
 
 def rotate_set(v, m, sets):
-    """Set m of ``rotate_sets``: v - m/sets wrapped into (0, 1] (one set at a time: no (sets, n) array)."""
+    """Set m of ``rotate_sets``: v - m/sets wrapped into (0, 1] (one set at a time: no (sets, n) array;
+    an array m broadcast against v gives those sets at once, as ``set_ranges`` uses it)."""
     w = np.asarray(v, np.float64) - m / int(sets)
     return np.where(w > 0, w, w + 1.0)
 
@@ -131,10 +132,9 @@ def set_ranges(r_t, v, sets):
     sets = int(sets)
     r_t, v = np.asarray(r_t, np.float64), np.asarray(v, np.float64)
     out = np.empty((len(v), sets), np.float32)
-    shift = np.arange(sets) / sets  # m / sets, as rotate_set divides
+    every = np.arange(sets)
     for a in range(0, len(v), _SET_CHUNK):
-        w = v[a:a + _SET_CHUNK, None] - shift
-        w = np.where(w > 0, w, w + 1.0)
+        w = rotate_set(v[a:a + _SET_CHUNK, None], every, sets)  # every set m of these lights at once
         out[a:a + _SET_CHUNK] = range_from_survival(r_t[a:a + _SET_CHUNK, None], w)
     return out
 

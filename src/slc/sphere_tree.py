@@ -316,8 +316,11 @@ class SphereTree:
                 if here.any():
                     groups.setdefault((j // SKIP, t), []).append(
                         self._refit_step(node, inner[here], fronts[t][:, here], center, g_leaf))
-        self._levels = [tuple(np.concatenate(part, axis=int(k in (1, 2))) for k, part in enumerate(zip(*parts)))
-                        for _, parts in sorted(groups.items())]
+        self._levels = []
+        for _, parts in sorted(groups.items()):  # deepest first; the nodes of one step side by side
+            ids, front, reach, pad = zip(*parts)
+            self._levels.append((np.concatenate(ids), np.concatenate(front, axis=1), np.concatenate(reach, axis=1),
+                                 np.concatenate(pad)))
         del groups, left, right, g_leaf
         rec[:, :3] = center
         del center
