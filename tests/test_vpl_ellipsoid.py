@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from slc.backend import mi
-from slc.vpl.ellipsoid import gauge, lobe_ellipsoid
+from slc.vpl.ellipsoid import axis_bound, gauge, lobe_ellipsoid
 
 ALPHAS = np.geomspace(0.01, 1.0, 12)
 THETAS = np.radians(np.linspace(0.0, 89.0, 12))
@@ -115,3 +115,34 @@ def test_drjit_matches_numpy():
     assert np.allclose(gauge(*p.T, *ref), rho, rtol=1e-9, atol=1e-12)
     g_dr = np.asarray(gauge(*(mi.Float(x.astype(np.float32)) for x in p.T), *(mi.Float(x.astype(np.float32)) for x in got)))
     assert np.allclose(g_dr, rho, rtol=1e-4, atol=1e-6)
+
+
+def test_axis_bound_holds_every_direction():
+    """``axis_bound``: every unit direction w at angle psi from the axis meets the ellipsoid no
+    farther than side / sin psi (psi <= 90 deg) and back (beyond): 1 / gauge(w) <= that, for lobes
+    of every roughness and angle, with directions dense about the axis and behind the origin.
+    Negative control: without the part behind the origin (back = side) the bound fails."""
+    a, th = np.meshgrid(np.geomspace(0.01, 1.0, 10), np.radians(np.linspace(0.0, 89.0, 10)))
+    rng = np.random.default_rng(11)
+    w = rng.normal(size=(20000, 3))
+    w /= np.linalg.norm(w, axis=1)[:, None]
+    missed_without_back = False
+    for alpha, t in zip(a.ravel(), th.ravel()):
+        e = lobe_ellipsoid(alpha, np.cos(t))
+        ux, uz, side, back = axis_bound(*e)
+        assert np.isfinite(side) and side <= back
+        u = np.array([ux, 0.0, uz])
+        # the random directions, and a fan about the axis (psi from 1e-4 rad to pi)
+        psi = np.concatenate([np.geomspace(1e-4, np.pi, 400)] * 2)
+        v = np.array([-uz, 0.0, ux]) * np.where(np.arange(psi.size) < 400, 1.0, 0.0)[:, None] \
+            + np.array([0.0, 1.0, 0.0]) * np.where(np.arange(psi.size) >= 400, 1.0, 0.0)[:, None]
+        fan = np.cos(psi)[:, None] * u + np.sin(psi)[:, None] * v
+        d = np.vstack([w, fan])
+        cos = np.clip(d @ u, -1.0, 1.0)
+        angle = np.arccos(cos)
+        extent = 1.0 / gauge(d[:, 0], d[:, 1], d[:, 2], *e)
+        bound = np.where(angle <= np.pi / 2, side / np.maximum(np.sin(angle), 1e-300), back)
+        assert np.all(extent <= bound * (1 + 1e-9)), (alpha, np.degrees(t))
+        behind = angle > np.pi / 2
+        missed_without_back |= bool(np.any(extent[behind] > side * (1 + 1e-9)))
+    assert missed_without_back

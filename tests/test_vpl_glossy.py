@@ -16,7 +16,7 @@ from slc import scenes
 from slc.backend import mi
 from slc.scenes import vpl_room
 from slc.scenes.geometry import boxes, diffuse, mesh
-from slc.vpl import materials, pipeline, reference
+from slc.vpl import materials, pipeline, reference, tiles
 
 RES = (48, 32)
 FRAMES = 32
@@ -163,6 +163,30 @@ def test_glossy_culling_keeps_every_survivor(glossy_renderer):
               .frame(index=3).raw for c in ("brute", "tiled", "clustered")}
     assert images["brute"].max() > 0
     assert np.array_equal(images["brute"], images["tiled"]) and np.array_equal(images["brute"], images["clustered"])
+
+
+def test_bins_reach_towards_each_light(monkeypatch):
+    """A bin culls with its glossy pixels' reach towards each light (``tiles.Bins.reach_to``: the
+    cone of their lobes), not their peak reach in every direction: its lists are shorter, and tiled
+    and clustered lists still shade bit-identically to brute force with small bins (4 x 4 pixels),
+    where the cone is narrow and the bound is tight. Negative control: bins culled with reach 1
+    (the diffuse ranges) drop lights that glossy pixels shade."""
+    scene = _glossy_room((96, 64))
+
+    def frame(culling):
+        s = pipeline.Settings(vpls=4096, culling=culling, tile=4, cluster_tile=4, interleave=False, denoise=False)
+        return pipeline.Renderer(scene, s).frame(index=3)
+
+    brute = frame("brute")
+    tiled, clustered = frame("tiled"), frame("clustered")
+    assert brute.raw.max() > 0
+    assert np.array_equal(brute.raw, tiled.raw) and np.array_equal(brute.raw, clustered.raw)
+    monkeypatch.setattr(tiles.Bins, "reach_to", lambda self, point: 1.0 if self.reach is None else self.reach)
+    peak = frame("tiled")
+    assert np.array_equal(brute.raw, peak.raw)
+    assert tiled.list_per_pixel < 0.8 * peak.list_per_pixel, (tiled.list_per_pixel, peak.list_per_pixel)
+    monkeypatch.setattr(tiles.Bins, "reach_to", lambda self, point: 1.0)
+    assert not np.array_equal(brute.raw, frame("tiled").raw)
 
 
 def test_the_ellipsoid_culls_more_than_the_sphere():

@@ -102,6 +102,29 @@ def scaled(shape, length):
     return cx * length, cz * length, ax, az, a1 * length, a2 * length, a3 * length
 
 
+def axis_bound(cx, cz, ax, az, a1, a2, a3):
+    """(ux, uz, side, back) of an ellipsoid (``lobe_ellipsoid``'s tuple) that holds the origin: the unit
+    axis u = (ux, 0, uz) from the origin through its centre c, ``side`` D = the farthest any of its
+    points lies from that line, and ``back`` = sqrt(B^2 + D^2), B = how far it reaches behind the
+    origin along -u. A unit w at angle psi from u meets E at t w only for t sin psi <= D and, where
+    psi > 90 deg, t |cos psi| <= B; so 1 / gauge(w) <= D / sin psi for psi <= 90 deg and <= ``back``
+    beyond (t^2 = t^2 sin^2 + t^2 cos^2). As the line holds c, D^2 is the largest eigenvalue of E's
+    shape matrix P across u: in the plane of incidence u'.P u' (u' = u turned by 90 deg), or a3^2.
+    The centre at the origin (no axis) gives side = back = inf."""
+    m, where = _lib(cx, cz, ax, az, a1, a2, a3)
+    length = m.sqrt(cx * cx + cz * cz)
+    ok = length > _TINY
+    ux, uz = where(ok, cx / m.maximum(length, _TINY), 0.0), where(ok, cz / m.maximum(length, _TINY), 1.0)
+
+    def quad(x, z):  # v.P v for v = (x, 0, z)
+        return (a1 * (x * ax + z * az)) ** 2 + (a2 * (z * ax - x * az)) ** 2
+
+    side = m.sqrt(m.maximum(quad(-uz, ux), a3 * a3))
+    behind = m.maximum(m.sqrt(quad(ux, uz)) - length, 0.0)
+    inf = np.inf if m is np else dr.inf
+    return ux, uz, where(ok, side, inf), where(ok, m.sqrt(behind * behind + side * side), inf)
+
+
 def gauge(px, py, pz, cx, cz, ax, az, a1, a2, a3):
     """rho >= 0 with p on the boundary of rho * E (E scaled about the origin): rho <= 1 iff p in E.
 

@@ -76,6 +76,15 @@ class Receiver:
         return dr.sqrt(dr.clip(1.0 + peak / dr.square(ellipsoid.gauge(local.x, local.y, local.z, *self.lobe)), 1.0, peak))
 
 
+    def lobe_axis(self, normal):
+        """(axis, side, back) of ``lobe`` (``ellipsoid.axis_bound``, the axis in world space): towards
+        a unit w at angle psi from the axis, k(w) <= min(k_peak, 1 + k_peak ext^2) with ext = side /
+        sin psi (psi <= 90 deg) or back (beyond), what a bin's culling bounds its pixels' reach by
+        (``tiles.Bins.reach_to``); side = back = inf where the BSDF has no such lobe."""
+        ux, uz, side, back = ellipsoid.axis_bound(*self.lobe)
+        return self.lobe_frame(normal).to_world(mi.Vector3f(ux, 0.0, uz)), side, back
+
+
 def _reach(si, bsdf, active):
     """sqrt(max(1, pi x the largest channel of f cos over ``PEAK_DIRECTIONS``)): ``Receiver.reach``."""
     mirror = dr.acos(dr.clip(si.wi.z, -1.0, 1.0))

@@ -276,7 +276,8 @@ class Renderer:
         if method == "none" or s.culling == "brute":
             lists = tiles.every_light(bins, start, count)
         else:
-            lists = tiles.cull(tiles.bounds(bins, pos, mask, receiver and receiver.reach), lights, start, count)
+            lobes = receiver and (receiver.reach, *receiver.lobe_axis(nrm))
+            lists = tiles.cull(tiles.bounds(bins, pos, mask, lobes), lights, start, count)
         clock.lap("culling")
         acc, n, visited = shade.shade(pos, nrm, mask, bins.pixel_bin, lists, lights, float(il.phases),
                                       self.min_distance_value, self.scene if s.vpl_shadows else None, gb.scale,

@@ -26,6 +26,8 @@ from slc.vpl.rsm import MIN_EMISSION_COS
 
 #: Relative margin that keeps box tests conservative w.r.t. the per-pixel float test.
 MARGIN = 1e-4
+#: ... and the angle (radians) that the lobe cones of ``Bins.reach_to`` give up for float32 rounding.
+ANGLE_MARGIN = 1e-3
 
 
 #: The culling pyramid above the tiles: each level's bins are f x f bins of the level below (f per
@@ -43,8 +45,29 @@ class Bins:
     lo: mi.Point3f = None  # per bin bounds (set by bounds())
     hi: mi.Point3f = None
     reach: mi.Float = None  # per bin the largest ``gbuffer.Receiver.reach`` of its pixels (None: 1)
+    cone: tuple = None     # per bin (axis, spread, side, back) of its glossy pixels' lobes (``reach_to``)
     fanout: int = 1        # bins per bin of the coarse level: bin b's parent is b // fanout
     coarse: "Bins" = None  # the next level up (None: this level tests every light)
+
+    def reach_to(self, point):
+        """The largest reach of any pixel of the bin towards ``point`` (per bin lane), the factor of
+        every range in the bin's test: each glossy pixel's reach towards w is at most sqrt(min(k,
+        1 + k ext^2)) (``gbuffer.Receiver.lobe_axis``), ext falling with w's angle psi from the
+        pixel's lobe axis; every pixel's axis is within ``spread`` of the bin's, and every direction
+        from the box to ``point`` within asin(h / l) of the box's middle's (h its half diagonal, l
+        the distance), so psi >= the angle between the middle's direction and the bin's axis minus
+        both. Pixels of reach 1 (diffuse) are not in the cone: their reach is 1 everywhere."""
+        if self.reach is None:
+            return 1.0
+        axis, spread, side, back = self.cone
+        mid, half = 0.5 * (self.lo + self.hi), 0.5 * (self.hi - self.lo)
+        d = point - mid
+        dist = dr.norm(d)
+        apart = dr.atan2(dr.norm(dr.cross(axis, d)), dr.dot(axis, d))
+        psi = apart - dr.asin(dr.minimum(dr.norm(half) / dist, 1.0)) - spread - ANGLE_MARGIN
+        ext = dr.maximum(dr.select(psi < 0.5 * math.pi, side / dr.sin(psi), 0.0), back) * (1.0 + MARGIN)
+        k = dr.square(self.reach)
+        return dr.select(psi > 0.0, dr.minimum(self.reach, dr.sqrt(1.0 + k * dr.square(ext))), self.reach)
 
 
 #: List entries read per step of a list walk: a bin's list starts at a multiple of STEP, so one
@@ -122,29 +145,64 @@ def clusters(il, depth, mask, tile=32, slices=16, levels=()):
                 fanout=slices, coarse=top)
 
 
-def bounds(bins, position, mask, reach=None):
+def bounds(bins, position, mask, lobes=None):
     """Axis-aligned box of the covered pixels of every bin (empty bins get lo > hi), and of every
-    bin above it (the box of its children's boxes: a block reduction, as children are consecutive);
-    with ``reach`` (per pixel, ``gbuffer.Receiver.reach``) also each bin's largest, likewise."""
+    bin above it (the box of its children's boxes: a block reduction, as children are consecutive).
+    With ``lobes`` (per pixel: ``gbuffer.Receiver.reach`` and ``lobe_axis``) also each bin's largest
+    reach and the cone of its glossy pixels' lobes (``Bins.reach_to``): the axis is their axes'
+    normalised sum, the spread the largest angle from it (a coarse bin: from its children's axes
+    plus their spread), side and back the largest."""
     lo = [dr.full(mi.Float, math.inf, bins.count) for _ in range(3)]
     hi = [dr.full(mi.Float, -math.inf, bins.count) for _ in range(3)]
     for k in range(3):
         dr.scatter_reduce(dr.ReduceOp.Min, lo[k], position[k], bins.pixel_bin, mask)
         dr.scatter_reduce(dr.ReduceOp.Max, hi[k], position[k], bins.pixel_bin, mask)
     bins.lo, bins.hi = mi.Point3f(*lo), mi.Point3f(*hi)
-    if reach is not None:
-        bins.reach = dr.full(mi.Float, 1.0, bins.count)
-        dr.scatter_reduce(dr.ReduceOp.Max, bins.reach, reach, bins.pixel_bin, mask)
-    dr.eval(bins.lo, bins.hi, bins.reach)
+    if lobes is not None:
+        reach, axis, side, back = lobes
+        glossy = mask & (reach > 1.0)
+        bins.reach = _reduce(dr.ReduceOp.Max, reach, bins, glossy, 1.0)
+        bins.cone = _cone(bins, lambda a: dr.gather(mi.Vector3f, a, bins.pixel_bin), axis, 0.0, side, back,
+                          lambda op, x, init: _reduce(op, x, bins, glossy, init))
+    dr.eval(bins.lo, bins.hi, bins.reach, bins.cone)
     b = bins
     while b.coarse is not None:
         c = b.coarse
         c.lo = mi.Point3f(*(dr.block_reduce(dr.ReduceOp.Min, b.lo[k], b.fanout) for k in range(3)))
         c.hi = mi.Point3f(*(dr.block_reduce(dr.ReduceOp.Max, b.hi[k], b.fanout) for k in range(3)))
-        c.reach = None if reach is None else dr.block_reduce(dr.ReduceOp.Max, b.reach, b.fanout)
-        dr.eval(c.lo, c.hi, c.reach)
+        if lobes is not None:
+            glossy = b.reach > 1.0
+            c.reach = dr.block_reduce(dr.ReduceOp.Max, b.reach, b.fanout)
+            parent = dr.arange(mi.UInt32, b.count) // b.fanout
+            c.cone = _cone(c, lambda a: dr.gather(mi.Vector3f, a, parent), *b.cone,
+                           lambda op, x, init: dr.block_reduce(op, dr.select(glossy, x, init), b.fanout))
+        dr.eval(c.lo, c.hi, c.reach, c.cone)
         b = c
     return bins
+
+
+def _reduce(op, x, bins, active, init):
+    """Per bin the reduction ``op`` of the pixels' ``x`` where ``active``; ``init`` where none is."""
+    out = dr.full(mi.Float, init, bins.count)
+    dr.scatter_reduce(op, out, x, bins.pixel_bin, active)
+    return out
+
+
+def _cone(bins, below, axis, spread, side, back, reduce):
+    """(axis, spread, side, back) of ``bins`` from those of the level below (pixels or child bins,
+    their ``axis`` unit or zero): ``reduce(op, x, init)`` reduces per bin over the glossy ones,
+    ``below`` gathers a bin's value for each of them."""
+    total = mi.Vector3f(*(reduce(dr.ReduceOp.Add, axis[k], 0.0) for k in range(3)))
+    n = dr.norm(total)
+    unit = dr.select(n > 0.0, total / n, 0.0)
+    dr.eval(unit)
+    up = below(unit)
+    apart = dr.atan2(dr.norm(dr.cross(up, axis)), dr.dot(up, axis)) + spread
+    # no usable axis (opposite lobes cancel, or a lobe without one): the bin keeps its peak reach
+    reach_all = dr.select(dr.isfinite(side), apart, math.inf)
+    spread = reduce(dr.ReduceOp.Max, reach_all, 0.0)
+    spread = dr.select(n > 0.0, spread, math.inf)
+    return unit, spread, reduce(dr.ReduceOp.Max, side, 0.0), reduce(dr.ReduceOp.Max, back, 0.0)
 
 
 def overlaps(center, normal, radius, lo, hi, meets=None):
@@ -197,7 +255,7 @@ def _lists(bins, lights, cand, most):
     def body(k, n):
         for i, valid in cand.entries(k, end):
             position, normal, radius, _ = lights.at(i, valid)
-            reach = 1.0 if bins.reach is None else bins.reach
+            reach = bins.reach_to(position)
             radius = radius * reach
             meets = None
             if lights.lobes is not None:  # glossy VPLs: the union of the sphere and the lobe's ellipsoid
