@@ -35,7 +35,9 @@ def add_arguments(p):
                         "separable in both built-in VPL scenes)")
     p.add_argument("--vpl-shadows", action="store_true",
                    help="trace a shadow ray per shaded VPL (off: VPLs unoccluded, as in the talk's real-time demo)")
-    p.add_argument("--tile", type=A.positive_int, default=d.tile, help="tile size in sub-image pixels (tiled culling)")
+    p.add_argument("--tile", type=A.positive_int, default=None,
+                   help=f"tile size in sub-image pixels (tiled culling) (default: {pipeline.TILE}, or "
+                        f"{pipeline.GLOSSY_TILE} in a scene with glossy materials)")
     p.add_argument("--cluster-tile", type=A.positive_int, default=d.cluster_tile,
                    help="tile size in sub-image pixels of a cluster (clustered culling)")
     p.add_argument("--slices", type=A.positive_int, default=d.slices, help="view-space depth slices (clustered culling)")
@@ -48,8 +50,7 @@ def add_arguments(p):
                         "what the camera sees of each (the reference is then the finer RSM's exact sum)")
     p.add_argument("--glossy-bound", choices=pipeline.BOUNDS, default=d.bound,
                    help="what bounds the range of a VPL on a glossy (GGX or Beckmann) surface, whose reflected "
-                        "lobe points one way: an ellipsoid about the lobe, or the sphere of its peak range "
-                        f"(default: {d.bound})")
+                        "lobe points one way: an ellipsoid about the lobe, or the sphere of its peak range")
     p.add_argument("--clamp-scale", type=A.positive_float, default=None,
                    help="clamp: range = scale x threshold range (default: chosen so that clamp shades as many "
                         "lights per pixel as slc, i.e. equal shading time)")

@@ -8,7 +8,7 @@ Every stage ends with ``dr.eval`` + ``dr.sync_thread`` so its time in ``timings_
 """
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -34,7 +34,7 @@ class Settings:
     method: str = "slc"
     culling: str = "tiled"
     interleave: bool = True
-    tile: int = 8
+    tile: int = None              # None: TILE, or GLOSSY_TILE in a scene with glossy materials
     cluster_tile: int = 32
     slices: int = 16
     tolerance: float = ranges.VPL_TOLERANCE
@@ -51,6 +51,11 @@ class Settings:
 
 
 MIN_DISTANCE_FRACTION = 0.01
+#: Tile size (sub-image pixels) of tiled culling. Glossy receivers reach far along their lobes and a
+#: glossy pair costs several diffuse ones, so smaller bins (narrower cones, ``tiles.Bins.reach_to``)
+#: pay for their longer culling there: 1920 x 1152, 65,536 VPLs, culling + shading 0.80x the time of
+#: tile 8 in vpl-room-glossy and 0.59x in vpl-house-glossy; in the diffuse rooms 4 was 1.2x and 0.7x.
+TILE, GLOSSY_TILE = 8, 4
 #: Peak bytes per RSM texel: the rays' surface interactions and the VPL arrays (124 measured).
 BYTES_PER_TEXEL = 256
 #: Bytes per light-list slot (a uint32 light index; a bin has a slot per candidate).
@@ -210,6 +215,10 @@ class Renderer:
     """Holds what does not change between frames (scene, interleave permutation, tiles)."""
 
     def __init__(self, scene, settings):
+        self.materials = materials.Materials(scene)
+        self.materials.warn()
+        if settings.tile is None:
+            settings = replace(settings, tile=GLOSSY_TILE if self.materials.glossy else TILE)
         self.scene, self.s = scene, settings
         self.spot = rsm.Spot.from_scene(scene)
         self.rsm_res = rsm.rsm_resolution(settings.vpls)
@@ -224,8 +233,6 @@ class Renderer:
         bb = scene.bbox()
         diagonal = float(dr.norm(bb.max - bb.min)) if bb.valid() else 1.0
         self.min_distance_value = settings.min_distance or MIN_DISTANCE_FRACTION * diagonal
-        self.materials = materials.Materials(scene)
-        self.materials.warn()
 
     @property
     def candidate_rsm_res(self):
@@ -350,13 +357,14 @@ class Renderer:
 
 def memory_bytes(width, height, settings):
     """Rough peak bytes of one frame's RSM and light lists: texels x BYTES_PER_TEXEL, plus
-    BYTES_PER_SLOT x the most list slots (every bin and coarse bin with every light of its subset)."""
+    BYTES_PER_SLOT x the most list slots (every bin and coarse bin with every light of its subset);
+    with ``tile`` None the smaller of its defaults (an upper bound)."""
     texels = rsm.rsm_resolution(settings.vpls) ** 2 * (resample.CANDIDATES if settings.resample else 1)
     size = interleave.PERIOD if settings.interleave else 1
-    tile = settings.cluster_tile if settings.culling == "clustered" else settings.tile
+    tile = settings.cluster_tile if settings.culling == "clustered" else settings.tile or min(TILE, GLOSSY_TILE)
     n_tiles = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
     # every level of bins has at most n_tiles bins with pixels (only those get slots)
-    bins = n_tiles * (1 + settings.slices) if settings.culling == "clustered" else n_tiles * (1 + len(tiles.PYRAMID))
+    bins = n_tiles * (1 + settings.slices) if settings.culling == "clustered" else n_tiles * (1 + len(tiles.pyramid(tile)))
     return texels * BYTES_PER_TEXEL + bins * -(-texels // (size * size)) * BYTES_PER_SLOT
 
 

@@ -35,6 +35,9 @@ ANGLE_MARGIN = 1e-3
 #: both built-in VPL scenes: (2, 4), (4, 4), (2, 2, 2) test 20-40 % fewer pairs but take as long or
 #: longer, since a SIMD packet of bins with different parents loops over the longest of their lists.
 PYRAMID = (4,)
+#: Tiles smaller than this many sub-image pixels get 2 x 2 levels above PYRAMID until the top bins
+#: are this wide (the glossy tile of 4: (4, 2), 0.8x the culling time of (4,) in vpl-room-glossy).
+TOP = 32
 
 
 @dataclass
@@ -120,9 +123,19 @@ def _pyramid(phases, per_phase, levels):
     return coarse
 
 
-def tiles(il, tile=16, levels=PYRAMID):
+def pyramid(tile):
+    """The levels above tiles of ``tile`` sub-image pixels: PYRAMID, then 2 x 2 ones up to TOP."""
+    levels = PYRAMID
+    while tile * math.prod(levels) < TOP:
+        levels += (2,)
+    return levels
+
+
+def tiles(il, tile=16, levels=None):
     """Screen tiles of ``tile`` x ``tile`` pixels in each sub-image (pixels of one subset), and
-    the pyramid of coarser bins above them (``levels``; bounds come from the tiles)."""
+    the pyramid of coarser bins above them (``levels``, default ``pyramid(tile)``; bounds come from
+    the tiles)."""
+    levels = pyramid(tile) if levels is None else levels
     ids, per_phase = _tile_ids(il, tile, levels)
     bins = _pyramid(il.phases, per_phase, levels)
     bins.pixel_bin = upload(mi.UInt32, ids.astype(np.uint32))
