@@ -250,6 +250,21 @@ def test_degenerate_light_layouts_unbiased(layout):
                     what=f"slc on {layout}")
 
 
+def test_no_more_lights_than_k_connects_every_light():
+    """With the auto tolerance and no more live lights than k nothing is culled: every light is
+    connected at every vertex with weight 1 (no tree, no walk), at depth 3 too, and the image is
+    unbiased against the exhaustive sum; one light more than k, or a given tolerance, walks the tree."""
+    scene = _box_with_lights([[0.3, 0.8, 0.5], [0.7, 0.8, 0.5], [0.5, 0.8, 0.2]])
+    lights = LightSet(scene)
+    ref, _ = passes(scene, lights, "exhaustive", {}, 30, 32, seed=5, max_depth=3)
+    est, ls = passes(scene, lights, "slc", {"scene": scene}, 60, 4, max_depth=3)
+    assert ls.every and ls.tree is None and ls.slots == 3 and ls.stats()["culling"] == "every light"
+    assert_unbiased(est, ref.mean(axis=0), exact_se=ref.std(axis=0, ddof=1) / np.sqrt(len(ref)),
+                    what="slc connecting every light")
+    assert not samplers.make("slc", lights, scene=scene, k=2).every
+    assert not samplers.make("slc", lights, tolerance=0.02).every
+
+
 def _expected_survivors(x, c, R, I, eps, exposure=1.0):
     d = np.maximum(np.linalg.norm(x[:, None] - c[None], axis=2) - R, 0.0)
     with np.errstate(divide="ignore"):

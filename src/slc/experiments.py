@@ -154,8 +154,10 @@ def pt_equal_time(scene, samplers, res, seconds, max_depth, reference_passes, im
     by = {r["sampler"]: r for r in results}
     if "slc" in by and "uniform" in by:
         by["slc"]["rmse_vs_uniform"] = by["slc"]["rmse"] / by["uniform"]["rmse"]
-        by["slc"].update(walk_stats(job, job.integrator("slc").light_sampler))
-        by["slc"]["refit_share_of_pass"] = by["slc"]["refit_ms"] / by["slc"]["pass_ms"]
+        ls = job.integrator("slc").light_sampler
+        if ls.tree is not None:
+            by["slc"].update(walk_stats(job, ls))
+            by["slc"]["refit_share_of_pass"] = by["slc"]["refit_ms"] / by["slc"]["pass_ms"]
     plots.convergence(curves, os.path.join(images, f"{scene}-convergence.png"),
                       title=f"{scene}: RMSE vs time, {res[0]}x{res[1]}, max depth {max_depth}")
     return {"scene": scene, "lights": job.lights.num_lights, "reference_samplers": list(reference_samplers),

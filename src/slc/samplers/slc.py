@@ -181,10 +181,14 @@ class SLCSampler(LightSampler):
         self.np_live = np.nonzero(I > 0)[0].astype(np.uint32)
         if len(self.np_live) == 0:
             raise ValueError("stochastic light culling needs at least one light with positive intensity")
+        #: No more live lights than k with the auto tolerance: nothing to cull (the pilot's eps keeps every
+        #: light at every pilot point), so every light is connected at every vertex with p = 1, without
+        #: ranges, tree or walk: the exhaustive estimate (zoo-dark-1, one light, paid 1.6x uniform's pass).
+        self.every = tolerance == "auto" and len(self.np_live) <= k
         #: Ranges times sqrt(min(1, max beta)) at each vertex (``scale``), where culling can save work: not in
         #: the per-point modes, nor with no more lights than the target survivors (a dark room of one light
         #: would only trade its p = 1 for variance).
-        self.scaled = (range_scale == "throughput" and xi not in PER_POINT
+        self.scaled = (range_scale == "throughput" and xi not in PER_POINT and not self.every
                        and len(self.np_live) > float(target_survivors))
         self.tolerance_rule, self.pilot_size = ("auto", 0) if tolerance == "auto" else ("given", None)
         self.target_survivors = float(target_survivors)
@@ -201,8 +205,8 @@ class SLCSampler(LightSampler):
         self.res = reservoirs.Uniform(min(k, len(self.np_live))) if reservoir == "uniform" else reservoirs.Weighted()
         #: The mass given the other survivors (``samplers.base``): survivals independent across lights
         #: (shared xi) and each survivor kept with probability min(1, k / |S|) (the uniform reservoir).
-        self.conditional = reservoir == "uniform" and xi not in PER_POINT
-        self.slots = self.res.slots
+        self.conditional = reservoir == "uniform" and xi not in PER_POINT and not self.every
+        self.slots = len(self.np_live) if self.every else self.res.slots
         self.target = target
         self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
         self.culling, self.xi, self.sets = culling, xi, int(sets)
@@ -210,13 +214,13 @@ class SLCSampler(LightSampler):
         self.tree = self.hrr = self.facing = None
         # Shared-xi modes also skip lights that face away from x (an exact zero: sphere_tree).
         cones = None if xi in PER_POINT else light_bounds(lights)
-        if culling == "tree":
+        if culling == "tree" and not self.every:
             self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets, radii=lights.np_radius,
                                    normals=None if cones is None else cones.axis,
                                    cone_angles=None if cones is None else cones.theta_o)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
-        elif cones is not None:  # naive: each light's normal and one-sided flag, as the tree's leaves hold them
+        elif cones is not None and not self.every:  # naive: each light's normal and one-sided flag, as the tree's leaves hold them
             self.facing = records(tuple(mi.Float(np.ascontiguousarray(a, np.float32))
                                         for a in (*cones.axis.T, cones.theta_o < np.pi)))
         self.range = None
@@ -224,8 +228,9 @@ class SLCSampler(LightSampler):
 
     def begin_pass(self, seed, pass_index):
         """Shared-xi modes: new xi for every light, new random ranges, refit the tree.
-        Per-point roulette has no per-pass state (its uniforms are the points' own)."""
-        if self.xi in PER_POINT:
+        Per-point roulette has no per-pass state (its uniforms are the points' own), nor has
+        connecting every light."""
+        if self.xi in PER_POINT or self.every:
             return
         v = ranges.one_minus_xi(len(self.np_rt), seed, pass_index, self.xi)
         rng = ranges.set_ranges(self.np_rt, v, self.sets)  # light-major, as the tree's copies
@@ -344,6 +349,10 @@ class SLCSampler(LightSampler):
         """With the uniform reservoir and shared xi, a kept light's mass is N p_i / c (``samplers.base``),
         and ``drawn`` is (|S|, the xi set) for the BSDF side; otherwise the mass is N p_i. p_i uses the
         ranges scaled by the path ``throughput`` at x (``scale``), and ``drawn`` keeps that scale."""
+        if self.every:  # every live light, p = 1: weight 1, mass N
+            one, m = dr.select(active, 1.0, 0.0), mi.Float(self.light_samples)
+            return [LightChoice(dr.full(mi.UInt32, int(i), dr.width(active)), one, m, active)
+                    for i in self.np_live], ()
         copy, scale = self.pick_copy(sampler, active), self.scale(throughput)
         state, _ = self.survivors(x, sampler, active, n, copy, scale)
         out = []
@@ -372,6 +381,8 @@ class SLCSampler(LightSampler):
         if len(drawn) != (self.conditional * (1 + (self.sets > 1)) + self.scaled):
             raise ValueError("slc's mass needs the draw at x (draw's second result)")
         scale = drawn[-1] if self.scaled else None
+        if self.every:
+            return self.light_samples * dr.select(dr.gather(mi.Float, self.r_t, index, active) > 0, 1.0, 0.0)
         p = self.survival(x, index, active, scale=scale)
         if not self.conditional:
             return self.light_samples * p
@@ -381,7 +392,7 @@ class SLCSampler(LightSampler):
         return self.light_samples * p * keep
 
     def stats(self):
-        s = {"culling": self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
+        s = {"culling": "every light" if self.every else self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
              "target": self.target, "shadow_rays": "one" if self.one_ray else "all",
              "range_scale": "throughput" if self.scaled else "none",
              "xi": self.xi, "sets": self.sets, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
