@@ -211,9 +211,8 @@ def _cone(bins, below, axis, spread, side, back, reduce):
     dr.eval(unit)
     up = below(unit)
     apart = dr.atan2(dr.norm(dr.cross(up, axis)), dr.dot(up, axis)) + spread
-    # no usable axis (opposite lobes cancel, or a lobe without one): the bin keeps its peak reach
-    reach_all = dr.select(dr.isfinite(side), apart, math.inf)
-    spread = reduce(dr.ReduceOp.Max, reach_all, 0.0)
+    # no usable axis (opposite lobes cancel, or a lobe without one): spread inf, the bin keeps its peak reach
+    spread = reduce(dr.ReduceOp.Max, dr.select(dr.isfinite(side), apart, math.inf), 0.0)
     spread = dr.select(n > 0.0, spread, math.inf)
     return unit, spread, reduce(dr.ReduceOp.Max, side, 0.0), reduce(dr.ReduceOp.Max, back, 0.0)
 
