@@ -220,7 +220,7 @@ class SLCSampler(LightSampler):
                                    cone_angles=None if cones is None else cones.theta_o)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
-        elif cones is not None and not self.every:  # naive: each light's normal and one-sided flag, as the tree's leaves hold them
+        elif cones is not None and not self.every:  # naive: each light's normal and one-sided flag, as leaves hold them
             self.facing = records(tuple(mi.Float(np.ascontiguousarray(a, np.float32))
                                         for a in (*cones.axis.T, cones.theta_o < np.pi)))
         self.range = None
@@ -392,8 +392,8 @@ class SLCSampler(LightSampler):
         return self.light_samples * p * keep
 
     def stats(self):
-        s = {"culling": "every light" if self.every else self.culling, "reservoir": type(self.res).__name__.lower(), "slots": self.slots,
-             "target": self.target, "shadow_rays": "one" if self.one_ray else "all",
+        s = {"culling": "every light" if self.every else self.culling, "reservoir": type(self.res).__name__.lower(),
+             "slots": self.slots, "target": self.target, "shadow_rays": "one" if self.one_ray else "all",
              "range_scale": "throughput" if self.scaled else "none",
              "xi": self.xi, "sets": self.sets, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}

@@ -75,7 +75,6 @@ class Receiver:
         peak = dr.square(self.reach)
         return dr.sqrt(dr.clip(1.0 + peak / dr.square(ellipsoid.gauge(local.x, local.y, local.z, *self.lobe)), 1.0, peak))
 
-
     def lobe_axis(self, normal):
         """(axis, side, back) of ``lobe`` (``ellipsoid.axis_bound``, the axis in world space): towards
         a unit w at angle psi from the axis, k(w) <= min(k_peak, 1 + k_peak ext^2) with ext = side /

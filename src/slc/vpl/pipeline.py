@@ -364,7 +364,8 @@ def memory_bytes(width, height, settings):
     tile = settings.cluster_tile if settings.culling == "clustered" else settings.tile or min(TILE, GLOSSY_TILE)
     n_tiles = size * size * -(-width // (size * tile)) * -(-height // (size * tile))
     # every level of bins has at most n_tiles bins with pixels (only those get slots)
-    bins = n_tiles * (1 + settings.slices) if settings.culling == "clustered" else n_tiles * (1 + len(tiles.pyramid(tile)))
+    levels = settings.slices if settings.culling == "clustered" else len(tiles.pyramid(tile))
+    bins = n_tiles * (1 + levels)
     return texels * BYTES_PER_TEXEL + bins * -(-texels // (size * size)) * BYTES_PER_SLOT
 
 
