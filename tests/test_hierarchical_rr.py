@@ -2,6 +2,8 @@
 frequency p_i(x) (within the measured standard error), independently of the other lights in
 'poisson' mode, and the node bounds nest in float32 (p_child <= p_parent, g_child <= g_parent)
 even at coordinates of 10^4 with small radii. Negative controls: deliberately broken walks fail."""
+import math
+
 import numpy as np
 import pytest
 
@@ -228,6 +230,24 @@ def test_rqmc_xi_is_uniform_each_pass_and_stratified_over_passes():
     assert gaps.max() < 2.7 / passes  # three-gap theorem: at most ~phi^2 / N
     ind = np.stack([ranges.one_minus_xi(n, 11, p) for p in range(passes)])
     assert np.diff(np.sort(1 - ind, axis=0), axis=0).max(axis=0).mean() > 3 / passes
+
+
+def test_xi_draws_in_an_order_are_one_minus_xi_in_that_order():
+    """``XiDraws`` (the draws of one render, for lights in the tree's leaf order) gives bit for bit
+    ``one_minus_xi(...)[order]`` in both modes, at passes where phi + pass g crosses 1 and the old
+    np.mod form of rqmc; negative control: another seed differs."""
+    n = 50_000
+    order = np.random.default_rng(4).permutation(n)
+    for mode in ranges.XI_MODES:
+        draws = ranges.XiDraws(n, 7, mode, order)
+        for p in (0, 1, 2, 33, 123_457):
+            want = ranges.one_minus_xi(n, 7, p, mode)
+            assert np.array_equal(draws(p).view(np.uint64), want[order].view(np.uint64)), (mode, p)
+            assert not np.array_equal(ranges.XiDraws(n, 8, mode, order)(p), draws(p))
+    phi = np.random.default_rng([7, 0x9E37]).random(n)
+    for p in (1, 2, 5):
+        mod = 1.0 - np.mod(phi + math.fmod(p * ranges.GOLDEN, 1.0), 1.0)
+        assert np.array_equal(ranges.one_minus_xi(n, 7, p, "rqmc").view(np.uint64), mod.view(np.uint64))
 
 
 def test_leaf_bound_is_the_lights_survival_probability():

@@ -89,6 +89,23 @@ def test_every_copy_equals_brute_force_with_its_own_ranges():
     assert want.sum() > n_pts and np.array_equal(got, want)
 
 
+def test_refit_in_leaf_order_equals_refit_by_light_index():
+    """``refit(..., leaf_order=True)`` with the rows of ``leaf_lights`` (how the sampler refits)
+    gives bit for bit the radii of a refit by light index, for every copy; negative control: rows
+    by light index given as leaf order give other radii."""
+    rng = np.random.default_rng(12)
+    n, copies = 2000, 3
+    c, bounds = rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.2, n)
+    r = rng.uniform(0.01, 2.0, (n, copies)).astype(np.float32)
+    tree = SphereTree(c, copies=copies, radii=bounds)
+    tree.refit(r)
+    by_index = np.array(tree.node_radius).copy()
+    tree.refit(np.ascontiguousarray(r[tree.leaf_lights]), leaf_order=True)
+    assert np.array_equal(np.array(tree.node_radius), by_index)
+    tree.refit(r, leaf_order=True)
+    assert not np.array_equal(np.array(tree.node_radius), by_index)
+
+
 def test_random_lights_equal_brute_force():
     rng = np.random.default_rng(1)
     c = rng.uniform(-5, 5, (500, 3))

@@ -86,16 +86,34 @@ def one_minus_xi(num_lights, seed, pass_index, mode="independent"):
       uniform), so each pass stays unbiased; over N passes each light's xi fill [0, 1) like a
       rank-1 lattice, so its survival count at any x stays within a few of N p_i(x).
     """
-    if mode == "independent":
-        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 64])
-        u = rng.random(num_lights)
-    elif mode == "rqmc":
-        phi = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9E37]).random(num_lights)
-        # Any fixed shift of phi keeps each xi uniform; pass * g mod 1 is that shift here.
-        u = np.mod(phi + math.fmod(int(pass_index) * GOLDEN, 1.0), 1.0)
-    else:
-        raise ValueError(f"xi mode must be one of {XI_MODES}, got {mode!r}")
-    return 1.0 - u  # u in [0, 1) -> v in (0, 1]
+    return XiDraws(num_lights, seed, mode)(pass_index)
+
+
+class XiDraws:
+    """``one_minus_xi`` of every pass of one render (``seed``), for the lights ``order`` in that
+    order (None: all, by index): the same values, ``one_minus_xi(...)[order]``.
+
+    A render's passes share rqmc's phases phi, so they are drawn (and put in ``order``) once; the
+    sphere tree takes its ranges in leaf order, which makes its refit read and write memory in
+    sequence (at 10^6 lights a gather by light index cost a fifth of a pass)."""
+
+    def __init__(self, num_lights, seed, mode="independent", order=None):
+        if mode not in XI_MODES:
+            raise ValueError(f"xi mode must be one of {XI_MODES}, got {mode!r}")
+        self.num_lights, self.seed, self.mode, self.order = int(num_lights), int(seed) & 0xFFFFFFFF, mode, order
+        if mode == "rqmc":
+            phi = np.random.default_rng([self.seed, 0x9E37]).random(self.num_lights)
+            self.phase = phi if order is None else phi[order]
+
+    def __call__(self, pass_index):
+        if self.mode == "independent":
+            u = np.random.default_rng([self.seed, int(pass_index), 64]).random(self.num_lights)
+            return 1.0 - (u if self.order is None else u[self.order])  # u in [0, 1) -> v in (0, 1]
+        # Any fixed shift of phi keeps each xi uniform; pass * g mod 1 is that shift here. phi + shift
+        # is below 2, so its fraction is u or u - 1 (exact), and 1 - frac is 1 - u or 2 - u (one rounding
+        # of the same value as 1 - (u - 1)): np.mod's value bit for bit, in a third of its time.
+        u = self.phase + math.fmod(int(pass_index) * GOLDEN, 1.0)
+        return np.where(u >= 1.0, 2.0 - u, 1.0 - u)
 
 
 def rotate_sets(v, sets):

@@ -232,7 +232,8 @@ class SphereTree:
         record = self._static(centers, radii, normals, cone_angles, levels)
         self.copies = int(copies)
         self._leaf_nodes = np.nonzero(light != NO_LIGHT)[0].astype(np.int32)
-        self._leaf_lights = light[light != NO_LIGHT].astype(np.int32)
+        #: The light of every leaf, in preorder: the order of ``refit``'s ranges with ``leaf_order``.
+        self.leaf_lights = light[light != NO_LIGHT].astype(np.int32)
         # An inner node's word 3: G_N, its radius with every range 0 (its lights' bounding spheres
         # alone), for the scaled test (``enters``).
         inner = light == NO_LIGHT
@@ -242,7 +243,7 @@ class SphereTree:
         del reach, inner
         self.node_record = mi.Float(record.ravel())
         leaf_of = np.full(len(centers), NO_LIGHT, np.uint32)  # light -> its leaf (``contains``)
-        leaf_of[self._leaf_lights] = self._leaf_nodes
+        leaf_of[self.leaf_lights] = self._leaf_nodes
         self.leaf_of = mi.UInt32(leaf_of)
         self._radius = _aligned((M, self.copies))  # refit in place, on the CPU
         self.node_radius = mi.Float(self._radius.ravel())
@@ -319,8 +320,12 @@ class SphereTree:
         self._levels = []
         for _, parts in sorted(groups.items()):  # deepest first; the nodes of one step side by side
             ids, front, reach, pad = zip(*parts)
-            self._levels.append((np.concatenate(ids), np.concatenate(front, axis=1), np.concatenate(reach, axis=1),
-                                 np.concatenate(pad)))
+            ids, front, reach, pad = (np.concatenate(ids), np.concatenate(front, axis=1),
+                                      np.concatenate(reach, axis=1), np.concatenate(pad))
+            # In preorder, so that the step reads its descendants and writes its nodes in one sweep of
+            # memory each (at 10^6 lights level order made the refit 3x as long: cache misses).
+            o = np.argsort(ids)
+            self._levels.append((ids[o], front[:, o], reach[:, o], pad[o]))
         del groups, left, right, g_leaf
         rec[:, :3] = center
         del center
@@ -350,21 +355,22 @@ class SphereTree:
     def levels(self):
         return len(self._levels)
 
-    def refit(self, ranges):
+    def refit(self, ranges, leaf_order=False):
         """Node radii from the lights' ranges (numpy float32 (lights, copies): light i's copies side
-        by side), bottom-up: a leaf's radius is its light's range r, a parent's r_N = max over its
-        descendants ``SKIP`` levels down of (D + b + r) inflated (module docstring), every copy at
-        once. In numpy: a node's copies are one 64-byte row, and row gathers are plain copies, where
-        a Dr.Jit kernel spent ~1 us per node on 8 gathers of 16-float packets; one gather of a
-        level's whole front took 0.8x the time of one per descendant (10^6 lights)."""
-        self._fit(self._radius, ranges)
+        by side; with ``leaf_order`` the rows of ``leaf_lights``, in that order), bottom-up: a
+        leaf's radius is its light's range r, a parent's r_N = max over its descendants ``SKIP``
+        levels down of (D + b + r) inflated (module docstring), every copy at once. In numpy: a
+        node's copies are one 64-byte row, and row gathers are plain copies, where a Dr.Jit kernel
+        spent ~1 us per node on 8 gathers of 16-float packets; one gather of a level's whole front
+        took 0.8x the time of one per descendant (10^6 lights)."""
+        self._fit(self._radius, ranges, leaf_order)
         # The kernels read the refit radii through this array: on the CPU it maps the numpy memory
         # (no copy), on a GPU it is this pass's upload.
         self.node_radius = mi.Float(self._radius.ravel())
 
-    def _fit(self, radius, ranges):
+    def _fit(self, radius, ranges, leaf_order=False):
         """``refit``'s bottom-up pass into ``radius`` (M, copies), in place."""
-        radius[self._leaf_nodes] = ranges[self._leaf_lights]
+        radius[self._leaf_nodes] = ranges if leaf_order else ranges[self.leaf_lights]
         with np.errstate(over="ignore"):  # ranges near float32's largest value: inf, which holds every point
             for ids, front, reach, pad in self._levels:
                 grown = np.take(radius, front, axis=0)  # (descendant, node, copy)

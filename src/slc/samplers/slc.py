@@ -224,6 +224,10 @@ class SLCSampler(LightSampler):
             self.facing = records(tuple(mi.Float(np.ascontiguousarray(a, np.float32))
                                         for a in (*cones.axis.T, cones.theta_o < np.pi)))
         self.range = None
+        # The tree takes its ranges in leaf order (``ranges.XiDraws``); brute force by light index.
+        self.order = None if self.tree is None else self.tree.leaf_lights
+        self.rt_ordered = self.np_rt if self.order is None else self.np_rt[self.order]
+        self.draws = None
         self.begin_pass(0, 0)
 
     def begin_pass(self, seed, pass_index):
@@ -232,10 +236,11 @@ class SLCSampler(LightSampler):
         connecting every light."""
         if self.xi in PER_POINT or self.every:
             return
-        v = ranges.one_minus_xi(len(self.np_rt), seed, pass_index, self.xi)
-        rng = ranges.set_ranges(self.np_rt, v, self.sets)  # light-major, as the tree's copies
+        if self.draws is None or self.draws.seed != (int(seed) & 0xFFFFFFFF):
+            self.draws = ranges.XiDraws(len(self.np_rt), seed, self.xi, self.order)
+        rng = ranges.set_ranges(self.rt_ordered, self.draws(pass_index), self.sets)  # light-major, as the tree's copies
         if self.tree is not None:
-            self.tree.refit(rng)  # the tree keeps the ranges in its leaves
+            self.tree.refit(rng, leaf_order=True)  # the tree keeps the ranges in its leaves
         else:
             self.range = upload(mi.Float, rng)
 
