@@ -207,7 +207,7 @@ class SphereTree:
         right = np.zeros(M, np.uint32)
         parent = np.zeros(M, np.uint32)  # the root's parent is itself (0)
         lo, hi, ids, d = np.array([0]), np.array([n]), np.array([0]), 0
-        levels = []  # per depth: every node's id (the left children of the depth above, then the right ones), leaf mask
+        levels = []  # per depth: every node's id (each inner node of the depth above: its left, its right child), leaf mask
         while len(lo):
             depth[ids] = d
             skip[ids] = ids + 2 * (hi - lo) - 1
@@ -221,7 +221,8 @@ class SphereTree:
             r = ids + 2 * (mid - lo)
             right[ids] = r
             parent[ids + 1] = parent[r] = ids
-            lo, hi, ids = np.concatenate([lo, mid]), np.concatenate([mid, hi]), np.concatenate([ids + 1, r])
+            # Children side by side, so that a depth's nodes stay in preorder (the refit's sweeps).
+            lo, hi, ids = (np.stack(p, axis=1).ravel() for p in ((lo, mid), (mid, hi), (ids + 1, r)))
             d += 1
         del codes, order, sorted_lights
         self.num_nodes, self.num_lights = M, n
@@ -253,10 +254,11 @@ class SphereTree:
         """-> the node records in preorder (numpy (M, 8); module docstring), and the per-level
         refit constants.
 
-        Computed in level order (the nodes of each depth side by side, in ``levels``' order): the
-        children of a depth's inner nodes are two slices of the next depth (left, right) and a
-        subtree's nodes a few monotone runs, so each bottom-up step reads contiguous memory where
-        preorder scattered it over the whole tree; one permutation at the end gives preorder."""
+        Computed in level order (the nodes of each depth side by side, left to right, in ``levels``'
+        order): the children of a depth's inner nodes are the even and odd entries of the next
+        depth (left, right) and a subtree's nodes a few monotone runs, so each bottom-up step reads
+        contiguous memory where preorder scattered it over the whole tree; one permutation at the
+        end gives preorder."""
         M = self.num_nodes
         node = np.concatenate([ids for ids, _ in levels])  # level order -> preorder id
         leaf = np.concatenate([one for _, one in levels])
@@ -283,7 +285,7 @@ class SphereTree:
         steps = []
         for d in range(len(levels) - 2, -1, -1):
             inner, k = start[d] + np.flatnonzero(~levels[d][1]), start[d + 1]
-            steps.append((inner, slice(k, k + len(inner)), slice(k + len(inner), k + 2 * len(inner))))
+            steps.append((inner, slice(k, k + 2 * len(inner), 2), slice(k + 1, k + 2 * len(inner), 2)))
         levels.clear()  # consumed: ``node`` and ``leaf`` hold it (memory)
         for inner, a, b in steps:  # children are final
             lo[inner], hi[inner] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
@@ -295,7 +297,7 @@ class SphereTree:
         del lo
         left, right = np.arange(M, dtype=np.int32), np.arange(M, dtype=np.int32)  # a node's children; a leaf's: itself
         for inner, a, b in steps:
-            left[inner], right[inner] = np.arange(a.start, a.stop), np.arange(b.start, b.stop)
+            left[inner], right[inner] = np.arange(a.start, a.stop, 2), np.arange(b.start, b.stop, 2)
         g_leaf = np.where(leaf, rec[:, 3], 0.0)  # b: R_i below a leaf, 0 below an inner node
         # Refit steps, bottom-up. SKIP consecutive depths make one step: a node refits from inner
         # descendants SKIP depths down (in an earlier step) or from leaves (final from the start), so
@@ -324,7 +326,7 @@ class SphereTree:
                                       np.concatenate(reach, axis=1), np.concatenate(pad))
             # In preorder, so that the step reads its descendants and writes its nodes in one sweep of
             # memory each (at 10^6 lights level order made the refit 3x as long: cache misses).
-            o = np.argsort(ids)
+            o = np.argsort(ids, kind="stable")  # a few sorted runs (one per depth): a merge
             self._levels.append((ids[o], front[:, o], reach[:, o], pad[o]))
         del groups, left, right, g_leaf
         rec[:, :3] = center
