@@ -73,7 +73,8 @@ def ours(job, samplers, seconds, factor, reference_sampler, work, bar):
     ref, ref_err = experiments.reference(job, reference_sampler, passes, os.path.join(work, "ours-reference"),
                                          progress=False)
     bar.update(1)
-    rows = [_row(f"slc_path {n}", a.mean(), ref, ref_err, a.spp, a.seconds, cpu, seconds, sampler=n)
+    rows = [_row(f"slc_path {n}", a.mean(), ref, ref_err, a.spp, a.seconds, cpu, seconds, sampler=n,
+                 **({"chosen": a.chosen} if a.chosen else {}))  # auto's choice
             for n, (a, cpu) in runs.items()]
     return ref, {"sampler": reference_sampler, "spp": 2 * max(passes // 2, 1), "rmse_estimate": ref_err}, rows
 

@@ -95,7 +95,7 @@ class XiDraws:
 
     A render's passes share rqmc's phases phi, so they are drawn (and put in ``order``) once; the
     sphere tree takes its ranges in leaf order, which makes its refit read and write memory in
-    sequence (at 10^6 lights a gather by light index cost a fifth of a pass)."""
+    sequence (at 10^6 lights, gathering the ranges by light index took 20 ms of a 190 ms pass)."""
 
     def __init__(self, num_lights, seed, mode="independent", order=None):
         if mode not in XI_MODES:
@@ -109,11 +109,14 @@ class XiDraws:
         if self.mode == "independent":
             u = np.random.default_rng([self.seed, int(pass_index), 64]).random(self.num_lights)
             return 1.0 - (u if self.order is None else u[self.order])  # u in [0, 1) -> v in (0, 1]
-        # Any fixed shift of phi keeps each xi uniform; pass * g mod 1 is that shift here. phi + shift
-        # is below 2, so its fraction is u or u - 1 (exact), and 1 - frac is 1 - u or 2 - u (one rounding
-        # of the same value as 1 - (u - 1)): np.mod's value bit for bit, in a third of its time.
-        u = self.phase + math.fmod(int(pass_index) * GOLDEN, 1.0)
-        return np.where(u >= 1.0, 2.0 - u, 1.0 - u)
+        # Any fixed shift of phi keeps each xi uniform; pass * g mod 1 is that shift here. u = phi + shift
+        # is below 2, so its fraction is u or u - 1 (exact), and 1 - frac is 1 - u, or (1 - u) + 1 =
+        # 2 - u, both exact for u in [1, 2): np.mod's value bit for bit, in place, in a third of its time.
+        v = self.phase + math.fmod(int(pass_index) * GOLDEN, 1.0)
+        wrapped = v >= 1.0
+        np.subtract(1.0, v, out=v)
+        np.add(v, 1.0, out=v, where=wrapped)
+        return v
 
 
 def rotate_sets(v, sets):
