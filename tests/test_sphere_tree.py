@@ -106,6 +106,37 @@ def test_refit_in_leaf_order_equals_refit_by_light_index():
     assert not np.array_equal(np.array(tree.node_radius), by_index)
 
 
+def test_refit_split_over_threads_equals_one_thread(monkeypatch):
+    """A refit whose steps are split over 3 threads (every step, here) gives bit for bit the radii
+    of the one-thread refit, ranges near float32's largest value included; the parts did run on
+    the pool's threads (else the comparison would be the one-thread refit with itself)."""
+    import threading
+
+    from slc import sphere_tree
+    rng = np.random.default_rng(13)
+    n, copies = 3000, 2
+    c, bounds = rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.2, n)
+    r = rng.uniform(0.01, 2.0, (n, copies)).astype(np.float32)
+    r[:5] = np.finfo(np.float32).max
+    tree = SphereTree(c, copies=copies, radii=bounds)
+    monkeypatch.setattr(sphere_tree, "_WORKERS", 1)
+    tree.refit(r)
+    one = np.array(tree.node_radius).copy()
+    threads, step = set(), sphere_tree._refit_nodes
+
+    def recorded(*args):
+        threads.add(threading.current_thread().name)
+        step(*args)
+
+    monkeypatch.setattr(sphere_tree, "_refit_nodes", recorded)
+    monkeypatch.setattr(sphere_tree, "_WORKERS", 3)
+    monkeypatch.setattr(sphere_tree, "_SPLIT", 1)
+    tree._radius[:] = np.nan
+    tree.refit(r)
+    assert np.isinf(one).any() and np.array_equal(np.array(tree.node_radius), one)
+    assert threads and all(t.startswith("slc-refit") for t in threads)
+
+
 def test_random_lights_equal_brute_force():
     rng = np.random.default_rng(1)
     c = rng.uniform(-5, 5, (500, 3))

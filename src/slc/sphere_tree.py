@@ -44,7 +44,9 @@ test: the random-range test of this module (``walk``) or the per-point roulette 
 ``hierarchical_rr``.
 """
 import math
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -69,6 +71,12 @@ SKIP = 3
 _SCALE_PAD = 2.0 ** -22
 #: Nodes whose refit reaches are computed at once: bounds the build's float64 temporaries (~6 MB).
 _CHUNK = 1 << 15
+#: A refit step of at least this many radii (nodes x copies) is split over ``_WORKERS`` threads: numpy
+#: releases the GIL in its gathers and arithmetic, and the renderer is idle while the tree refits
+#: (2 cores, the ``room``: at 10^6 lights and 1 set the range draw and refit 0.77x the time, a pass
+#: 0.88x; at 10^5 lights and 10 sets 0.88x and 0.97x).
+_SPLIT, _WORKERS = 1 << 15, min(4, os.cpu_count() or 1)
+_pool = None
 
 
 def _spread(v):
@@ -179,6 +187,18 @@ def _up32(v):
     """float64 -> the float32 values at or above it."""
     f = np.asarray(v, np.float64).astype(np.float32)
     return np.nextafter(f, np.float32(np.inf), out=f, where=f < v)
+
+
+def _refit_nodes(radius, ids, front, reach, pad):
+    """One refit step for nodes ``ids`` (``SphereTree.refit``): r = max over their descendants
+    ``front`` of (r_d + reach), inflated, written in place."""
+    with np.errstate(over="ignore"):  # ranges near float32's largest value: inf, which holds every point
+        grown = np.take(radius, front, axis=0)  # (descendant, node, copy)
+        grown += reach
+        top = grown.max(axis=0)
+        top *= np.float32(1 + _REL)
+        top += pad
+        radius[ids] = top
 
 
 class SphereTree:
@@ -371,16 +391,21 @@ class SphereTree:
         self.node_radius = mi.Float(self._radius.ravel())
 
     def _fit(self, radius, ranges, leaf_order=False):
-        """``refit``'s bottom-up pass into ``radius`` (M, copies), in place."""
+        """``refit``'s bottom-up pass into ``radius`` (M, copies), in place; a large step's nodes in
+        ``_WORKERS`` parts at once (a step's nodes never read each other)."""
+        global _pool
         radius[self._leaf_nodes] = ranges if leaf_order else ranges[self.leaf_lights]
-        with np.errstate(over="ignore"):  # ranges near float32's largest value: inf, which holds every point
-            for ids, front, reach, pad in self._levels:
-                grown = np.take(radius, front, axis=0)  # (descendant, node, copy)
-                grown += reach
-                top = grown.max(axis=0)
-                top *= np.float32(1 + _REL)
-                top += pad
-                radius[ids] = top
+        for step in self._levels:
+            n = len(step[0])
+            if n * radius.shape[1] < _SPLIT or _WORKERS == 1:
+                _refit_nodes(radius, *step)
+                continue
+            _pool = _pool or ThreadPoolExecutor(_WORKERS, thread_name_prefix="slc-refit")
+            cut = np.linspace(0, n, _WORKERS + 1).astype(int)
+            parts = [(ids[a:b], front[:, a:b], reach[:, a:b], pad[a:b]) for ids, front, reach, pad in (step,)
+                     for a, b in zip(cut[:-1], cut[1:])]
+            for f in [_pool.submit(_refit_nodes, radius, *part) for part in parts]:
+                f.result()
 
     def spheres(self, copy=0):
         """(centre, radius) per node as numpy (M, 4) float64 for copy ``copy``: a leaf's radius is
