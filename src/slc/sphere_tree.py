@@ -79,6 +79,15 @@ _SPLIT, _WORKERS = 1 << 15, min(4, os.cpu_count() or 1)
 _pool = None
 
 
+def _forget_pool():
+    """A forked child has none of its parent's pool threads: it starts its own."""
+    global _pool
+    _pool = None
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
 def _spread(v):
     """Bits 0..9 of v moved to bits 0, 3, 6, ..., 27."""
     v = (v | (v << 16)) & 0x030000FF
