@@ -236,7 +236,7 @@ class SphereTree:
         right = np.zeros(M, np.uint32)
         parent = np.zeros(M, np.uint32)  # the root's parent is itself (0)
         lo, hi, ids, d = np.array([0]), np.array([n]), np.array([0]), 0
-        levels = []  # per depth: every node's id (each inner node of the depth above: its left, its right child), leaf mask
+        levels = []  # per depth: every node's id (per inner node of the depth above: left, right child), leaf mask
         while len(lo):
             depth[ids] = d
             skip[ids] = ids + 2 * (hi - lo) - 1
@@ -410,9 +410,9 @@ class SphereTree:
                 _refit_nodes(radius, *step)
                 continue
             _pool = _pool or ThreadPoolExecutor(_WORKERS, thread_name_prefix="slc-refit")
+            ids, front, reach, pad = step
             cut = np.linspace(0, n, _WORKERS + 1).astype(int)
-            parts = [(ids[a:b], front[:, a:b], reach[:, a:b], pad[a:b]) for ids, front, reach, pad in (step,)
-                     for a, b in zip(cut[:-1], cut[1:])]
+            parts = [(ids[a:b], front[:, a:b], reach[:, a:b], pad[a:b]) for a, b in zip(cut[:-1], cut[1:])]
             for f in [_pool.submit(_refit_nodes, radius, *part) for part in parts]:
                 f.result()
 
