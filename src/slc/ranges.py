@@ -100,14 +100,14 @@ class XiDraws:
     def __init__(self, num_lights, seed, mode="independent", order=None):
         if mode not in XI_MODES:
             raise ValueError(f"xi mode must be one of {XI_MODES}, got {mode!r}")
-        self.num_lights, self.seed, self.mode, self.order = int(num_lights), int(seed) & 0xFFFFFFFF, mode, order
+        self.num_lights, self.seed, self.mode, self.order = int(num_lights), int(seed), mode, order
         if mode == "rqmc":
-            phi = np.random.default_rng([self.seed, 0x9E37]).random(self.num_lights)
+            phi = np.random.default_rng([self.seed & 0xFFFFFFFF, 0x9E37]).random(self.num_lights)
             self.phase = phi if order is None else phi[order]
 
     def __call__(self, pass_index):
         if self.mode == "independent":
-            u = np.random.default_rng([self.seed, int(pass_index), 64]).random(self.num_lights)
+            u = np.random.default_rng([self.seed & 0xFFFFFFFF, int(pass_index), 64]).random(self.num_lights)
             return 1.0 - (u if self.order is None else u[self.order])  # u in [0, 1) -> v in (0, 1]
         # Any fixed shift of phi keeps each xi uniform; pass * g mod 1 is that shift here. u = phi + shift
         # is below 2, so its fraction is u or u - 1 (exact), and 1 - frac is 1 - u, or (1 - u) + 1 =

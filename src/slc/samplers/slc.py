@@ -236,7 +236,7 @@ class SLCSampler(LightSampler):
         connecting every light."""
         if self.xi in PER_POINT or self.every:
             return
-        if self.draws is None or self.draws.seed != (int(seed) & 0xFFFFFFFF):
+        if self.draws is None or self.draws.seed != int(seed):
             self.draws = ranges.XiDraws(len(self.np_rt), seed, self.xi, self.order)
         rng = ranges.set_ranges(self.rt_ordered, self.draws(pass_index), self.sets)  # light-major, as the tree's copies
         if self.tree is not None:
