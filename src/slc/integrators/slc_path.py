@@ -142,22 +142,45 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         w_mis = dr.select(y.delta, 1.0, power_heuristic(choice.mass * y.pdf, pf))
         return y, dr.select(y.ok, f * y.weight * (choice.weight * w_mis), 0.0)
 
+    def _shadowed(self, scene, si, bsdf, choice, u, active):
+        """``_unshadowed``'s contribution times the visibility of its point (no shadow ray where it is 0)."""
+        y, F = self._unshadowed(si, bsdf, choice, u, active)
+        return dr.select(visible(scene, si, y.p, y.n, y.ok & dr.any(F != 0.0)), F, 0.0)
+
     def _connect(self, scene, si, bsdf, choices, sampler, one_ray, active):
         """Explicit connections to a draw's choices: a shadow ray each, or with ``one_ray`` one
         shadow ray to the choice j picked with probability F_j / sum F (F_j its unshadowed
         contribution's largest channel), weighted sum F / F_j: E = sum_j F_j V_j, the same estimate
-        (resampled importance sampling of the sum; no extra variance where all are visible or none)."""
-        if not one_ray or len(choices) == 1:
-            # Each choice in a symbolic ``if``: a packet none of whose lanes kept that many lights
-            # skips its sample, BSDF and shadow ray (the uniforms are drawn all the same).
-            def connect(index, weight, mass, u):
-                y, F = self._unshadowed(si, bsdf, LightChoice(index, weight, mass, mi.Bool(True)), u, active)
-                return dr.select(visible(scene, si, y.p, y.n, y.ok), F, 0.0)
+        (resampled importance sampling of the sum; no extra variance where all are visible or none).
 
-            total = mi.Spectrum(0.0)
-            for c in choices:
-                total += dr.if_stmt(args=(c.index, c.weight, c.mass, sampler.next_2d(active)), cond=active & c.active,
-                                    true_fn=connect, false_fn=lambda index, weight, mass, u: mi.Spectrum(0.0))
+        One choice is connected in a symbolic ``if`` (a packet none of whose lanes has a light skips
+        it); several in one symbolic loop up to each lane's last active choice, so that the
+        connection is traced once per draw, not once per choice (slc's k = 4 slots: a pass
+        0.91-0.96x the time, docs/slc.md), and a lane whose reservoir kept fewer lights stops sooner."""
+        if len(choices) == 1:
+            c = choices[0]
+            return dr.if_stmt(args=(c.index, c.weight, c.mass, sampler.next_2d(active)), cond=active & c.active,
+                              true_fn=lambda index, weight, mass, u: self._shadowed(
+                                  scene, si, bsdf, LightChoice(index, weight, mass, mi.Bool(True)), u, active),
+                              false_fn=lambda index, weight, mass, u: mi.Spectrum(0.0))
+        if not one_ray:
+            end = mi.UInt32(0)
+            for j, c in enumerate(choices):
+                end = dr.select(active & c.active, j + 1, end)
+
+            def pick(s, field):
+                """Field ``field`` of choice s."""
+                v = getattr(choices[-1], field)
+                for j in range(len(choices) - 2, -1, -1):
+                    v = dr.select(s == j, getattr(choices[j], field), v)
+                return v
+
+            def body(s, total, sampler):
+                c = LightChoice(*(pick(s, f) for f in ("index", "weight", "mass", "active")))
+                return s + 1, total + self._shadowed(scene, si, bsdf, c, sampler.next_2d(), c.active), sampler
+
+            _, total, _ = dr.while_loop(state=(mi.UInt32(0), mi.Spectrum(0.0), sampler), cond=lambda s, t, smp: s < end,
+                                        body=body, labels=("choice", "total", "sampler"), label="slc_connect")
             return total
         parts = [self._unshadowed(si, bsdf, c, sampler.next_2d(active), active) for c in choices]
         lum = [dr.max(F) for _, F in parts]
