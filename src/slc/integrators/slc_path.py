@@ -155,8 +155,8 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
 
         One choice is connected in a symbolic ``if`` (a packet none of whose lanes has a light skips
         it); several in one symbolic loop up to each lane's last active choice, so that the
-        connection is traced once per draw, not once per choice (slc's k = 4 slots: a pass
-        0.91-0.96x the time, docs/slc.md), and a lane whose reservoir kept fewer lights stops sooner."""
+        connection is traced once per draw, not once per choice (slc at k = 4: a pass
+        0.87-0.94x the time, docs/slc.md), and a lane whose reservoir kept fewer lights stops sooner."""
         if len(choices) == 1:
             c = choices[0]
             return dr.if_stmt(args=(c.index, c.weight, c.mass, sampler.next_2d(active)), cond=active & c.active,

@@ -52,7 +52,7 @@ from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
 from slc.sphere_tree import SphereTree, copy_entry, faces_away, in_range, light_records, sphere
 
 #: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
-DEFAULT_K = 4
+DEFAULT_K = 6
 DEFAULT_TOLERANCE = "auto"
 DEFAULT_XI = "rqmc"
 #: xi sets per pass of the shared-xi modes when ``sets='auto'`` (docs/slc.md: pass swing 0.08-0.13 measured),
