@@ -51,7 +51,7 @@ from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
 from slc.sphere_tree import SphereTree, copy_entry, faces_away, in_range, light_records, sphere
 
-#: Chosen by measurement (benchmarks/slc_tuning.py, docs/slc.md).
+#: Chosen by measurement on the scene zoo (benchmarks/slc_equal_time.py, docs/slc.md "Options and defaults").
 DEFAULT_K = 6
 DEFAULT_TOLERANCE = "auto"
 DEFAULT_XI = "rqmc"
