@@ -5,7 +5,9 @@ Each (code, scene) pair lives in a worker process of its own, running the code o
 time, round robin over every (code, scene, sampler): load on a shared machine then moves all of them
 alike, where two runs one after the other drift by tens of percent. The first two passes of each
 compile and are left out; the figure is the median ms per pass and the ratio new / old per scene and
-sampler. Images are not compared (a change may draw other random numbers).
+sampler. Each worker also keeps the variance of one pass's pixel value over all its passes (per pixel
+and channel, averaged over the image; both codes render passes of the same seeds), so a row has
+the ratio of rmse@1s, sqrt(variance x ms per pass), beside the ratio of time.
 
     git worktree add --detach /tmp/old OLD_COMMIT && git worktree add --detach /tmp/new HEAD
     .venv/bin/python benchmarks/pass_ab.py --old-src /tmp/old/src --new-src /tmp/new/src \\
@@ -22,20 +24,29 @@ import time
 
 
 def worker(scene, res, depth, specs):
-    """Serve passes of one scene: reads 'SPEC INDEX' lines, answers each with its ms."""
-    from slc import experiments, session
+    """Serve passes of one scene: reads 'SPEC INDEX' lines, answers each with its ms; at the end of
+    its input, one line: each spec's pixel variance over the passes it rendered."""
+    import numpy as np
+
+    from slc import experiments, metrics, session
     from slc.backend import dr
     from slc.render import render_pass
 
     job = session.Job(experiments.job_config(scene, res, depth))
     integ = {s.text: job.integrator(s.name, **s.options) for s in map(experiments.parse_spec, specs)}
+    sums = {spec: [0.0, 0.0, 0] for spec in integ}
     print("READY", flush=True)
     for line in sys.stdin:
         spec, index = line.split()
         t0 = time.perf_counter()
-        render_pass(job.scene, integ[spec], 1, int(index), 1)
+        img = render_pass(job.scene, integ[spec], 1, int(index), 1)
         dr.sync_thread()
-        print(json.dumps({"ms": 1000 * (time.perf_counter() - t0)}), flush=True)
+        ms = 1000 * (time.perf_counter() - t0)
+        img = np.asarray(img, np.float64)[..., :3]
+        acc = sums[spec]
+        acc[0], acc[1], acc[2] = acc[0] + img, acc[1] + img * img, acc[2] + 1
+        print(json.dumps({"ms": ms}), flush=True)
+    print(json.dumps({spec: metrics.pass_variance(s1, s2, n) for spec, (s1, s2, n) in sums.items()}), flush=True)
 
 
 def start(args, src):
@@ -51,7 +62,8 @@ def start(args, src):
 
 def round_robin(procs, samplers, rounds):
     """Ask each worker (``procs``: (code, scene) -> process) for one pass per sampler in turn, for
-    rounds + 2 rounds; -> {(code, scene, sampler): its replies, the two compiling rounds left out}."""
+    rounds + 2 rounds; -> ({(code, scene, sampler): its replies, the two compiling rounds left out},
+    {(code, scene, sampler): pixel variance over all its passes})."""
     replies = {(c, sc, s): [] for (c, sc) in procs for s in samplers}
     for r in range(rounds + 2):
         for (c, sc, s) in replies:
@@ -62,10 +74,12 @@ def round_robin(procs, samplers, rounds):
             if r >= 2:
                 replies[c, sc, s].append(reply)
         print(f"round {r + 1}/{rounds + 2}", file=sys.stderr, flush=True)
-    for p in procs.values():
+    variance = {}
+    for (c, sc), p in procs.items():
         p.stdin.close()
+        variance.update({(c, sc, s): v for s, v in json.loads(p.stdout.readline()).items()})
         p.wait()
-    return replies
+    return replies, variance
 
 
 def main():
@@ -89,15 +103,22 @@ def main():
     procs = {(code, scene): start([__file__, "--worker", scene, "--res", a.res, "--max-depth", str(a.max_depth),
                                    "--samplers", *a.samplers], src)[0]
              for code, src in codes.items() for scene in a.scenes}
-    ms = {key: [x["ms"] for x in v] for key, v in round_robin(procs, a.samplers, a.rounds).items()}
+    replies, variance = round_robin(procs, a.samplers, a.rounds)
+    ms = {key: [x["ms"] for x in v] for key, v in replies.items()}
     rows = []
     for sc in a.scenes:
         for s in a.samplers:
             old, new = statistics.median(ms["old", sc, s]), statistics.median(ms["new", sc, s])
+            v_old, v_new = variance["old", sc, s], variance["new", sc, s]
+            var_ratio = v_new / v_old if v_old > 0 else float("nan")
             rows.append({"scene": sc, "sampler": s, "old_ms": round(old, 1), "new_ms": round(new, 1),
-                         "new_over_old": round(new / old, 3), "old_pass_ms": [round(v, 1) for v in ms["old", sc, s]],
+                         "new_over_old": round(new / old, 3), "old_pixel_variance": v_old, "new_pixel_variance": v_new,
+                         "variance_new_over_old": round(var_ratio, 3),
+                         "rmse_at_1s_new_over_old": round((var_ratio * new / old) ** 0.5, 3),
+                         "old_pass_ms": [round(v, 1) for v in ms["old", sc, s]],
                          "new_pass_ms": [round(v, 1) for v in ms["new", sc, s]]})
-            print(f"{sc:16s} {s:10s} old {old:7.1f} ms  new {new:7.1f} ms  new/old {new / old:5.3f}")
+            print(f"{sc:16s} {s:10s} old {old:7.1f} ms  new {new:7.1f} ms  new/old {new / old:5.3f}  "
+                  f"variance {var_ratio:5.3f}  rmse@1s {rows[-1]['rmse_at_1s_new_over_old']:5.3f}")
     out = {"old_src": a.old_src, "new_src": a.new_src, "res": list(res), "max_depth": a.max_depth,
            "rounds": a.rounds, "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "date": time.strftime("%Y-%m-%d %H:%M"), "load_average": os.getloadavg()[0], "results": rows}
