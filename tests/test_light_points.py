@@ -1,6 +1,5 @@
 """``LightSet.sample_point`` and ``pdf_point``: the density a point is drawn with is the density
-claimed for it, integrating a constant with the samples gives the light's solid angle, and
-integrating the direction gives its exact moment (near triangles are sampled in solid angle).
+claimed for it, and integrating a constant with the samples gives the light's solid angle.
 
 Scene: ``test_lights.mixed_scene`` (triangle meshes, one with a flipped face, a rectangle, a disk
 and a sphere area emitter, a point and a spot light). Exact values: the solid angle of a triangle
@@ -103,68 +102,6 @@ def test_negative_control_wrong_warp_fails(mixed):
     with pytest.raises(AssertionError, match="biased"):
         assert_unbiased(run_means(L, j, x, warp=lambda u: mi.Point2f(dr.square(u.x), u.y)), exact,
                         min_se=3e-5 * exact)
-
-
-def triangle_moment(P, x):
-    """The integral of the unit direction w over the solid angle of each triangle P (n, 3, 3) seen
-    from x (n, 3) (Lambert: half the sum over its edges of the arc length times the unit normal of
-    the edge's great circle, pointing toward the triangle)."""
-    v = [(P[:, k] - x) / np.linalg.norm(P[:, k] - x, axis=1, keepdims=True) for k in range(3)]
-    m = 0.0
-    for k in range(3):
-        a, b = v[k], v[(k + 1) % 3]
-        cr = np.cross(a, b)
-        arc = np.arctan2(np.linalg.norm(cr, axis=1), np.einsum("ij,ij->i", a, b))
-        m = m + 0.5 * arc[:, None] * cr / np.linalg.norm(cr, axis=1, keepdims=True)
-    return m * np.sign(np.einsum("ij,ij->i", m, v[0] + v[1] + v[2]))[:, None]
-
-
-def near_and_far(L):
-    """(light, point in front, triangle, solid angle) for three triangles, each seen from 0.02 to 12
-    times its size away: solid angles from ~0.005 to ~6 sr, on both sides of ``SPHERICAL_MIN``."""
-    out = []
-    for j in np.flatnonzero(L.np_kind == TRIANGLE)[:3]:
-        P = np.stack([L.np_p0[j], L.np_p1[j], L.np_p2[j]])
-        c, n = L.np_center[j], L.np_normal[j]
-        r = np.linalg.norm(P - c, axis=1).max()
-        to_corner = (P[0] - c) / np.linalg.norm(P[0] - c)
-        for h, off in ((0.02, 0.1), (0.05, 0.8), (0.3, 0.4), (1.0, 0.0), (3.0, 1.0), (8.0, 2.0), (12.0, 0.5)):
-            x = c + r * (h * n + off * to_corner)
-            out.append((j, x, P))
-    j, x, P = zip(*out)
-    x, P = np.array(x), np.array(P)
-    return np.array(j, np.uint32), x, P, triangle_solid_angle(P, x)
-
-
-def moment_runs(L, j, x, warp=None):
-    """RUNS estimates of E[w Le / q] per pair, channel and axis, each from PER_RUN draws."""
-    w, s = draw(L, j, x, RUNS * PER_RUN, seed=17, warp=warp)
-    d = np.array(s.d, np.float64).T.reshape(RUNS * PER_RUN, len(j), 3)
-    m = w[:, :, :, None].astype(np.float64) * d[:, :, None, :]  # (draw, pair, channel, axis)
-    return m.reshape(RUNS, PER_RUN, -1).mean(axis=1)
-
-
-def test_directions_are_spread_as_their_density_claims(mixed):
-    """E[w Le / q] over y ~ q is Le times the integral of the direction w over the triangle's solid
-    angle (``triangle_moment``): near triangles (sampled in solid angle) and far ones (in area) spread
-    their directions as their density says, which the weight's integral alone cannot show (a near
-    triangle's weight Le Omega is the same for every draw). Negative control: the warp u.x -> u.x^2
-    moves the directions and fails it, on the near triangles alone too."""
-    from slc.lights import SPHERICAL_MAX, SPHERICAL_MIN
-    scene, L = mixed
-    j, x, P, omega = near_and_far(L)
-    near = (omega >= SPHERICAL_MIN) & (omega <= SPHERICAL_MAX)
-    assert near.sum() >= 6 and (~near).sum() >= 3, omega
-    _, s = draw(L, j, x, 2, seed=3)  # the near ones are drawn in solid angle: q = 1 / Omega for every draw
-    q = np.array(s.pdf).reshape(2, -1)
-    np.testing.assert_allclose(q[:, near], np.broadcast_to(1.0 / omega[near], q[:, near].shape), rtol=1e-4)
-    exact = (L.np_radiance[j][:, :, None] * triangle_moment(P, x)[:, None, :]).ravel()
-    assert_unbiased(moment_runs(L, j, x), exact, min_se=3e-6 * np.abs(exact).max(), what="E[w Le/q]")
-    wrong = moment_runs(L, j, x, warp=lambda u: mi.Point2f(dr.square(u.x), u.y))
-    for part in (np.ones_like(near), near):
-        cols = np.repeat(part, 9)
-        with pytest.raises(AssertionError, match="biased"):
-            assert_unbiased(wrong[:, cols], exact[cols], min_se=3e-6 * np.abs(exact).max())
 
 
 def test_pdf_point_is_the_sampled_density(mixed):

@@ -110,9 +110,8 @@ def test_dither_ranks(res, seed, drop):
     n = modulus // 64
     assert len(np.unique(rank)) == len(rank) and rank.min() >= 0 and rank.max() < modulus
     block = (cells[:, 1] // 8) * res + cells[:, 0] // 8
-    for b in np.unique(block):
-        r = rank[block == b]
-        assert len(np.unique(r % n)) == 1 and len(np.unique(r // n)) == len(r)
+    # One residue per block (with distinct ranks, the block's r // n are then distinct too).
+    assert len(np.unique(np.c_[block, rank % n], axis=0)) == len(np.unique(block))
     full = _cells(8 << (seed % 5))   # 8 ... 128 texels a side: whole blocks, n = blocks
     rank, modulus = ranges.dither_ranks(full, 8, np.random.default_rng(seed))
     phase = (full[:, 1] % 8) * 8 + full[:, 0] % 8

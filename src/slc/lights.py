@@ -22,21 +22,12 @@ scalar gathers cost several times as much on a CPU.
 Point sampling and its density live here side by side (pbrt-v4 keeps ``Sample`` and ``PMF`` of a
 light together): ``sample_point`` draws y on light j for a shading point x with density q(y) per
 unit solid angle at x, and ``pdf_point`` returns that same q for a point a ray happened to hit,
-which MIS needs. A triangle that subtends a solid angle Omega >= ``SPHERICAL_MIN`` at x is sampled
-uniformly in solid angle (Arvo 1995, "Stratified sampling of spherical triangles"; pbrt-v4 and
-Cycles do the same), q(y) = 1 / Omega; a smaller one uniformly in area, A its area:
+which MIS needs. On a triangle of area A, y is uniform in area, so
 
     q(y) = |y - x|^2 / (|cos_y| A),   cos_y = n_j . (y - x) / |y - x|,
 
-n_j the face normal. Near a light, where |y - x|^2 / cos_y varies over the triangle by orders of
-magnitude, area sampling gives a few pixels most of an image's variance (building-5k: wall points
-millimetres from a window carry 70-90 % of it); in solid angle every direction of the triangle is as
-likely. Both ends decide by the same Omega (``_solid_angle``, Van Oosterom & Strackee 1983, computed
-from x and the vertices alike, where a cheap test ``_near`` lets it matter), so a BSDF hit gets the
-density its point was drawn with.
-
-y emits toward x where Mitsuba's area emitter says so (``area.cpp``: cos_theta(si.wi) > 0 in the
-shading frame): where n_s(y) . (x - y) > 0, n_s the normalised
+n_j the face normal, and y emits toward x where Mitsuba's area emitter says so (``area.cpp``:
+cos_theta(si.wi) > 0 in the shading frame): where n_s(y) . (x - y) > 0, n_s the normalised
 interpolation of the vertex normals at y (mesh.cpp's shading normal; negated with flip_normals),
 or the face normal for a mesh without vertex normals; q is 0 where y does not emit toward x.
 Mitsuba's own ``sample_direction`` divides by the shading cosine instead of cos_y; that is not the
@@ -70,10 +61,6 @@ TRIANGLE, EMITTER = 0, 1   # light kinds (an EMITTER light is any finite non-mes
 #: cos(cutoff), cos(beam width), cutoff (radians), 1 / (cutoff - beam width), 3 unused.
 RECORD = 16
 _NO_CONE = -2.0  # a point light's cosines: every direction is inside its "beam"
-#: Solid angle (sr) from which a triangle is sampled in solid angle rather than in area (module
-#: docstring). Below it area sampling's q varies little over the triangle, and Arvo's construction in
-#: float32 starts to lose digits; above ``SPHERICAL_MAX`` x lies almost in the triangle's plane (2 pi).
-SPHERICAL_MIN, SPHERICAL_MAX = 0.05, 6.0
 
 
 def luminance(rgb: np.typing.ArrayLike) -> np.ndarray:
@@ -125,50 +112,6 @@ def _dot(a, b):
 def _norm(v):
     """np.linalg.norm(v, axis=-1) of (..., 3), bit for bit (``_dot``)."""
     return np.sqrt(_dot(v, v))
-
-
-def _near(x, p0, p1, p2, area, active):
-    """Lanes where triangle p0 p1 p2 may subtend ``SPHERICAL_MIN`` at x: its centroid closer than
-    2 sqrt(A / SPHERICAL_MIN) (Omega ~ A cos / d^2 far away). A cheap first test, so that the solid
-    angle is computed only for these; the same at both ends, as ``_solid_angle`` is."""
-    return active & (dr.squared_norm(x - (p0 + p1 + p2) * (1.0 / 3.0)) * SPHERICAL_MIN <= 4.0 * area)
-
-
-def _solid_angle(x, p0, p1, p2, near):
-    """-> (Omega, sampled in solid angle) of triangle p0 p1 p2 at x where ``near`` (0, False elsewhere;
-    Van Oosterom & Strackee 1983: tan(Omega / 2) = |a . (b x c)| / (|a||b||c| + (a . b)|c| + ...),
-    a, b, c the vertices relative to x)."""
-    a, b, c = p0 - x, p1 - x, p2 - x
-    la, lb, lc = dr.norm(a), dr.norm(b), dr.norm(c)
-    den = la * lb * lc + dr.dot(a, b) * lc + dr.dot(a, c) * lb + dr.dot(b, c) * la
-    omega = dr.select(near, dr.abs(2.0 * dr.atan2(dr.dot(a, dr.cross(b, c)), den)), 0.0)
-    return omega, near & (omega >= SPHERICAL_MIN) & (omega <= SPHERICAL_MAX)
-
-
-def _spherical_point(x, p0, p1, p2, n, omega, u):
-    """Barycentrics (of p1, p2) of the point of triangle p0 p1 p2 (face normal n, solid angle
-    ``omega`` at x) in the direction that Arvo's map takes u to: uniform in solid angle. u.x picks the
-    sub-triangle A B C' of area u.x Omega (C' on the arc A C), u.y the point on the arc B C'."""
-    a, b = dr.normalize(p0 - x), dr.normalize(p1 - x)
-    tb = dr.normalize(b - dr.dot(a, b) * a)  # unit tangents at a toward b and c
-    tc = dr.normalize(p2 - x)
-    tc = dr.normalize(tc - dr.dot(a, tc) * a)
-    cos_a, sin_a = dr.dot(tb, tc), dr.norm(dr.cross(tb, tc))  # the spherical angle alpha at a
-    s, t = dr.sincos(u.x * omega - dr.atan2(sin_a, cos_a))
-    du, v = t - cos_a, s + sin_a * dr.dot(a, b)
-    qc = dr.clip(((v * t - du * s) * cos_a - v) / ((v * s + du * t) * sin_a), -1.0, 1.0)
-    c2 = qc * a + dr.safe_sqrt(1.0 - dr.square(qc)) * tc  # C'
-    z = 1.0 - u.y * (1.0 - dr.dot(c2, b))
-    w = c2 - dr.dot(c2, b) * b
-    w_len = dr.norm(w)
-    d = z * b + dr.safe_sqrt(1.0 - dr.square(z)) * dr.select(w_len > 0, w / w_len, 0.0)
-    y = x + d * (dr.dot(n, p0 - x) / dr.dot(n, d))  # the ray x + t d meets the triangle's plane
-    e1, e2, v = p1 - p0, p2 - p0, y - p0
-    d00, d01, d11, d20, d21 = dr.dot(e1, e1), dr.dot(e1, e2), dr.dot(e2, e2), dr.dot(v, e1), dr.dot(v, e2)
-    inv = dr.rcp(d00 * d11 - d01 * d01)
-    b1 = dr.clip((d11 * d20 - d01 * d21) * inv, 0.0, 1.0)
-    b2 = dr.clip((d00 * d21 - d01 * d20) * inv, 0.0, 1.0 - b1)
-    return b1, b2
 
 
 def _triangles(emitter, shape, index, name):
@@ -481,29 +424,17 @@ class LightSet:
 
     def sample_point(self, j: mi.UInt32, si: mi.SurfaceInteraction3f, u: mi.Point2f,
                      active: mi.Bool) -> PointSample:
-        """A point on light j for the shading point ``si`` from the uniforms u: on a triangle uniform
-        in solid angle where it subtends at least ``SPHERICAL_MIN``, else uniform in area (sqrt-warped
-        barycentrics); the light's position for a point or spot light (the same values as Mitsuba's
-        ``sample_direction``), Mitsuba's ``sample_direction`` otherwise."""
+        """A point on light j for the shading point ``si`` from the uniforms u: uniform in area
+        on a triangle (sqrt-warped barycentrics), the light's position for a point or spot light
+        (the same values as Mitsuba's ``sample_direction``), Mitsuba's ``sample_direction`` otherwise."""
         su = dr.sqrt(u.x)
         p0, p1, p2, n, area, radiance = self.triangle(j, active)
-        near = _near(si.p, p0, p1, p2, area, active)
-
-        def in_solid_angle(b1, b2):
-            omega, spherical = _solid_angle(si.p, p0, p1, p2, near)
-            c1, c2 = _spherical_point(si.p, p0, p1, p2, n, omega, u)
-            return dr.select(spherical, c1, b1), dr.select(spherical, c2, b2), omega, spherical
-
-        # Barycentrics of p1 and p2; a symbolic if: a packet without a near triangle computes no solid angle.
-        b1, b2, omega, spherical = dr.if_stmt(args=(su * (1.0 - u.y), su * u.y), cond=near, true_fn=in_solid_angle,
-                                              false_fn=lambda b1, b2: (b1, b2, mi.Float(0.0), mi.Bool(False)))
-        y = p0 * (1.0 - b1 - b2) + p1 * b1 + p2 * b2
+        y = p0 * (1.0 - su) + p1 * (su * (1.0 - u.y)) + p2 * (su * u.y)
         d, q, cos_l = self._triangle_pdf(n, area, y - si.p)
-        q = dr.select(spherical, dr.rcp(omega), q)
         emits = cos_l > 0
         if self.has_shading_normals:  # Mitsuba's shading normal at y: the same interpolation
             n0, n1, n2 = (dr.gather(mi.Vector3f, a, j, active) for a in self.shading)
-            emits = dr.dot(n0 * (1.0 - b1 - b2) + n1 * b1 + n2 * b2, d) < 0
+            emits = dr.dot(n0 * (1.0 - su) + n1 * (su * (1.0 - u.y)) + n2 * (su * u.y), d) < 0
         s = PointSample(d, y, n, q, radiance / q, mi.Bool(False), active & emits)
         if self.has_punctual_lights:
             pu = active & dr.gather(mi.Bool, self.is_punctual, j, active)
@@ -538,14 +469,6 @@ class LightSet:
         ``prev_si``: its shading normal faces away, as for Mitsuba's area emitter)."""
         _, _, _, n, area, _ = self.triangle(j, active, vertices=False)
         _, q, _ = self._triangle_pdf(n, area, si.p - prev_si.p)
-
-        def in_solid_angle(q):
-            p0, p1, p2 = self.triangle(j, active)[:3]
-            omega, spherical = _solid_angle(prev_si.p, p0, p1, p2, _near(prev_si.p, p0, p1, p2, area, active))
-            return dr.select(spherical, dr.rcp(omega), q)
-
-        # A symbolic if: a packet whose rays hit no light reads no vertices.
-        q = dr.if_stmt(args=(q,), cond=active, true_fn=in_solid_angle, false_fn=lambda q: q)
         q = dr.select(active & (dr.dot(si.sh_frame.n, si.p - prev_si.p) < 0), q, 0.0)
         if self.has_emitter_lights:
             em, is_em = self._emitter(j, active)
