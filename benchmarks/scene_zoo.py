@@ -3,15 +3,16 @@
 Per scene, ``slc_equal_time.measure_scene`` measures uniform, power, bvh and slc round robin
 (rmse@1s = sqrt(variance of one pass x seconds per pass), no reference needed: every sampler is
 unbiased). ``auto``'s pilot is then run as ``slc render --time T`` runs it (``render.choose`` with
-T = --auto-seconds): it measures the candidates and the rest of the budget renders its choice, so
-its image is the chosen sampler's and its error after T seconds is the chosen sampler's after the
-T - P seconds left by the pilot. Its rmse@1s is therefore
+T = --auto-seconds): it measures the candidates, keeps some of their passes in the image (weights w_t
+fixed before each pass), and the rest of the budget renders its choice. With v_c and t_c each
+sampler's variance of one pass and seconds per pass from the round robin, the image's variance is
 
-    rmse@1s(auto) = rmse@1s(chosen, from the round robin) / sqrt(1 - P / T),
+    Var = sum over pilot passes in the image of w_t^2 v_c(t)  +  (1 - W)^2 v_chosen / M,
 
-with P = sum over candidates of (its pilot passes x its median pass time): the pilot's whole cost
-(every candidate's passes, none of them in the image), without the kernel compilation that the
-round robin's warm-up passes leave out of the other samplers' figures too.
+W = sum w_t, M = (T - P) / t_chosen the passes of the choice in the time the pilot leaves, P = sum over
+candidates of (its pilot passes x its median pass time): the pilot's whole time, without the kernel
+compilation that the round robin's warm-up passes leave out of the other samplers' figures too. Its
+rmse@1s is sqrt(Var T); with no pilot pass in the image that is rmse@1s(chosen) / sqrt(1 - P / T).
 Per scene every sampler's ratio to the best of uniform / power / bvh is printed, then the median and
 the worst case over scenes.
 
@@ -53,12 +54,18 @@ def measure_auto(scene: str, depth: int, res: tuple, seconds: float, rows: dict)
     if stop["stop"]:
         raise KeyboardInterrupt
     stats = integ.light_sampler.stats()
-    chosen = stats["chosen"]
-    warm = sum(m["passes"] * m["pass_seconds"] for m in stats["pilot"].values())
-    share = min(warm / seconds, 0.99)
+    chosen, pilot = stats["chosen"], stats["pilot"]
+    warm = sum(m["passes"] * m["pass_seconds"] for m in pilot.values())
+    spent = sum((m["passes"] - m["passes_in_image"]) * m["pass_seconds"] for m in pilot.values())
+    v = {n: rows[n]["pixel_variance"] for n in pilot}
+    t_chosen = rows[chosen]["pass_ms"] / 1000
+    main = max(seconds - warm, 0.01 * seconds) / t_chosen
+    W = sum(m["image_weight"] for m in pilot.values())
+    var = sum(m["image_weight_sq"] * v[n] for n, m in pilot.items()) + (1 - W) ** 2 * rows[chosen]["pixel_variance"] / main
     return {"sampler": "auto", "chosen": chosen, "pilot_seconds": stats["pilot_seconds"], "pilot_warm_seconds": warm,
-            "pilot_share": share, "pilot": stats["pilot"],
-            "rmse_at_1s": rows[chosen]["rmse_at_1s"] / np.sqrt(1 - share)}
+            "pilot_share": spent / seconds, "pilot_image_weight": W,
+            "pilot_passes_in_image": sum(m["passes_in_image"] for m in pilot.values()), "pilot": pilot,
+            "rmse_at_1s": float(np.sqrt(var * seconds))}
 
 
 def summarize(row: dict) -> dict:
@@ -84,7 +91,8 @@ def overall(rows: list) -> dict:
 
 
 def table(rows: list, summary: dict) -> str:
-    head = "| scene | lights | " + " | ".join(SAMPLERS) + " | auto (pick, pilot share) | auto ÷ best of all |"
+    head = ("| scene | lights | " + " | ".join(SAMPLERS)
+            + " | auto (pick, pilot passes not in the image: share of the time) | auto ÷ best of all |")
     lines = [head, "|---|---:|" + "---:|" * (len(SAMPLERS) + 2),
              ]
     for row in rows:

@@ -1,12 +1,17 @@
 """``auto`` measures its candidates by pilot passes, takes the one of least rmse@1s, and its image is
-then exactly that sampler's render with the same seed (so it is unbiased as every candidate is: their
-own tests show it); the pilot passes are not in the image, a resumed render keeps its choice."""
+then that sampler's render with the same seed (so it is unbiased as every candidate is: their own
+tests show it), plus, with a time budget, the later pilot passes at weights fixed before each of them
+(unbiased whatever the choice: a synthetic pilot whose choice is skewed shows it, and keeping the
+chosen's passes instead fails); a resumed render keeps its choice and its pilot passes."""
+import types
+
 import numpy as np
 import pytest
 
 from slc import checkpoint, render, samplers
 from slc.errors import InputError
 from slc.session import Job, JobConfig
+from stattest import assert_unbiased
 
 
 @pytest.fixture(scope="module")
@@ -58,6 +63,15 @@ def test_resume_keeps_the_recorded_choice(job, tmp_path):
         job.scene, job.integrator(other), job.config.seed, range(2)).total)
 
 
+def test_checkpoint_keeps_the_pilot_passes_in_the_image(job, tmp_path):
+    acc, _ = job.render("auto", spp=2, progress=False)
+    acc.add_pilot(np.full(acc.total.shape, 3.0), 0.25, 1)
+    fp = checkpoint.fingerprint(job.config, "auto", job.size)
+    checkpoint.save(tmp_path / "c.npz", acc, fp)
+    back = checkpoint.load(tmp_path / "c.npz", fp)
+    assert back.pilot_passes == 1 and np.array_equal(back.mean(), acc.mean())
+
+
 def test_candidates_option(job):
     auto = samplers.make("auto", job.lights, scene=job.scene, candidates="uniform,bvh")
     assert list(auto.candidates) == ["uniform", "bvh"]
@@ -94,3 +108,80 @@ def test_plain_mitsuba_render_runs_the_pilot_first(job):
     assert set(integ.light_sampler.measured) == {"uniform", "power", "bvh", "slc"}
     alone = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": chosen, "hide_emitters": True})
     assert np.array_equal(img, np.array(mi.render(job.scene, integrator=alone, spp=2, seed=5)))
+
+
+class _Synthetic:
+    """A pilot without a renderer: candidate ``skewed`` renders 0.5 + N(0, 0.5^2) per pixel, and with
+    probability 0.1 a pass 5 brighter everywhere (as shared ranges make a pass's pixels move
+    together); ``even`` renders 1 + N(0, 1) per pixel. Both have mean 1 and take one time unit a
+    pass on a fake clock. Passes of ``skewed`` without the bright one measure a variance a quarter
+    of ``even``'s: it is then chosen, with a mean of 0.5."""
+
+    def __init__(self, rng):
+        self.rng, self.now, self.images = rng, 0.0, {"skewed": [], "even": []}
+        self.chosen, self.candidates, self.chooses, self.pilot_seconds = None, {"skewed": 0, "even": 1}, True, 0.0
+        self.light_sampler = self
+
+    def use(self, name):
+        self.current = name
+
+    def choose(self, measured):
+        self.chosen = min(measured, key=lambda n: measured[n]["pixel_variance"] * measured[n]["pass_seconds"])
+        return self.chosen
+
+    def should_stop(self):
+        return False
+
+    def render_pass(self, scene, integrator, seed, index, spp):
+        self.now += 1.0
+        noise = self.rng.standard_normal((4, 4, 3))
+        if self.current == "skewed":
+            img = 0.5 + 5.0 * (self.rng.random() < 0.1) + 0.5 * noise
+        else:
+            img = 1.0 + noise
+        self.images[self.current].append(img)
+        return img
+
+
+def _synthetic_pilots(monkeypatch, runs=3000, seconds=1000.0):
+    """-> per run (the pilot passes' weighted image mean P - W, the chosen's pilot passes' sum - their
+    count, the image weight W) over ``runs`` pilots of ``_Synthetic``."""
+    rng = np.random.default_rng(5)
+    out = []
+    for _ in range(runs):
+        fake = _Synthetic(rng)
+        monkeypatch.setattr(render, "render_pass", fake.render_pass)
+        monkeypatch.setattr(render, "_compiled_kernels", lambda: 0)
+        monkeypatch.setattr(render, "time", types.SimpleNamespace(perf_counter=lambda: fake.now))
+        acc = render.Accumulation()
+        render.choose(None, fake, 0, 1, seconds, acc, False, {"stop": None, "in_pass": False})
+        W = 0.0 if acc.pilot_weight is None else float(acc.pilot_weight.mean())
+        P = 0.0 if acc.pilot_total is None else float(acc.pilot_total[..., :3].mean())
+        kept = fake.images[acc.chosen]
+        out.append((P - W, (np.mean(kept) - 1.0) * len(kept) / seconds, W))
+    return np.array(out)
+
+
+def test_pilot_passes_in_the_image_keep_it_unbiased(monkeypatch):
+    """With weights fixed before each pass, E[sum w_t I_t] = E[W] x the mean (1 here), although the
+    choice is skewed; keeping the chosen candidate's pilot passes at the same weight (1 / budget) is
+    biased low, the negative control."""
+    est = _synthetic_pilots(monkeypatch)
+    assert np.mean(est[:, 2] > 0) > 0.5 and est[:, 2].max() < 0.5  # pilot passes joined most images
+    assert_unbiased(est[:, :1], [0.0], what="pilot passes in the image")
+    with pytest.raises(AssertionError, match="biased"):
+        assert_unbiased(est[:, 1:2], [0.0], what="the chosen's pilot passes")
+
+
+def test_image_mixes_pilot_and_passes():
+    """mean() = sum w_t I_t + (1 - W) x the passes' mean, per pixel; a pixel with no pass kept but the
+    pilot's is the pilot's weighted mean."""
+    acc = render.Accumulation()
+    acc.add_pilot(np.full((1, 2, 3), 2.0), 0.1, 1)
+    acc.add_pilot(np.full((1, 2, 3), 4.0), 0.2, 1)
+    assert np.allclose(acc.mean(), (0.2 + 0.8) / 0.3)
+    bad = np.full((1, 2, 3), 1.0)
+    bad[0, 1] = np.nan
+    acc.add(bad, 1, 0.0, 0)
+    assert np.allclose(acc.mean()[0, 0], 0.2 + 0.8 + 0.7 * 1.0) and np.allclose(acc.mean()[0, 1], 1.0 / 0.3)
+    assert acc.spp == 3 and acc.passes == 1 and acc.pilot_passes == 2 and acc.nonfinite == 1

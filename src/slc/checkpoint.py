@@ -2,7 +2,8 @@
 
 A checkpoint is an ``.npz``: the float64 running sum, the per-pixel kept-pass counts, passes,
 samples, seconds, the non-finite count, every pass seed used, each pass's image mean (for the
-pass swing), the sampler ``auto`` chose (a resumed render keeps it), and a fingerprint of each parameter that changes the image. It is written atomically
+pass swing), the sampler ``auto`` chose (a resumed render keeps it) with the weighted sum of its
+pilot passes that are in the image, and a fingerprint of each parameter that changes the image. It is written atomically
 (temporary file + rename), so a crash while writing leaves the previous checkpoint whole. Resuming
 from a checkpoint whose fingerprint differs is refused: the sum would mix two different images.
 
@@ -21,7 +22,7 @@ from slc import fileio, samplers, scenes
 from slc.errors import InputError
 from slc.render import Accumulation, pass_seed
 
-VERSION = 3  # 2: pass_means, the denoise parameter (AOV channels in the sum); 3: chosen
+VERSION = 4  # 2: pass_means, the denoise parameter (AOV channels in the sum); 3: chosen; 4: pilot passes
 
 #: Parameters that change the image, in the order a mismatch reports them: every sampler option
 #: declared (``samplers.all_options``) is one.
@@ -31,7 +32,7 @@ PARAMETERS = ("scene", "sampler", "width", "height", "max_depth", "rr_depth", "h
 
 #: What ``save`` writes and ``load`` needs.
 _ARRAYS = ("version", "fingerprint", "total", "good", "passes", "spp", "seconds", "nonfinite", "pass_seeds",
-           "pass_means", "chosen")
+           "pass_means", "chosen", "pilot_total", "pilot_weight", "pilot_passes")
 
 
 def scene_identity(arg):
@@ -61,7 +62,10 @@ def save(path, acc, fp):
     buf = io.BytesIO()
     np.savez(buf, version=VERSION, fingerprint=json.dumps(fp, sort_keys=True), total=acc.total, good=acc.good,
              passes=acc.passes, spp=acc.spp, seconds=acc.seconds, nonfinite=acc.nonfinite, pass_seeds=seeds,
-             pass_means=np.array(acc.pass_means, np.float64), chosen=acc.chosen or "")
+             pass_means=np.array(acc.pass_means, np.float64), chosen=acc.chosen or "",
+             pilot_total=np.zeros(0) if acc.pilot_total is None else acc.pilot_total,
+             pilot_weight=np.zeros(0) if acc.pilot_weight is None else acc.pilot_weight,
+             pilot_passes=acc.pilot_passes)
     fileio.write_bytes(path, buf.getvalue(), ".npz")
 
 
@@ -85,8 +89,15 @@ def load(path, fp):
     if not (passes > 0 and total.shape[:2] == (fp["height"], fp["width"]) == good.shape
             and np.all(np.isfinite(total)) and np.all(good <= passes) and d["pass_means"].shape == (passes,)):
         raise InputError(f"checkpoint {path} is corrupt (inconsistent sum, counts or size)")
+    pilot_total, pilot_weight = d["pilot_total"], d["pilot_weight"]
+    if pilot_total.size and not (pilot_total.shape == total.shape and pilot_weight.shape == good.shape
+                                 and np.all(np.isfinite(pilot_total)) and np.all((pilot_weight >= 0) & (pilot_weight < 1))):
+        raise InputError(f"checkpoint {path} is corrupt (inconsistent pilot passes)")
     if not np.array_equal(d["pass_seeds"], [pass_seed(fp["seed"], i) for i in range(passes)]):
         raise InputError(f"checkpoint {path} was written by a version of slc with other pass seeds")
     return Accumulation(total=total.astype(np.float64), good=good.astype(np.uint32), passes=passes,
                         spp=int(d["spp"]), seconds=float(d["seconds"]), nonfinite=int(d["nonfinite"]),
-                        pass_means=[float(m) for m in d["pass_means"]], chosen=str(d["chosen"]) or None)
+                        pass_means=[float(m) for m in d["pass_means"]], chosen=str(d["chosen"]) or None,
+                        pilot_total=pilot_total.astype(np.float64) if pilot_total.size else None,
+                        pilot_weight=pilot_weight.astype(np.float64) if pilot_total.size else None,
+                        pilot_passes=int(d["pilot_passes"]))

@@ -64,15 +64,23 @@ class Accumulation:
     workers: dict = field(default_factory=dict)  # passes per Dask worker in this run (not checkpointed)
     interrupted: Optional[str] = None        # signal name when a signal ended the run
     chosen: Optional[str] = None             # the sampler ``auto`` chose for these passes (checkpointed)
+    pilot_total: Optional[np.ndarray] = None   # (H, W, C) sum of w_t x pilot pass t in the image (``add_pilot``)
+    pilot_weight: Optional[np.ndarray] = None  # (H, W) sum of w_t over the pilot passes kept per pixel
+    pilot_passes: int = 0                      # pilot passes in the image (not in ``passes``: no pass index)
 
-    def add(self, img: np.ndarray, spp: int, seconds: float, compiled: int) -> None:
+    def _kept(self, img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(the pass with its non-finite pixels zeroed, the mask of its finite pixels)."""
         img = np.asarray(img, np.float64)
         ok = np.all(np.isfinite(img), axis=-1)
-        if self.total is None:
-            self.total, self.good = np.zeros_like(img), np.zeros(ok.shape, np.uint32)
         if not ok.all():
             self.nonfinite += int(np.count_nonzero(~ok))
             img = np.where(ok[..., None], img, 0.0)
+        return img, ok
+
+    def add(self, img: np.ndarray, spp: int, seconds: float, compiled: int) -> None:
+        img, ok = self._kept(img)
+        if self.total is None:
+            self.total, self.good = np.zeros_like(img), np.zeros(ok.shape, np.uint32)
         self.total += img
         self.good += ok
         self.passes += 1
@@ -96,8 +104,28 @@ class Accumulation:
         self.kernels_compiled += block.kernels_compiled
         self.pass_means += block.pass_means
 
+    def add_pilot(self, img: np.ndarray, weight: float, spp: int) -> None:
+        """A pilot pass in the image with ``weight``, fixed before the pass was rendered (``choose``)."""
+        img, ok = self._kept(img)
+        if self.pilot_total is None:
+            self.pilot_total, self.pilot_weight = np.zeros_like(img), np.zeros(ok.shape, np.float64)
+        self.pilot_total += weight * img
+        self.pilot_weight += weight * ok
+        self.pilot_passes += 1
+        self.spp += spp
+
     def mean(self) -> np.ndarray:
-        return self.total / np.maximum(self.good, 1)[..., None]
+        """The image: the mean of the passes, or with pilot passes (weights w_t, W = sum w_t per
+        pixel) sum_t w_t I_t + (1 - W) x the mean of the passes; a pixel that no pass but the
+        pilot's kept (an interrupted pilot) is their weighted mean."""
+        if self.pilot_total is None:
+            return self.total / np.maximum(self.good, 1)[..., None]
+        W = self.pilot_weight[..., None]
+        alone = self.pilot_total / np.maximum(W, 1e-300)
+        if self.total is None:
+            return alone
+        return np.where(self.good[..., None] > 0,
+                        self.pilot_total + (1.0 - W) * self.total / np.maximum(self.good, 1)[..., None], alone)
 
     def pass_mean_rel_std(self) -> Optional[float]:
         """s(m) / |mean(m)| over the recorded pass means m_p; None below two passes or at mean 0."""
@@ -193,6 +221,7 @@ class _Pilot:
     def __init__(self):
         self.s1 = self.s2 = 0.0
         self.times, self.compiled = [], []
+        self.weights = []  # the image's weight of each pass (0: not in the image)
 
     def add(self, img: np.ndarray, seconds: float, compiled: int) -> None:
         img = np.where(np.isfinite(img), np.asarray(img, np.float64), 0.0)
@@ -208,6 +237,10 @@ class _Pilot:
         """What these passes would have cost with every kernel compiled already."""
         return len(self.times) * self.pass_seconds()
 
+    def spent_seconds(self) -> float:
+        """``warm_seconds`` of the passes that are not in the image: what the pilot costs the image."""
+        return sum(w == 0 for w in self.weights) * self.pass_seconds()
+
     def pixel_variance(self) -> float:
         return metrics.pass_variance(self.s1, self.s2, len(self.times))
 
@@ -215,7 +248,9 @@ class _Pilot:
         """What the sampler's ``choose`` gets (it adds the rmse@1s)."""
         return {"pixel_variance": self.pixel_variance(), "pass_seconds": self.pass_seconds(),
                 "passes": len(self.times), "seconds": float(sum(self.times)),
-                "compiling_passes": sum(1 for k in self.compiled if k)}
+                "compiling_passes": sum(1 for k in self.compiled if k),
+                "passes_in_image": sum(w > 0 for w in self.weights), "image_weight": float(sum(self.weights)),
+                "image_weight_sq": float(sum(w * w for w in self.weights))}
 
 
 def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_per_pass: int,
@@ -225,13 +260,20 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
     A resumed accumulation keeps the choice it was rendered with, a sampler that has chosen keeps
     its choice. Otherwise the candidates render pilot passes in turn (indices from ``PILOT_INDEX``,
     whose seeds the image's passes never use): MIN_PILOT_PASSES each for a ``seconds`` budget,
-    PILOT_PASSES each for a number of samples. With a budget, while the pilot's passes at their
-    compiled-kernel times (compilation is a cost of any render) sum to less than ``PILOT_SHARE *
-    seconds``, the candidates whose rmse@1s is within ``CONTENTION`` times the best so far render
-    one more pass each (at most MAX_PILOT_PASSES): a rare bright path that a few passes
-    miss makes a sampler look better than it is, so the close calls get the passes. Each one's pixel
-    variance and median pass time (passes that compiled kernels left out, where others remain) go to
-    the sampler's ``choose``."""
+    PILOT_PASSES each for a number of samples. With a budget, while the pilot's passes that are not
+    in the image, at their compiled-kernel times (compilation is a cost of any render), sum to less
+    than ``PILOT_SHARE * seconds`` (and the pilot has taken less than half the budget), the
+    candidates whose rmse@1s is within ``CONTENTION`` times the best so far render one more pass
+    each (at most MAX_PILOT_PASSES): a rare bright path that a few passes miss makes a sampler look
+    better than it is, so the close calls get the passes. Each one's pixel variance and median pass
+    time (passes that compiled kernels left out, where others remain) go to the sampler's ``choose``.
+
+    Those later passes join the image (``Accumulation.add_pilot``) when, by the passes before them,
+    their candidate is the best so far or has a variance per pass no larger than the best's (at a
+    main pass's weight it can only lower the image's variance): each with weight w = 1 / (the image
+    passes expected: those in it so far and the rest of the budget at the best's pass time), fixed
+    before the pass is rendered, so E[w I] = E[w] E[I] and the image stays unbiased whatever
+    was chosen."""
     ls = integrator.light_sampler
     if not getattr(ls, "chooses", False):  # None, or a sampler that does not choose
         return 0.0
@@ -244,8 +286,9 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
     t_start, names = time.perf_counter(), list(ls.candidates)
     pilots = {n: _Pilot() for n in names}
     bar = tqdm(desc="pilot", unit="pass", leave=False, disable=not progress)
+    placed = [0.0]  # the image's weight given to pilot passes so far
 
-    def one_pass(name):
+    def one_pass(name, weight):
         ls.use(name)
         p = pilots[name]
         t = time.perf_counter()
@@ -255,16 +298,33 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
         stop["in_pass"] = False
         if not integrator.should_stop():
             p.add(img, time.perf_counter() - t, _compiled_kernels())
+            p.weights.append(weight)
+            if weight > 0:
+                acc.add_pilot(img, weight, spp_per_pass)
+                placed[0] += weight
             bar.update(1)
 
+    def weight(name, est):
+        """The image's weight of ``name``'s next pass, from the passes so far (``est``: None before
+        every candidate has its first passes, or without a budget)."""
+        if est is None:
+            return 0.0
+        best = min(est, key=est.get)
+        if name != best and pilots[name].pixel_variance() > pilots[best].pixel_variance():
+            return 0.0
+        left = max(seconds - (time.perf_counter() - t_start), 0.0)
+        expected = acc.pilot_passes + 1 + left / max(pilots[best].pass_seconds(), 1e-9)
+        return min(1.0 / expected, (1.0 - placed[0]) / 2)  # the passes after the pilot keep a weight
+
     first = MIN_PILOT_PASSES if seconds is not None else PILOT_PASSES
-    turn = names
+    turn, est = names, None
     while stop["stop"] is None and len(turn) > 1:
         for name in turn:  # round robin, so that the shared machine's load changes hit all alike
-            one_pass(name)
+            one_pass(name, weight(name, est))
         if min(len(p.times) for p in pilots.values()) < first:
             continue
-        if seconds is None or sum(p.warm_seconds() for p in pilots.values()) >= PILOT_SHARE * seconds:
+        if (seconds is None or sum(p.spent_seconds() for p in pilots.values()) >= PILOT_SHARE * seconds
+                or time.perf_counter() - t_start >= seconds / 2):
             break
         est = {n: metrics.rmse_at_1s(p.pixel_variance(), p.pass_seconds()) for n, p in pilots.items()}
         turn = [n for n in names if est[n] <= CONTENTION * min(est.values()) and len(pilots[n].times) < MAX_PILOT_PASSES]

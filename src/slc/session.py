@@ -173,6 +173,7 @@ class Job:
         mean = acc.mean().reshape(-1, acc.mean().shape[-1]).mean(axis=0)
         return {
             "scene": c.scene, "sampler": sampler_name, "spp": acc.spp, "passes": acc.passes,
+            "pilot_passes_in_image": acc.pilot_passes,
             "seconds": acc.seconds, "width": w, "height": h, "lights": self.lights.num_lights,
             "mean_rgb": [float(v) for v in mean[:3]],
             "light_set": self.lights.summary(),

@@ -8,12 +8,15 @@ render, every candidate c renders a few pilot passes (``slc.render.choose``), an
     e_c = (mean over pixels of the variance of one pass) * (seconds per pass)
 
 is its squared RMSE after one second (rmse@1s^2, the equal-time error of an unbiased sampler).
-``auto`` then *is* the candidate of least e_c for every pass of the image. The pilot passes are not
-part of the image: the choice depends on their spread, and with a skewed estimator (a rare bright
-path) a low spread goes with a low mean, so keeping the chosen sampler's pilot passes would bias
-the image low. Without them the image is exactly the chosen sampler's render with the same seed
-(unbiased, as every candidate is), and the pilot costs a bounded share of the time
-(``slc.render.PILOT_SHARE``) or a fixed number of passes (``PILOT_PASSES`` for ``--spp``).
+``auto`` then *is* the candidate of least e_c for every later pass of the image. The first pilot
+passes are not part of the image: the choice depends on their spread, and with a skewed estimator
+(a rare bright path) a low spread goes with a low mean, so keeping the chosen sampler's pilot
+passes would bias the image low. With a time budget the pilot's later passes join the image with
+weights fixed before each pass from the passes before it (``slc.render.choose``), and the passes of
+the choice weigh the rest, 1 - W: every candidate is unbiased and no weight depends on the pass it
+weighs, so neither does the image's expectation. The pilot costs the image a bounded share of the
+time (its passes not in the image, ``slc.render.PILOT_SHARE``) or a fixed number of passes
+(``PILOT_PASSES`` for ``--spp``).
 """
 import argparse
 
