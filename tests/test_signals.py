@@ -13,7 +13,7 @@ import pytest
 from slc import fileio
 from ckpt_helpers import passes_in
 
-ARGS = ["render", "tiny", "--res", "8x8", "--max-depth", "2", "--quiet", "--checkpoint-every", "1"]
+ARGS = ["render", "tiny", "--res", "8x8", "--max-depth", "2", "--sampler", "slc", "--quiet", "--checkpoint-every", "1"]
 
 
 def start(out):
