@@ -233,12 +233,9 @@ class _Pilot:
         """The median time of a pass that compiled no kernel (of all passes, if each one did)."""
         return float(np.median([t for t, k in zip(self.times, self.compiled) if k == 0] or self.times))
 
-    def warm_seconds(self) -> float:
-        """What these passes would have cost with every kernel compiled already."""
-        return len(self.times) * self.pass_seconds()
-
     def spent_seconds(self) -> float:
-        """``warm_seconds`` of the passes that are not in the image: what the pilot costs the image."""
+        """What the passes that are not in the image would have cost with every kernel compiled
+        already: what the pilot costs the image."""
         return sum(w == 0 for w in self.weights) * self.pass_seconds()
 
     def pixel_variance(self) -> float:
