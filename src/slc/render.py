@@ -283,7 +283,6 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
     t_start, names = time.perf_counter(), list(ls.candidates)
     pilots = {n: _Pilot() for n in names}
     bar = tqdm(desc="pilot", unit="pass", leave=False, disable=not progress)
-    placed = [0.0]  # the image's weight given to pilot passes so far
 
     def one_pass(name, weight):
         ls.use(name)
@@ -298,32 +297,33 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
             p.weights.append(weight)
             if weight > 0:
                 acc.add_pilot(img, weight, spp_per_pass)
-                placed[0] += weight
             bar.update(1)
 
-    def weight(name, est):
-        """The image's weight of ``name``'s next pass, from the passes so far (``est``: None before
-        every candidate has its first passes, or without a budget)."""
+    def weight(name, var, est):
+        """The image's weight of ``name``'s next pass, from the pixel variances and rmse@1s of the
+        rounds so far (None before every candidate has its first passes, or without a budget)."""
         if est is None:
             return 0.0
         best = min(est, key=est.get)
-        if name != best and pilots[name].pixel_variance() > pilots[best].pixel_variance():
+        if name != best and var[name] > var[best]:
             return 0.0
+        placed = sum(sum(p.weights) for p in pilots.values())
         left = max(seconds - (time.perf_counter() - t_start), 0.0)
         expected = acc.pilot_passes + 1 + left / max(pilots[best].pass_seconds(), 1e-9)
-        return min(1.0 / expected, (1.0 - placed[0]) / 2)  # the passes after the pilot keep a weight
+        return min(1.0 / expected, (1.0 - placed) / 2)  # the passes after the pilot keep a weight
 
     first = MIN_PILOT_PASSES if seconds is not None else PILOT_PASSES
-    turn, est = names, None
+    turn, var, est = names, None, None
     while stop["stop"] is None and len(turn) > 1:
         for name in turn:  # round robin, so that the shared machine's load changes hit all alike
-            one_pass(name, weight(name, est))
+            one_pass(name, weight(name, var, est))
         if min(len(p.times) for p in pilots.values()) < first:
             continue
         if (seconds is None or sum(p.spent_seconds() for p in pilots.values()) >= PILOT_SHARE * seconds
                 or time.perf_counter() - t_start >= seconds / 2):
             break
-        est = {n: metrics.rmse_at_1s(p.pixel_variance(), p.pass_seconds()) for n, p in pilots.items()}
+        var = {n: p.pixel_variance() for n, p in pilots.items()}
+        est = {n: metrics.rmse_at_1s(var[n], p.pass_seconds()) for n, p in pilots.items()}
         turn = [n for n in names if est[n] <= CONTENTION * min(est.values()) and len(pilots[n].times) < MAX_PILOT_PASSES]
     bar.close()
     ls.pilot_seconds = time.perf_counter() - t_start
