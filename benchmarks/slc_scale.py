@@ -11,7 +11,8 @@ Samplers of one N run back to back, so compare ratios within one N of one run.
 ``--tree-build``: instead, the sphere tree build alone at each N, on the inputs slc's sampler gives
 it (live lights' centres, bounding radii, normal cones; 1 set), in the ``room`` and in
 ``zoo-scale-3`` (10^6 lights): CPU seconds of ``--repeats`` builds (a shared machine's load inflates
-wall time more) and the build's peak numpy memory above what it keeps (tracemalloc).
+wall time more) and the build's peak numpy memory above what it keeps (tracemalloc), for each of
+``--splits`` (whatever the light count).
 
     python benchmarks/slc_scale.py --lights 10000,100000,1000000 --samplers uniform bvh slc slc:sets=16 \
         --out benchmarks/results/slc_scale.json
@@ -64,20 +65,26 @@ def worker(spec, n, res, depth, spp, passes, seed):
             "ms_per_pass": float(np.median(ms[2:])), "cpu_ms_per_pass": float(np.median(cpu[2:])), "pass_ms": ms}
 
 
-def tree_build(name, lights, repeats):
+def tree_build(name, scene, lights, repeats, split):
     """CPU seconds of ``repeats`` sphere tree builds over ``lights`` (a LightSet) as ``SLCSampler``
-    builds it, and the build's transient numpy memory."""
+    builds it (its auto-tolerance ranges; ``split``: cost, or morton as above COST_SPLIT_LIGHTS
+    lights), and the build's transient numpy memory."""
     import tracemalloc
 
     import numpy as np
 
+    from slc import sphere_tree
     from slc.light_bounds import light_bounds
+    from slc.samplers.slc import calibrated_ranges, pilot_points
     from slc.sphere_tree import SphereTree
 
     cones = light_bounds(lights)
     live = np.nonzero(lights.np_intensity > 0)[0].astype(np.uint32)
     args = (lights.np_center, live)
-    kw = {"radii": lights.np_radius, "normals": cones.axis, "cone_angles": cones.theta_o}
+    kw = {"radii": lights.np_radius, "normals": cones.axis, "cone_angles": cones.theta_o,
+          "ranges": calibrated_ranges(lights, "auto", pilot=pilot_points(scene))[1]}
+    limit = sphere_tree.COST_SPLIT_LIGHTS
+    sphere_tree.COST_SPLIT_LIGHTS = {"cost": 1 << 62, "morton": 0}[split]
     cpu = []
     for _ in range(repeats):
         t = time.process_time()
@@ -88,13 +95,14 @@ def tree_build(name, lights, repeats):
     kept, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     del tree
-    return {"scene": name, "lights": len(live), "cpu_seconds": [round(c, 3) for c in cpu],
+    sphere_tree.COST_SPLIT_LIGHTS = limit
+    return {"scene": name, "lights": len(live), "split": split, "cpu_seconds": [round(c, 3) for c in cpu],
             "cpu_seconds_best": round(min(cpu), 3), "cpu_seconds_median": round(float(np.median(cpu)), 3),
             "numpy_peak_mb": round(peak / 2 ** 20, 1), "numpy_kept_mb": round(kept / 2 ** 20, 1),
             "load_average": os.getloadavg()[0]}
 
 
-def tree_builds(counts, res, seed, repeats, out):
+def tree_builds(counts, res, seed, repeats, out, splits):
     from slc import scenes
     from slc.backend import mi
     from slc.lights import LightSet
@@ -103,10 +111,12 @@ def tree_builds(counts, res, seed, repeats, out):
     rows = []
     for name, load in [*((f"room-{n}", lambda n=n: mi.load_dict(room(n, res=res, seed=seed))) for n in counts),
                        ("zoo-scale-3", lambda: scenes.load("zoo-scale-3", res))]:
-        row = tree_build(name, LightSet(load()), repeats)
-        rows.append(row)
-        print(f"{name:14s} {row['lights']:9d} lights  build CPU s {row['cpu_seconds']}  "
-              f"numpy peak {row['numpy_peak_mb']:.0f} MB (keeps {row['numpy_kept_mb']:.0f})", flush=True)
+        scene = load()
+        for split in splits:
+            row = tree_build(name, scene, LightSet(scene), repeats, split)
+            rows.append(row)
+            print(f"{name:14s} {row['lights']:9d} lights  {split:6s} build CPU s {row['cpu_seconds']}  "
+                  f"numpy peak {row['numpy_peak_mb']:.0f} MB (keeps {row['numpy_kept_mb']:.0f})", flush=True)
     with open(out, "w") as f:
         json.dump({"res": list(res), "seed": seed, "repeats": repeats, "rows": rows}, f, indent=1)
 
@@ -123,13 +133,15 @@ def main():
     ap.add_argument("--out", default="benchmarks/results/slc_scale.json")
     ap.add_argument("--tree-build", action="store_true", help="time the sphere tree build alone (module docstring)")
     ap.add_argument("--repeats", type=int, default=5, help="--tree-build: builds per scene")
+    ap.add_argument("--splits", default="morton", help="--tree-build: the tree's splits, comma-separated, of "
+                    "cost (trees of up to 2^15 lights) and morton (larger ones; default: %(default)s)")
     ap.add_argument("--worker", nargs=2, metavar=("SAMPLER", "N"), help=argparse.SUPPRESS)
     a = ap.parse_args()
     res = tuple(map(int, a.res.split("x")))
     if not a.worker:  # before the runs, not after them
         os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
     if a.tree_build:
-        tree_builds([int(n) for n in a.lights.split(",")], res, a.seed, a.repeats, a.out)
+        tree_builds([int(n) for n in a.lights.split(",")], res, a.seed, a.repeats, a.out, a.splits.split(","))
         return
     if a.worker:
         row = worker(a.worker[0], int(a.worker[1]), res, a.max_depth, a.spp, a.passes, a.seed)

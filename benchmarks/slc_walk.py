@@ -4,6 +4,9 @@ For each scene and ``--xi`` mode: the walk (survivors into the default reservoir
 ``--points`` camera first hits, timed as the median of ``--reps`` runs after one that compiles;
 nodes whose bound was computed per point (mean, p95), survivors per point, points with none.
 With ``--passes``, also the median time of a whole path-traced pass per mode and for uniform.
+With ``--splits cost,morton``, each mode's walk over a tree split both ways (``sphere_tree.cost_splits``,
+and the highest differing Morton bit that trees above ``COST_SPLIT_LIGHTS`` lights use); node and
+survivor counts are means over every repetition's ranges.
 With ``--offsets``, the default sampler's walk with its node records placed at those byte offsets
 from a 64-byte boundary, interleaved (a record that straddles two cache lines costs a walk dearly).
 Modes alternate within every repetition, so a change of machine load hits each alike; compare
@@ -17,7 +20,7 @@ import time
 import numpy as np
 
 from slc import integrators  # noqa: F401
-from slc import fileio, samplers, scenes
+from slc import fileio, samplers, scenes, sphere_tree
 from slc.backend import dr, mi
 from slc.lights import LightSet
 from slc.render import pass_seed
@@ -28,7 +31,7 @@ def measure(scene, ls, points, reps):
     pts = pilot_points(scene, points)
     x = mi.Point3f(*(mi.Float(pts[:, i].astype(np.float32)) for i in range(3)))
     smp = mi.load_dict({"type": "independent"})
-    times = []
+    times, n, s = [], [], []
     for r in range(reps + 1):
         ls.begin_pass(0, r)
         smp.seed(dr.opaque(mi.UInt32, r), len(pts))  # opaque: a literal seed would recompile the walk
@@ -39,9 +42,11 @@ def measure(scene, ls, points, reps):
         dr.sync_thread()
         if r:
             times.append(time.perf_counter() - t0)
-    n, s = np.array(visited), np.array(state[0])
+        n.append(np.array(visited))
+        s.append(np.array(state[0]))
+    n, s = np.concatenate(n), np.concatenate(s)  # over every pass's ranges
     return {"points": len(pts), "walk_ms": 1000 * float(np.median(times)),
-            "ns_per_node": 1e9 * float(np.median(times)) / max(1.0, float(n.sum())),
+            "ns_per_node": 1e9 * float(np.median(times)) / max(1.0, float(n.sum()) / (reps + 1)),
             "nodes_mean": float(n.mean()), "nodes_p95": float(np.percentile(n, 95)),
             "survivors_mean": float(s.mean()), "survivors_zero_fraction": float(np.mean(s == 0))}
 
@@ -109,6 +114,8 @@ def main():
     ap.add_argument("--offsets", default="",
                     help="also time the default walk with its node records at these byte offsets from a 64-byte "
                          "boundary, comma-separated (for example 0,16,32,48)")
+    ap.add_argument("--splits", default="cost", help="tree splits to walk, comma-separated, of cost, morton "
+                    "(default: cost, what trees of up to 2^15 lights use)")
     ap.add_argument("--out", default="benchmarks/results/slc_walk.json")
     a = ap.parse_args()
     res = tuple(map(int, a.res.split("x")))
@@ -116,13 +123,18 @@ def main():
     for name in a.scenes.split(","):
         scene = scenes.load(name, res)
         lights = LightSet(scene)
-        for xi in a.xi.split(","):
-            ls = samplers.make("slc", lights, scene=scene, xi=xi)
-            row = {"scene": name, "lights": lights.num_lights, "xi": xi, **measure(scene, ls, a.points, a.reps)}
-            print(f"{name:13s} {xi:13s} {row['walk_ms']:8.2f} ms  {row['ns_per_node']:6.1f} ns/node"
-                  f"  nodes {row['nodes_mean']:6.1f} (p95 {row['nodes_p95']:.0f})  surv {row['survivors_mean']:.2f}",
-                  flush=True)
-            rows.append(row)
+        limit = sphere_tree.COST_SPLIT_LIGHTS
+        for split in a.splits.split(","):
+            sphere_tree.COST_SPLIT_LIGHTS = {"cost": limit, "morton": 0}[split]
+            for xi in a.xi.split(","):
+                ls = samplers.make("slc", lights, scene=scene, xi=xi)
+                row = {"scene": name, "lights": lights.num_lights, "xi": xi, "split": split,
+                       **measure(scene, ls, a.points, a.reps)}
+                print(f"{name:13s} {xi:13s} {split:6s} {row['walk_ms']:8.2f} ms  {row['ns_per_node']:6.1f} ns/node"
+                      f"  nodes {row['nodes_mean']:6.1f} (p95 {row['nodes_p95']:.0f})  surv {row['survivors_mean']:.2f}",
+                      flush=True)
+                rows.append(row)
+        sphere_tree.COST_SPLIT_LIGHTS = limit
         if a.offsets:
             ms = offset_times(scene, samplers.make("slc", lights, scene=scene), a.points, a.reps,
                               [int(o) for o in a.offsets.split(",")])

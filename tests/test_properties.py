@@ -11,7 +11,7 @@ from hypothesis.extra import numpy as hnp
 
 from test_sphere_tree import brute_survivors, tree_survivors
 
-from slc import ranges
+from slc import ranges, sphere_tree
 from slc.backend import mi
 from slc.sphere_tree import NO_LIGHT, SphereTree, morton_codes
 
@@ -210,9 +210,16 @@ def light_sets(draw, max_lights=48):
 @given(lights=light_sets(max_lights=200))
 def test_tree_topology(lights):
     """Preorder layout of 2n - 1 nodes: left child i + 1, ``skip`` past the subtree, each light in
-    exactly one leaf, leaves in Morton order."""
+    exactly one leaf; with Morton splits (trees above COST_SPLIT_LIGHTS lights) leaves in Morton order."""
     c = lights[0]
-    tree = SphereTree(c)
+    for morton in (False, True):
+        with pytest.MonkeyPatch.context() as mp:
+            if morton:
+                mp.setattr(sphere_tree, "COST_SPLIT_LIGHTS", 0)
+            _check_topology(SphereTree(c), c, morton)
+
+
+def _check_topology(tree, c, morton):
     n, M = len(c), tree.num_nodes
     assert M == 2 * n - 1
     leaf, skip = tree.np_light, tree.np_skip.astype(np.int64)
@@ -224,8 +231,9 @@ def test_tree_topology(lights):
         assert tree.np_depth[i + 1] == tree.np_depth[right] == tree.np_depth[i] + 1
     for i in np.nonzero(leaf != NO_LIGHT)[0]:
         assert skip[i] == i + 1
-    codes = morton_codes(c)[leaf[leaf != NO_LIGHT]]
-    assert np.all(np.diff(codes.astype(np.int64)) >= 0)
+    if morton:
+        codes = morton_codes(c)[leaf[leaf != NO_LIGHT]]
+        assert np.all(np.diff(codes.astype(np.int64)) >= 0)
 
 
 def _walk_points(c, bounds, rng_r, rng):

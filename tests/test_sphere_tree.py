@@ -3,7 +3,7 @@ with and without the orientation test."""
 import numpy as np
 import pytest
 
-from slc import ranges
+from slc import ranges, sphere_tree
 from slc.backend import dr, mi
 from slc.sphere_tree import SphereTree, faces_away, in_range
 
@@ -298,32 +298,58 @@ def test_lights_culled_by_orientation_cannot_light_the_point():
     assert np.all(np.sum((x[p] - c[li]) * nrm[li], axis=1) + b[li] < 0)
 
 
-def reference_build(centers, lights, radii, normals, cone_angles):
-    """The build spelled out one node at a time (recursive, preorder), the same float arithmetic:
+def reference_split(p, reach, rt):
+    """``cost_splits`` for one node, spelled out: -> the right side (bool per light), or None."""
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    cands = [p[:, a] >= 0.5 * (lo[a] + hi[a]) for a in range(3)]
+    if rt is not None:
+        cands.append(rt >= np.sqrt(rt.min() * rt.max()))
+    best, choice = np.inf, None
+    for right in cands:
+        if right.all() or not right.any():
+            continue
+        cost = 0.0
+        for side in (~right, right):
+            e = p[side].max(axis=0) - p[side].min(axis=0)
+            h = 0.5 * np.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            cost = cost + side.sum() * (h + reach[side].max()) * (h + reach[side].max())
+        if cost < best:
+            best, choice = cost, right
+    return choice
+
+
+def reference_build(centers, lights, radii, normals, cone_angles, ranges=None, cost=True):
+    """The build spelled out one node at a time (recursive, preorder), the same float arithmetic
+    (``cost``: split by ``reference_split``, else at the highest differing Morton bit):
     -> (topology (light, skip, parent, depth) per node, 8-word record per node, {inner node:
     (front, reach, pad)} of the refit)."""
     from slc.sphere_tree import _ABS, _COORD, _REL, NO_LIGHT, ONE_SIDED, SKIP, _length, _up32, morton_codes
     order = np.argsort(morton_codes(centers[lights]), kind="stable")
     codes, lights = morton_codes(centers[lights])[order], lights[order]
+    reach = radii[lights] + (0.0 if ranges is None else np.sqrt(2) * ranges[lights])
     f32 = lambda a: np.float32(a).astype(np.float64)  # noqa: E731
     topo, kids, box = [], {}, {}
 
-    def build(lo, hi, depth, parent):
+    def build(seq, depth, parent):  # seq: positions in Morton order, each side kept in that order
         i = len(topo)
         topo.append([NO_LIGHT, 0, parent, depth])
-        if hi - lo == 1:
-            topo[i][0], topo[i][1] = lights[lo], i + 1
-            box[i] = (centers[lights[lo]], centers[lights[lo]])
+        if len(seq) == 1:
+            topo[i][0], topo[i][1] = lights[seq[0]], i + 1
+            box[i] = (centers[lights[seq[0]]], centers[lights[seq[0]]])
             return i
-        a, b = int(codes[lo]), int(codes[hi - 1])
-        bit = (a ^ b).bit_length() - 1
-        mid = (lo + hi) // 2 if a == b else lo + next(j for j in range(hi - lo) if int(codes[lo + j]) >> bit & 1)
-        kids[i] = (build(lo, mid, depth + 1, i), build(mid, hi, depth + 1, i))
+        right = reference_split(centers[lights[seq]], reach[seq], None if ranges is None else ranges[lights[seq]]) \
+            if cost else None
+        if right is None:  # no candidate divides it: the highest differing Morton bit
+            a, b = int(codes[seq[0]]), int(codes[seq[-1]])
+            bit = (a ^ b).bit_length() - 1
+            right = np.arange(len(seq)) >= (len(seq) // 2 if a == b else
+                                            next(j for j in range(len(seq)) if int(codes[seq[j]]) >> bit & 1))
+        kids[i] = (build(seq[~right], depth + 1, i), build(seq[right], depth + 1, i))
         topo[i][1] = len(topo)
         box[i] = tuple(f(box[kids[i][0]][k], box[kids[i][1]][k]) for k, f in enumerate((np.minimum, np.maximum)))
         return i
 
-    build(0, len(lights), 0, 0)
+    build(np.arange(len(lights)), 0, 0)
     M = len(topo)
     center = [f32(0.5 * (box[i][0] + box[i][1])) for i in range(M)]
     G, axis, flag = np.zeros(M), np.zeros((M, 3)), np.zeros(M)  # inner nodes: zeros
@@ -358,10 +384,13 @@ def reference_build(centers, lights, radii, normals, cone_angles):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_build_equals_a_node_by_node_reference(seed):
+@pytest.mark.parametrize("cost", [True, False])
+def test_build_equals_a_node_by_node_reference(seed, cost, monkeypatch):
     """The vectorised build (level by level, in level order) gives the reference's tree bit for
     bit: topology, node records, each inner node's refit front (cut where it is all leaves), reach
-    and pad, leaf_of."""
+    and pad, leaf_of; with cost splits, and with Morton splits (the build of large trees)."""
+    if not cost:
+        monkeypatch.setattr(sphere_tree, "COST_SPLIT_LIGHTS", 0)
     rng = np.random.default_rng(seed)
     n = [1, 2, 37, 300][seed]
     c = rng.uniform(-5, 5, (n, 3)) * 10.0 ** rng.uniform(-2, 3)
@@ -369,8 +398,9 @@ def test_build_equals_a_node_by_node_reference(seed):
     c, b, nrm, cone = c, rng.uniform(0, 0.2, n), *_facing_lights(n, rng, 0.5)[2:]
     angles = np.where(cone < 0, np.pi, 0.0)
     live = np.sort(rng.choice(n, max(1, n - n // 5), replace=False))
-    tree = SphereTree(c, live, radii=b, normals=nrm, cone_angles=angles)
-    topo, static, refit = reference_build(c, live, b, nrm, angles)
+    r_t = None if seed % 2 else rng.uniform(0.01, 1.0, n) ** 3  # the ranges' split too
+    tree = SphereTree(c, live, radii=b, normals=nrm, cone_angles=angles, ranges=r_t)
+    topo, static, refit = reference_build(c, live, b, nrm, angles, r_t, cost)
     assert np.array_equal(np.stack([tree.np_light, tree.np_skip, tree.np_parent, tree.np_depth], 1), topo)
     assert np.array_equal(np.array(tree.node_record).reshape(-1, 8).view(np.uint32), static.view(np.uint32))
     got = {}

@@ -78,8 +78,9 @@ def _build_parser():
     p.add_argument("--sampler", choices=sorted(SAMPLERS), default="auto",
                    help="light sampler for next-event estimation (slc: stochastic light culling; auto: pilot "
                         "passes of each of --candidates measure its error per second, and the best renders the "
-                        "image; with --time the pilot's later passes join the image, and those that do not take at most 5%% of "
-                        "it; with --spp 4 passes per candidate, not in the image)")
+                        "image; with --time every candidate's passes from the third on join the image at inverse-variance "
+                        "weights, and those not in it or less precise than the best's take at most 5%% of the time; "
+                        "with --spp 4 passes per candidate, not in the image)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--spp", type=A.positive_int, default=None, help="samples per pixel (default 16 when --time is not given)")
     g.add_argument("--time", type=A.positive_float, default=None, help="render for this many seconds instead of --spp")

@@ -222,6 +222,7 @@ class _Pilot:
         self.s1 = self.s2 = 0.0
         self.times, self.compiled = [], []
         self.weights = []  # the image's weight of each pass (0: not in the image)
+        self.units = []  # and its precision in passes of the best candidate then (``choose``; 0: not in it)
 
     def add(self, img: np.ndarray, seconds: float, compiled: int) -> None:
         img = np.where(np.isfinite(img), np.asarray(img, np.float64), 0.0)
@@ -234,9 +235,9 @@ class _Pilot:
         return float(np.median([t for t, k in zip(self.times, self.compiled) if k == 0] or self.times))
 
     def spent_seconds(self) -> float:
-        """What the passes that are not in the image would have cost with every kernel compiled
-        already: what the pilot costs the image."""
-        return sum(w == 0 for w in self.weights) * self.pass_seconds()
+        """What the passes that are not in the image at a full pass's precision (u < 1) would have
+        cost with every kernel compiled already: what the pilot costs the image (at most)."""
+        return sum(u < 1 for u in self.units) * self.pass_seconds()
 
     def pixel_variance(self) -> float:
         return metrics.pass_variance(self.s1, self.s2, len(self.times))
@@ -265,12 +266,13 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
     better than it is, so the close calls get the passes. Each one's pixel variance and median pass
     time (passes that compiled kernels left out, where others remain) go to the sampler's ``choose``.
 
-    Those later passes join the image (``Accumulation.add_pilot``) when, by the passes before them,
-    their candidate is the best so far or has a variance per pass no larger than the best's (at a
-    main pass's weight it can only lower the image's variance): each with weight w = 1 / (the image
-    passes expected: those in it so far and the rest of the budget at the best's pass time), fixed
-    before the pass is rendered, so E[w I] = E[w] E[I] and the image stays unbiased whatever
-    was chosen."""
+    With a budget, the pilot passes from every candidate's third on join the image
+    (``Accumulation.add_pilot``), each weighted by its precision u = min(1, v_best / v_c) in passes
+    of the best so far (v: pixel variance per pass, by the passes before it): w = u / (the image's
+    expected passes, counted by their u: those in it so far and the rest of the budget at the
+    best's pass time), an inverse-variance weight fixed before the pass is rendered, so
+    E[w I] = E[w] E[I] and the image stays unbiased whatever was chosen. Passes of u < 1 count
+    towards the pilot's share (they are worth less than their time)."""
     ls = integrator.light_sampler
     if not getattr(ls, "chooses", False):  # None, or a sampler that does not choose
         return 0.0
@@ -284,7 +286,7 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
     pilots = {n: _Pilot() for n in names}
     bar = tqdm(desc="pilot", unit="pass", leave=False, disable=not progress)
 
-    def one_pass(name, weight):
+    def one_pass(name, weight, u):
         ls.use(name)
         p = pilots[name]
         t = time.perf_counter()
@@ -295,35 +297,42 @@ def choose(scene: mi.Scene, integrator: mi.SamplingIntegrator, seed: int, spp_pe
         if not integrator.should_stop():
             p.add(img, time.perf_counter() - t, _compiled_kernels())
             p.weights.append(weight)
+            p.units.append(u if weight > 0 else 0.0)
             if weight > 0:
                 acc.add_pilot(img, weight, spp_per_pass)
             bar.update(1)
 
     def weight(name, var, est):
         """The image's weight of ``name``'s next pass, from the pixel variances and rmse@1s of the
-        rounds so far (None before every candidate has its first passes, or without a budget)."""
+        rounds so far (None before every candidate has its first passes, or without a budget):
+        u / (the image's expected passes, each counted by its u), u = min(1, v_best / v_name) the
+        pass's precision in passes of the best (at most one: a few passes can underestimate a
+        variance many times over) -> (weight, u)."""
         if est is None:
-            return 0.0
+            return 0.0, 0.0
         best = min(est, key=est.get)
-        if name != best and var[name] > var[best]:
-            return 0.0
+        u = 1.0 if var[name] <= var[best] else var[best] / var[name]
+        if u == 0.0:
+            return 0.0, 0.0
         placed = sum(sum(p.weights) for p in pilots.values())
         left = max(seconds - (time.perf_counter() - t_start), 0.0)
-        expected = acc.pilot_passes + 1 + left / max(pilots[best].pass_seconds(), 1e-9)
-        return min(1.0 / expected, (1.0 - placed) / 2)  # the passes after the pilot keep a weight
+        expected = sum(sum(p.units) for p in pilots.values()) + u + left / max(pilots[best].pass_seconds(), 1e-9)
+        return min(u / expected, (1.0 - placed) / 2), u  # the passes after the pilot keep a weight
 
     first = MIN_PILOT_PASSES if seconds is not None else PILOT_PASSES
     turn, var, est = names, None, None
     while stop["stop"] is None and len(turn) > 1:
         for name in turn:  # round robin, so that the shared machine's load changes hit all alike
-            one_pass(name, weight(name, var, est))
-        if min(len(p.times) for p in pilots.values()) < first:
+            one_pass(name, *weight(name, var, est))
+        done = min(len(p.times) for p in pilots.values())
+        if seconds is not None and done >= 2:  # a variance each: the next passes' weights
+            var = {n: p.pixel_variance() for n, p in pilots.items()}
+            est = {n: metrics.rmse_at_1s(var[n], p.pass_seconds()) for n, p in pilots.items()}
+        if done < first:
             continue
         if (seconds is None or sum(p.spent_seconds() for p in pilots.values()) >= PILOT_SHARE * seconds
                 or time.perf_counter() - t_start >= seconds / 2):
             break
-        var = {n: p.pixel_variance() for n, p in pilots.items()}
-        est = {n: metrics.rmse_at_1s(var[n], p.pass_seconds()) for n, p in pilots.items()}
         turn = [n for n in names if est[n] <= CONTENTION * min(est.values()) and len(pilots[n].times) < MAX_PILOT_PASSES]
     bar.close()
     ls.pilot_seconds = time.perf_counter() - t_start

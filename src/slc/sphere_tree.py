@@ -6,9 +6,15 @@ every light whose sphere contains x. The ranges change every pass, so the topolo
 (on the CPU, from the centres alone) and the node radii are refit every pass, bottom-up, one
 Dr.Jit kernel per tree level.
 
-Topology: lights sorted by Morton code, split top-down at the highest Morton bit that differs in
-the range (a spatial median, as in an LBVH; the middle when all codes are equal), all ranges of
-one depth at once (numpy). Layout: preorder, so the left child of node i is i + 1 and a subtree of
+Topology: lights sorted by Morton code and split top-down, all nodes of one depth at once (numpy),
+each side keeping its Morton order. Trees of up to COST_SPLIT_LIGHTS lights take, per node, the
+cheapest of four splits (``cost_splits``): the middle of its centres' box along x, y or z, or its
+threshold ranges r_t below and above their geometric middle, by sum over both sides of
+n (h + rho)^2, a side's sphere radius at the median range, squared, times its lights. A node's
+sphere is as wide as its brightest light reaches, so bright lights in subtrees of their own keep
+the dim lights' spheres small (fewer nodes per walk: docs/slc.md). Larger trees split at the highest
+Morton bit that differs in the range (a spatial median, as in an LBVH), the build's cost at 10^6
+lights; so does a node that no candidate divides (the middle when all codes are equal). Layout: preorder, so the left child of node i is i + 1 and a subtree of
 n leaves has 2n - 1 nodes (a node of leaf range [lo, hi) is node 2 lo + its number of left turns);
 ``skip[i]`` is the node after i's subtree, which makes the walk stackless:
 ``node = inside ? node + 1 : skip[node]``. Leaves hold one light and are tested with the exact
@@ -69,6 +75,9 @@ _FACE_MARGIN = 1e-5
 SKIP = 3
 #: The scaled inner test's allowance for float32 rounding, relative to the node's radius (``enters``).
 _SCALE_PAD = 2.0 ** -22
+#: Trees of at most this many lights split by ``cost_splits`` (fewer nodes per walk: docs/slc.md);
+#: larger ones at the highest differing Morton bit (build time).
+COST_SPLIT_LIGHTS = 1 << 15
 #: Nodes whose refit reaches are computed at once: bounds the build's float64 temporaries (~6 MB).
 _CHUNK = 1 << 15
 #: A refit step of at least this many radii (nodes x copies) is split over ``_WORKERS`` threads: numpy
@@ -126,23 +135,72 @@ def highest_bit(v):
     return out
 
 
-def splits(codes, lo, hi):
-    """Split each [lo, hi) of sorted codes at the highest differing bit (the middle if all equal)."""
-    a, b = codes[lo], codes[hi - 1]
-    mid = (lo + hi) // 2
-    todo = np.flatnonzero(a != b)
-    bit = highest_bit(a[todo] ^ b[todo])
-    prefix = (b[todo] >> bit) << bit  # the first code with the bit set
-    # A binary search within each range (codes[low] < prefix <= codes[high]), not over all codes.
-    low, high = lo[todo], hi[todo] - 1
-    while len(todo):
-        m = (low + high) >> 1
-        below = codes[m] < prefix
-        low, high = np.where(below, m, low), np.where(below, high, m)
-        done = high - low == 1
-        mid[todo[done]] = high[done]
-        todo, low, high, prefix = todo[~done], low[~done], high[~done], prefix[~done]
-    return mid
+def segment_positions(starts, counts):
+    """Positions start_s + 0 .. count_s - 1 of every segment, concatenated."""
+    starts, counts = np.asarray(starts, np.int64), np.asarray(counts, np.int64)
+    offs = np.cumsum(counts) - counts
+    return np.arange(counts.sum()) - np.repeat(offs - starts, counts)
+
+
+def morton_splits(codes, starts, counts):
+    """Left sizes of segments split at their highest differing Morton bit (half where all codes
+    are equal); ``codes`` need only be sorted within each segment."""
+    a, b = codes[starts], codes[starts + counts - 1]
+    nleft = counts // 2
+    k = np.flatnonzero(a != b)
+    if len(k):
+        bit = highest_bit(a[k] ^ b[k])
+        prefix = (b[k] >> bit) << bit  # the first code with the bit set
+        rank = np.arange(len(k), dtype=np.uint64) << np.uint64(32)  # codes have 30 bits
+        key = np.repeat(rank, counts[k]) | codes[segment_positions(starts[k], counts[k])]
+        nleft[k] = np.searchsorted(key, rank | prefix) - (np.cumsum(counts[k]) - counts[k])
+    return nleft
+
+
+def partition(right, counts):
+    """Stable partition of concatenated segments (``counts`` long each) by ``right`` (bool per
+    element): -> (each element's new position in the concatenation, lefts first and each side in
+    its order; the left sizes). Ranks by running counts, no sort."""
+    off = np.cumsum(counts) - counts
+    left = ~right
+    lefts = np.cumsum(left)  # lefts up to and including each element
+    nl = np.add.reduceat(left, off, dtype=np.int64)
+    start = np.repeat(off, counts)
+    rank_l = lefts - np.repeat(lefts[off] - left[off], counts) - left  # lefts before it in its segment
+    new = np.where(right, np.arange(len(right)) - rank_l + np.repeat(nl, counts), start + rank_l)
+    return new, nl
+
+
+def cost_splits(p, reach, rt, counts):
+    """The right side of each segment (``counts`` consecutive rows of centres ``p``, reaches
+    R + sqrt(2) r_t ``reach`` and threshold ranges ``rt`` or None): of the splits at the middle of
+    the segment's centres' box along x, y and z, and (with ``rt``) at the geometric middle of its
+    smallest and largest r_t, the one of least sum over both sides of n (h + rho)^2, the square of
+    a side's sphere radius at the median range (h: half its box's diagonal, rho: its largest reach;
+    sqrt(2) r_t is r at xi = 1/2) times its lights; ties go to the first. -> (right mask, valid per
+    segment: False where no candidate leaves both sides non-empty)."""
+    off = np.cumsum(counts) - counts
+    seg = np.repeat(np.arange(len(counts)), counts)
+    mid = 0.5 * (np.minimum.reduceat(p, off) + np.maximum.reduceat(p, off))
+    cands = [p[:, a] >= mid[seg, a] for a in range(3)]
+    if rt is not None:
+        middle = np.sqrt(np.minimum.reduceat(rt, off) * np.maximum.reduceat(rt, off))
+        cands.append(rt >= middle[seg])
+    best, choice = np.full(len(counts), np.inf), np.zeros(len(counts), np.int64)
+    at = np.empty(len(p), np.int64)
+    for j, right in enumerate(cands):
+        new, nl = partition(right, counts)
+        at[new] = np.arange(len(p))  # the sides side by side: each one's box is one reduction
+        sides = np.minimum(np.stack([off, off + nl], axis=1).ravel(), len(p) - 1)  # an empty side: not ok
+        q = p[at]
+        ext = np.maximum.reduceat(q, sides) - np.minimum.reduceat(q, sides)
+        h = 0.5 * np.sqrt(ext[:, 0] * ext[:, 0] + ext[:, 1] * ext[:, 1] + ext[:, 2] * ext[:, 2])
+        rho = np.maximum.reduceat(reach[at], sides)
+        cost = (np.stack([nl, counts - nl], axis=1).ravel() * (h + rho) * (h + rho)).reshape(-1, 2)
+        cost = cost[:, 0] + cost[:, 1]
+        better = (nl > 0) & (nl < counts) & (cost < best)
+        best[better], choice[better] = cost[better], j
+    return np.choose(choice[seg], cands), np.isfinite(best)
 
 
 def in_range(dist2, bound_radius, rng):
@@ -218,7 +276,7 @@ class SphereTree:
     triangle, pi for an emitter that lights every direction) for the orientation test; without
     them R = 0 and no light faces away."""
 
-    def __init__(self, centers, lights=None, copies=1, radii=None, normals=None, cone_angles=None):
+    def __init__(self, centers, lights=None, copies=1, radii=None, normals=None, cone_angles=None, ranges=None):
         t0 = time.perf_counter()
         centers = np.asarray(centers, np.float64)
         lights = np.arange(len(centers)) if lights is None else np.asarray(lights)
@@ -229,6 +287,7 @@ class SphereTree:
             raise ValueError(f"a sphere tree indexes at most {ONE_SIDED} lights, got {len(centers)}")
         codes, order = _sorted_codes(morton_codes(centers[lights]))
         sorted_lights = lights[order]
+        split = self._splitter(centers, radii, ranges, sorted_lights, codes)
         M = 2 * n - 1
         light = np.full(M, NO_LIGHT, np.uint32)
         skip = np.zeros(M, np.uint32)
@@ -246,7 +305,7 @@ class SphereTree:
             lo, hi, ids = lo[~one], hi[~one], ids[~one]
             if not len(lo):
                 break
-            mid = splits(codes, lo, hi)
+            mid = lo + split(lo, hi - lo)
             r = ids + 2 * (mid - lo)
             right[ids] = r
             parent[ids + 1] = parent[r] = ids
@@ -278,6 +337,33 @@ class SphereTree:
         self._radius = _aligned((M, self.copies))  # refit in place, on the CPU
         self.node_radius = mi.Float(self._radius.ravel())
         self.build_seconds = time.perf_counter() - t0
+
+    @staticmethod
+    def _splitter(centers, radii, ranges, order, codes):
+        """-> split(starts, counts): the left sizes of the segments [start, start + count) of
+        ``order`` (the lights, each segment sorted by ``codes``), reordered in place. Up to
+        COST_SPLIT_LIGHTS lights, ``cost_splits`` (each side keeps its Morton order; the Morton
+        split where no candidate divides a segment); above, the highest differing Morton bit."""
+        if len(order) > COST_SPLIT_LIGHTS:
+            return lambda starts, counts: morton_splits(codes, starts, counts)
+        p = centers[order]
+        reach = np.zeros(len(order)) if radii is None else np.asarray(radii, np.float64)[order]
+        rt = None if ranges is None else np.asarray(ranges, np.float64)[order]
+        if rt is not None:
+            reach += math.sqrt(2) * rt
+        arrays = [a for a in (order, codes, p, reach, rt) if a is not None]
+
+        def split(starts, counts):
+            every = segment_positions(starts, counts)
+            right, ok = cost_splits(p[every], reach[every], None if rt is None else rt[every], counts)
+            right &= np.repeat(ok, counts)  # a segment no candidate divides keeps its order
+            new, nleft = partition(right, counts)
+            for a in arrays:
+                moved = np.empty_like(a[every])
+                moved[new] = a[every]
+                a[every] = moved
+            return np.where(ok, nleft, morton_splits(codes, starts, counts))
+        return split
 
     def _static(self, centers, radii, normals, cone_angles, levels):
         """-> the node records in preorder (numpy (M, 8); module docstring), and the per-level

@@ -15,7 +15,7 @@ passes would bias the image low. With a time budget the pilot's later passes joi
 weights fixed before each pass from the passes before it (``slc.render.choose``), and the passes of
 the choice weigh the rest, 1 - W: every candidate is unbiased and no weight depends on the pass it
 weighs, so neither does the image's expectation. The pilot costs the image a bounded share of the
-time (its passes not in the image, ``slc.render.PILOT_SHARE``) or a fixed number of passes
+time (its passes not in the image or less precise than the best's, ``slc.render.PILOT_SHARE``) or a fixed number of passes
 (``PILOT_PASSES`` for ``--spp``).
 """
 import argparse

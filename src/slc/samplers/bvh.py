@@ -42,7 +42,7 @@ import numpy as np
 from slc.backend import dr, mi
 from slc.light_bounds import (Bounds, BoundsTable, cone_union, light_bounds, orientation_measure,
                               union_segments)
-from slc.sphere_tree import highest_bit, morton_codes
+from slc.sphere_tree import morton_codes, morton_splits, partition, segment_positions
 from slc import values as A
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
 
@@ -54,13 +54,6 @@ BUCKETS = 12
 SAOH_SAMPLES, SAOH_SHIFT = 128, 10
 _CONE_PAD = 1e-7
 NONE = np.uint32(0xFFFFFFFF)
-
-
-def _segment_positions(starts, counts):
-    """Positions start_s + 0 .. count_s - 1 of every segment, concatenated."""
-    starts, counts = np.asarray(starts, np.int64), np.asarray(counts, np.int64)
-    offs = np.cumsum(counts) - counts
-    return np.arange(counts.sum()) - np.repeat(offs - starts, counts)
 
 
 def _bucket_bounds(b, key, nkeys):
@@ -135,21 +128,6 @@ def _best_splits(b, seg, nseg, node_lo, node_hi):
     return best_axis, best_bucket, cmin, cmax - cmin
 
 
-def _morton_splits(codes, starts, counts):
-    """Left sizes of segments split at their highest differing Morton bit (half where all codes
-    are equal); ``codes`` need only be sorted within each segment."""
-    a, b = codes[starts], codes[starts + counts - 1]
-    nleft = counts // 2
-    k = np.flatnonzero(a != b)
-    if len(k):
-        bit = highest_bit(a[k] ^ b[k])
-        prefix = (b[k] >> bit) << bit  # the first code with the bit set
-        rank = np.arange(len(k), dtype=np.uint64) << np.uint64(32)  # codes have 30 bits
-        key = np.repeat(rank, counts[k]) | codes[_segment_positions(starts[k], counts[k])]
-        nleft[k] = np.searchsorted(key, rank | prefix) - (np.cumsum(counts[k]) - counts[k])
-    return nleft
-
-
 def _bucket(c, cmin, ext):
     """Bucket of centroid coordinates c in [cmin, cmin + ext] (12 equal buckets)."""
     rel = (c - cmin) / np.where(ext > 0, ext, 1.0)
@@ -212,7 +190,7 @@ class LightTree:
         # Leaf of every light (NONE for the lights left out).
         self.leaf_of = np.full(len(bounds), NONE)
         leaves = np.flatnonzero(self.count > 0)
-        self.leaf_of[self.order[_segment_positions(self.first[leaves], self.count[leaves])]] = \
+        self.leaf_of[self.order[segment_positions(self.first[leaves], self.count[leaves])]] = \
             np.repeat(leaves, self.count[leaves])
         self.build_seconds = time.perf_counter() - t0
 
@@ -223,32 +201,25 @@ class LightTree:
         Morton order: the costs of the buckets are sums, so a sample scales them all alike);
         smaller ones, and those whose centroids all coincide, split at the highest differing
         Morton bit (an LBVH's spatial median)."""
-        nleft = _morton_splits(codes, starts, counts)
+        nleft = morton_splits(codes, starts, counts)
         big = np.flatnonzero(counts > max(1, len(codes) >> SAOH_SHIFT))
         if not len(big):
             return nleft
         s, c = starts[big], counts[big]
         take = np.minimum(c, SAOH_SAMPLES)
-        pos = np.repeat(s, take) + (_segment_positions(np.zeros(len(big)), take) * np.repeat(c / take, take)).astype(np.int64)
+        pos = np.repeat(s, take) + (segment_positions(np.zeros(len(big)), take) * np.repeat(c / take, take)).astype(np.int64)
         sample, first = bounds.take(self.order[pos]), np.cumsum(take) - take
         # The node's box (for K_r) from its sample: exact below SAOH_SAMPLES lights, close above.
         box_lo, box_hi = np.minimum.reduceat(sample.lo, first), np.maximum.reduceat(sample.hi, first)
         axis, bucket, cmin, ext = _best_splits(sample, np.repeat(np.arange(len(big)), take), len(big), box_lo, box_hi)
         ok = bucket >= 0  # else every light stays left, and the Morton split holds
         s, c, axis, bucket, cmin, ext, big = s[ok], c[ok], axis[ok], bucket[ok], cmin[ok], ext[ok], big[ok]
-        every = _segment_positions(s, c)
+        every = segment_positions(s, c)
         seg = np.repeat(np.arange(len(s)), c)
         a = axis[seg]
         lights = self.order[every]
         right = _bucket(self._centroid[lights, a], cmin[seg, a], ext[seg, a]) > bucket[seg]
-        # Stable partition by ranks (no sort): lefts first, each side in its Morton order.
-        off = np.cumsum(c) - c
-        rank_l = np.cumsum(~right) - 1
-        rank_r = np.cumsum(right) - 1
-        nl = np.bincount(seg, ~right, len(s)).astype(np.int64)
-        before_l = rank_l[off] + (right[off]).astype(np.int64)  # lefts before each segment
-        before_r = rank_r[off] + (~right[off]).astype(np.int64)
-        new = off[seg] + np.where(right, nl[seg] + rank_r - before_r[seg], rank_l - before_l[seg])
+        new, nl = partition(right, c)  # lefts first, each side in its Morton order
         moved_l, moved_c = np.empty_like(lights), np.empty_like(codes[every])
         moved_l[new], moved_c[new] = lights, codes[every]
         self.order[every], codes[every] = moved_l, moved_c
@@ -261,7 +232,7 @@ class LightTree:
                        for f in bounds.__dataclass_fields__))
         leaves = np.flatnonzero(self.count > 0)
         first, count = self.first[leaves].astype(np.int64), self.count[leaves].astype(np.int64)
-        lb = union_segments(bounds.take(self.order[_segment_positions(first, count)]), np.cumsum(count) - count)
+        lb = union_segments(bounds.take(self.order[segment_positions(first, count)]), np.cumsum(count) - count)
         for f in bounds.__dataclass_fields__:
             getattr(out, f)[leaves] = getattr(lb, f)
         for ids in reversed(level_ids):

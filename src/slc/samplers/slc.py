@@ -217,7 +217,7 @@ class SLCSampler(LightSampler):
         if culling == "tree" and not self.every:
             self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets, radii=lights.np_radius,
                                    normals=None if cones is None else cones.axis,
-                                   cone_angles=None if cones is None else cones.theta_o)
+                                   cone_angles=None if cones is None else cones.theta_o, ranges=self.np_rt)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
         elif cones is not None and not self.every:  # naive: each light's normal and one-sided flag, as leaves hold them
