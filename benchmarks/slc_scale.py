@@ -12,7 +12,7 @@ Samplers of one N run back to back, so compare ratios within one N of one run.
 it (live lights' centres, bounding radii, normal cones; 1 set), in the ``room`` and in
 ``zoo-scale-3`` (10^6 lights): CPU seconds of ``--repeats`` builds (a shared machine's load inflates
 wall time more) and the build's peak numpy memory above what it keeps (tracemalloc), for each of
-``--splits`` (whatever the light count).
+``--splits``.
 
     python benchmarks/slc_scale.py --lights 10000,100000,1000000 --samplers uniform bvh slc slc:sets=16 \
         --out benchmarks/results/slc_scale.json
@@ -67,8 +67,8 @@ def worker(spec, n, res, depth, spp, passes, seed):
 
 def tree_build(name, scene, lights, repeats, split):
     """CPU seconds of ``repeats`` sphere tree builds over ``lights`` (a LightSet) as ``SLCSampler``
-    builds it (its auto-tolerance ranges; ``split``: cost, or morton as above COST_SPLIT_LIGHTS
-    lights), and the build's transient numpy memory."""
+    builds it (its auto-tolerance ranges; ``split``: auto as the sampler chooses, or cost or morton
+    whatever the light count), and the build's transient numpy memory."""
     import tracemalloc
 
     import numpy as np
@@ -84,7 +84,7 @@ def tree_build(name, scene, lights, repeats, split):
     kw = {"radii": lights.np_radius, "normals": cones.axis, "cone_angles": cones.theta_o,
           "ranges": calibrated_ranges(lights, "auto", pilot=pilot_points(scene))[1]}
     limit = sphere_tree.COST_SPLIT_LIGHTS
-    sphere_tree.COST_SPLIT_LIGHTS = {"cost": 1 << 62, "morton": 0}[split]
+    sphere_tree.COST_SPLIT_LIGHTS = {"auto": limit, "cost": 1 << 62, "morton": 0}[split]
     cpu = []
     for _ in range(repeats):
         t = time.process_time()
@@ -133,8 +133,8 @@ def main():
     ap.add_argument("--out", default="benchmarks/results/slc_scale.json")
     ap.add_argument("--tree-build", action="store_true", help="time the sphere tree build alone (module docstring)")
     ap.add_argument("--repeats", type=int, default=5, help="--tree-build: builds per scene")
-    ap.add_argument("--splits", default="morton", help="--tree-build: the tree's splits, comma-separated, of "
-                    "cost (trees of up to 2^15 lights) and morton (larger ones; default: %(default)s)")
+    ap.add_argument("--splits", default="auto", help="--tree-build: the tree's splits, comma-separated, of auto "
+                    "(the sampler's: cost up to 2^15 lights, morton above), cost and morton (default: %(default)s)")
     ap.add_argument("--worker", nargs=2, metavar=("SAMPLER", "N"), help=argparse.SUPPRESS)
     a = ap.parse_args()
     res = tuple(map(int, a.res.split("x")))
