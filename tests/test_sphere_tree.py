@@ -17,14 +17,14 @@ def _p(a):
     return mi.Point3f(_f(a[:, 0]), _f(a[:, 1]), _f(a[:, 2]))
 
 
-def tree_survivors(tree, x, centers, bounds, rng, copy=None, scale=None):
+def tree_survivors(tree, x, centers, bounds, rng, copy=None, scale=None, apart=None):
     """Dense (points, lights) survivor matrix from a tree walk (scatter inside the loop); ``rng``
-    holds every copy's ranges (light-major), refit here, ``copy`` the copy each point walks,
-    ``scale`` each point's range scale."""
+    holds every copy's ranges (light-major), refit here (``apart``: the (light, copy) pairs kept
+    out of the tree), ``copy`` the copy each point walks, ``scale`` each point's range scale."""
     n_pts, n_lights = len(x), len(centers)
     out = dr.zeros(mi.UInt32, n_pts * n_lights)
     lane = dr.arange(mi.UInt32, n_pts)
-    tree.refit(np.asarray(rng, np.float32).reshape(n_lights, -1))
+    tree.refit(np.asarray(rng, np.float32).reshape(n_lights, -1), apart=apart)
 
     def visit(state, light, hit, dist):
         dr.scatter_add(out, mi.UInt32(1), lane * n_lights + light, hit)
@@ -87,6 +87,33 @@ def test_every_copy_equals_brute_force_with_its_own_ranges():
     got, _ = tree_survivors(tree, x, c, bounds, r.T.ravel(), copy)
     want = np.stack([brute_survivors(x, c, bounds, r[m]) for m in range(copies)])[copy, np.arange(n_pts)]
     assert want.sum() > n_pts and np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("slots", [3, 32])
+def test_lights_apart_from_the_tree_equal_brute_force(slots):
+    """Lights kept out of the tree in some copies (the walk tests them after the tree; a copy with
+    more than ``apart_slots`` keeps the rest in the tree): with 5 copies, scaled ranges and one-sided
+    lights, every point gets exactly the brute-force survivors of its copy's ranges, and ``contains``
+    agrees with them pair by pair."""
+    rng = np.random.default_rng(8)
+    n, copies, n_pts = 200, 5, 300
+    c, bounds, r_t = rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.2, n), rng.uniform(0.2, 2.0, n)
+    _, _, nrm, cone = _facing_lights(n, rng, 0.5)
+    angles = np.where(cone < 0, np.pi, 0.0)
+    v = ranges.rotate_sets(ranges.one_minus_xi(n, 5, 1), copies)  # (copies, n)
+    r = ranges.range_from_survival(r_t, v).astype(np.float32)
+    apart = (v.T < 0.15) | (rng.uniform(size=(n, copies)) < 0.03)
+    assert apart.sum(axis=0).max() > slots or slots == 32
+    tree = SphereTree(c, copies=copies, radii=bounds, normals=nrm, cone_angles=angles, apart_slots=slots)
+    x = np.concatenate([rng.uniform(-6, 6, (n_pts - 50, 3)), c[:50]])
+    copy = rng.integers(0, copies, n_pts).astype(np.uint32)
+    s = rng.uniform(0, 1, n_pts).astype(np.float32)
+    got, _ = tree_survivors(tree, x, c, bounds, r.T.ravel(), copy, scale=s, apart=apart)
+    want = np.stack([brute_survivors(x, c, bounds, r[m], nrm, cone, s) for m in range(copies)])[copy, np.arange(n_pts)]
+    assert want.sum() > n_pts and np.array_equal(got, want)
+    i = np.arange(n_pts * n)
+    hit, _ = tree.contains(_p(x[i // n]), mi.UInt32(i % n), mi.UInt32(copy[i // n]), scale=_f(s[i // n]))
+    assert np.array_equal(np.array(hit).reshape(n_pts, n), want.astype(bool))
 
 
 def test_refit_in_leaf_order_equals_refit_by_light_index():
@@ -388,7 +415,7 @@ def reference_build(centers, lights, radii, normals, cone_angles, ranges=None, c
 def test_build_equals_a_node_by_node_reference(seed, cost, monkeypatch):
     """The vectorised build (level by level, in level order) gives the reference's tree bit for
     bit: topology, node records, each inner node's refit front (cut where it is all leaves), reach
-    and pad, leaf_of; with cost splits, and with Morton splits (the build of large trees)."""
+    and pad, each light's leaf; with cost splits, and with Morton splits (the build of large trees)."""
     if not cost:
         monkeypatch.setattr(sphere_tree, "COST_SPLIT_LIGHTS", 0)
     rng = np.random.default_rng(seed)
@@ -409,6 +436,7 @@ def test_build_equals_a_node_by_node_reference(seed, cost, monkeypatch):
             rep = len(refit[int(i)][0]) // len(front)
             got[int(i)] = (np.tile(front[:, k], rep).tolist(), np.tile(reach[:, k, 0], rep).tolist(), float(pad[k, 0]))
     assert got == {i: (f, [float(v) for v in r], float(p)) for i, (f, r, p) in refit.items()}
-    leaf_of = np.full(n, 0xFFFFFFFF, np.uint32)
-    leaf_of[topo[topo[:, 0] != 0xFFFFFFFF, 0]] = np.nonzero(topo[:, 0] != 0xFFFFFFFF)[0]
-    assert np.array_equal(np.array(tree.leaf_of), leaf_of)
+    leaves = np.nonzero(topo[:, 0] != 0xFFFFFFFF)[0]
+    rank_of = np.full(n, 0xFFFFFFFF, np.uint32)
+    rank_of[topo[leaves, 0]] = np.arange(len(leaves))
+    assert np.array_equal(np.array(tree.leaf_node), leaves) and np.array_equal(np.array(tree.rank_of), rank_of)

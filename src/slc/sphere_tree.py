@@ -45,6 +45,12 @@ the test of scaled ranges in ``enters``), its skip and NO_LIGHT. A walk over the
 Scaled ranges: a path vertex whose throughput is below 1 can walk with every range times s <= 1
 (``enters``); the same topology and radii serve every s.
 
+Lights apart: in a pass, a light whose random range drew far above its usual one widens every node
+above it. The sampler names such (light, copy) pairs (``refit``'s ``apart``); their leaves get a NaN
+radius (no test passes it, and the refit's maximum skips it), and copies of their leaves, per copy,
+follow the tree's nodes: the walk of copy m goes on from the root's end to copy m's apart lights,
+in the same loop, with the same leaf test (a second loop cost 2-4x a node per light: docs/slc.md).
+
 ``traverse`` is the one stackless walk; what decides whether a node is entered is the caller's
 test: the random-range test of this module (``walk``) or the per-point roulette of
 ``hierarchical_rr``.
@@ -262,7 +268,7 @@ def _refit_nodes(radius, ids, front, reach, pad):
     with np.errstate(over="ignore"):  # ranges near float32's largest value: inf, which holds every point
         grown = np.take(radius, front, axis=0)  # (descendant, node, copy)
         grown += reach
-        top = grown.max(axis=0)
+        top = np.fmax.reduce(grown, axis=0)  # NaN (a light apart, or every light below it) is skipped
         top *= np.float32(1 + _REL)
         top += pad
         radius[ids] = top
@@ -276,7 +282,8 @@ class SphereTree:
     triangle, pi for an emitter that lights every direction) for the orientation test; without
     them R = 0 and no light faces away."""
 
-    def __init__(self, centers, lights=None, copies=1, radii=None, normals=None, cone_angles=None, ranges=None):
+    def __init__(self, centers, lights=None, copies=1, radii=None, normals=None, cone_angles=None, ranges=None,
+                 apart_slots=0):
         t0 = time.perf_counter()
         centers = np.asarray(centers, np.float64)
         lights = np.arange(len(centers)) if lights is None else np.asarray(lights)
@@ -318,8 +325,8 @@ class SphereTree:
         self.np_parent, self.np_right = parent, right  # right: the second child of an inner node
         self.depth = int(depth.max())
         self.node_light, self.node_parent = mi.UInt32(light), mi.UInt32(parent)
-        record = self._static(centers, radii, normals, cone_angles, levels)
-        self.copies = int(copies)
+        self.copies, self.apart_slots = int(copies), int(apart_slots)
+        record = self._static(centers, radii, normals, cone_angles, levels, self.copies * self.apart_slots)
         self._leaf_nodes = np.nonzero(light != NO_LIGHT)[0].astype(np.int32)
         #: The light of every leaf, in preorder: the order of ``refit``'s ranges with ``leaf_order``.
         self.leaf_lights = light[light != NO_LIGHT].astype(np.int32)
@@ -328,14 +335,18 @@ class SphereTree:
         inner = light == NO_LIGHT
         reach = _aligned((M, 1))
         self._fit(reach, np.zeros((len(centers), 1), np.float32))
-        record[inner, 3] = reach[inner, 0]
+        record[:M][inner, 3] = reach[inner, 0]
         del reach, inner
+        self._record = record  # (M + copies x apart_slots, 8): the rows past M are this pass's apart lights
         self.node_record = mi.Float(record.ravel())
-        leaf_of = np.full(len(centers), NO_LIGHT, np.uint32)  # light -> its leaf (``contains``)
-        leaf_of[self.leaf_lights] = self._leaf_nodes
-        self.leaf_of = mi.UInt32(leaf_of)
-        self._radius = _aligned((M, self.copies))  # refit in place, on the CPU
+        rank_of = np.full(len(centers), NO_LIGHT, np.uint32)  # light -> its leaf's rank in leaf order
+        rank_of[self.leaf_lights] = np.arange(n)
+        self.rank_of, self.leaf_node = mi.UInt32(rank_of), mi.UInt32(self._leaf_nodes)
+        self._radius = _aligned((len(record), self.copies))  # refit in place, on the CPU
         self.node_radius = mi.Float(self._radius.ravel())
+        self._ranges = _aligned((n, self.copies))  # this pass's ranges in leaf order (``contains``)
+        self.leaf_range = mi.Float(self._ranges.ravel())
+        self.apart_count = dr.zeros(mi.UInt32, self.copies)
         self.build_seconds = time.perf_counter() - t0
 
     @staticmethod
@@ -365,7 +376,7 @@ class SphereTree:
             return np.where(ok, nleft, morton_splits(codes, starts, counts))
         return split
 
-    def _static(self, centers, radii, normals, cone_angles, levels):
+    def _static(self, centers, radii, normals, cone_angles, levels, spare=0):
         """-> the node records in preorder (numpy (M, 8); module docstring), and the per-level
         refit constants.
 
@@ -448,7 +459,9 @@ class SphereTree:
         del center
         level_of = np.empty(M, np.int64)  # preorder id -> level order (a gather is faster than a scatter)
         level_of[node] = np.arange(M)
-        return np.take(rec, level_of, axis=0, out=_aligned((M, 8)))
+        out = _aligned((M + spare, 8))  # ``spare`` rows after the tree's (apart lights)
+        np.take(rec, level_of, axis=0, out=out[:M])
+        return out
 
     @staticmethod
     def _refit_step(node, inner, front, center, g_leaf):
@@ -472,24 +485,59 @@ class SphereTree:
     def levels(self):
         return len(self._levels)
 
-    def refit(self, ranges, leaf_order=False):
+    def refit(self, ranges, leaf_order=False, apart=None):
         """Node radii from the lights' ranges (numpy float32 (lights, copies): light i's copies side
         by side; with ``leaf_order`` the rows of ``leaf_lights``, in that order), bottom-up: a
         leaf's radius is its light's range r, a parent's r_N = max over its descendants ``SKIP``
         levels down of (D + b + r) inflated (module docstring), every copy at once. In numpy: a
         node's copies are one 64-byte row, and row gathers are plain copies, where a Dr.Jit kernel
         spent ~1 us per node on 8 gathers of 16-float packets; one gather of a level's whole front
-        took 0.8x the time of one per descendant (10^6 lights)."""
-        self._fit(self._radius, ranges, leaf_order)
-        # The kernels read the refit radii through this array: on the CPU it maps the numpy memory
-        # (no copy), on a GPU it is this pass's upload.
-        self.node_radius = mi.Float(self._radius.ravel())
+        took 0.8x the time of one per descendant (10^6 lights).
 
-    def _fit(self, radius, ranges, leaf_order=False):
-        """``refit``'s bottom-up pass into ``radius`` (M, copies), in place; a large step's nodes in
-        ``_WORKERS`` parts at once (a step's nodes never read each other)."""
+        ``apart`` (bool, the shape and order of ``ranges``; trees with ``apart_slots``): (light, copy)
+        pairs kept out of the tree this pass, at most ``apart_slots`` per copy (the rest stay in):
+        their leaf radius is NaN (no test passes it, and the refit's maximum skips it), and a copy of
+        their leaf after the tree's nodes is what the walk of that copy tests for them (``traverse``).
+        A light whose range is far above its usual one widens every node above it."""
+        if not leaf_order:
+            ranges, apart = ranges[self.leaf_lights], None if apart is None else apart[self.leaf_lights]
+        self._ranges[...] = ranges
+        ranks = copies = None
+        count = np.zeros(self.copies, np.int64)
+        if apart is not None and self.apart_slots:
+            ranks, copies = np.nonzero(apart)
+            order = np.argsort(copies, kind="stable")
+            ranks, copies = ranks[order], copies[order]
+            count = np.bincount(copies, minlength=self.copies)
+            slot = np.arange(len(copies)) - (np.cumsum(count) - count)[copies]
+            keep = slot < self.apart_slots
+            ranks, copies, slot = ranks[keep], copies[keep], slot[keep]
+            count = np.minimum(count, self.apart_slots)
+        self._fit(self._radius, ranges, leaf_order=True, apart=(ranks, copies))
+        rows = None
+        if ranks is not None and len(ranks):
+            rows = self.num_nodes + copies * self.apart_slots + slot
+            self._record[rows] = self._record[self._leaf_nodes[ranks]]
+            self._radius[rows, copies] = ranges[ranks, copies]
+        # The kernels read these arrays: on the CPU they map the numpy memory (no copy), on a GPU they
+        # are this pass's upload (of the node records, only the apart lights' rows).
+        self.node_radius = mi.Float(self._radius.ravel())
+        self.leaf_range = mi.Float(self._ranges.ravel())
+        self.apart_count = mi.UInt32(count.astype(np.uint32))
+        if not mi.variant().startswith("cuda"):
+            self.node_record = mi.Float(self._record.ravel())
+        elif rows is not None:
+            at = (rows[:, None] * 8 + np.arange(8)).ravel().astype(np.uint32)
+            dr.scatter(self.node_record, mi.Float(self._record[rows].ravel()), mi.UInt32(at))
+
+    def _fit(self, radius, ranges, leaf_order=False, apart=(None, None)):
+        """``refit``'s bottom-up pass into ``radius`` (M, copies), in place, the ``apart`` (ranks,
+        copies) leaves NaN; a large step's nodes in ``_WORKERS`` parts at once (a step's nodes never
+        read each other)."""
         global _pool
         radius[self._leaf_nodes] = ranges if leaf_order else ranges[self.leaf_lights]
+        if apart[0] is not None:
+            radius[self._leaf_nodes[apart[0]], apart[1]] = np.nan
         for step in self._levels:
             n = len(step[0])
             if n * radius.shape[1] < _SPLIT or _WORKERS == 1:
@@ -505,12 +553,13 @@ class SphereTree:
     def spheres(self, copy=0):
         """(centre, radius) per node as numpy (M, 4) float64 for copy ``copy``: a leaf's radius is
         R + r (its light's random sphere), an inner node's its refit radius (for tests)."""
-        rec = np.array(self.node_record, np.float64).reshape(-1, 8)
-        r = np.array(self.node_radius, np.float64).reshape(-1, self.copies)[:, copy]
+        M = self.num_nodes
+        rec = np.array(self.node_record, np.float64).reshape(-1, 8)[:M]
+        r = np.array(self.node_radius, np.float64).reshape(-1, self.copies)[:M, copy]
         leaf = self.np_light != NO_LIGHT
         return np.c_[rec[:, :3], np.where(leaf, rec[:, 3] + r, r)]
 
-    def traverse(self, x, test, visit, state, active):
+    def traverse(self, x, test, visit, state, active, copy=None):
         """The stackless walk from the root for points x, entering the nodes that ``test`` passes.
 
         ``enter, dist, state = test(node, record, leaf, state)`` decides per lane (``record``: the
@@ -518,10 +567,18 @@ class SphereTree:
         not compute it); then
         ``state = visit(state, light, leaf & enter, dist)`` is called once per node visited.
         An entered node continues at node + 1 (its left child, or for a leaf the next node, which
-        is its skip), any other at its skip. ``state`` is the caller's loop state (a tuple of
-        Dr.Jit arrays). Returns (state, nodes visited per lane).
+        is its skip), any other at its skip. With ``apart_slots``, the walk of ``copy`` goes on from
+        the root's end to that copy's apart lights (``refit``), leaves after the tree's nodes.
+        ``state`` is the caller's loop state (a tuple of Dr.Jit arrays). Returns (state, nodes
+        visited per lane).
         """
         tree, M = self, self.num_nodes
+        if self.apart_slots:
+            m = mi.UInt32(0) if copy is None else copy
+            first = M + m * self.apart_slots  # this copy's apart lights
+            end = dr.select(active, first + dr.gather(mi.UInt32, self.apart_count, m, active), 0)
+        else:
+            first, end = M, mi.UInt32(M)
 
         def body(node, visited, state):
             record = tree.record(node)
@@ -530,10 +587,13 @@ class SphereTree:
             enter, dist, state = test(node, record, leaf, state)
             state = visit(state, word & (ONE_SIDED - 1), leaf & enter, dist)
             skip = dr.select(leaf, node + 1, dr.reinterpret_array(mi.UInt32, record[4]))
-            return dr.select(enter, node + 1, skip), visited + 1, state
+            nxt = dr.select(enter, node + 1, skip)
+            if self.apart_slots:
+                nxt = dr.select(nxt == M, first, nxt)
+            return nxt, visited + 1, state
 
         node0 = dr.select(active, mi.UInt32(0), mi.UInt32(M))
-        _, visited, state = dr.while_loop(state=(node0, mi.UInt32(0), state), cond=lambda node, v, s: node < M,
+        _, visited, state = dr.while_loop(state=(node0, mi.UInt32(0), state), cond=lambda node, v, s: node < end,
                                           body=body, labels=("node", "visited", "state"), label="sphere_tree_walk")
         return state, visited
 
@@ -541,7 +601,7 @@ class SphereTree:
         """The 8-word record of ``node`` (mi.Float components; one packet gather)."""
         return dr.gather(mi.ArrayXf, self.node_record, node, active, shape=(8, dr.width(node)))
 
-    def enters(self, x, node, record, leaf, copy=None, distance=True, scale=None):
+    def enters(self, x, node, record, leaf, copy=None, distance=True, scale=None, r=None):
         """-> (entered, |x - c| or None without ``distance``) at ``node`` (its ``record``) for
         points x: an inner node whose refit sphere holds x, a leaf whose light's random sphere
         holds x (``in_range``, as brute force) and that does not face away (``faces_away``);
@@ -552,9 +612,11 @@ class SphereTree:
         every range 0 (record word 3). That holds every scaled light sphere below it: the largest
         |c_N - c_i| + R_i + s r_i over them is convex in s and at most G at s = 0 and r_N at s = 1,
         so it stays below the chord; the 2^-22 r_N covers the float32 rounding of s r and of the
-        chord. At s = 1 the test is the unscaled one, bit for bit."""
+        chord. At s = 1 the test is the unscaled one, bit for bit. ``r``: the radius (a leaf's range)
+        to test, in place of the refit one."""
         c, g = mi.Point3f(record[0], record[1], record[2]), record[3]
-        r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
+        if r is None:
+            r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
         d2 = dr.squared_norm(x - c)
         if scale is None:
             inside = dr.select(leaf, in_range(d2, g, r), d2 <= dr.square(r))
@@ -571,13 +633,16 @@ class SphereTree:
         def test(node, record, leaf, state):
             return *self.enters(x, node, record, leaf, copy, distance, scale), state
 
-        return self.traverse(x, test, visit, state, active)
+        return self.traverse(x, test, visit, state, active, copy)
 
     def contains(self, x, light, copy=None, active=True, scale=None):
-        """-> (the walk from x visits ``light`` as a survivor, |x - c_light|): its leaf's test alone,
-        the same expressions as in the walk (an inner node on the way holds x whenever the leaf does)."""
-        node = dr.gather(mi.UInt32, self.leaf_of, light, active)
-        ok = active & (node != NO_LIGHT)
-        node = dr.select(ok, node, 0)
-        entered, dist = self.enters(x, node, self.record(node, ok), mi.Bool(True), copy, scale=scale)
+        """-> (the walk from x visits ``light`` as a survivor, |x - c_light|): its leaf's test alone
+        with its range this pass (in the tree or apart), the same expressions as in the walk (an
+        inner node on the way holds x whenever the leaf does)."""
+        rank = dr.gather(mi.UInt32, self.rank_of, light, active)
+        ok = active & (rank != NO_LIGHT)
+        rank = dr.select(ok, rank, 0)
+        node = dr.gather(mi.UInt32, self.leaf_node, rank, ok)
+        r = dr.gather(mi.Float, self.leaf_range, copy_entry(rank, self.copies, copy), ok)
+        entered, dist = self.enters(x, node, self.record(node, ok), mi.Bool(True), copy, scale=scale, r=r)
         return ok & entered, dist

@@ -40,6 +40,8 @@ Tolerance eps (display units; r_t,i^2 = E I_i / (2 pi eps)): a number, or ``'aut
 (``ranges.calibrate_tolerance`` at camera first hits, when the sampler is given the scene) picks
 the eps at which the median point expects ``target_survivors`` (default ``AUTO_TARGET``) survivors.
 """
+import math
+
 import numpy as np
 
 from slc import values as A
@@ -73,6 +75,10 @@ TARGETS = ("distance", "cone")
 #: How a path vertex scales the ranges (``range_scale``: ``throughput`` or ``none``; docs/slc.md).
 RANGE_SCALES = ("throughput", "none")
 DEFAULT_RANGE_SCALE = "throughput"
+#: Lights per xi set tested apart from the sphere tree in a pass, on average (``SphereTree.refit``):
+#: those whose range is above q r_t, q = sqrt(live lights / APART_LIGHTS), at least APART_MIN_Q; at
+#: most APART_SLOTS per set (docs/slc.md).
+APART_LIGHTS, APART_MIN_Q, APART_SLOTS = 8, 2.0, 32
 
 
 def pilot_points(scene, count=PILOT_POINTS):
@@ -217,7 +223,8 @@ class SLCSampler(LightSampler):
         if culling == "tree" and not self.every:
             self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets, radii=lights.np_radius,
                                    normals=None if cones is None else cones.axis,
-                                   cone_angles=None if cones is None else cones.theta_o, ranges=self.np_rt)
+                                   cone_angles=None if cones is None else cones.theta_o, ranges=self.np_rt,
+                                   apart_slots=0 if xi in PER_POINT else APART_SLOTS)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
         elif cones is not None and not self.every:  # naive: each light's normal and one-sided flag, as leaves hold them
@@ -227,6 +234,8 @@ class SLCSampler(LightSampler):
         # The tree takes its ranges in leaf order (``ranges.XiDraws``); brute force by light index.
         self.order = None if self.tree is None else self.tree.leaf_lights
         self.rt_ordered = self.np_rt if self.order is None else self.np_rt[self.order]
+        q = max(APART_MIN_Q, math.sqrt(len(self.np_live) / APART_LIGHTS))
+        self.apart_above = (q * self.rt_ordered).astype(np.float32)[:, None]
         self.draws = None
         self.begin_pass(0, 0)
 
@@ -239,8 +248,8 @@ class SLCSampler(LightSampler):
         if self.draws is None or self.draws.seed != int(seed):
             self.draws = ranges.XiDraws(len(self.np_rt), seed, self.xi, self.order)
         rng = ranges.set_ranges(self.rt_ordered, self.draws(pass_index), self.sets)  # light-major, as the tree's copies
-        if self.tree is not None:
-            self.tree.refit(rng, leaf_order=True)  # the tree keeps the ranges in its leaves
+        if self.tree is not None:  # the tree keeps the ranges in its leaves
+            self.tree.refit(rng, leaf_order=True, apart=rng > self.apart_above)
         else:
             self.range = upload(mi.Float, rng)
 
