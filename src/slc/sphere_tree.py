@@ -509,7 +509,7 @@ class SphereTree:
             order = np.argsort(copies, kind="stable")
             ranks, copies = ranks[order], copies[order]
             count = np.bincount(copies, minlength=self.copies)
-            slot = np.arange(len(copies)) - (np.cumsum(count) - count)[copies]
+            slot = segment_positions(np.zeros_like(count), count)  # each pair's place among its copy's
             keep = slot < self.apart_slots
             ranks, copies, slot = ranks[keep], copies[keep], slot[keep]
             count = np.minimum(count, self.apart_slots)
