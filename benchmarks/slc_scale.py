@@ -82,7 +82,7 @@ def tree_build(name, scene, lights, repeats, split):
     live = np.nonzero(lights.np_intensity > 0)[0].astype(np.uint32)
     args = (lights.np_center, live)
     kw = {"radii": lights.np_radius, "normals": cones.axis, "cone_angles": cones.theta_o,
-          "ranges": calibrated_ranges(lights, "auto", pilot=pilot_points(scene))[1]}
+          "ranges": calibrated_ranges(lights, "auto", pilot=pilot_points(scene), bounds=cones)[1]}
     limit = sphere_tree.COST_SPLIT_LIGHTS
     sphere_tree.COST_SPLIT_LIGHTS = {"auto": limit, "cost": 1 << 62, "morton": 0}[split]
     cpu = []

@@ -144,8 +144,8 @@ def test_weighted_target_zero_for_a_contributing_light_fails(tiny, exhaustive, m
 
 
 def test_cone_target_culls_only_lights_that_cannot_reach(tiny):
-    """The cone target is 0 behind a one-sided triangle (where it cannot emit) and > 0 in front of
-    it; the distance target is > 0 on both sides."""
+    """Both targets are 0 behind a one-sided triangle (where it cannot emit; for ``distance`` its
+    survival probability is 0 there) and > 0 in front of it."""
     scene, lights = tiny
     j = int(np.argmax(lights.np_area))
     c, nrm, R = lights.np_center[j], lights.np_normal[j], lights.np_radius[j]
@@ -161,8 +161,8 @@ def test_cone_target_culls_only_lights_that_cannot_reach(tiny):
     idx, n = mi.UInt32(np.full(len(x), j, np.uint32)), mi.Normal3f(0, 1, 0)
     w = {t: np.array(samplers.make("slc", lights, tolerance=0.05, reservoir="weighted", target=t)
                      ._target(xp, n, idx, dist, mi.Bool(True))) for t in ("cone", "distance")}
-    assert np.all(w["cone"][front > 0] > 0) and np.all(w["cone"][front < 0] == 0)
-    assert np.all(w["distance"] > 0)
+    for t in ("cone", "distance"):
+        assert np.all(w[t][front > 0] > 0) and np.all(w[t][front < 0] == 0), t
 
 
 def test_plain_mitsuba_render_loop_unbiased(tiny, exhaustive):
@@ -210,18 +210,28 @@ def test_range_scale_where_culling_saves_work(tiny):
 
 
 def test_survival_probability(tiny):
-    """p_i(x) = min(1, r_t^2 / d^2), d = max(|x - c| - R, 0): check against numpy."""
+    """p_i(x) = min(1, r_t^2 c / d^2), d = max(|x - c| - R, 0), c = min(1, max(s, 0) / d) with
+    s = n . (x - c) + R + mu for the box's one-sided ceiling lights (their emission cosine bound):
+    check against numpy; the per-point modes keep the sphere's p = min(1, r_t^2 / d^2)."""
     scene, lights = tiny
     ls = samplers.make("slc", lights, tolerance=0.05)
     rng = np.random.default_rng(6)
-    x = rng.uniform(0, 1, (2000, 3))
+    x = rng.uniform([0, 0, 0], [1, 1.3, 1], (2000, 3))  # some above the ceiling lights: behind them
     idx = rng.integers(0, lights.num_lights, 2000)
-    d = np.maximum(np.linalg.norm(x - lights.np_center[idx], axis=1) - lights.np_radius[idx], 0)
-    want = np.minimum(1.0, ls.np_rt[idx] ** 2 / np.maximum(d * d, 1e-30))
+    v, R = x - lights.np_center[idx], lights.np_radius[idx]
+    d = np.maximum(np.linalg.norm(v, axis=1) - R, 0)
+    mu = 1e-5 * (np.abs(v).sum(axis=1) + R + np.abs(x).sum(axis=1))
+    s = np.sum(v * lights.np_shading_axis[idx], axis=1) + R + mu
+    cos = np.minimum(1.0, np.maximum(s, 0.0) / np.maximum(d, 1e-30))
+    want = np.minimum(1.0, ls.np_rt[idx] ** 2 * cos / np.maximum(d * d, 1e-30))
     xp = mi.Point3f(*(mi.Float(x[:, i].astype(np.float32)) for i in range(3)))
     got = np.array(ls.survival(xp, mi.UInt32(idx.astype(np.uint32)), mi.Bool(True)))
     assert np.allclose(got, want, rtol=1e-4, atol=1e-6)
-    assert np.any(want < 1) and np.any(want == 1)
+    assert np.any((want < 1) & (want > 0)) and np.any(want == 1) and np.any(want == 0) and np.any(cos < 0.5)
+    sphere = np.minimum(1.0, ls.np_rt[idx] ** 2 / np.maximum(d * d, 1e-30))
+    per_point = samplers.make("slc", lights, tolerance=0.05, xi="poisson")
+    got = np.array(per_point.survival(xp, mi.UInt32(idx.astype(np.uint32)), mi.Bool(True)))
+    assert np.allclose(got, sphere, rtol=1e-4, atol=1e-6)
 
 
 def _box_with_lights(centers, size=0.06, radiance=20.0):
@@ -265,10 +275,15 @@ def test_no_more_lights_than_k_connects_every_light():
     assert not samplers.make("slc", lights, tolerance=0.02).every
 
 
-def _expected_survivors(x, c, R, I, eps, exposure=1.0):
-    d = np.maximum(np.linalg.norm(x[:, None] - c[None], axis=2) - R, 0.0)
+def _expected_survivors(x, c, R, I, eps, exposure=1.0, normals=None):
+    """Sum over lights of p_i(x) at eps, by brute force; with ``normals``, every light one-sided
+    (its range times min(1, max(n . (x - c) + R, 0) / d))."""
+    v = x[:, None] - c[None]
+    d = np.maximum(np.linalg.norm(v, axis=2) - R, 0.0)
+    cos = 1.0 if normals is None else np.minimum(1.0, np.maximum(np.einsum("pld,ld->pl", v, normals) + R, 0.0)
+                                                 / np.maximum(d, 1e-30))
     with np.errstate(divide="ignore"):
-        return np.minimum(1.0, exposure * I / (2 * np.pi * eps) / (d * d)).sum(axis=1)
+        return np.minimum(1.0, exposure * I * cos / (2 * np.pi * eps) / (d * d)).sum(axis=1)
 
 
 @pytest.mark.parametrize("target", [1.0, 2.0, 3.5])
@@ -284,6 +299,11 @@ def test_auto_tolerance_keeps_the_target_at_the_median_point(target):
     assert np.median(_expected_survivors(x, c, R, I, eps)) == pytest.approx(target, rel=1e-9)
     assert ranges.calibrate_tolerance(x, c, R, 100 * I, 1.0, target) == pytest.approx(100 * eps, rel=1e-9)
     assert ranges.calibrate_tolerance(x, c, R, I, 0.01, target) == pytest.approx(0.01 * eps, rel=1e-9)
+    nrm = rng.normal(size=c.shape) + [0.0, -2.0, 0.0]
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    one = ranges.calibrate_tolerance(x, c, R, I, 1.0, target, normals=nrm, one_sided=np.ones(len(c), bool))
+    assert np.median(_expected_survivors(x, c, R, I, one, normals=nrm)) == pytest.approx(target, rel=1e-9)
+    assert one < eps  # one-sided lights reach fewer points: a smaller eps keeps the target
 
 
 def test_auto_tolerance_over_a_subset_of_many_lights():

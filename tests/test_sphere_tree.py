@@ -5,7 +5,7 @@ import pytest
 
 from slc import ranges, sphere_tree
 from slc.backend import dr, mi
-from slc.sphere_tree import SphereTree, faces_away, in_range
+from slc.sphere_tree import SphereTree, facing, in_cone, in_range
 
 
 def _f(a):
@@ -47,10 +47,11 @@ def brute_survivors(x, centers, bounds, rng, normals=None, cone=None, scale=None
     r = dr.gather(mi.Float, _f(rng), lid)
     if scale is not None:
         r = dr.gather(mi.Float, _f(scale), xp) * r
-    hit = in_range(dr.squared_norm(px - c), R, r)
+    d2 = dr.squared_norm(px - c)
+    hit = in_range(d2, R, r)
     if normals is not None:
         w = dr.gather(mi.Vector3f, mi.Vector3f(_p(normals)), lid)
-        hit &= ~faces_away(px, c, R, w, dr.gather(mi.Float, _f(cone), lid) > 0)
+        hit &= in_cone(dr.sqrt(d2), R, r, facing(px, c, R, w, dr.gather(mi.Float, _f(cone), lid) > 0))
     return np.array(mi.UInt32(hit)).reshape(n_pts, n_lights)
 
 
@@ -440,3 +441,29 @@ def test_build_equals_a_node_by_node_reference(seed, cost, monkeypatch):
     rank_of = np.full(n, 0xFFFFFFFF, np.uint32)
     rank_of[topo[leaves, 0]] = np.arange(len(leaves))
     assert np.array_equal(np.array(tree.leaf_node), leaves) and np.array_equal(np.array(tree.rank_of), rank_of)
+
+
+def test_emission_cosine_survival_happens_with_its_probability():
+    """A one-sided light survives at x iff ``in_range`` and ``in_cone`` pass for its random range
+    r = r_t / sqrt(v): over a grid of v = (j + 1/2) / n, the share of survivals is the sampler's
+    p = min(1, r_t^2 min(1, s / d) / d^2) (``ranges.survival_probability``) to 1 / n, at grazing
+    angles, in front and behind; the cosine makes p smaller than the sphere's alone."""
+    rng = np.random.default_rng(21)
+    c, b, nrm, cone = _facing_lights(60, rng, 0.4)
+    x = rng.uniform(-5, 5, (200, 3))
+    r_t = rng.uniform(0.5, 4.0, len(c))
+    n = 4096
+    i = np.arange(len(x) * len(c))
+    xp, li = _p(x[i // len(c)]), i % len(c)
+    cc, R, w = _p(c[li]), _f(b[li]), mi.Vector3f(_p(nrm[li]))
+    d2 = dr.squared_norm(xp - cc)
+    s = facing(xp, cc, R, w, _f(cone[li]) > 0)
+    count = np.zeros(len(i))
+    for j in range(n):
+        r = _f(r_t[li] / np.sqrt((j + 0.5) / n))
+        count += np.array(in_range(d2, R, r) & in_cone(dr.sqrt(d2), R, r, s))
+    d = ranges.sphere_distance(dr.sqrt(d2), R)
+    p = np.array(ranges.survival_probability(d, _f(r_t[li]), s))
+    sphere_only = np.array(ranges.survival_probability(d, _f(r_t[li])))
+    assert np.max(np.abs(count / n - p)) <= 1.5 / n
+    assert np.sum((p > 0) & (p < 1)) > 2000 and np.sum(p < 0.5 * sphere_only) > 500 and np.sum(p == 0) > 500

@@ -171,12 +171,14 @@ PILOT_LIGHTS = 1 << 16
 
 
 def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=2.0, chunk=64,
-                        max_lights=PILOT_LIGHTS):
+                        max_lights=PILOT_LIGHTS, normals=None, one_sided=None):
     """The eps at which the median of ``points`` expects ``target`` survivors (the pilot's rule).
 
     With r_t,i^2 = E I_i / (2 pi eps), the expected number of survivors at x is
-    N_x(eps) = sum_i min(1, a_i(x) / eps), a_i = E I_i / (2 pi d_i(x)^2), d_i the distance to
-    light i's sphere: continuous and decreasing in eps. Per point, eps_x solves N_x(eps_x) = T
+    N_x(eps) = sum_i min(1, a_i(x) / eps), a_i = E I_i c_i / (2 pi d_i(x)^2), d_i the distance to
+    light i's sphere and c_i the bound on its emission cosine towards x for a light that is
+    ``one_sided`` (of unit ``normals``; ``survival_probability``), 1 for any other: continuous and
+    decreasing in eps. Per point, eps_x solves N_x(eps_x) = T
     exactly (with the m largest a_i clamped, eps = (sum of the others) / (T - m)), and
     median_x N_x(eps) = T at eps = median_x eps_x. Points with at least T lights at distance 0
     are satisfied by any eps (eps_x = inf; when they are the majority, the largest finite eps_x
@@ -191,22 +193,28 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
     pts, c = np.asarray(points, np.float64), np.asarray(centers, np.float64)
     R, I = np.asarray(radii, np.float64), np.asarray(intensity, np.float64)
     live = I > 0
-    c, R, I = c[live], R[live], I[live]
+    nrm = np.zeros_like(c) if normals is None else np.asarray(normals, np.float64)
+    one = np.zeros(len(c), bool) if one_sided is None else np.asarray(one_sided, bool)
+    c, R, I, nrm, one = c[live], R[live], I[live], nrm[live], one[live]
     T = float(target)
     if len(I) > max_lights:
         keep = np.random.default_rng(0x5EED).choice(len(I), max_lights, replace=False)
         T *= max_lights / len(I)
-        c, R, I = c[keep], R[keep], I[keep]
+        c, R, I, nrm, one = c[keep], R[keep], I[keep], nrm[keep], one[keep]
     chunk = max(1, min(int(chunk), (1 << 19) // max(1, len(I))))
     K = min(int(math.ceil(T)) + 1, len(I))
     scale = exposure * I / (2.0 * math.pi)
     eps = []
     for s in range(0, len(pts), chunk):
-        d = np.maximum(np.linalg.norm(pts[s:s + chunk, None, :] - c[None], axis=2) - R, 0.0)
-        with np.errstate(divide="ignore"):
+        v = pts[s:s + chunk, None, :] - c[None]
+        d = np.maximum(np.linalg.norm(v, axis=2) - R, 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
             a = scale / (d * d)
+            if one.any():
+                f = np.einsum("pld,ld->pl", v, nrm) + R
+                a = np.where(one[None], a * np.minimum(1.0, np.maximum(f, 0.0) / np.maximum(d, 1e-30)), a)
         if len(I) <= T:
-            eps.append(a.min(axis=1))
+            eps.append(np.where(a > 0, a, np.inf).min(axis=1))  # lights facing away stay culled
             continue
         top = -np.sort(-np.partition(a, len(I) - K, axis=1)[:, len(I) - K:], axis=1)  # K largest
         inf = np.isinf(top)
@@ -233,11 +241,15 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
     return float(min(np.median(eps), eps[np.isfinite(eps)].max()))
 
 
-def survival_probability(dist, r_t):
-    """p(d) = min(r_t^2 / d^2, 1) (``computeRrPdf``). d = 0 gives 1."""
+def survival_probability(dist, r_t, facing=None):
+    """p(d) = min(r_t^2 / d^2, 1) (``computeRrPdf``). d = 0 gives 1. With ``facing`` (s of a one-sided
+    light, ``sphere_tree.facing``; +inf for any other) the range is times the bound on its emission
+    cosine, min(1, max(s, 0) / d): p = min(1, r_t^2 min(1, s / d) / d^2), 0 where the light faces away."""
     lib = _lib(dist)
-    d2 = dist * dist
-    return lib.minimum(1.0, (r_t * r_t) / lib.maximum(d2, 1e-30))
+    reach = r_t * r_t
+    if facing is not None:
+        reach = reach * lib.minimum(1.0, lib.maximum(facing, 0.0) / lib.maximum(dist, 1e-30))
+    return lib.minimum(1.0, reach / lib.maximum(dist * dist, 1e-30))
 
 
 def sphere_distance(x_to_center, bound_radius):

@@ -18,7 +18,7 @@ lights; so does a node that no candidate divides (the middle when all codes are 
 n leaves has 2n - 1 nodes (a node of leaf range [lo, hi) is node 2 lo + its number of left turns);
 ``skip[i]`` is the node after i's subtree, which makes the walk stackless:
 ``node = inside ? node + 1 : skip[node]``. Leaves hold one light and are tested with the exact
-per-light test (``in_range`` and ``faces_away``), the same expressions brute force uses, so the
+per-light test (``in_range`` and ``in_cone``), the same expressions brute force uses, so the
 tree returns exactly the brute-force survivors.
 
 Static centres, per-pass radii: a node's centre c_N (the middle of its lights' centres' box) never
@@ -30,11 +30,16 @@ stores and refits one float per node and ``copies``: the sampler's xi sets (``ra
 share the node records and differ only in their radii, interleaved so that the copies of one node
 are adjacent (copy m of node j is entry j * copies + m: one row of the refit).
 
-Orientation: a one-sided emitter cannot light a point behind it, so a leaf whose light faces
-away from x is not a survivor (an exact zero: ``faces_away``, the light's plane pushed back by its
-bounding radius R_i and a float32 margin mu). Inner nodes are not tested for it: a cone of their
-lights' normals culled at most 5 % of the nodes a walk visits on 14 built-in and zoo scenes, and
-that test took about a third of the time of a node's visit (docs/slc.md).
+Orientation: a one-sided emitter cannot light a point behind it, and lights a point beside it
+at a grazing angle only. With s = n . (x - c) + R + mu (``facing``: the light's plane pushed back by
+its bounding radius R and a float32 margin mu), s / d bounds its emission cosine towards x
+(d = |x - c| - R), and a leaf's light survives iff its range times the square root of that bound
+holds x: d^2 < r^2 min(1, s / d) (``in_cone``; s <= 0, facing away, is an exact zero). The
+survival probability is then min(1, r_t^2 min(1, s / d) / d^2), the weight 1 / p keeps the estimate
+unbiased, and a culled light still adds at most the tolerance (its contribution is at most
+I min(1, s / d) / d^2). Both parts of the test run only at a leaf inside its sphere, in a symbolic
+``if``. Inner nodes are bounded by spheres alone: a cone of their lights' normals, tested against
+the same bound, removed 10-20 % of the nodes a walk visits and cost more than it saved (docs/slc.md).
 
 A node is one 8-word record, read by one packet gather per step of the walk, and one radius per
 copy: a leaf's is its light's centre, bounding radius R and normal, and its light's index with a
@@ -215,13 +220,25 @@ def in_range(dist2, bound_radius, rng):
     return dist2 < dr.square(bound_radius + rng)
 
 
-def faces_away(x, c, radius, n, one_sided):
-    """A one-sided light (``one_sided``, mi.Bool) of centre c, bounding radius R and unit normal n
-    cannot light x: x lies behind its plane by more than R + mu, n . (x - c) + R <= -mu (module
-    docstring). Any other (it emits in every direction) never faces away."""
+def facing(x, c, radius, n, one_sided):
+    """s = n . (x - c) + R + mu for a one-sided light (``one_sided``, mi.Bool) of centre c, bounding
+    radius R and unit normal n: no point of the light's sphere is further in front of its plane
+    than s below x (mu, a float32 margin: module docstring). s <= 0: the light faces away from x
+    (its contribution is exactly 0); s / (|x - c| - R) bounds its emission cosine towards x. Any
+    other light: +inf."""
     v = x - c
     mu = _FACE_MARGIN * (dr.abs(v.x) + dr.abs(v.y) + dr.abs(v.z) + radius + dr.abs(x.x) + dr.abs(x.y) + dr.abs(x.z))
-    return one_sided & (dr.dot(n, v) + radius <= -mu)
+    return dr.select(one_sided, dr.dot(n, v) + radius + mu, dr.inf)
+
+
+def in_cone(dist, radius, rng, s):
+    """The emission-cosine part of a one-sided light's culling test (``facing``'s s): with
+    d = |x - c| - R, survive iff s > 0 and d^2 < r^2 min(1, s / d), i.e. (d / r)^2 d < s, together
+    with ``in_range`` (d < r): the random range times the square root of the bound on the emission
+    cosine, so that the survival probability is min(1, r_t^2 min(1, s / d) / d^2)
+    (``ranges.survival_probability``). No power of d or r can overflow: d / r < 1 wherever it matters."""
+    d = dist - radius
+    return (s > 0) & ((d <= 0) | (dr.square(d / rng) * d < s))
 
 
 def copy_entry(i, copies, copy):
@@ -604,7 +621,8 @@ class SphereTree:
     def enters(self, x, node, record, leaf, copy=None, distance=True, scale=None, r=None):
         """-> (entered, |x - c| or None without ``distance``) at ``node`` (its ``record``) for
         points x: an inner node whose refit sphere holds x, a leaf whose light's random sphere
-        holds x (``in_range``, as brute force) and that does not face away (``faces_away``);
+        holds x (``in_range``, as brute force) and, for a one-sided light, its range scaled by the
+        emission cosine bound too (``in_cone``);
         ``copy``: the copy each point walks (mi.UInt32; None: copy 0).
 
         ``scale`` s in [0, 1] per point (mi.Float; None: 1) multiplies every range r_i: a leaf
@@ -624,8 +642,11 @@ class SphereTree:
             chord = dr.select(scale < 1, dr.fma(scale, r - g, dr.fma(_SCALE_PAD, r, g)), r)
             inside = dr.select(leaf, in_range(d2, g, scale * r), d2 <= dr.square(chord))
         one_sided = leaf & (dr.reinterpret_array(mi.UInt32, record[7]) >= ONE_SIDED)
-        away = faces_away(x, c, g, mi.Vector3f(record[4], record[5], record[6]), one_sided)
-        return inside & ~away, dr.sqrt(d2) if distance else None
+        rl = r if scale is None else scale * r
+        out = dr.if_stmt(args=(x, c, g, mi.Vector3f(record[4], record[5], record[6]), d2, rl), cond=one_sided & inside,
+                         true_fn=lambda x, c, g, n, d2, rl: ~in_cone(dr.sqrt(d2), g, rl, facing(x, c, g, n, True)),
+                         false_fn=lambda x, c, g, n, d2, rl: mi.Bool(False))
+        return inside & ~out, dr.sqrt(d2) if distance else None
 
     def walk(self, x, visit, state, active, copy=None, distance=False, scale=None):
         """``traverse`` with the random-range test ``enters`` (ranges times ``scale``); ``visit``

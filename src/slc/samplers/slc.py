@@ -1,7 +1,9 @@
 """Stochastic light culling (Tokuyoshi & Harada 2016) as a light sampler for path tracing.
 
-Light i *survives* at x with probability p_i(x) = min(1, r_t,i^2 / d_i^2), d_i = max(|x - c_i| -
-R_i, 0); survivors S are offered to a reservoir, and the next-event estimate is
+Light i *survives* at x with probability p_i(x) = min(1, r_t,i^2 c_i(x) / d_i^2), d_i = max(|x - c_i| -
+R_i, 0), c_i(x) = min(1, max(n_i . (x - c_i) + R_i, 0) / d_i) the bound on a one-sided light's
+emission cosine towards x (1 for any other light and in the per-point modes; ``sphere_tree.in_cone``);
+survivors S are offered to a reservoir, and the next-event estimate is
 
     sum_{j kept}  c_j / p_j(x) * w_L f(x, y_j) L G / q(y_j),
 
@@ -51,7 +53,7 @@ from slc.backend import dr, mi, records, upload
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
-from slc.sphere_tree import SphereTree, copy_entry, faces_away, in_range, light_records, sphere
+from slc.sphere_tree import SphereTree, copy_entry, facing, in_cone, in_range, light_records, sphere
 
 #: Chosen by measurement on the scene zoo (benchmarks/slc_equal_time.py, docs/slc.md "Options and defaults").
 DEFAULT_K = 6
@@ -95,13 +97,17 @@ def pilot_points(scene, count=PILOT_POINTS):
     return np.stack([np.array(v) for v in (si.p.x, si.p.y, si.p.z)], 1)[ok].astype(np.float64)
 
 
-def calibrated_ranges(lights, tolerance, exposure=1.0, pilot=None, target_survivors=AUTO_TARGET):
+def calibrated_ranges(lights, tolerance, exposure=1.0, pilot=None, target_survivors=AUTO_TARGET, bounds=None):
     """-> (eps, r_t per light, numpy): eps given, or for ``'auto'`` from the pilot's points
-    (``FALLBACK_TOLERANCE`` without any); r_t = 0 for lights without intensity."""
+    (``FALLBACK_TOLERANCE`` without any), counting survivors with the emission cosine of the
+    one-sided lights of ``bounds`` (``light_bounds``; None: ranges without it, the per-point modes');
+    r_t = 0 for lights without intensity."""
     I = lights.np_intensity
     if tolerance == "auto":
         pts = np.zeros((0, 3)) if pilot is None else pilot
-        eps = ranges.calibrate_tolerance(pts, lights.np_center, lights.np_radius, I, exposure, target_survivors)
+        eps = ranges.calibrate_tolerance(pts, lights.np_center, lights.np_radius, I, exposure, target_survivors,
+                                         normals=None if bounds is None else bounds.axis,
+                                         one_sided=None if bounds is None else bounds.theta_o < np.pi)
         tolerance = FALLBACK_TOLERANCE if eps is None else eps
     alpha = ranges.alpha_from_tolerance(I, float(tolerance), exposure)
     with np.errstate(divide="ignore"):
@@ -201,9 +207,12 @@ class SLCSampler(LightSampler):
         if tolerance == "auto":
             pilot = pilot_points(scene) if pilot is None and scene is not None else pilot
             self.pilot_size = 0 if pilot is None else len(pilot)
+        # Shared-xi modes skip lights that face away from x (an exact zero: sphere_tree) and scale each
+        # one-sided light's range by its emission cosine (``sphere_tree.in_cone``).
+        bounds = None if xi in PER_POINT else light_bounds(lights)
         # ``calibrated``: calibrated_ranges' result for these options and pilot, when the caller has it.
         self.tolerance, self.np_rt = calibrated or calibrated_ranges(lights, tolerance, exposure, pilot,
-                                                                     target_survivors)
+                                                                     target_survivors, bounds)
         self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
         # No more slots than live lights: |S| never exceeds them, so the estimate is the same and a
@@ -214,22 +223,20 @@ class SLCSampler(LightSampler):
         self.conditional = reservoir == "uniform" and xi not in PER_POINT and not self.every
         self.slots = len(self.np_live) if self.every else self.res.slots
         self.target = target
-        self.cones = BoundsTable(light_bounds(lights)) if target == "cone" else None
+        self.cones = BoundsTable(light_bounds(lights) if bounds is None else bounds) if target == "cone" else None
         self.culling, self.xi, self.sets = culling, xi, int(sets)
         self.spheres = light_records(lights.center, lights.radius)  # (centre, R) per light: one packet gather
         self.tree = self.hrr = self.facing = None
-        # Shared-xi modes also skip lights that face away from x (an exact zero: sphere_tree).
-        cones = None if xi in PER_POINT else light_bounds(lights)
         if culling == "tree" and not self.every:
             self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets, radii=lights.np_radius,
-                                   normals=None if cones is None else cones.axis,
-                                   cone_angles=None if cones is None else cones.theta_o, ranges=self.np_rt,
+                                   normals=None if bounds is None else bounds.axis,
+                                   cone_angles=None if bounds is None else bounds.theta_o, ranges=self.np_rt,
                                    apart_slots=0 if xi in PER_POINT else APART_SLOTS)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
-        elif cones is not None and not self.every:  # naive: each light's normal and one-sided flag, as leaves hold them
+        if bounds is not None and not self.every:  # each light's normal and one-sided flag, as leaves hold them
             self.facing = records(tuple(mi.Float(np.ascontiguousarray(a, np.float32))
-                                        for a in (*cones.axis.T, cones.theta_o < np.pi)))
+                                        for a in (*bounds.axis.T, bounds.theta_o < np.pi)))
         self.range = None
         # The tree takes its ranges in leaf order (``ranges.XiDraws``); brute force by light index.
         self.order = None if self.tree is None else self.tree.leaf_lights
@@ -266,23 +273,30 @@ class SLCSampler(LightSampler):
 
     def survival(self, x, index, active, dist=None, scale=None):
         """p_i(x) for the conservative sphere of light ``index`` (``dist`` = |x - c_i| if known),
-        the ranges times ``scale`` (None: 1): min(1, s^2 r_t^2 / d^2)."""
+        the ranges times ``scale`` (None: 1): min(1, s^2 r_t^2 c / d^2), c the emission cosine bound
+        of a one-sided light in the shared-xi modes (``sphere_tree.in_cone``), else 1."""
         center, radius = sphere(self.spheres, index, active)
         if dist is None:
             dist = dr.norm(x - center)
         d = ranges.sphere_distance(dist, radius)
         r_t = dr.gather(mi.Float, self.r_t, index, active)
-        return ranges.survival_probability(d, r_t if scale is None else scale * r_t)
+        s = None
+        if self.facing is not None:  # shared xi: ranges times the emission cosine bound (sphere_tree.in_cone)
+            f = dr.gather(mi.Vector4f, self.facing, index, active)
+            s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
+        return ranges.survival_probability(d, r_t if scale is None else scale * r_t, s)
 
     def _target(self, x, n, index, dist, active, scale=None):
         """Weighted reservoir's w_j over p_j: unshadowed I_j / dist^2 (``distance``), or the light's
         cone-bounded importance at (x, n) (``cone``); either is > 0 wherever light j can contribute."""
         p = self.survival(x, index, active, dist, scale)
         if self.cones is not None:
-            return self.cones.importance(index, x, n, active) / p
-        lights = self.lights
-        d2 = dr.maximum(dr.square(dist), dr.square(dr.gather(mi.Float, lights.radius, index, active)) + 1e-12)
-        return dr.gather(mi.Float, lights.intensity, index, active) / d2 / p
+            w = self.cones.importance(index, x, n, active) / p
+        else:
+            lights = self.lights
+            d2 = dr.maximum(dr.square(dist), dr.square(dr.gather(mi.Float, lights.radius, index, active)) + 1e-12)
+            w = dr.gather(mi.Float, lights.intensity, index, active) / d2 / p
+        return dr.select(p > 0, w, 0.0)
 
     def pick_copy(self, sampler, active):
         """This point's xi set, by its own uniform (None with one set)."""
@@ -343,9 +357,10 @@ class SLCSampler(LightSampler):
         d2 = dr.squared_norm(x - center)
         dist = dr.sqrt(d2)
         r = dr.gather(mi.Float, self.range, copy_entry(lid, self.sets, copy), active)
-        hit = in_range(d2, radius, r if scale is None else scale * r)
+        r = r if scale is None else scale * r
         f = dr.gather(mi.Vector4f, self.facing, lid, active)
-        return active & hit & ~faces_away(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0), dist
+        s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
+        return active & in_range(d2, radius, r) & in_cone(dist, radius, r, s), dist
 
     def _survives(self, x, n, index, copy, active, scale=None):
         """Light ``index`` is in the survivor set S the walk from x builds (its range test, and for
