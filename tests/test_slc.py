@@ -46,6 +46,8 @@ def exhaustive(tiny):
 CASES = {
     "naive": {"culling": "naive", "k": 4, "xi": "independent"},
     "tree": {"culling": "tree", "k": 4, "xi": "independent"},
+    "sphere_tree": {"culling": "tree", "k": 4, "xi": "independent", "range_shape": "sphere"},
+    "sphere_naive": {"culling": "naive", "k": 2, "xi": "rqmc", "sets": 4, "range_shape": "sphere"},
     "reservoir_k1": {"k": 1, "xi": "independent"},
     "reservoir_k2": {"k": 2, "xi": "independent"},
     "weighted": {"reservoir": "weighted", "xi": "independent"},

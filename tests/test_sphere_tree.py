@@ -467,3 +467,24 @@ def test_emission_cosine_survival_happens_with_its_probability():
     sphere_only = np.array(ranges.survival_probability(d, _f(r_t[li])))
     assert np.max(np.abs(count / n - p)) <= 1.5 / n
     assert np.sum((p > 0) & (p < 1)) > 2000 and np.sum(p < 0.5 * sphere_only) > 500 and np.sum(p == 0) > 500
+
+
+def test_sphere_shape_equals_brute_force_facing_only():
+    """``cosine=False`` (``range_shape='sphere'``): a one-sided leaf is culled only when it faces
+    away, and the tree still returns exactly brute force's survivors, which then outnumber those of
+    the cosine test at the same ranges."""
+    rng = np.random.default_rng(23)
+    c, b, nrm, cone = _facing_lights(300, rng, 0.3)
+    r = ranges.random_range(rng.uniform(0.3, 2.0, len(c)), ranges.draw_xi(len(c), 3, 0)).astype(np.float32)
+    x = rng.uniform(-5, 5, (300, 3))
+    tree = SphereTree(c, radii=b, normals=nrm, cone_angles=np.where(cone < 0, np.pi, 0.0), cosine=False)
+    got, _ = tree_survivors(tree, x, c, b, r)
+    n_pts, n = len(x), len(c)
+    i = dr.arange(mi.UInt32, n_pts * n)
+    px, cc = dr.gather(mi.Point3f, _p(x), i // n), dr.gather(mi.Point3f, _p(c), i % n)
+    R, rr = dr.gather(mi.Float, _f(b), i % n), dr.gather(mi.Float, _f(r), i % n)
+    w = dr.gather(mi.Vector3f, mi.Vector3f(_p(nrm)), i % n)
+    hit = in_range(dr.squared_norm(px - cc), R, rr) & (facing(px, cc, R, w, dr.gather(mi.Float, _f(cone), i % n) > 0) > 0)
+    want = np.array(mi.UInt32(hit)).reshape(n_pts, n)
+    assert np.array_equal(got, want)
+    assert want.sum() > brute_survivors(x, c, b, r, nrm, cone).sum() > 0

@@ -297,11 +297,13 @@ class SphereTree:
     ``centers`` (n, 3) for every light of the caller; ``radii`` (bounding radius R per light),
     ``normals`` (unit cone axis per light) and ``cone_angles`` (theta_o per light: 0 for a one-sided
     triangle, pi for an emitter that lights every direction) for the orientation test; without
-    them R = 0 and no light faces away."""
+    them R = 0 and no light faces away. ``cosine``: one-sided leaves also test their emission cosine
+    bound (``in_cone``); else only whether they face away (the sphere of the range)."""
 
     def __init__(self, centers, lights=None, copies=1, radii=None, normals=None, cone_angles=None, ranges=None,
-                 apart_slots=0):
+                 apart_slots=0, cosine=True):
         t0 = time.perf_counter()
+        self.cosine = bool(cosine)
         centers = np.asarray(centers, np.float64)
         lights = np.arange(len(centers)) if lights is None else np.asarray(lights)
         n = len(lights)
@@ -643,9 +645,12 @@ class SphereTree:
             inside = dr.select(leaf, in_range(d2, g, scale * r), d2 <= dr.square(chord))
         one_sided = leaf & (dr.reinterpret_array(mi.UInt32, record[7]) >= ONE_SIDED)
         rl = r if scale is None else scale * r
+        def culled(x, c, g, n, d2, rl):
+            s = facing(x, c, g, n, True)
+            return ~in_cone(dr.sqrt(d2), g, rl, s) if self.cosine else s <= 0
+
         out = dr.if_stmt(args=(x, c, g, mi.Vector3f(record[4], record[5], record[6]), d2, rl), cond=one_sided & inside,
-                         true_fn=lambda x, c, g, n, d2, rl: ~in_cone(dr.sqrt(d2), g, rl, facing(x, c, g, n, True)),
-                         false_fn=lambda x, c, g, n, d2, rl: mi.Bool(False))
+                         true_fn=culled, false_fn=lambda x, c, g, n, d2, rl: mi.Bool(False))
         return inside & ~out, dr.sqrt(d2) if distance else None
 
     def walk(self, x, visit, state, active, copy=None, distance=False, scale=None):

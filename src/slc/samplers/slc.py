@@ -64,7 +64,7 @@ DEFAULT_XI = "rqmc"
 #: lights)), which at 10^6 lights and 16 sets took longer than the rest of the pass.
 DEFAULT_SETS, SET_BUDGET = 16, 1 << 20
 #: The paper's method as this project first measured it: ``slc reproduce``'s talk rows use it.
-PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1, "range_scale": "none"}
+PAPER = {"xi": "independent", "tolerance": 1.0, "k": 2, "sets": 1, "range_scale": "none", "range_shape": "sphere"}
 #: Per-point modes -> their ``HierarchicalRR`` walk.
 PER_POINT = {"hierarchical": "tog", "poisson": "poisson"}
 XI_MODES = ranges.XI_MODES + tuple(PER_POINT)
@@ -74,6 +74,10 @@ AUTO_TARGET = 6.0
 PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
 #: Targets of the choice among survivors (module docstring).
 TARGETS = ("distance", "cone")
+#: A one-sided light's survival region (``range_shape``): its range times the square root of its emission
+#: cosine bound (``cosine``, ``sphere_tree.in_cone``) or the sphere of its range, only the lights behind
+#: the point culled (``sphere``, the paper's); docs/slc.md "The emission cosine in the ranges".
+RANGE_SHAPES = ("cosine", "sphere")
 #: How a path vertex scales the ranges (``range_scale``: ``throughput`` or ``none``; docs/slc.md).
 RANGE_SCALES = ("throughput", "none")
 DEFAULT_RANGE_SCALE = "throughput"
@@ -150,6 +154,11 @@ OPTIONS = (
            "the pixel at every bounce (camera first hits keep their ranges; later vertices keep fewer lights and "
            "walk fewer nodes; not with no more lights than --target-survivors); none: every vertex uses the ranges "
            "of a first hit", RANGE_SCALES),
+    Option("range_shape", str, "cosine",
+           "where a one-sided (triangle) light survives, independent and rqmc: cosine: within its random range "
+           "times the square root of the bound on its emission cosine towards the point, so that lights seen "
+           "edge-on survive less often (the auto tolerance counts survivors the same way); sphere: within the "
+           "sphere of its range, only lights behind the point culled (the paper's)", RANGE_SHAPES),
     Option("shadow_rays", str, "all",
            "shadow rays per draw: all (one per kept light) or one (to one kept light, picked in proportion to its "
            "unshadowed contribution and weighted by their sum over its own: resampled importance sampling)",
@@ -167,7 +176,7 @@ class SLCSampler(LightSampler):
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
                  target="distance", pilot=None, calibrated=None, sets="auto", light_samples=1, shadow_rays="all",
-                 range_scale=DEFAULT_RANGE_SCALE):
+                 range_scale=DEFAULT_RANGE_SCALE, range_shape="cosine"):
         super().__init__(lights, light_samples)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -181,6 +190,8 @@ class SLCSampler(LightSampler):
             raise ValueError(f"target must be one of {', '.join(TARGETS)}, got {target!r}")
         if shadow_rays not in ("all", "one"):
             raise ValueError(f"shadow_rays must be 'all' or 'one', got {shadow_rays!r}")
+        if range_shape not in RANGE_SHAPES:
+            raise ValueError(f"range_shape must be one of {', '.join(RANGE_SHAPES)}, got {range_shape!r}")
         if range_scale not in RANGE_SCALES:
             raise ValueError(f"range_scale must be one of {', '.join(RANGE_SCALES)}, got {range_scale!r}")
         self.one_ray = shadow_rays == "one"
@@ -210,9 +221,11 @@ class SLCSampler(LightSampler):
         # Shared-xi modes skip lights that face away from x (an exact zero: sphere_tree) and scale each
         # one-sided light's range by its emission cosine (``sphere_tree.in_cone``).
         bounds = None if xi in PER_POINT else light_bounds(lights)
+        self.cosine = bounds is not None and range_shape == "cosine"
         # ``calibrated``: calibrated_ranges' result for these options and pilot, when the caller has it.
         self.tolerance, self.np_rt = calibrated or calibrated_ranges(lights, tolerance, exposure, pilot,
-                                                                     target_survivors, bounds)
+                                                                     target_survivors,
+                                                                     bounds if self.cosine else None)
         self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
         # No more slots than live lights: |S| never exceeds them, so the estimate is the same and a
@@ -231,7 +244,7 @@ class SLCSampler(LightSampler):
             self.tree = SphereTree(lights.np_center, self.np_live, copies=self.sets, radii=lights.np_radius,
                                    normals=None if bounds is None else bounds.axis,
                                    cone_angles=None if bounds is None else bounds.theta_o, ranges=self.np_rt,
-                                   apart_slots=0 if xi in PER_POINT else APART_SLOTS)
+                                   apart_slots=0 if xi in PER_POINT else APART_SLOTS, cosine=self.cosine)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
         if bounds is not None and not self.every:  # each light's normal and one-sided flag, as leaves hold them
@@ -281,7 +294,7 @@ class SLCSampler(LightSampler):
         d = ranges.sphere_distance(dist, radius)
         r_t = dr.gather(mi.Float, self.r_t, index, active)
         s = None
-        if self.facing is not None:  # shared xi: ranges times the emission cosine bound (sphere_tree.in_cone)
+        if self.cosine:  # ranges times the emission cosine bound (sphere_tree.in_cone)
             f = dr.gather(mi.Vector4f, self.facing, index, active)
             s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
         return ranges.survival_probability(d, r_t if scale is None else scale * r_t, s)
@@ -360,7 +373,7 @@ class SLCSampler(LightSampler):
         r = r if scale is None else scale * r
         f = dr.gather(mi.Vector4f, self.facing, lid, active)
         s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
-        return active & in_range(d2, radius, r) & in_cone(dist, radius, r, s), dist
+        return active & in_range(d2, radius, r) & (in_cone(dist, radius, r, s) if self.cosine else s > 0), dist
 
     def _survives(self, x, n, index, copy, active, scale=None):
         """Light ``index`` is in the survivor set S the walk from x builds (its range test, and for
@@ -424,6 +437,7 @@ class SLCSampler(LightSampler):
         s = {"culling": "every light" if self.every else self.culling, "reservoir": type(self.res).__name__.lower(),
              "slots": self.slots, "target": self.target, "shadow_rays": "one" if self.one_ray else "all",
              "range_scale": "throughput" if self.scaled else "none",
+             "range_shape": "cosine" if self.cosine else "sphere",
              "xi": self.xi, "sets": self.sets, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}
         if self.tolerance_rule == "auto":
