@@ -212,7 +212,8 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
             a = scale / (d * d)
             if one.any():
                 f = np.einsum("pld,ld->pl", v, nrm) + R
-                a = np.where(one[None], a * np.minimum(1.0, np.maximum(f, 0.0) / np.maximum(d, 1e-30)), a)
+                cos = np.where(f > 0, np.minimum(1.0, f / np.maximum(d, 1e-30)), 0.0)
+                a = np.where(one[None], np.where(cos > 0, a * cos, 0.0), a)  # 0, not inf * 0, behind a light
         if len(I) <= T:
             eps.append(np.where(a > 0, a, np.inf).min(axis=1))  # lights facing away stay culled
             continue
