@@ -294,7 +294,7 @@ class SLCSampler(LightSampler):
         d = ranges.sphere_distance(dist, radius)
         r_t = dr.gather(mi.Float, self.r_t, index, active)
         s = None
-        if self.cosine:  # ranges times the emission cosine bound (sphere_tree.in_cone)
+        if self.cosine and self.facing is not None:  # ranges times the emission cosine bound (sphere_tree.in_cone)
             f = dr.gather(mi.Vector4f, self.facing, index, active)
             s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
         return ranges.survival_probability(d, r_t if scale is None else scale * r_t, s)
