@@ -241,6 +241,12 @@ def in_cone(dist, radius, rng, s):
     return (s > 0) & ((d <= 0) | (dr.square(d / rng) * d < s))
 
 
+def lights_x(dist, radius, rng, s, cosine):
+    """The orientation part of a one-sided light's culling test, as the tree's leaves and brute
+    force apply it: ``in_cone`` with ``cosine``, else only that it does not face away (s > 0)."""
+    return in_cone(dist, radius, rng, s) if cosine else s > 0
+
+
 def copy_entry(i, copies, copy):
     """Entry of node or light ``i`` in copy ``copy`` of a ``copies``-fold array (copy None: i)."""
     return i if copy is None else dr.fma(i, copies, copy)
@@ -638,20 +644,18 @@ class SphereTree:
         if r is None:
             r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
         d2 = dr.squared_norm(x - c)
+        rl = r if scale is None else scale * r  # a leaf's range
         if scale is None:
             inside = dr.select(leaf, in_range(d2, g, r), d2 <= dr.square(r))
         else:
             chord = dr.select(scale < 1, dr.fma(scale, r - g, dr.fma(_SCALE_PAD, r, g)), r)
-            inside = dr.select(leaf, in_range(d2, g, scale * r), d2 <= dr.square(chord))
+            inside = dr.select(leaf, in_range(d2, g, rl), d2 <= dr.square(chord))
         one_sided = leaf & (dr.reinterpret_array(mi.UInt32, record[7]) >= ONE_SIDED)
-        rl = r if scale is None else scale * r
-        def culled(x, c, g, n, d2, rl):
-            s = facing(x, c, g, n, True)
-            return ~in_cone(dr.sqrt(d2), g, rl, s) if self.cosine else s <= 0
-
-        out = dr.if_stmt(args=(x, c, g, mi.Vector3f(record[4], record[5], record[6]), d2, rl), cond=one_sided & inside,
-                         true_fn=culled, false_fn=lambda x, c, g, n, d2, rl: mi.Bool(False))
-        return inside & ~out, dr.sqrt(d2) if distance else None
+        lit = dr.if_stmt(args=(x, c, g, mi.Vector3f(record[4], record[5], record[6]), d2, rl), cond=one_sided & inside,
+                         true_fn=lambda x, c, g, n, d2, rl: lights_x(dr.sqrt(d2), g, rl, facing(x, c, g, n, True),
+                                                                     self.cosine),
+                         false_fn=lambda x, c, g, n, d2, rl: mi.Bool(True))
+        return inside & lit, dr.sqrt(d2) if distance else None
 
     def walk(self, x, visit, state, active, copy=None, distance=False, scale=None):
         """``traverse`` with the random-range test ``enters`` (ranges times ``scale``); ``visit``

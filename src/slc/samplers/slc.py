@@ -53,7 +53,7 @@ from slc.backend import dr, mi, records, upload
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
-from slc.sphere_tree import SphereTree, copy_entry, facing, in_cone, in_range, light_records, sphere
+from slc.sphere_tree import SphereTree, copy_entry, facing, in_range, light_records, lights_x, sphere
 
 #: Chosen by measurement on the scene zoo (benchmarks/slc_equal_time.py, docs/slc.md "Options and defaults").
 DEFAULT_K = 6
@@ -247,7 +247,7 @@ class SLCSampler(LightSampler):
                                    apart_slots=0 if xi in PER_POINT else APART_SLOTS, cosine=self.cosine)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
-        if bounds is not None and not self.every:  # each light's normal and one-sided flag, as leaves hold them
+        if bounds is not None:  # each light's normal and one-sided flag, as leaves hold them
             self.facing = records(tuple(mi.Float(np.ascontiguousarray(a, np.float32))
                                         for a in (*bounds.axis.T, bounds.theta_o < np.pi)))
         self.range = None
@@ -294,7 +294,7 @@ class SLCSampler(LightSampler):
         d = ranges.sphere_distance(dist, radius)
         r_t = dr.gather(mi.Float, self.r_t, index, active)
         s = None
-        if self.cosine and self.facing is not None:  # ranges times the emission cosine bound (sphere_tree.in_cone)
+        if self.cosine:  # ranges times the emission cosine bound (sphere_tree.in_cone)
             f = dr.gather(mi.Vector4f, self.facing, index, active)
             s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
         return ranges.survival_probability(d, r_t if scale is None else scale * r_t, s)
@@ -373,7 +373,7 @@ class SLCSampler(LightSampler):
         r = r if scale is None else scale * r
         f = dr.gather(mi.Vector4f, self.facing, lid, active)
         s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
-        return active & in_range(d2, radius, r) & (in_cone(dist, radius, r, s) if self.cosine else s > 0), dist
+        return active & in_range(d2, radius, r) & lights_x(dist, radius, r, s, self.cosine), dist
 
     def _survives(self, x, n, index, copy, active, scale=None):
         """Light ``index`` is in the survivor set S the walk from x builds (its range test, and for
