@@ -212,7 +212,7 @@ def calibrate_tolerance(points, centers, radii, intensity, exposure=1.0, target=
             a = scale / (d * d)
             if one.any():
                 f = np.einsum("pld,ld->pl", v, nrm) + R
-                cos = np.where(f > 0, np.minimum(1.0, f / np.maximum(d, 1e-30)), 0.0)
+                cos = cosine_bound(d, f)
                 a = np.where(one[None], np.where(cos > 0, a * cos, 0.0), a)  # 0, not inf * 0, behind a light
         if len(I) <= T:
             eps.append(np.where(a > 0, a, np.inf).min(axis=1))  # lights facing away stay culled
@@ -249,8 +249,15 @@ def survival_probability(dist, r_t, facing=None):
     lib = _lib(dist)
     reach = r_t * r_t
     if facing is not None:
-        reach = reach * lib.minimum(1.0, lib.maximum(facing, 0.0) / lib.maximum(dist, 1e-30))
+        reach = reach * cosine_bound(dist, facing)
     return lib.minimum(1.0, reach / lib.maximum(dist * dist, 1e-30))
+
+
+def cosine_bound(dist, facing):
+    """min(1, max(s, 0) / d): the bound on a one-sided light's emission cosine towards a point at
+    distance d from its sphere (s: ``sphere_tree.facing``; +inf for any other light gives 1)."""
+    lib = _lib(dist)
+    return lib.minimum(1.0, lib.maximum(facing, 0.0) / lib.maximum(dist, 1e-30))
 
 
 def sphere_distance(x_to_center, bound_radius):
