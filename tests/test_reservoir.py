@@ -16,13 +16,13 @@ ALL = mi.Float(np.arange(GRID, dtype=np.float32) / GRID)  # every float32 unifor
 
 
 class Draws:
-    """A stand-in sampler whose ``next_1d`` returns the given uniforms in turn."""
+    """A stand-in ``draws.Counter`` whose pair is the given uniforms, whatever the offer's number."""
 
-    def __init__(self, *u):
-        self.u = list(u)
+    def __init__(self, u1, u2):
+        self.u = (u1, u2)
 
-    def next_1d(self, active=True):
-        return self.u.pop(0)
+    def pair(self, n):
+        return self.u
 
 
 def probability(event):

@@ -50,6 +50,7 @@ from slc import values as A
 from slc import ranges
 from slc import reservoir as reservoirs
 from slc.backend import dr, mi, records, upload
+from slc.draws import Counter
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
@@ -326,14 +327,18 @@ class SLCSampler(LightSampler):
 
         targeted = weighted or self.cones is not None  # the target needs |x - c| at every survivor
 
+        rand = Counter(sampler, active)  # the offers' uniforms, drawn before the walk
+        per_point = self.xi in PER_POINT  # their walk takes its roulette's uniforms from the sampler in the state
+
         def visit(state, light, hit, dist):
-            smp = state[-1]
             w = self._target(x, n, light, dist, hit, scale) if targeted else None
             if not weighted and w is not None:
                 hit = hit & (w > 0)  # the uniform reservoir offers only lights that can reach x
-            return res.offer(state[:-1], light, hit, w, smp) + (smp,)  # it draws its own uniforms
+            if per_point:
+                return res.offer(state[:-1], light, hit, w, rand) + state[-1:]
+            return res.offer(state, light, hit, w, rand)
 
-        state = res.initial() + (sampler,)
+        state = res.initial() + ((sampler,) if per_point else ())
         if copy is None:
             copy = self.pick_copy(sampler, active)
         if self.hrr is not None:
@@ -342,7 +347,7 @@ class SLCSampler(LightSampler):
             state, visited = self.tree.walk(x, visit, state, active, copy, distance=targeted, scale=scale)
         else:
             state, visited = self._naive(x, visit, state, active, copy, scale)
-        return state[:-1], visited
+        return (state[:-1] if per_point else state), visited
 
     def _naive(self, x, visit, state, active, copy=None, scale=None):
         live, n = self.live, len(self.np_live)
