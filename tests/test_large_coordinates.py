@@ -18,8 +18,11 @@ from slc.scenes.geometry import area_emitter, boxes, camera, diffuse, mesh
 from stattest import t_for
 
 SAMPLERS = ("uniform", "power", "bvh", "slc", "exhaustive")
-#: (passes, spp per pass): exhaustive shades every light at every vertex, and varies least.
-BUDGET = {"exhaustive": (12, 1)}
+#: (passes, spp per pass): exhaustive shades every light at every vertex, and varies least; slc's pass
+#: means swing with the pass's shared xi, which float32 rounding at 10^5 decides a little differently in
+#: the moved scene, so the pairing is looser and only more passes narrow it (48 x 4: +-0.6 %, half the
+#: margin; 48 x 16 the same; 384 x 1: +-0.26 %).
+BUDGET = {"exhaustive": (12, 1), "slc": (384, 1)}
 RES = (32, 32)
 
 

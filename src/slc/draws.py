@@ -37,8 +37,8 @@ def _mix(x: mi.UInt32) -> mi.UInt32:
 class Counter:
     """Pairs of float32 uniforms with 23 random bits each, like two ``next_1d`` of a Mitsuba sampler,
     the n-th pair a hash of (seed, n). A walk that draws at its n-th survivor needs no generator
-    state in its loop: carrying the sampler's 64-bit state through the offer's symbolic ``if``
-    (a select per iteration) made a walk at the camera's first hits 1.1x as long (docs/slc.md)."""
+    state in its loop, where the sampler's 64-bit state rode through the offer's symbolic ``if`` (a
+    select per node visited): a pass 0.975x the time on the median zoo scene (docs/slc.md)."""
 
     def __init__(self, sampler, active=True):
         """A 32-bit seed per lane from two uniforms of ``sampler`` (46 bits folded)."""
