@@ -20,9 +20,9 @@ def counter(seed=0):
     return Counter(smp)
 
 
-def assert_frequencies(count, p, what):
-    """|count - N p| <= z sqrt(N p (1 - p)) for every cell (N = count.sum())."""
-    N = count.sum()
+def assert_frequencies(count, p, what, N=None):
+    """|count - N p| <= z sqrt(N p (1 - p)) for every cell (N: the trials, by default count.sum())."""
+    N = count.sum() if N is None else N
     dev = np.abs(count - N * p) / np.sqrt(N * p * (1 - p))
     z = z_for(dev.size)
     assert dev.max() <= z, f"{what}: cell {np.unravel_index(dev.argmax(), dev.shape)} {dev.max():.2f} SE > {z:.2f}"
@@ -62,6 +62,4 @@ def test_uniform_reservoir_keeps_each_offer_with_probability_k_over_n(offers):
     if p == 1:
         assert np.all(count == LANES)
         return
-    N = LANES
-    dev = np.abs(count - N * p) / np.sqrt(N * p * (1 - p))
-    assert dev.max() <= z_for(offers), f"offer {dev.argmax()} kept {count[dev.argmax()] / N:.5f}, k/n = {p:.5f}"
+    assert_frequencies(count, np.full(offers, p), f"offers kept (k/n = {p:.5f})", N=LANES)
