@@ -11,7 +11,7 @@ from slc import ranges
 from slc.backend import dr, mi
 from slc.hierarchical_rr import HierarchicalRR
 from slc.sphere_tree import SphereTree
-from stattest import assert_unbiased
+from stattest import assert_unbiased, z_for
 
 RUNS, LANES = 32, 4096  # per point: RUNS independent frequency estimates of LANES walks each
 
@@ -232,6 +232,36 @@ def test_rqmc_xi_is_uniform_each_pass_and_stratified_over_passes():
     assert np.diff(np.sort(1 - ind, axis=0), axis=0).max(axis=0).mean() > 3 / passes
 
 
+def test_rqmc_phases_are_uniform_stratified_within_a_half_and_independent_across_halves():
+    """phi_i = frac(U_h + floor(s_i / 2) a): uniform for every light over seeds; the two halves
+    (even and odd ranks) independent: over seeds the pair (phi_0, phi_1) fills a 4 x 4 grid evenly,
+    where lights 0 and 2 of one half sit a fixed a apart (the same check fails for them: negative
+    control); within a render any 64 lights of consecutive ranks of one half spread over [0, 1) (at
+    most ~4 per 1/16, where independent phases put up to 10 there); ranks permute the phases;
+    53-bit values."""
+    n, seeds = 256, 2000
+    phi = np.stack([ranges.phases(s, np.arange(n)) for s in range(seeds)])
+    assert np.all(phi * 2 ** 53 == np.floor(phi * 2 ** 53)) and phi.min() >= 0 and phi.max() < 1
+    counts = np.stack([np.histogram(phi[:, i], bins=8, range=(0, 1))[0] for i in (0, 1, 100, 255)])
+    se = np.sqrt(seeds / 8 * (1 - 1 / 8))
+    assert np.abs(counts - seeds / 8).max() <= z_for(counts.size) * se
+
+    def pair_cells(i, j):
+        return np.histogram2d(phi[:, i], phi[:, j], bins=4, range=((0, 1), (0, 1)))[0].ravel()
+
+    se = np.sqrt(seeds / 16 * (1 - 1 / 16))
+    for i, j in ((0, 1), (10, 11), (0, 255)):
+        assert np.abs(pair_cells(i, j) - seeds / 16).max() <= z_for(3 * 16) * se
+    assert np.abs(pair_cells(0, 2) - seeds / 16).max() > z_for(3 * 16) * se
+    one = ranges.phases(3, np.arange(8192))[::2]  # half 0
+    blocks = np.stack([np.histogram(one[j:j + 64], bins=16, range=(0, 1))[0] for j in range(0, 4096 - 64, 7)])
+    assert blocks.max() <= 6
+    iid = np.random.default_rng(3).random(4096)
+    assert max(np.histogram(iid[j:j + 64], bins=16, range=(0, 1))[0].max() for j in range(0, 4096 - 64, 7)) >= 9
+    perm = np.random.default_rng(1).permutation(n)
+    assert np.array_equal(ranges.phases(9, perm), ranges.phases(9, np.arange(n))[perm])
+
+
 def test_xi_draws_in_an_order_are_one_minus_xi_in_that_order():
     """``XiDraws`` (the draws of one render, for lights in the tree's leaf order) gives bit for bit
     ``one_minus_xi(...)[order]`` in both modes, at passes where phi + pass g crosses 1 and the old
@@ -244,7 +274,7 @@ def test_xi_draws_in_an_order_are_one_minus_xi_in_that_order():
             want = ranges.one_minus_xi(n, 7, p, mode)
             assert np.array_equal(draws(p).view(np.uint64), want[order].view(np.uint64)), (mode, p)
             assert not np.array_equal(ranges.XiDraws(n, 8, mode, order)(p), draws(p))
-    phi = np.random.default_rng([7, 0x9E37]).random(n)
+    phi = ranges.phases(7, np.arange(n))
     for p in (1, 2, 5):
         mod = 1.0 - np.mod(phi + math.fmod(p * ranges.GOLDEN, 1.0), 1.0)
         assert np.array_equal(ranges.one_minus_xi(n, 7, p, "rqmc").view(np.uint64), mod.view(np.uint64))

@@ -349,20 +349,21 @@ def test_auto_tolerance_from_the_camera_is_reported(tiny):
     assert samplers.make("slc", lights).stats()["tolerance"] == slc_sampler.FALLBACK_TOLERANCE
 
 
-@pytest.mark.parametrize("opts", [{"culling": "tree"}, {"culling": "tree", "sets": 4}, {"culling": "naive", "sets": 4},
-                                  {"culling": "tree", "target": "cone"}, {"culling": "tree", "sets": 4, "scaled": True},
-                                  {"culling": "naive", "scaled": True}],
-                         ids=["tree", "tree_sets", "naive_sets", "tree_cone", "tree_sets_scaled", "naive_scaled"])
-def test_bsdf_side_finds_the_walks_survivors(tiny, opts):
-    """The BSDF side's mass counts the other survivors by each light's own test at x
-    (``_survives``, with the draw's range scale): over every light those tests add up to the
-    walk's |S| exactly, point by point, and every kept light passes its own."""
+@pytest.mark.parametrize("opts", [{}, {"sets": 4}, {"target": "cone"}, {"sets": 4, "scaled": True}, {"xi": "rqmc"}],
+                         ids=["one_set", "sets", "cone", "sets_scaled", "rqmc"])
+def test_mass_counts_are_the_walks_survivors(tiny, opts):
+    """The MIS mass reads two counts of the draw at x, |S| and the survivors of half 1: the tree's walk
+    and brute force (``culling='naive'``, the same ranges) count the same, point by point, with the
+    point's xi set and range scale, and brute force's counts are those of each light's own test
+    (``_naive_hit``; with the ``cone`` target, only lights whose bound is > 0). Every kept light passes
+    its own test."""
     scene, lights = tiny
-    opts = dict(opts)
+    opts = dict({"xi": "independent"}, **opts)
     scaled = opts.pop("scaled", False)
-    ls = samplers.make("slc", lights, tolerance=0.05, xi="independent", **opts)
-    assert ls.conditional
-    ls.begin_pass(3, 11)
+    tree, naive = (samplers.make("slc", lights, tolerance=0.05, culling=c, **opts) for c in ("tree", "naive"))
+    assert tree.conditional and naive.conditional
+    for ls in (tree, naive):
+        ls.begin_pass(3, 11)
     rng = np.random.default_rng(7)
     P, N = 2048, lights.num_lights
     x = rng.uniform(0, 1, (P, 3)).astype(np.float32)
@@ -370,21 +371,72 @@ def test_bsdf_side_finds_the_walks_survivors(tiny, opts):
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     vec = lambda cls, a: cls(*(mi.Float(np.ascontiguousarray(a[:, i])) for i in range(3)))  # noqa: E731
     xp, nn = vec(mi.Point3f, x), vec(mi.Normal3f, nrm)
-    smp = mi.load_dict({"type": "independent"})
-    smp.seed(0, P)
-    beta = mi.Spectrum(*(mi.Float(rng.uniform(0.05, 1.2, P).astype(np.float32)) for _ in range(3))) if scaled else None
-    choices, drawn = ls.draw(xp, nn, smp, mi.Bool(True), beta)
-    copy = np.array(drawn[1]) if ls.sets > 1 else None
-    scale = np.array(drawn[-1]) if scaled else None
-    assert scale is None or 0.2 < scale.min() < 1 == scale.max()
-    # Every (point, light) pair in one launch: point-major rows of N lights.
-    every = ls._survives(vec(mi.Point3f, np.repeat(x, N, 0)), vec(mi.Normal3f, np.repeat(nrm, N, 0)),
-                         mi.UInt32(np.tile(np.arange(N, dtype=np.uint32), P)),
-                         None if copy is None else mi.UInt32(np.repeat(copy, N)), mi.Bool(True),
-                         None if scale is None else mi.Float(np.repeat(scale, N)))
-    count = np.array(drawn[0])
-    assert count.max() > ls.res.k and np.array_equal(np.array(every).reshape(P, N).sum(axis=1), count)
-    for c in choices:
-        kept = np.array(c.active)
-        assert np.all(np.array(ls._survives(xp, nn, c.index, drawn[1] if copy is not None else None,
-                                            c.active, drawn[-1] if scaled else None))[kept])
+    copy = rng.integers(0, tree.sets, P).astype(np.uint32) if tree.sets > 1 else None
+    scale = rng.uniform(0.2, 1.0, P).astype(np.float32) if scaled else None
+    counts = []
+    for ls in (tree, naive):
+        smp = mi.load_dict({"type": "independent"})
+        smp.seed(0, P)
+        state, _ = ls.survivors(xp, smp, mi.Bool(True), nn, None if copy is None else mi.UInt32(copy),
+                                None if scale is None else mi.Float(scale))
+        counts.append((np.array(state[0]), np.array(state[-1])))
+        for light, _, ok in ls.res.kept(state):
+            hit, _ = naive._naive_hit(xp, light, None if copy is None else mi.UInt32(copy), ok,
+                                      None if scale is None else mi.Float(scale))
+            assert np.all(np.array(hit)[np.array(ok)])
+    (total, odd), (naive_total, naive_odd) = counts
+    assert total.max() > tree.res.k and 0 < odd.sum() < total.sum()
+    assert np.array_equal(total, naive_total) and np.array_equal(odd, naive_odd)
+    # Each light's own test at every (point, light) pair, in one launch: point-major rows of N lights.
+    xs, ns = vec(mi.Point3f, np.repeat(x, N, 0)), vec(mi.Normal3f, np.repeat(nrm, N, 0))
+    lid = mi.UInt32(np.tile(np.arange(N, dtype=np.uint32), P))
+    sc = None if scale is None else mi.Float(np.repeat(scale, N))
+    hit, dist = naive._naive_hit(xs, lid, None if copy is None else mi.UInt32(np.repeat(copy, N)), mi.Bool(True), sc)
+    if naive.cones is not None:
+        hit &= naive._target(xs, ns, lid, dist, hit, sc) > 0
+    hit = np.array(hit).reshape(P, N)
+    half1 = np.array(naive.group)[:N] == 1
+    assert np.array_equal(hit.sum(axis=1), total) and np.array_equal(hit[:, half1].sum(axis=1), odd)
+
+
+def test_mass_is_independent_of_the_lights_own_survival(tiny):
+    """MIS stays unbiased with a mass that depends on the draw at x only through what is independent
+    of light i's own survival: at fixed points, over independent renders (seeds) of rqmc's stratified
+    xi, E[(1{i in S} / p_i - 1) keep_i] = 0 with keep_i the mass's factor (``_keep``: the other
+    half's survivors), summed over the lights at each point, within the measured SE. Negative
+    controls fail the same check: the count of i's own half, and every other survivor (n_o, the mass
+    of independent survivals, which stratification within a half makes depend on i's survival)."""
+    from slc.backend import dr
+    scene, lights = tiny
+    ls = samplers.make("slc", lights, tolerance=0.05, culling="naive", xi="rqmc", sets=1)
+    N, P, runs = lights.num_lights, 64, 3000
+    x = np.random.default_rng(3).uniform(0, 1, (P, 3)).astype(np.float32)
+    pts = lambda a: mi.Point3f(*(mi.Float(np.ascontiguousarray(a[:, i])) for i in range(3)))  # noqa: E731
+    xp, xs = pts(x), pts(np.repeat(x, N, 0))
+    lid = mi.UInt32(np.tile(np.arange(N, dtype=np.uint32), P))
+    group = dr.gather(mi.UInt32, ls.group, lid)
+    p = np.array(ls.survival(xs, lid, mi.Bool(True)), np.float64).reshape(P, N)
+    assert ((p > 0.05) & (p < 0.95)).sum() > 10 * P  # survival is random for many (point, light) pairs
+
+    def own_half(count, odd, total, hit):
+        n = dr.select(group == 1, odd, count - odd) - hit
+        return dr.minimum(1.0, ls.res.k / (2.0 * mi.Float(n) + 1.0))
+
+    keeps = {"other half": lambda count, odd, total, hit: ls._keep(count, odd, group), "own half": own_half,
+             "every other": lambda count, odd, total, hit: dr.minimum(1.0, ls.res.k / mi.Float(total - hit + 1))}
+    sums = {name: [] for name in keeps}
+    for seed in range(runs):
+        ls.begin_pass(seed, 0)
+        smp = mi.load_dict({"type": "independent"})
+        smp.seed(0, P)
+        state, _ = ls.survivors(xp, smp, mi.Bool(True))
+        count, odd = (mi.UInt32(np.repeat(np.array(v), N)) for v in (state[0], state[-1]))
+        hit, _ = ls._naive_hit(xs, lid, None)
+        surprise = np.where(p > 0, np.array(hit).reshape(P, N) / np.where(p > 0, p, 1.0) - 1.0, 0.0)
+        for name, keep in keeps.items():
+            k = np.array(keep(count, odd, count, mi.UInt32(dr.select(hit, 1, 0))), np.float64).reshape(P, N)
+            sums[name].append((surprise * k).sum(axis=1))
+    assert_unbiased(np.array(sums["other half"]), np.zeros(P), what="other half's mass")
+    for name in ("own half", "every other"):
+        with pytest.raises(AssertionError, match="biased"):
+            assert_unbiased(np.array(sums[name]), np.zeros(P), what=name)

@@ -94,8 +94,7 @@ def test_every_copy_equals_brute_force_with_its_own_ranges():
 def test_lights_apart_from_the_tree_equal_brute_force(slots):
     """Lights kept out of the tree in some copies (the walk tests them after the tree; a copy with
     more than ``apart_slots`` keeps the rest in the tree): with 5 copies, scaled ranges and one-sided
-    lights, every point gets exactly the brute-force survivors of its copy's ranges, and ``contains``
-    agrees with them pair by pair."""
+    lights, every point gets exactly the brute-force survivors of its copy's ranges."""
     rng = np.random.default_rng(8)
     n, copies, n_pts = 200, 5, 300
     c, bounds, r_t = rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.2, n), rng.uniform(0.2, 2.0, n)
@@ -112,9 +111,6 @@ def test_lights_apart_from_the_tree_equal_brute_force(slots):
     got, _ = tree_survivors(tree, x, c, bounds, r.T.ravel(), copy, scale=s, apart=apart)
     want = np.stack([brute_survivors(x, c, bounds, r[m], nrm, cone, s) for m in range(copies)])[copy, np.arange(n_pts)]
     assert want.sum() > n_pts and np.array_equal(got, want)
-    i = np.arange(n_pts * n)
-    hit, _ = tree.contains(_p(x[i // n]), mi.UInt32(i % n), mi.UInt32(copy[i // n]), scale=_f(s[i // n]))
-    assert np.array_equal(np.array(hit).reshape(n_pts, n), want.astype(bool))
 
 
 def test_refit_in_leaf_order_equals_refit_by_light_index():
@@ -437,10 +433,6 @@ def test_build_equals_a_node_by_node_reference(seed, cost, monkeypatch):
             rep = len(refit[int(i)][0]) // len(front)
             got[int(i)] = (np.tile(front[:, k], rep).tolist(), np.tile(reach[:, k, 0], rep).tolist(), float(pad[k, 0]))
     assert got == {i: (f, [float(v) for v in r], float(p)) for i, (f, r, p) in refit.items()}
-    leaves = np.nonzero(topo[:, 0] != 0xFFFFFFFF)[0]
-    rank_of = np.full(n, 0xFFFFFFFF, np.uint32)
-    rank_of[topo[leaves, 0]] = np.arange(len(leaves))
-    assert np.array_equal(np.array(tree.leaf_node), leaves) and np.array_equal(np.array(tree.rank_of), rank_of)
 
 
 def test_emission_cosine_survival_happens_with_its_probability():

@@ -68,12 +68,15 @@ def draw_xi(num_lights, seed, pass_index):
 
 #: Golden-ratio conjugate (sqrt(5) - 1) / 2: the pass step of the rank-1 lattice in ``one_minus_xi``.
 GOLDEN = 0.6180339887498949
+#: rqmc's step between the phases of consecutive lights of one half (``phases``): floor((sqrt(2) - 1) 2^64),
+#: an irrational other than the pass step, in 64-bit fixed point.
+STRATUM_STEP = math.isqrt(2 << 128) - (1 << 64)
 #: How the per-light uniforms of the path tracer's SLC are drawn (``one_minus_xi``).
 XI_MODES = ("independent", "rqmc")
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
-def one_minus_xi(num_lights, seed, pass_index, mode="independent"):
+def one_minus_xi(num_lights, seed, pass_index, mode="independent", strata=None):
     """v_i = 1 - xi_i in (0, 1], float64, one per light for one pass (the path tracer's ranges).
 
     float64 matters: a float32 xi moves in steps of 2^-24, which caps every range at 4096 r_t
@@ -81,28 +84,52 @@ def one_minus_xi(num_lights, seed, pass_index, mode="independent"):
     With numpy's 53-bit uniforms v has steps of 2^-53.
 
     * ``independent`` (the paper's): a new uniform per light per pass, seeded by (seed, pass).
-    * ``rqmc``: xi_i,pass = frac(phi_i + pass g), phi_i uniform per light (seeded by ``seed``
-      alone), g the golden-ratio conjugate. Each pass's xi_i is exactly uniform (a rotation of a
-      uniform), so each pass stays unbiased; over N passes each light's xi fill [0, 1) like a
-      rank-1 lattice, so its survival count at any x stays within a few of N p_i(x).
+    * ``rqmc``: xi_i,pass = frac(phi_i + pass g), g the golden-ratio conjugate, with phases
+      stratified across lights (``phases``; ``strata``: each light's rank, by default its index).
+      Each pass's xi_i is exactly uniform (a rotation of a uniform), so each pass stays unbiased;
+      over N passes each light's xi fill [0, 1) like a rank-1 lattice, so its survival count at any
+      x stays within a few of N p_i(x).
     """
-    return XiDraws(num_lights, seed, mode)(pass_index)
+    return XiDraws(num_lights, seed, mode, strata=strata)(pass_index)
+
+
+def half(strata):
+    """The half (0 or 1) of each light of rank ``strata`` (``phases``): the two halves' xi are
+    independent, which is what lets a light's MIS mass count the survivors of the other half."""
+    return np.asarray(strata, np.int64) & 1
+
+
+def phases(seed, strata):
+    """rqmc's phases: lights of even and of odd rank s_i (``strata``: neighbours in space get nearby
+    ranks) form two halves, and phi_i = frac(U_h + floor(s_i / 2) a) with one uniform U_h per half
+    (seeded by ``seed`` alone) and a = sqrt(2) - 1, exactly: in 64-bit fixed point (the multiple of a
+    wrapping mod 2^64), then the top 53 bits as a float64 in [0, 1). Each phi_i is uniform (a
+    rotation by U_h), the halves are independent, and within a half lights j ranks apart have phases
+    a fixed j a mod 1 apart, spread over [0, 1) like a Kronecker sequence: of m nearby lights of
+    similar p about m p survive, not a binomial number of them."""
+    u = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9E37]).integers(0, 1 << 64, size=2, dtype=np.uint64,
+                                                                          endpoint=False)
+    s = np.asarray(strata, np.uint64)
+    with np.errstate(over="ignore"):
+        fixed = (s >> np.uint64(1)) * np.uint64(STRATUM_STEP) + u[half(strata)]
+    return (fixed >> np.uint64(11)).astype(np.float64) * 2.0 ** -53
 
 
 class XiDraws:
     """``one_minus_xi`` of every pass of one render (``seed``), for the lights ``order`` in that
-    order (None: all, by index): the same values, ``one_minus_xi(...)[order]``.
+    order (None: all, by index): the same values, ``one_minus_xi(...)[order]``; ``strata``: rqmc's
+    rank of every light, by index (None: its index).
 
     A render's passes share rqmc's phases phi, so they are drawn (and put in ``order``) once; the
     sphere tree takes its ranges in leaf order, which makes its refit read and write memory in
     sequence (at 10^6 lights, gathering the ranges by light index took 20 ms of a 190 ms pass)."""
 
-    def __init__(self, num_lights, seed, mode="independent", order=None):
+    def __init__(self, num_lights, seed, mode="independent", order=None, strata=None):
         if mode not in XI_MODES:
             raise ValueError(f"xi mode must be one of {XI_MODES}, got {mode!r}")
         self.num_lights, self.seed, self.mode, self.order = int(num_lights), int(seed), mode, order
         if mode == "rqmc":
-            phi = np.random.default_rng([self.seed & 0xFFFFFFFF, 0x9E37]).random(self.num_lights)
+            phi = phases(self.seed, np.arange(self.num_lights) if strata is None else strata)
             self.phase = phi if order is None else phi[order]
 
     def __call__(self, pass_index):
@@ -122,8 +149,8 @@ class XiDraws:
 def rotate_sets(v, sets):
     """(sets, n) survival draws from one draw v in (0, 1]: set m gets v - m/sets, wrapped into (0, 1].
 
-    Each set's v is again uniform and independent across lights (a fixed rotation of a uniform), so
-    each set alone is an unbiased pass; a light's ``sets`` values are a lattice of spacing 1/sets,
+    Each set's v is again uniform (a fixed rotation of a uniform), with the same dependence across
+    lights as v's, so each set alone is an unbiased pass; a light's ``sets`` values are a lattice of spacing 1/sets,
     so over the sets of one pass it survives at x within one of sets * p_i(x) times. Shading points
     spread over the sets therefore share only 1/sets of their decisions, and the pass's image mean
     no longer follows one draw per light. v - m/sets is exact where it is small (Sterbenz), so

@@ -28,25 +28,30 @@ from slc.draws import FIXED_BITS, fixed_point, uniform_index
 
 
 class Uniform:
-    def __init__(self, k):
+    """``groups`` (mi.UInt32, 0 or 1 per light; None: none): the state also counts the survivors of
+    group 1 (its last entry), for the sampler's MIS mass (``samplers.slc``)."""
+
+    def __init__(self, k, groups=None):
         self.k = int(k)
         self.slots = self.k
+        self.groups = groups
 
     def initial(self):
-        return (mi.UInt32(0),) + tuple(mi.UInt32(0) for _ in range(self.k))
+        return (mi.UInt32(0),) + tuple(mi.UInt32(0) for _ in range(self.k + (self.groups is not None)))
 
     def offer(self, state, light, hit, weight, rand):
         """Offer ``light`` where ``hit`` (weight unused): the n-th survivor takes slot n - 1 while
         n <= k, and after that a slot uniform in [0, n) (kept if it is one of the k), from the
         uniforms ``rand.pair(n)`` (exact to n / 2^46)."""
-        k = self.k
+        k, groups = self.k, self.groups
 
         def met(count, kept, light):
             count = count + 1
             slot = dr.if_stmt(args=(count,), cond=count > k,
                               true_fn=lambda count: uniform_index(*rand.pair(count), mi.UInt64(count)),
                               false_fn=lambda count: count - 1)
-            return count, tuple(dr.select(slot == s, light, old) for s, old in enumerate(kept))
+            new = tuple(dr.select(slot == s, light, old) for s, old in enumerate(kept[:k]))
+            return count, new + tuple(n + dr.gather(mi.UInt32, groups, light) for n in kept[k:])
 
         count, kept = dr.if_stmt(args=(state[0], tuple(state[1:]), light), cond=hit, true_fn=met,
                                  false_fn=lambda count, kept, light: (count, kept))
@@ -56,7 +61,7 @@ class Uniform:
         """-> [(light, weight, active)] for each slot; weight = max(1, |S|/k)."""
         count = state[0]
         w = dr.select(count > self.k, mi.Float(count) / self.k, 1.0)
-        return [(light, w, count > s) for s, light in enumerate(state[1:])]
+        return [(light, w, count > s) for s, light in enumerate(state[1:1 + self.k])]
 
 
 class Weighted:

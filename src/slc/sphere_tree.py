@@ -129,6 +129,14 @@ def morton_codes(points):
     return (_SPREAD.take(q[0]) << 2) | (_SPREAD.take(q[1]) << 1) | _SPREAD.take(q[2])
 
 
+def morton_ranks(points):
+    """Each point's rank in the order of its Morton code (ties by index): neighbours in space get
+    nearby ranks (rqmc's strata, ``ranges.phases``)."""
+    ranks = np.empty(len(points), np.int64)
+    ranks[_sorted_codes(morton_codes(points))[1]] = np.arange(len(points))
+    return ranks
+
+
 def _sorted_codes(codes):
     """(sorted codes, the stable argsort): one unstable sort of code << 32 | index (codes have 30
     bits), whose keys are unique, in place of a stable argsort."""
@@ -364,13 +372,8 @@ class SphereTree:
         del reach, inner
         self._record = record  # (M + copies x apart_slots, 8): the rows past M are this pass's apart lights
         self.node_record = mi.Float(record.ravel())
-        rank_of = np.full(len(centers), NO_LIGHT, np.uint32)  # light -> its leaf's rank in leaf order
-        rank_of[self.leaf_lights] = np.arange(n)
-        self.rank_of, self.leaf_node = mi.UInt32(rank_of), mi.UInt32(self._leaf_nodes)
         self._radius = _aligned((len(record), self.copies))  # refit in place, on the CPU
         self.node_radius = mi.Float(self._radius.ravel())
-        self._ranges = _aligned((n, self.copies))  # this pass's ranges in leaf order (``contains``)
-        self.leaf_range = mi.Float(self._ranges.ravel())
         self.apart_count = dr.zeros(mi.UInt32, self.copies)
         self.build_seconds = time.perf_counter() - t0
 
@@ -526,7 +529,6 @@ class SphereTree:
         A light whose range is far above its usual one widens every node above it."""
         if not leaf_order:
             ranges, apart = ranges[self.leaf_lights], None if apart is None else apart[self.leaf_lights]
-        self._ranges[...] = ranges
         ranks = copies = None
         count = np.zeros(self.copies, np.int64)
         if apart is not None and self.apart_slots:
@@ -547,7 +549,6 @@ class SphereTree:
         # The kernels read these arrays: on the CPU they map the numpy memory (no copy), on a GPU they
         # are this pass's upload (of the node records, only the apart lights' rows).
         self.node_radius = mi.Float(self._radius.ravel())
-        self.leaf_range = mi.Float(self._ranges.ravel())
         self.apart_count = mi.UInt32(count.astype(np.uint32))
         if not mi.variant().startswith("cuda"):
             self.node_record = mi.Float(self._record.ravel())
@@ -626,7 +627,7 @@ class SphereTree:
         """The 8-word record of ``node`` (mi.Float components; one packet gather)."""
         return dr.gather(mi.ArrayXf, self.node_record, node, active, shape=(8, dr.width(node)))
 
-    def enters(self, x, node, record, leaf, copy=None, distance=True, scale=None, r=None):
+    def enters(self, x, node, record, leaf, copy=None, distance=True, scale=None):
         """-> (entered, |x - c| or None without ``distance``) at ``node`` (its ``record``) for
         points x: an inner node whose refit sphere holds x, a leaf whose light's random sphere
         holds x (``in_range``, as brute force) and, for a one-sided light, its range scaled by the
@@ -638,11 +639,9 @@ class SphereTree:
         every range 0 (record word 3). That holds every scaled light sphere below it: the largest
         |c_N - c_i| + R_i + s r_i over them is convex in s and at most G at s = 0 and r_N at s = 1,
         so it stays below the chord; the 2^-22 r_N covers the float32 rounding of s r and of the
-        chord. At s = 1 the test is the unscaled one, bit for bit. ``r``: the radius (a leaf's range)
-        to test, in place of the refit one."""
+        chord. At s = 1 the test is the unscaled one, bit for bit."""
         c, g = mi.Point3f(record[0], record[1], record[2]), record[3]
-        if r is None:
-            r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
+        r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
         d2 = dr.squared_norm(x - c)
         rl = r if scale is None else scale * r  # a leaf's range
         if scale is None:
@@ -664,15 +663,3 @@ class SphereTree:
             return *self.enters(x, node, record, leaf, copy, distance, scale), state
 
         return self.traverse(x, test, visit, state, active, copy)
-
-    def contains(self, x, light, copy=None, active=True, scale=None):
-        """-> (the walk from x visits ``light`` as a survivor, |x - c_light|): its leaf's test alone
-        with its range this pass (in the tree or apart), the same expressions as in the walk (an
-        inner node on the way holds x whenever the leaf does)."""
-        rank = dr.gather(mi.UInt32, self.rank_of, light, active)
-        ok = active & (rank != NO_LIGHT)
-        rank = dr.select(ok, rank, 0)
-        node = dr.gather(mi.UInt32, self.leaf_node, rank, ok)
-        r = dr.gather(mi.Float, self.leaf_range, copy_entry(rank, self.copies, copy), ok)
-        entered, dist = self.enters(x, node, self.record(node, ok), mi.Bool(True), copy, scale=scale, r=r)
-        return ok & entered, dist

@@ -12,13 +12,13 @@ stochastic light culling, weight = c_j / p_i(x) (c_j the reservoir's weight, e.g
 The MIS weights w_L = h(m_i q, p_f), w_B = h(p_f, m_i q) sum to one for any mass, so the light term
 (unbiased with any weight w_L) and the BSDF term (unbiased with w_B) add up to the full integrand
 as long as both sides use the same mass, in expectation: a mass may depend on the draw at x only
-through what is independent of light i's own selection. Stochastic light culling's survivals are
-independent across lights, so its mass may use the number of *other* survivors n_o:
-m_i = p_i(x) min(1, k / (n_o + 1)), the probability that light i is connected given them (for a
-kept light p_i / c_j, its weight's inverse). A BSDF-sampled hit of light j recomputes n_o
-from the draw at x (``draw``'s second result, passed to ``mass`` as ``drawn``): |S| less one if j's own
-range test at x passes. A mass depending on |S| itself (i included) would differ between the two sides
-and bias the image (docs/architecture.md, "MIS with a light sampler's mass").
+through what is independent of light i's own selection. Stochastic light culling's mass uses the
+survivors of the half of the lights that i is not in (``ranges.phases``: the two halves draw their xi
+independently, so that count does not depend on i's survival): m_i = p_i(x) min(1, k / (n + 1)),
+n that count scaled to every other light, about the probability that i is connected. A BSDF-sampled
+hit of light j reads the counts from the draw at x (``draw``'s second result, passed to ``mass`` as
+``drawn``). A mass depending on the survivors of i's own half, or on |S| itself, would differ between
+the two sides and bias the image (docs/architecture.md, "MIS with a light sampler's mass").
 """
 from __future__ import annotations
 

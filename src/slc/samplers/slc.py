@@ -14,15 +14,17 @@ importance of the light alone (``light_bounds``: emitter and receiver cosines at
 favourable angle over the light's bounding sphere, so it is 0 only where light j cannot reach x).
 With ``cone`` the uniform reservoir is offered only the survivors whose bound is > 0 (S is then
 the set of those), so no slot goes to a light facing away from x. For MIS the light strategy's
-mass is p_i(x) min(1, k / (n_o + 1)) with n_o the other survivors (uniform reservoir, shared xi;
-``samplers.base``), else p_i(x). ``shadow_rays='one'`` traces one shadow ray per draw, to a kept light
+mass is p_i(x) min(1, k / (n + 1)) with n the survivors of the other half of the lights, scaled to
+every other light (uniform reservoir, shared xi; ``_keep``, ``samplers.base``), else p_i(x). ``shadow_rays='one'`` traces one shadow ray per draw, to a kept light
 picked by its unshadowed contribution (``slc_path._connect``). How survival is decided (``xi``):
 
 * ``independent`` (the paper's): one xi per light per pass, shared by every shading point, gives a
   random range r_i = r_t,i / sqrt(1 - xi_i); survive iff |x - c_i| - R_i < r_i. Found by a walk of
   the bounding-sphere tree refit every pass (``culling='tree'``) or by testing every light
   (``culling='naive'``, the talk's unoptimised version and the tree's reference).
-* ``rqmc``: the same with xi_i,pass = frac(phi_i + pass g) (``ranges.one_minus_xi``).
+* ``rqmc``: the same with xi_i,pass = frac(phi_i + pass g), the phases stratified across the lights
+  of each half, in the Morton order of their centres (``ranges.phases``): of m nearby lights of
+  similar p about m p survive, not a binomial number of them.
 * ``sets`` > 1 (either of the two above): the pass's draw is rotated into that many xi sets,
   xi_i,m = frac(xi_i + m / sets) (``ranges.rotate_sets``), one tree copy refit per set, and each
   shading point walks a set of its own uniform choice: every set is an unbiased pass, points share
@@ -54,7 +56,7 @@ from slc.draws import Counter
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
-from slc.sphere_tree import SphereTree, copy_entry, facing, in_range, light_records, lights_x, sphere
+from slc.sphere_tree import SphereTree, copy_entry, facing, in_range, light_records, lights_x, morton_ranks, sphere
 
 #: Chosen by measurement on the scene zoo (benchmarks/slc_equal_time.py, docs/slc.md "Options and defaults").
 DEFAULT_K = 6
@@ -229,12 +231,20 @@ class SLCSampler(LightSampler):
                                                                      bounds if self.cosine else None)
         self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
+        #: Each live light's rank in the Morton order of their centres: rqmc's strata and the halves
+        #: (``ranges.phases``, ``ranges.half``).
+        self.rank = np.zeros(len(I), np.int64)
+        self.rank[self.np_live] = morton_ranks(lights.np_center[self.np_live])
+        #: The mass given the other half's survivors (``_keep``): shared xi, the halves independent, and
+        #: each survivor kept with probability min(1, k / |S|) (the uniform reservoir).
+        self.conditional = reservoir == "uniform" and xi not in PER_POINT and not self.every
+        self.group = mi.UInt32(ranges.half(self.rank).astype(np.uint32)) if self.conditional else None
+        live = len(self.np_live)  # a half's survivors, scaled to every other light (``_keep``)
+        self.spread = ((live - 1) / (live // 2), (live - 1) / (live - live // 2)) if live > 1 else (0.0, 0.0)
         # No more slots than live lights: |S| never exceeds them, so the estimate is the same and a
         # connection slot no lane can fill costs nothing (a room of one light paid 1.2x for six).
-        self.res = reservoirs.Uniform(min(k, len(self.np_live))) if reservoir == "uniform" else reservoirs.Weighted()
-        #: The mass given the other survivors (``samplers.base``): survivals independent across lights
-        #: (shared xi) and each survivor kept with probability min(1, k / |S|) (the uniform reservoir).
-        self.conditional = reservoir == "uniform" and xi not in PER_POINT and not self.every
+        self.res = (reservoirs.Uniform(min(k, live), self.group) if reservoir == "uniform"
+                    else reservoirs.Weighted())
         self.slots = len(self.np_live) if self.every else self.res.slots
         self.target = target
         self.cones = BoundsTable(light_bounds(lights) if bounds is None else bounds) if target == "cone" else None
@@ -267,7 +277,7 @@ class SLCSampler(LightSampler):
         if self.xi in PER_POINT or self.every:
             return
         if self.draws is None or self.draws.seed != int(seed):
-            self.draws = ranges.XiDraws(len(self.np_rt), seed, self.xi, self.order)
+            self.draws = ranges.XiDraws(len(self.np_rt), seed, self.xi, self.order, self.rank)
         rng = ranges.set_ranges(self.rt_ordered, self.draws(pass_index), self.sets)  # light-major, as the tree's copies
         if self.tree is not None:  # the tree keeps the ranges in its leaves
             self.tree.refit(rng, leaf_order=True, apart=rng > self.apart_above)
@@ -380,21 +390,20 @@ class SLCSampler(LightSampler):
         s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
         return active & in_range(d2, radius, r) & lights_x(dist, radius, r, s, self.cosine), dist
 
-    def _survives(self, x, n, index, copy, active, scale=None):
-        """Light ``index`` is in the survivor set S the walk from x builds (its range test, and for
-        the uniform reservoir with the ``cone`` target a bound > 0): for the BSDF side's n_o."""
-        if self.tree is not None:
-            hit, dist = self.tree.contains(x, index, copy, active, scale)
-        else:
-            hit, dist = self._naive_hit(x, index, copy, active, scale)
-        if self.cones is not None:
-            hit &= self._target(x, n, index, dist, hit, scale) > 0
-        return hit
+    def _keep(self, count, odd, group):
+        """min(1, k / (n + 1)): light i's chance to be kept were n the other survivors, with n the
+        survivors of the other half (``count`` all of them, ``odd`` those of half 1; ``group`` i's
+        half) times (live lights - 1) / that half's lights. Those survivals are independent of i's
+        (``ranges.phases``), so a mass built on them keeps MIS unbiased while rqmc stratifies the
+        lights of one half (``samplers.base``)."""
+        one = group == 1
+        other = mi.Float(dr.select(one, count - odd, odd)) * dr.select(one, self.spread[1], self.spread[0])
+        return dr.minimum(1.0, self.res.k / (other + 1.0))
 
     # -- the sampler interface ------------------------------------------------------------------
     def draw(self, x, n, sampler, active, throughput=None):
-        """With the uniform reservoir and shared xi, a kept light's mass is N p_i / c (``samplers.base``),
-        and ``drawn`` is (|S|, the xi set) for the BSDF side; otherwise the mass is N p_i. p_i uses the
+        """With the uniform reservoir and shared xi, a kept light's mass is N p_i ``_keep`` and ``drawn``
+        is (|S|, half 1's survivors) for the BSDF side; otherwise the mass is N p_i. p_i uses the
         ranges scaled by the path ``throughput`` at x (``scale``), and ``drawn`` keeps that scale."""
         if self.every:  # every live light, p = 1: weight 1, mass N
             one, m = dr.select(active, 1.0, 0.0), mi.Float(self.light_samples)
@@ -406,26 +415,28 @@ class SLCSampler(LightSampler):
         for light, c, ok in self.res.kept(state):
             ok = active & ok
             p = self.survival(x, light, ok, scale=scale)
-            m = self.light_samples * (p / c if self.conditional else p)
+            m = self.light_samples * p
+            if self.conditional:
+                m *= self._keep(state[0], state[-1], dr.gather(mi.UInt32, self.group, light, ok))
             out.append(LightChoice(light, dr.select(ok & (p > 0), c / p, 0.0), m, ok))
-        return out, self._drawn(state[0], copy, scale)
+        return out, self._drawn(state[0], state[-1], scale)
 
     def undrawn(self):
-        return self._drawn(mi.UInt32(0), None if self.sets == 1 else mi.UInt32(0), mi.Float(1.0))
+        return self._drawn(mi.UInt32(0), mi.UInt32(0), mi.Float(1.0))
 
-    def _drawn(self, count, copy, scale):
-        """What ``mass`` needs of a draw: (|S|, its xi set if there are several) with the conditional
-        mass, then the range scale if ranges are scaled."""
-        out = () if not self.conditional else (count,) + (() if copy is None else (copy,))
+    def _drawn(self, count, odd, scale):
+        """What ``mass`` needs of a draw: (|S|, half 1's survivors) with the conditional mass, then
+        the range scale if ranges are scaled."""
+        out = (count, odd) if self.conditional else ()
         return out + ((mi.Float(1.0) if scale is None else scale,) if self.scaled else ())
 
     def sample(self, x, n, sampler, active):
         return self.draw(x, n, sampler, active)[0]
 
     def mass(self, x, n, index, active, drawn=()):
-        """N p_i(x), times min(1, k / (n_o + 1)) given the draw's |S| with the uniform reservoir and
-        shared xi (n_o: the survivors other than ``index``); 0 for zero-intensity lights (r_t = 0)."""
-        if len(drawn) != (self.conditional * (1 + (self.sets > 1)) + self.scaled):
+        """N p_i(x), times ``_keep`` given the draw's counts with the uniform reservoir and shared xi;
+        0 for zero-intensity lights (r_t = 0)."""
+        if len(drawn) != 2 * self.conditional + self.scaled:
             raise ValueError("slc's mass needs the draw at x (draw's second result)")
         scale = drawn[-1] if self.scaled else None
         if self.every:
@@ -433,10 +444,7 @@ class SLCSampler(LightSampler):
         p = self.survival(x, index, active, scale=scale)
         if not self.conditional:
             return self.light_samples * p
-        count, copy = drawn[0], drawn[1] if self.sets > 1 else None
-        others = count - dr.select(self._survives(x, n, index, copy, active & (p > 0), scale), 1, 0)
-        keep = dr.minimum(1.0, self.res.k / mi.Float(others + 1))
-        return self.light_samples * p * keep
+        return self.light_samples * p * self._keep(drawn[0], drawn[1], dr.gather(mi.UInt32, self.group, index, active))
 
     def stats(self):
         s = {"culling": "every light" if self.every else self.culling, "reservoir": type(self.res).__name__.lower(),
