@@ -231,21 +231,6 @@ class SLCSampler(LightSampler):
                                                                      bounds if self.cosine else None)
         self.r_t = mi.Float(self.np_rt.astype(np.float32))
         self.live = mi.UInt32(self.np_live)
-        #: Each live light's rank in the Morton order of their centres: rqmc's strata and the halves
-        #: (``ranges.phases``, ``ranges.half``).
-        self.rank = np.zeros(len(I), np.int64)
-        self.rank[self.np_live] = morton_ranks(lights.np_center[self.np_live])
-        #: The mass given the other half's survivors (``_keep``): shared xi, the halves independent, and
-        #: each survivor kept with probability min(1, k / |S|) (the uniform reservoir).
-        self.conditional = reservoir == "uniform" and xi not in PER_POINT and not self.every
-        self.group = mi.UInt32(ranges.half(self.rank).astype(np.uint32)) if self.conditional else None
-        live = len(self.np_live)  # a half's survivors, scaled to every other light (``_keep``)
-        self.spread = ((live - 1) / (live // 2), (live - 1) / (live - live // 2)) if live > 1 else (0.0, 0.0)
-        # No more slots than live lights: |S| never exceeds them, so the estimate is the same and a
-        # connection slot no lane can fill costs nothing (a room of one light paid 1.2x for six).
-        self.res = (reservoirs.Uniform(min(k, live), self.group) if reservoir == "uniform"
-                    else reservoirs.Weighted())
-        self.slots = len(self.np_live) if self.every else self.res.slots
         self.target = target
         self.cones = BoundsTable(light_bounds(lights) if bounds is None else bounds) if target == "cone" else None
         self.culling, self.xi, self.sets = culling, xi, int(sets)
@@ -258,6 +243,24 @@ class SLCSampler(LightSampler):
                                    apart_slots=0 if xi in PER_POINT else APART_SLOTS, cosine=self.cosine)
             if xi in PER_POINT:
                 self.hrr = HierarchicalRR(self.tree, lights.np_center, lights.np_radius, self.np_rt, PER_POINT[xi])
+        #: Each live light's rank in the Morton order of their centres (the tree's, which sorted them
+        #: already): rqmc's strata and the halves (``ranges.phases``, ``ranges.half``).
+        self.rank = None
+        if xi not in PER_POINT and not self.every:
+            self.rank = np.zeros(len(I), np.uint32)
+            self.rank[self.np_live] = (morton_ranks(lights.np_center[self.np_live]) if self.tree is None
+                                       else self.tree.morton_rank)
+        #: The mass given the other half's survivors (``_keep``): shared xi, the halves independent, and
+        #: each survivor kept with probability min(1, k / |S|) (the uniform reservoir).
+        self.conditional = reservoir == "uniform" and self.rank is not None
+        self.group = mi.UInt32(ranges.half(self.rank).astype(np.uint32)) if self.conditional else None
+        live = len(self.np_live)  # a half's survivors, scaled to every other light (``_keep``)
+        self.spread = ((live - 1) / (live // 2), (live - 1) / (live - live // 2)) if live > 1 else (0.0, 0.0)
+        # No more slots than live lights: |S| never exceeds them, so the estimate is the same and a
+        # connection slot no lane can fill costs nothing (a room of one light paid 1.2x for six).
+        self.res = (reservoirs.Uniform(min(k, live), self.group) if reservoir == "uniform"
+                    else reservoirs.Weighted())
+        self.slots = len(self.np_live) if self.every else self.res.slots
         if bounds is not None:  # each light's normal and one-sided flag, as leaves hold them
             self.facing = records(tuple(mi.Float(np.ascontiguousarray(a, np.float32))
                                         for a in (*bounds.axis.T, bounds.theta_o < np.pi)))
