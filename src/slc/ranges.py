@@ -150,8 +150,8 @@ def rotate_sets(v, sets):
     """(sets, n) survival draws from one draw v in (0, 1]: set m gets v - m/sets, wrapped into (0, 1].
 
     Each set's v is again uniform (a fixed rotation of a uniform), with the same dependence across
-    lights as v's, so each set alone is an unbiased pass; a light's ``sets`` values are a lattice of spacing 1/sets,
-    so over the sets of one pass it survives at x within one of sets * p_i(x) times. Shading points
+    lights as v's, so each set alone is an unbiased pass; a light's ``sets`` values are a lattice of
+    spacing 1/sets, so over the sets of one pass it survives at x within one of sets * p_i(x) times. Shading points
     spread over the sets therefore share only 1/sets of their decisions, and the pass's image mean
     no longer follows one draw per light. v - m/sets is exact where it is small (Sterbenz), so
     huge ranges keep v's float64 resolution.

@@ -15,8 +15,9 @@ favourable angle over the light's bounding sphere, so it is 0 only where light j
 With ``cone`` the uniform reservoir is offered only the survivors whose bound is > 0 (S is then
 the set of those), so no slot goes to a light facing away from x. For MIS the light strategy's
 mass is p_i(x) min(1, k / (n + 1)) with n the survivors of the other half of the lights, scaled to
-every other light (uniform reservoir, shared xi; ``_keep``, ``samplers.base``), else p_i(x). ``shadow_rays='one'`` traces one shadow ray per draw, to a kept light
-picked by its unshadowed contribution (``slc_path._connect``). How survival is decided (``xi``):
+every other light (uniform reservoir, shared xi; ``_keep``, ``samplers.base``), else p_i(x).
+``shadow_rays='one'`` traces one shadow ray per draw, to a kept light picked by its unshadowed
+contribution (``slc_path._connect``). How survival is decided (``xi``):
 
 * ``independent`` (the paper's): one xi per light per pass, shared by every shading point, gives a
   random range r_i = r_t,i / sqrt(1 - xi_i); survive iff |x - c_i| - R_i < r_i. Found by a walk of
