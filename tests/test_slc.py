@@ -422,7 +422,8 @@ def test_mass_is_independent_of_the_lights_own_survival(tiny):
         n = dr.select(group == 1, odd, count - odd) - hit
         return dr.minimum(1.0, ls.res.k / (2.0 * mi.Float(n) + 1.0))
 
-    keeps = {"other half": lambda count, odd, total, hit: ls._keep(count, odd, group), "own half": own_half,
+    keeps = {"other half": lambda count, odd, total, hit: ls._keep(count, odd, lid, mi.Bool(True)),
+             "own half": own_half,
              "every other": lambda count, odd, total, hit: dr.minimum(1.0, ls.res.k / mi.Float(total - hit + 1))}
     sums = {name: [] for name in keeps}
     for seed in range(runs):

@@ -51,7 +51,9 @@ class Uniform:
                               true_fn=lambda count: uniform_index(*rand.pair(count), mi.UInt64(count)),
                               false_fn=lambda count: count - 1)
             new = tuple(dr.select(slot == s, light, old) for s, old in enumerate(kept[:k]))
-            return count, new + tuple(n + dr.gather(mi.UInt32, groups, light) for n in kept[k:])
+            if groups is not None:  # the survivors of group 1
+                new += (kept[k] + dr.gather(mi.UInt32, groups, light),)
+            return count, new
 
         count, kept = dr.if_stmt(args=(state[0], tuple(state[1:]), light), cond=hit, true_fn=met,
                                  false_fn=lambda count, kept, light: (count, kept))

@@ -132,8 +132,13 @@ def morton_codes(points):
 def morton_ranks(points):
     """Each point's rank in the order of its Morton code (ties by index): neighbours in space get
     nearby ranks (rqmc's strata, ``ranges.phases``)."""
-    ranks = np.empty(len(points), np.uint32)
-    ranks[_sorted_codes(morton_codes(points))[1]] = np.arange(len(points))
+    return _ranks(_sorted_codes(morton_codes(points))[1])
+
+
+def _ranks(order):
+    """The inverse permutation of ``order`` (uint32): element order[j] has rank j."""
+    ranks = np.empty(len(order), np.uint32)
+    ranks[order] = np.arange(len(order))
     return ranks
 
 
@@ -327,8 +332,7 @@ class SphereTree:
             raise ValueError(f"a sphere tree indexes at most {ONE_SIDED} lights, got {len(centers)}")
         codes, order = _sorted_codes(morton_codes(centers[lights]))
         #: Each of ``lights``' rank in the Morton order of their centres (``morton_ranks`` of them).
-        self.morton_rank = np.empty(n, np.uint32)
-        self.morton_rank[order] = np.arange(n)
+        self.morton_rank = _ranks(order)
         sorted_lights = lights[order]
         split = self._splitter(centers, radii, ranges, sorted_lights, codes)
         M = 2 * n - 1

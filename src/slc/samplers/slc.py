@@ -394,13 +394,13 @@ class SLCSampler(LightSampler):
         s = facing(x, center, radius, mi.Vector3f(f.x, f.y, f.z), f.w > 0)
         return active & in_range(d2, radius, r) & lights_x(dist, radius, r, s, self.cosine), dist
 
-    def _keep(self, count, odd, group):
-        """min(1, k / (n + 1)): light i's chance to be kept were n the other survivors, with n the
-        survivors of the other half (``count`` all of them, ``odd`` those of half 1; ``group`` i's
-        half) times (live lights - 1) / that half's lights. Those survivals are independent of i's
+    def _keep(self, count, odd, light, active):
+        """min(1, k / (n + 1)): light i's (``light``'s) chance to be kept were n the other survivors,
+        with n the survivors of the other half (``count`` all of them, ``odd`` those of half 1) times
+        (live lights - 1) / that half's lights. Those survivals are independent of i's
         (``ranges.phases``), so a mass built on them keeps MIS unbiased while rqmc stratifies the
         lights of one half (``samplers.base``)."""
-        one = group == 1
+        one = dr.gather(mi.UInt32, self.group, light, active) == 1
         other = mi.Float(dr.select(one, count - odd, odd)) * dr.select(one, self.spread[1], self.spread[0])
         return dr.minimum(1.0, self.res.k / (other + 1.0))
 
@@ -421,7 +421,7 @@ class SLCSampler(LightSampler):
             p = self.survival(x, light, ok, scale=scale)
             m = self.light_samples * p
             if self.conditional:
-                m *= self._keep(state[0], state[-1], dr.gather(mi.UInt32, self.group, light, ok))
+                m *= self._keep(state[0], state[-1], light, ok)
             out.append(LightChoice(light, dr.select(ok & (p > 0), c / p, 0.0), m, ok))
         return out, self._drawn(state[0], state[-1], scale)
 
@@ -448,7 +448,7 @@ class SLCSampler(LightSampler):
         p = self.survival(x, index, active, scale=scale)
         if not self.conditional:
             return self.light_samples * p
-        return self.light_samples * p * self._keep(drawn[0], drawn[1], dr.gather(mi.UInt32, self.group, index, active))
+        return self.light_samples * p * self._keep(drawn[0], drawn[1], index, active)
 
     def stats(self):
         s = {"culling": "every light" if self.every else self.culling, "reservoir": type(self.res).__name__.lower(),
