@@ -359,7 +359,7 @@ def reference_build(centers, lights, radii, normals, cone_angles, ranges=None, c
         topo.append([NO_LIGHT, 0, parent, depth])
         if len(seq) == 1:
             topo[i][0], topo[i][1] = lights[seq[0]], i + 1
-            box[i] = (centers[lights[seq[0]]], centers[lights[seq[0]]])
+            box[i] = (f32(centers[lights[seq[0]]]), f32(centers[lights[seq[0]]]))  # the light's float32 centre
             return i
         right = reference_split(centers[lights[seq]], reach[seq], None if ranges is None else ranges[lights[seq]]) \
             if cost else None
@@ -480,3 +480,34 @@ def test_sphere_shape_equals_brute_force_facing_only():
     want = np.array(mi.UInt32(hit)).reshape(n_pts, n)
     assert np.array_equal(got, want)
     assert want.sum() > brute_survivors(x, c, b, r, nrm, cone).sum() > 0
+
+
+def test_up32_is_at_or_above_and_close():
+    """``_up32`` never rounds below its float64 input, subnormal inputs and 0 included, and stays
+    within two float32 steps of it (of 2^-125 below the normal numbers); negative control: rounding
+    to nearest goes below for some."""
+    from slc.sphere_tree import _up32
+    rng = np.random.default_rng(21)
+    v = rng.uniform(0, 1, 100000) * 10.0 ** rng.uniform(-40, 38, 100000)
+    v = np.concatenate([v, [0.0, 1e-45, 1e-40, 2.0 ** -126, 2.0 ** -126 * (1 - 1e-9), 1.0, 3e38]])
+    f = _up32(v)
+    assert f.dtype == np.float32 and np.all(f.astype(np.float64) >= v)
+    near = v.astype(np.float32)
+    two_up = np.nextafter(np.nextafter(near, np.float32(np.inf)), np.float32(np.inf))
+    normal = v >= 2.0 ** -126
+    assert np.all(f[normal] <= two_up[normal]) and np.all(f[~normal] <= 2.0 ** -125)
+    assert np.any(near.astype(np.float64) < v)
+
+
+def test_morton_splits_over_sorted_codes_equal_the_per_segment_search():
+    """In codes sorted as a whole (the Morton build's), one search in them gives the left sizes
+    of the per-segment search, segments of equal codes included."""
+    from slc.sphere_tree import morton_splits
+    rng = np.random.default_rng(22)
+    codes = np.sort(rng.integers(0, 1 << 30, 5000).astype(np.uint64))
+    codes[100:140] = codes[100]
+    cuts = np.unique(np.concatenate([[0, 5000], rng.integers(1, 5000, 300), [100, 140]]))
+    starts, counts = cuts[:-1], np.diff(cuts)
+    want = morton_splits(codes, starts, counts)
+    assert np.array_equal(morton_splits(codes, starts, counts, ordered=True), want)
+    assert np.all((want > 0) & (want < counts) | (counts == 1))

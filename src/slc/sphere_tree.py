@@ -166,15 +166,19 @@ def segment_positions(starts, counts):
     return np.arange(counts.sum()) - np.repeat(offs - starts, counts)
 
 
-def morton_splits(codes, starts, counts):
+def morton_splits(codes, starts, counts, ordered=False):
     """Left sizes of segments split at their highest differing Morton bit (half where all codes
-    are equal); ``codes`` need only be sorted within each segment."""
+    are equal); ``codes`` need only be sorted within each segment, or with ``ordered`` are sorted
+    as a whole (one search in them: the segments hold ranges of codes)."""
     a, b = codes[starts], codes[starts + counts - 1]
     nleft = counts // 2
     k = np.flatnonzero(a != b)
     if len(k):
         bit = highest_bit(a[k] ^ b[k])
         prefix = (b[k] >> bit) << bit  # the first code with the bit set
+        if ordered:  # codes before a segment are below its first, after it at least its last
+            nleft[k] = np.searchsorted(codes, prefix) - starts[k]
+            return nleft
         rank = np.arange(len(k), dtype=np.uint64) << np.uint64(32)  # codes have 30 bits
         key = np.repeat(rank, counts[k]) | codes[segment_positions(starts[k], counts[k])]
         nleft[k] = np.searchsorted(key, rank | prefix) - (np.cumsum(counts[k]) - counts[k])
@@ -293,9 +297,13 @@ def _length(v):
 
 
 def _up32(v):
-    """float64 -> the float32 values at or above it."""
-    f = np.asarray(v, np.float64).astype(np.float32)
-    return np.nextafter(f, np.float32(np.inf), out=f, where=f < v)
+    """float64 v >= 0 -> float32 values at or above it: v (1 + 2^-23) rounded to the nearest float32
+    is at least v (a rounding moves it by at most 2^-24 of itself), and 2^-126 is added below the
+    normal numbers, where that bound does not hold (a single nextafter where rounding went down
+    took 4x the time)."""
+    v = np.asarray(v, np.float64)
+    f = (v * (1.0 + 2.0 ** -23)).astype(np.float32)
+    return np.where(v < 2.0 ** -126, f + np.float32(2.0 ** -126), f) if np.any(v < 2.0 ** -126) else f
 
 
 def _refit_nodes(radius, ids, front, reach, pad):
@@ -391,7 +399,7 @@ class SphereTree:
         COST_SPLIT_LIGHTS lights, ``cost_splits`` (each side keeps its Morton order; the Morton
         split where no candidate divides a segment); above, the highest differing Morton bit."""
         if len(order) > COST_SPLIT_LIGHTS:
-            return lambda starts, counts: morton_splits(codes, starts, counts)
+            return lambda starts, counts: morton_splits(codes, starts, counts, ordered=True)
         p = centers[order]
         reach = np.zeros(len(order)) if radii is None else np.asarray(radii, np.float64)[order]
         rt = None if ranges is None else np.asarray(ranges, np.float64)[order]
@@ -439,8 +447,11 @@ class SphereTree:
             rec[leaves, 4:7] = np.take(np.asarray(normals, np.float64), lid, axis=0)
             word[leaves, 7] |= np.where(np.take(np.asarray(cone_angles, np.float64), lid) < math.pi, ONE_SIDED, 0
                                         ).astype(np.uint32)
-        lo, hi = np.empty((M, 3)), np.empty((M, 3))  # every inner node's is set below, from its children
-        lo[leaves] = hi[leaves] = np.take(centers, lid, axis=0)
+        # The box of each node's light centres, in float32 (min and max are exact, and the middle
+        # (lo + hi) / 2 rounds once either way, as it would from float64; a leaf's: its light's own
+        # float32 centre). Every inner node's is set below, from its children.
+        lo, hi = np.empty((M, 3), np.float32), np.empty((M, 3), np.float32)
+        lo[leaves] = hi[leaves] = np.take(np.asarray(centers, np.float32), lid, axis=0)
         del lid
         # Per depth with inner nodes, deepest first: their level-order indices and their children's slices.
         steps = []
@@ -450,11 +461,10 @@ class SphereTree:
         levels.clear()  # consumed: ``node`` and ``leaf`` hold it (memory)
         for inner, a, b in steps:  # children are final
             lo[inner], hi[inner] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
-        lo += hi  # in place: this is the build's largest set of float64 arrays
+        lo += hi
         del hi
-        lo *= 0.5
-        lo[...] = lo.astype(np.float32)
-        center = lo  # the box's middle in float32 (a leaf's: its light's own float32 centre)
+        lo *= np.float32(0.5)
+        center = lo  # float32; the refit's distances between these are computed in float64
         del lo
         left, right = np.arange(M, dtype=np.int32), np.arange(M, dtype=np.int32)  # a node's children; a leaf's: itself
         for inner, a, b in steps:
@@ -495,19 +505,19 @@ class SphereTree:
         level_of = np.empty(M, np.int64)  # preorder id -> level order (a gather is faster than a scatter)
         level_of[node] = np.arange(M)
         out = _aligned((M + spare, 8))  # ``spare`` rows after the tree's (apart lights)
-        np.take(rec, level_of, axis=0, out=out[:M])
+        np.take(rec, level_of, axis=0, out=out[:M], mode="clip")  # mode="raise" buffers ``out``: 4x the time
         return out
 
     @staticmethod
     def _refit_step(node, inner, front, center, g_leaf):
         """One refit step (level-order ``inner`` nodes, their descendants ``front`` (k, n)) ->
         (preorder ids, preorder fronts, reach |c_N - c_d| + b rounded up, pad)."""
-        c = np.take(center, inner, axis=0)
+        c = np.take(center, inner, axis=0).astype(np.float64)
         reach = np.empty(front.shape, np.float32)
         for j in range(0, len(inner), _CHUNK):
             # |c_N - c_d| + b, rounded up with room for its own float64 rounding
             f = front[:, j:j + _CHUNK]
-            v = np.take(center, f, axis=0)
+            v = np.take(center, f, axis=0).astype(np.float64)  # a float32 row is half the gather
             v -= c[j:j + _CHUNK]
             d = _length(v)
             d += g_leaf[f]
