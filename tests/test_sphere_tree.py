@@ -322,21 +322,30 @@ def test_lights_culled_by_orientation_cannot_light_the_point():
     assert np.all(np.sum((x[p] - c[li]) * nrm[li], axis=1) + b[li] < 0)
 
 
-def reference_split(p, reach, rt):
+def reference_split(p, reach, rt, normal=None):
     """``cost_splits`` for one node, spelled out: -> the right side (bool per light), or None."""
+    from slc.sphere_tree import FACING_SHARE
     lo, hi = p.min(axis=0), p.max(axis=0)
     cands = [p[:, a] >= 0.5 * (lo[a] + hi[a]) for a in range(3)]
     if rt is not None:
         cands.append(rt >= np.sqrt(rt.min() * rt.max()))
+    if normal is not None:  # the class of a light's normal: axis and sign of its largest component
+        cls = [6 if np.isnan(n[0]) else 2 * int(np.argmax(np.abs(n))) + int(n[np.argmax(np.abs(n))] > 0)
+               for n in normal]
+        cands.append(np.array(cls) > min(cls))
     best, choice = np.inf, None
-    for right in cands:
+    for j, right in enumerate(cands):
         if right.all() or not right.any():
             continue
-        cost = 0.0
+        cost, uniform = 0.0, []
         for side in (~right, right):
             e = p[side].max(axis=0) - p[side].min(axis=0)
             h = 0.5 * np.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-            cost = cost + side.sum() * (h + reach[side].max()) * (h + reach[side].max())
+            one = normal is not None and bool(np.all(normal[side].max(axis=0) - normal[side].min(axis=0) == 0))
+            uniform.append(one)
+            cost = cost + side.sum() * (h + reach[side].max()) * (h + reach[side].max()) * (FACING_SHARE if one else 1.0)
+        if normal is not None and j == len(cands) - 1 and not any(uniform):
+            continue  # the class split only where it gives a side of one normal
         if cost < best:
             best, choice = cost, right
     return choice
@@ -347,7 +356,9 @@ def reference_build(centers, lights, radii, normals, cone_angles, ranges=None, c
     (``cost``: split by ``reference_split``, else at the highest differing Morton bit):
     -> (topology (light, skip, parent, depth) per node, 8-word record per node, {inner node:
     (front, reach, pad)} of the refit)."""
-    from slc.sphere_tree import _ABS, _COORD, _REL, NO_LIGHT, ONE_SIDED, SKIP, _length, _up32, morton_codes
+    from slc.sphere_tree import _ABS, _COORD, _REL, INNER, NO_LIGHT, ONE_SIDED, SKIP, _length, _up32, morton_codes
+    one_sided = np.asarray(cone_angles) < np.pi
+    normal = np.where(one_sided[:, None], np.asarray(normals, np.float32).astype(np.float64), np.nan)
     order = np.argsort(morton_codes(centers[lights]), kind="stable")
     codes, lights = morton_codes(centers[lights])[order], lights[order]
     reach = radii[lights] + (0.0 if ranges is None else np.sqrt(2) * ranges[lights])
@@ -361,8 +372,8 @@ def reference_build(centers, lights, radii, normals, cone_angles, ranges=None, c
             topo[i][0], topo[i][1] = lights[seq[0]], i + 1
             box[i] = (f32(centers[lights[seq[0]]]), f32(centers[lights[seq[0]]]))  # the light's float32 centre
             return i
-        right = reference_split(centers[lights[seq]], reach[seq], None if ranges is None else ranges[lights[seq]]) \
-            if cost else None
+        right = reference_split(centers[lights[seq]], reach[seq], None if ranges is None else ranges[lights[seq]],
+                                normal[lights[seq]]) if cost else None
         if right is None:  # no candidate divides it: the highest differing Morton bit
             a, b = int(codes[seq[0]]), int(codes[seq[-1]])
             bit = (a ^ b).bit_length() - 1
@@ -398,12 +409,15 @@ def reference_build(centers, lights, radii, normals, cone_angles, ranges=None, c
         top = max(np.float32(reach[j]) + zero[d] for j, d in enumerate(front)) * np.float32(1 + _REL)
         zero[i] = top + np.float32(pad)
     G = np.where([i in kids for i in range(M)], zero, G)
+    # An inner node whose lights are all one-sided with one float32 normal: that normal, 2 G, the flag.
+    for i in sorted(kids, key=lambda i: -topo[i][3]):
+        a, b = kids[i]
+        if flag[a] and flag[b] and np.array_equal(np.float32(axis[a]), np.float32(axis[b])):
+            axis[i], flag[i], G[i] = axis[a], 1, 2 * np.float32(G[i])
     static = np.array([[*center[i], G[i], *axis[i], 0] for i in range(M)], np.float32)
     word = static.view(np.uint32)
-    for i in range(M):  # a leaf's light and one-sided bit, an inner node's skip and NO_LIGHT
-        word[i, 7] = topo[i][0] | (ONE_SIDED if flag[i] else 0) if i not in kids else NO_LIGHT
-        if i in kids:
-            word[i, 4] = topo[i][1]
+    for i in range(M):  # a leaf's light, an inner node's skip and INNER; the one-sided bit
+        word[i, 7] = (topo[i][0] if i not in kids else INNER | topo[i][1]) | (ONE_SIDED if flag[i] else 0)
     return np.array(topo, np.uint32), static, refit
 
 
@@ -511,3 +525,52 @@ def test_morton_splits_over_sorted_codes_equal_the_per_segment_search():
     want = morton_splits(codes, starts, counts)
     assert np.array_equal(morton_splits(codes, starts, counts, ordered=True), want)
     assert np.all((want > 0) & (want < counts) | (counts == 1))
+
+
+def _blade_signs(rng, n_signs=6, cells=40):
+    """Blade signs: back-to-back panels of small one-sided lights 1 cm apart, facing +x and -x."""
+    c, nrm = [], []
+    for _ in range(n_signs):
+        at = rng.uniform(-4, 4, 3)
+        face = at + np.c_[np.zeros(cells), rng.uniform(0, 0.5, cells), rng.uniform(0, 1.0, cells)]
+        for sign in (1.0, -1.0):
+            c.append(face + [0.005 * sign, 0, 0])
+            nrm.append(np.tile([sign, 0.0, 0.0], (cells, 1)))
+    return np.concatenate(c), np.concatenate(nrm)
+
+
+def test_nodes_of_one_normal_cull_and_equal_brute_force(monkeypatch):
+    """Nodes whose lights share one normal test that orientation themselves (``enters``): the walk
+    returns exactly the brute-force survivors, scaled ranges included, with fewer nodes than with
+    the nodes' test switched off; negative control: the node test without its reach 2 G misses
+    survivors."""
+    from slc.sphere_tree import INNER, ONE_SIDED
+    rng = np.random.default_rng(31)
+    c, nrm = _blade_signs(rng)
+    b, cone = np.full(len(c), 0.02), np.ones(len(c))
+    r_t = rng.uniform(0.3, 1.5, len(c))
+    x = np.concatenate([rng.uniform(-6, 6, (300, 3)), c + 0.05 * rng.normal(size=c.shape)])
+    tree = SphereTree(c, radii=b, normals=nrm, cone_angles=np.zeros(len(c)), ranges=r_t)
+    assert tree.facing_nodes > len(c) // 2
+    r = ranges.random_range(r_t, ranges.draw_xi(len(c), 0, 0)).astype(np.float32)
+    s = _scales(len(x), rng)
+    for scale in (None, s):
+        got, visited = tree_survivors(tree, x, c, b, r, scale=scale)
+        assert np.array_equal(got, brute_survivors(x, c, b, r, nrm, cone, scale))
+    rec = np.array(tree.node_record).reshape(-1, 8)
+    word = rec.view(np.uint32)
+    facing = (word[:, 7] & INNER != 0) & (word[:, 7] >= ONE_SIDED)
+    off = rec.copy()
+    off.view(np.uint32)[facing, 7] &= ~np.uint32(ONE_SIDED)
+    real = tree.node_record
+    tree.node_record = mi.Float(off.ravel())
+    monkeypatch.setattr(tree, "refit", lambda *a, **k: None)  # keep this record through the walk
+    _, plain = tree_survivors(tree, x, c, b, r)
+    tree.node_record = real
+    _, visited = tree_survivors(tree, x, c, b, r)
+    assert visited.mean() < 0.8 * plain.mean()
+    tight = rec.copy()
+    tight[facing, 3] = 0.0
+    tree.node_record = mi.Float(tight.ravel())
+    got, _ = tree_survivors(tree, x, c, b, r)
+    assert not np.array_equal(got, brute_survivors(x, c, b, r, nrm, cone))

@@ -70,8 +70,10 @@ import numpy as np
 from slc.backend import dr, mi, records
 
 NO_LIGHT = 0xFFFFFFFF
-#: A leaf record's last word: its light's index (below ONE_SIDED), and this bit when the light is one-sided.
-ONE_SIDED = 0x80000000
+#: A record's last word: a leaf's light index, or with INNER an inner node's skip (below INNER either
+#: way), and ONE_SIDED for a one-sided light or an inner node whose lights are all one-sided with one
+#: normal (its "facing" test: module docstring).
+INNER, ONE_SIDED = 0x40000000, 0x80000000
 # Node radii are inflated so that float32 rounding in the refit can never make a node exclude a
 # point that a child (or light) contains: relative to the radius (the distance test's own
 # rounding), absolute, and relative to the centre's coordinates (|c|_1 * 2^-21, 16 half-ulps: the
@@ -89,6 +91,9 @@ _SCALE_PAD = 2.0 ** -22
 #: Trees of at most this many lights split by ``cost_splits`` (fewer nodes per walk: docs/slc.md);
 #: larger ones at the highest differing Morton bit (build time).
 COST_SPLIT_LIGHTS = 1 << 15
+#: ``cost_splits``' weight of a side whose lights share one normal (its node can be culled where they
+#: all face away, or lie outside its cosine bound).
+FACING_SHARE = 0.5
 #: Nodes whose refit reaches are computed at once: bounds the build's float64 temporaries (~6 MB).
 _CHUNK = 1 << 15
 #: A refit step of at least this many radii (nodes x copies) is split over ``_WORKERS`` threads: numpy
@@ -199,14 +204,18 @@ def partition(right, counts):
     return new, nl
 
 
-def cost_splits(p, reach, rt, counts):
+def cost_splits(p, reach, rt, counts, normal=None):
     """The right side of each segment (``counts`` consecutive rows of centres ``p``, reaches
     R + sqrt(2) r_t ``reach`` and threshold ranges ``rt`` or None): of the splits at the middle of
     the segment's centres' box along x, y and z, and (with ``rt``) at the geometric middle of its
     smallest and largest r_t, the one of least sum over both sides of n (h + rho)^2, the square of
     a side's sphere radius at the median range (h: half its box's diagonal, rho: its largest reach;
-    sqrt(2) r_t is r at xi = 1/2) times its lights; ties go to the first. -> (right mask, valid per
-    segment: False where no candidate leaves both sides non-empty)."""
+    sqrt(2) r_t is r at xi = 1/2) times its lights; ties go to the first. With ``normal`` (each
+    one-sided light's unit normal, NaN for any other), a side whose lights share one normal costs
+    FACING_SHARE of that (the walk culls it where they all face away: ``enters``), and one more
+    candidate puts the lights of the segment's first normal class (axis and sign of the largest
+    component) apart from the rest. -> (right mask, valid per segment: False where no candidate
+    leaves both sides non-empty)."""
     off = np.cumsum(counts) - counts
     seg = np.repeat(np.arange(len(counts)), counts)
     mid = 0.5 * (np.minimum.reduceat(p, off) + np.maximum.reduceat(p, off))
@@ -214,6 +223,10 @@ def cost_splits(p, reach, rt, counts):
     if rt is not None:
         middle = np.sqrt(np.minimum.reduceat(rt, off) * np.maximum.reduceat(rt, off))
         cands.append(rt >= middle[seg])
+    if normal is not None:
+        big = np.argmax(np.abs(np.nan_to_num(normal)), axis=1)
+        cls = np.where(np.isnan(normal[:, 0]), 6, 2 * big + (normal[np.arange(len(p)), big] > 0))
+        cands.append(cls > np.minimum.reduceat(cls, off)[seg])
     best, choice = np.full(len(counts), np.inf), np.zeros(len(counts), np.int64)
     at = np.empty(len(p), np.int64)
     for j, right in enumerate(cands):
@@ -224,7 +237,14 @@ def cost_splits(p, reach, rt, counts):
         ext = np.maximum.reduceat(q, sides) - np.minimum.reduceat(q, sides)
         h = 0.5 * np.sqrt(ext[:, 0] * ext[:, 0] + ext[:, 1] * ext[:, 1] + ext[:, 2] * ext[:, 2])
         rho = np.maximum.reduceat(reach[at], sides)
-        cost = (np.stack([nl, counts - nl], axis=1).ravel() * (h + rho) * (h + rho)).reshape(-1, 2)
+        cost = np.stack([nl, counts - nl], axis=1).ravel() * (h + rho) * (h + rho)
+        if normal is not None:  # NaN (a light of no one normal) makes a side's spread NaN: not one normal
+            n = normal[at]
+            one = np.all(np.maximum.reduceat(n, sides) - np.minimum.reduceat(n, sides) == 0, axis=1)
+            cost *= np.where(one, FACING_SHARE, 1.0)
+            if j == len(cands) - 1:  # the class split only where it gives a side of one normal
+                cost = np.where(one.reshape(-1, 2).any(axis=1).repeat(2), cost, np.inf)
+        cost = cost.reshape(-1, 2)
         cost = cost[:, 0] + cost[:, 1]
         better = (nl > 0) & (nl < counts) & (cost < best)
         best[better], choice[better] = cost[better], j
@@ -242,7 +262,11 @@ def facing(x, c, radius, n, one_sided):
     radius R and unit normal n: no point of the light's sphere is further in front of its plane
     than s below x (mu, a float32 margin: module docstring). s <= 0: the light faces away from x
     (its contribution is exactly 0); s / (|x - c| - R) bounds its emission cosine towards x. Any
-    other light: +inf."""
+    other light: +inf.
+
+    An inner node whose lights share one normal n, with R = 2 G (G: |c - c_i| + R_i <= G for each
+    light i below), bounds their s: n . (x - c_i) + R_i <= n . (x - c) + G, and each margin mu_i
+    (|x - c_i|_1 + R_i <= |x - c|_1 + sqrt(3) |c - c_i| + R_i) is at most the node's."""
     v = x - c
     mu = _FACE_MARGIN * (dr.abs(v.x) + dr.abs(v.y) + dr.abs(v.z) + radius + dr.abs(x.x) + dr.abs(x.y) + dr.abs(x.z))
     return dr.select(one_sided, dr.dot(n, v) + radius + mu, dr.inf)
@@ -336,13 +360,17 @@ class SphereTree:
         n = len(lights)
         if n == 0:
             raise ValueError("a sphere tree needs at least one light")
-        if len(centers) > ONE_SIDED:
-            raise ValueError(f"a sphere tree indexes at most {ONE_SIDED} lights, got {len(centers)}")
+        if len(centers) > INNER // 2:
+            raise ValueError(f"a sphere tree indexes at most {INNER // 2} lights, got {len(centers)}")
         codes, order = _sorted_codes(morton_codes(centers[lights]))
         #: Each of ``lights``' rank in the Morton order of their centres (``morton_ranks`` of them).
         self.morton_rank = _ranks(order)
         sorted_lights = lights[order]
-        split = self._splitter(centers, radii, ranges, sorted_lights, codes)
+        normal = None  # each one-sided light's normal as its leaf holds it (float32), NaN for any other
+        if normals is not None:
+            normal = np.where((np.asarray(cone_angles, np.float64) < math.pi)[:, None],
+                              np.asarray(normals, np.float32).astype(np.float64), np.nan)
+        split = self._splitter(centers, radii, ranges, sorted_lights, codes, normal)
         M = 2 * n - 1
         light = np.full(M, NO_LIGHT, np.uint32)
         skip = np.zeros(M, np.uint32)
@@ -384,6 +412,12 @@ class SphereTree:
         reach = _aligned((M, 1))
         self._fit(reach, np.zeros((len(centers), 1), np.float32))
         record[:M][inner, 3] = reach[inner, 0]
+        # A node of one normal tests its lights' orientation with R = 2 G (``facing``, ``enters``):
+        # the scaled test's chord then starts at 2 G, which still holds every scaled light sphere.
+        #: Inner nodes whose lights share one normal (their record keeps it: ``_static``).
+        self._facing = np.flatnonzero(inner & (record[:M, 7].view(np.uint32) >= ONE_SIDED))
+        self.facing_nodes = len(self._facing)
+        record[self._facing, 3] *= 2
         del reach, inner
         self._record = record  # (M + copies x apart_slots, 8): the rows past M are this pass's apart lights
         self.node_record = mi.Float(record.ravel())
@@ -392,8 +426,21 @@ class SphereTree:
         self.apart_count = dr.zeros(mi.UInt32, self.copies)
         self.build_seconds = time.perf_counter() - t0
 
+    def set_facing(self, on):
+        """Whether the nodes of one normal test it (``enters``; the ONE_SIDED bit and 2 G in word 3)
+        or only their spheres: the same survivors either way (``SLCSampler`` keeps the test only
+        where it removes enough of a walk's nodes to pay for itself)."""
+        rec, ids = self._record, self._facing
+        flagged = bool(len(ids)) and bool(rec[ids[:1], 7].view(np.uint32)[0] >= ONE_SIDED)
+        if bool(on) == flagged or not len(ids):
+            return
+        rec[ids, 3] *= 2.0 if on else 0.5  # exact
+        word = rec[:, 7].view(np.uint32)
+        word[ids] = word[ids] | ONE_SIDED if on else word[ids] & ~np.uint32(ONE_SIDED)
+        self.node_record = mi.Float(rec.ravel())
+
     @staticmethod
-    def _splitter(centers, radii, ranges, order, codes):
+    def _splitter(centers, radii, ranges, order, codes, normal=None):
         """-> split(starts, counts): the left sizes of the segments [start, start + count) of
         ``order`` (the lights, each segment sorted by ``codes``), reordered in place. Up to
         COST_SPLIT_LIGHTS lights, ``cost_splits`` (each side keeps its Morton order; the Morton
@@ -405,11 +452,13 @@ class SphereTree:
         rt = None if ranges is None else np.asarray(ranges, np.float64)[order]
         if rt is not None:
             reach += math.sqrt(2) * rt
-        arrays = [a for a in (order, codes, p, reach, rt) if a is not None]
+        nrm = None if normal is None else normal[order]
+        arrays = [a for a in (order, codes, p, reach, rt, nrm) if a is not None]
 
         def split(starts, counts):
             every = segment_positions(starts, counts)
-            right, ok = cost_splits(p[every], reach[every], None if rt is None else rt[every], counts)
+            right, ok = cost_splits(p[every], reach[every], None if rt is None else rt[every], counts,
+                                    None if nrm is None else nrm[every])
             right &= np.repeat(ok, counts)  # a segment no candidate divides keeps its order
             new, nleft = partition(right, counts)
             for a in arrays:
@@ -438,8 +487,7 @@ class SphereTree:
         # test's); one-sided: a light of one normal (theta_o < pi).
         rec = np.zeros((M, 8), np.float32)
         word = rec.view(np.uint32)
-        word[:, 7] = NO_LIGHT
-        word[~leaf, 4] = self.np_skip[node[~leaf]]
+        word[~leaf, 7] = INNER | self.np_skip[node[~leaf]]
         word[leaves, 7] = lid
         if radii is not None:
             rec[leaves, 3] = np.take(np.asarray(radii, np.float64), lid)
@@ -461,6 +509,15 @@ class SphereTree:
         levels.clear()  # consumed: ``node`` and ``leaf`` hold it (memory)
         for inner, a, b in steps:  # children are final
             lo[inner], hi[inner] = np.minimum(lo[a], lo[b]), np.maximum(hi[a], hi[b])
+        # An inner node whose lights are all one-sided with one normal (the same float32 words) keeps
+        # it in words 4-6 and the ONE_SIDED bit: the walk tests it like a light (``enters``).
+        one = word[:, 7] >= ONE_SIDED
+        for inner, a, b in steps:
+            same = one[a] & one[b] & np.all(rec[a, 4:7] == rec[b, 4:7], axis=1)
+            one[inner] = same
+            rec[inner, 4:7] = np.where(same[:, None], rec[a, 4:7], 0.0)
+        word[~leaf, 7] |= np.where(one[~leaf], ONE_SIDED, 0).astype(np.uint32)
+        del one
         lo += hi
         del hi
         lo *= np.float32(0.5)
@@ -626,10 +683,11 @@ class SphereTree:
         def body(node, visited, state):
             record = tree.record(node)
             word = dr.reinterpret_array(mi.UInt32, record[7])
-            leaf = word != NO_LIGHT
+            leaf = (word & INNER) == 0
+            index = word & (INNER - 1)  # a leaf's light, an inner node's skip
             enter, dist, state = test(node, record, leaf, state)
-            state = visit(state, word & (ONE_SIDED - 1), leaf & enter, dist)
-            skip = dr.select(leaf, node + 1, dr.reinterpret_array(mi.UInt32, record[4]))
+            state = visit(state, index, leaf & enter, dist)
+            skip = dr.select(leaf, node + 1, index)
             nxt = dr.select(enter, node + 1, skip)
             if self.apart_slots:
                 nxt = dr.select(nxt == M, first, nxt)
@@ -663,14 +721,21 @@ class SphereTree:
         rl = r if scale is None else scale * r  # a leaf's range
         if scale is None:
             inside = dr.select(leaf, in_range(d2, g, r), d2 <= dr.square(r))
+            reach = r  # a light's range, or a node's radius
         else:
             chord = dr.select(scale < 1, dr.fma(scale, r - g, dr.fma(_SCALE_PAD, r, g)), r)
             inside = dr.select(leaf, in_range(d2, g, rl), d2 <= dr.square(chord))
-        one_sided = leaf & (dr.reinterpret_array(mi.UInt32, record[7]) >= ONE_SIDED)
-        lit = dr.if_stmt(args=(x, c, g, mi.Vector3f(record[4], record[5], record[6]), d2, rl), cond=one_sided & inside,
-                         true_fn=lambda x, c, g, n, d2, rl: lights_x(dr.sqrt(d2), g, rl, facing(x, c, g, n, True),
-                                                                     self.cosine),
-                         false_fn=lambda x, c, g, n, d2, rl: mi.Bool(True))
+            reach = dr.select(leaf, rl, chord)
+        # A one-sided light's orientation test (as brute force's), and the same test at a node of one
+        # normal, whose word 3 is 2 G (``__init__``): its d_N = |x - c| - 2 G is at most every light's
+        # d below, its s_N (``facing`` with R = 2 G) at least every light's s, its radius at least
+        # every light's range, so a light below can survive only where the node passes.
+        one_sided = dr.reinterpret_array(mi.UInt32, record[7]) >= ONE_SIDED
+        lit = dr.if_stmt(args=(x, c, g, mi.Vector3f(record[4], record[5], record[6]), d2, reach),
+                         cond=one_sided & inside,
+                         true_fn=lambda x, c, g, n, d2, r: lights_x(dr.sqrt(d2), g, r, facing(x, c, g, n, True),
+                                                                    self.cosine),
+                         false_fn=lambda x, c, g, n, d2, r: mi.Bool(True))
         return inside & lit, dr.sqrt(d2) if distance else None
 
     def walk(self, x, visit, state, active, copy=None, distance=False, scale=None):

@@ -89,6 +89,11 @@ DEFAULT_RANGE_SCALE = "throughput"
 #: those whose range is above q r_t, q = sqrt(live lights / APART_LIGHTS), at least APART_MIN_Q; at
 #: most APART_SLOTS per set (docs/slc.md).
 APART_LIGHTS, APART_MIN_Q, APART_SLOTS = 8, 2.0, 32
+#: The tree's nodes of one normal test it (``sphere_tree``) where a walk at the first hits of up to
+#: FACING_POINTS pilot points visits at most FACING_KEEP of the nodes it visits without the test: a
+#: node's test costs more, so fewer nodes must pay for it (on the zoo's alleys of blade signs a walk
+#: visited 0.53x the nodes and a pass took 0.8x the time, on façades 0.87x and 1.02-1.05x).
+FACING_KEEP, FACING_POINTS = 0.75, 1024
 
 
 def pilot_points(scene, count=PILOT_POINTS):
@@ -273,6 +278,31 @@ class SLCSampler(LightSampler):
         self.apart_above = (q * self.rt_ordered).astype(np.float32)[:, None]
         self.draws = None
         self.begin_pass(0, 0)
+        #: Whether the tree's nodes of one normal test it (``_choose_facing``), and the nodes per walk
+        #: at the pilot points with and without.
+        self.node_facing, self.facing_visits = None, None
+        if self.tree is not None and self.tree.facing_nodes and self.hrr is None:
+            if pilot is None and scene is not None:
+                pilot = pilot_points(scene)
+            self._choose_facing(pilot)
+
+    def _choose_facing(self, points):
+        """Keep the node test of orientation only where it pays (FACING_KEEP): the nodes visited
+        per walk at ``points`` (camera first hits; None: keep it), with the test and without."""
+        if points is None or not len(points):
+            self.node_facing = True
+            return
+        pts = np.asarray(points)[::max(1, len(points) // FACING_POINTS)]
+        x = mi.Point3f(*(mi.Float(pts[:, i].astype(np.float32)) for i in range(3)))
+        visits = []
+        for on in (True, False):
+            self.tree.set_facing(on)
+            smp = mi.load_dict({"type": "independent"})
+            smp.seed(0, len(pts))
+            _, visited = self.survivors(x, smp, mi.Bool(True))
+            visits.append(float(np.mean(np.array(visited))))
+        self.node_facing, self.facing_visits = visits[0] <= FACING_KEEP * visits[1], visits
+        self.tree.set_facing(self.node_facing)
 
     def begin_pass(self, seed, pass_index):
         """Shared-xi modes: new xi for every light, new random ranges, refit the tree.
@@ -461,5 +491,6 @@ class SLCSampler(LightSampler):
             s.update(pilot_points=self.pilot_size, target_survivors=self.target_survivors)
         if self.tree is not None:
             s.update(tree_nodes=self.tree.num_nodes, tree_depth=self.tree.depth,
-                     tree_build_seconds=self.tree.build_seconds)
+                     tree_build_seconds=self.tree.build_seconds, facing_nodes=self.tree.facing_nodes,
+                     facing_test=bool(self.node_facing))
         return s
