@@ -441,3 +441,16 @@ def test_mass_is_independent_of_the_lights_own_survival(tiny):
     for name in ("own half", "every other"):
         with pytest.raises(AssertionError, match="biased"):
             assert_unbiased(np.array(sums[name]), np.zeros(P), what=name)
+
+
+def test_node_orientation_test_is_kept_where_it_removes_nodes():
+    """The sampler keeps the tree's node test of one normal on an alley of blade signs, where its
+    pilot walk visits about half the nodes, and not in an office of ceiling panels, where it visits
+    as many (``SLCSampler._choose_facing``)."""
+    for name, keep in (("zoo-signs-0", True), ("zoo-office-0", False)):
+        scene = scenes.load(name, res=(64, 36))
+        ls = slc_sampler.SLCSampler(LightSet(scene), scene=scene)
+        stats = ls.stats()
+        assert stats["facing_nodes"] > 0 and stats["facing_test"] is keep, name
+        ratio = stats["facing_visits_with"] / stats["facing_visits_without"]
+        assert (ratio <= 0.75) is keep and (ratio < 0.6 if keep else ratio > 0.95), (name, ratio)

@@ -341,7 +341,8 @@ def reference_split(p, reach, rt, normal=None):
         for side in (~right, right):
             e = p[side].max(axis=0) - p[side].min(axis=0)
             h = 0.5 * np.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-            one = normal is not None and bool(np.all(normal[side].max(axis=0) - normal[side].min(axis=0) == 0))
+            one = (normal is not None and side.sum() > 1
+                   and bool(np.all(normal[side].max(axis=0) - normal[side].min(axis=0) == 0)))
             uniform.append(one)
             cost = cost + side.sum() * (h + reach[side].max()) * (h + reach[side].max()) * (FACING_SHARE if one else 1.0)
         if normal is not None and j == len(cands) - 1 and not any(uniform):
@@ -574,3 +575,21 @@ def test_nodes_of_one_normal_cull_and_equal_brute_force(monkeypatch):
     tree.node_record = mi.Float(tight.ravel())
     got, _ = tree_survivors(tree, x, c, b, r)
     assert not np.array_equal(got, brute_survivors(x, c, b, r, nrm, cone))
+
+
+def test_set_facing_keeps_the_survivors_and_round_trips():
+    """Switching the nodes' orientation test off and on again gives the records back bit for bit,
+    and the same survivors either way (only the nodes visited differ)."""
+    rng = np.random.default_rng(32)
+    c, nrm = _blade_signs(rng)
+    b, r_t = np.full(len(c), 0.02), rng.uniform(0.3, 1.5, len(c))
+    tree = SphereTree(c, radii=b, normals=nrm, cone_angles=np.zeros(len(c)), ranges=r_t)
+    r = ranges.random_range(r_t, ranges.draw_xi(len(c), 1, 0)).astype(np.float32)
+    x = np.concatenate([rng.uniform(-6, 6, (200, 3)), c + 0.05 * rng.normal(size=c.shape)])
+    before = np.array(tree.node_record).copy()
+    on, v_on = tree_survivors(tree, x, c, b, r)
+    tree.set_facing(False)
+    off, v_off = tree_survivors(tree, x, c, b, r)
+    tree.set_facing(True)
+    assert np.array_equal(np.array(tree.node_record).view(np.uint32), before.view(np.uint32))
+    assert np.array_equal(on, off) and v_on.mean() < v_off.mean()

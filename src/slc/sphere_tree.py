@@ -8,11 +8,13 @@ Dr.Jit kernel per tree level.
 
 Topology: lights sorted by Morton code and split top-down, all nodes of one depth at once (numpy),
 each side keeping its Morton order. Trees of up to COST_SPLIT_LIGHTS lights take, per node, the
-cheapest of four splits (``cost_splits``): the middle of its centres' box along x, y or z, or its
-threshold ranges r_t below and above their geometric middle, by sum over both sides of
-n (h + rho)^2, a side's sphere radius at the median range, squared, times its lights. A node's
-sphere is as wide as its brightest light reaches, so bright lights in subtrees of their own keep
-the dim lights' spheres small (fewer nodes per walk: docs/slc.md). Larger trees split at the highest
+cheapest of five splits (``cost_splits``): the middle of its centres' box along x, y or z, its
+threshold ranges r_t below and above their geometric middle, or its first class of normals (axis and
+sign of the largest component) apart from the rest, by sum over both sides of n (h + rho)^2, a
+side's sphere radius at the median range, squared, times its lights, and times FACING_SHARE for a
+side of two or more lights that share one normal. A node's sphere is as wide as its brightest light reaches, so
+bright lights in subtrees of their own keep the dim lights' spheres small (fewer nodes per walk:
+docs/slc.md); the two faces of a blade sign, 1 cm apart, go to subtrees of their own. Larger trees split at the highest
 Morton bit that differs in the range (a spatial median, as in an LBVH), the build's cost at 10^6
 lights; so does a node that no candidate divides (the middle when all codes are equal). Layout: preorder, so the left child of node i is i + 1 and a subtree of
 n leaves has 2n - 1 nodes (a node of leaf range [lo, hi) is node 2 lo + its number of left turns);
@@ -38,14 +40,19 @@ holds x: d^2 < r^2 min(1, s / d) (``in_cone``; s <= 0, facing away, is an exact 
 survival probability is then min(1, r_t^2 min(1, s / d) / d^2), the weight 1 / p keeps the estimate
 unbiased, and a culled light still adds at most the tolerance (its contribution is at most
 I min(1, s / d) / d^2). Both parts of the test run only at a leaf inside its sphere, in a symbolic
-``if``. Inner nodes are bounded by spheres alone: a cone of their lights' normals, tested against
-the same bound, removed 10-20 % of the nodes a walk visits and cost more than it saved (docs/slc.md).
+``if``. An inner node whose lights are all one-sided with one normal n (the same float32 words)
+takes the same test with R = 2 G (G: its radius were every range 0, so |c_N - c_i| + R_i <= G for
+each light i below): then d_N = |x - c_N| - 2 G <= d_i, s_N >= s_i (``facing``) and r_N >= r_i, so
+no light below survives where the node fails. Which trees keep that node test is the sampler's
+choice (``set_facing``): it costs more per node, and pays only where it removes many (a cone of
+the normals at every inner node removed 10-20 % and cost more than it saved: docs/slc.md).
 
 A node is one 8-word record, read by one packet gather per step of the walk, and one radius per
-copy: a leaf's is its light's centre, bounding radius R and normal, and its light's index with a
-one-sided flag in the top bit; an inner node's is its centre, G (its radius were every range 0:
-the test of scaled ranges in ``enters``), its skip and NO_LIGHT. A walk over these records took
-0.85-0.88x the time of one over separate topology and geometry records (five scenes; docs/slc.md).
+copy: a leaf's is its light's centre, bounding radius R, normal and light index; an inner node's
+is its centre, G (the test of scaled ranges in ``enters``; 2 G at a node of one normal), that
+normal or zeros, and its skip with the INNER bit; the last word's top bit (ONE_SIDED) marks a
+one-sided light or a node of one normal that tests it. A walk over these records took 0.85-0.88x
+the time of one over separate topology and geometry records (five scenes; docs/slc.md).
 
 Scaled ranges: a path vertex whose throughput is below 1 can walk with every range times s <= 1
 (``enters``); the same topology and radii serve every s.
@@ -211,8 +218,8 @@ def cost_splits(p, reach, rt, counts, normal=None):
     smallest and largest r_t, the one of least sum over both sides of n (h + rho)^2, the square of
     a side's sphere radius at the median range (h: half its box's diagonal, rho: its largest reach;
     sqrt(2) r_t is r at xi = 1/2) times its lights; ties go to the first. With ``normal`` (each
-    one-sided light's unit normal, NaN for any other), a side whose lights share one normal costs
-    FACING_SHARE of that (the walk culls it where they all face away: ``enters``), and one more
+    one-sided light's unit normal, NaN for any other), a side of two or more lights that share one
+    normal costs FACING_SHARE of that (the walk culls it where they all face away: ``enters``), and one more
     candidate puts the lights of the segment's first normal class (axis and sign of the largest
     component) apart from the rest. -> (right mask, valid per segment: False where no candidate
     leaves both sides non-empty)."""
@@ -237,10 +244,11 @@ def cost_splits(p, reach, rt, counts, normal=None):
         ext = np.maximum.reduceat(q, sides) - np.minimum.reduceat(q, sides)
         h = 0.5 * np.sqrt(ext[:, 0] * ext[:, 0] + ext[:, 1] * ext[:, 1] + ext[:, 2] * ext[:, 2])
         rho = np.maximum.reduceat(reach[at], sides)
-        cost = np.stack([nl, counts - nl], axis=1).ravel() * (h + rho) * (h + rho)
+        size = np.stack([nl, counts - nl], axis=1).ravel()
+        cost = size * (h + rho) * (h + rho)
         if normal is not None:  # NaN (a light of no one normal) makes a side's spread NaN: not one normal
-            n = normal[at]
-            one = np.all(np.maximum.reduceat(n, sides) - np.minimum.reduceat(n, sides) == 0, axis=1)
+            n = normal[at]  # a side of one light is a leaf, not a node of one normal
+            one = np.all(np.maximum.reduceat(n, sides) - np.minimum.reduceat(n, sides) == 0, axis=1) & (size > 1)
             cost *= np.where(one, FACING_SHARE, 1.0)
             if j == len(cands) - 1:  # the class split only where it gives a side of one normal
                 cost = np.where(one.reshape(-1, 2).any(axis=1).repeat(2), cost, np.inf)

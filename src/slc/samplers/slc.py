@@ -493,4 +493,6 @@ class SLCSampler(LightSampler):
             s.update(tree_nodes=self.tree.num_nodes, tree_depth=self.tree.depth,
                      tree_build_seconds=self.tree.build_seconds, facing_nodes=self.tree.facing_nodes,
                      facing_test=bool(self.node_facing))
+            if self.facing_visits is not None:
+                s.update(facing_visits_with=self.facing_visits[0], facing_visits_without=self.facing_visits[1])
         return s
