@@ -12,11 +12,12 @@ cheapest of five splits (``cost_splits``): the middle of its centres' box along 
 threshold ranges r_t below and above their geometric middle, or its first class of normals (axis and
 sign of the largest component) apart from the rest, by sum over both sides of n (h + rho)^2, a
 side's sphere radius at the median range, squared, times its lights, and times FACING_SHARE for a
-side of two or more lights that share one normal. A node's sphere is as wide as its brightest light reaches, so
-bright lights in subtrees of their own keep the dim lights' spheres small (fewer nodes per walk:
-docs/slc.md); the two faces of a blade sign, 1 cm apart, go to subtrees of their own. Larger trees split at the highest
-Morton bit that differs in the range (a spatial median, as in an LBVH), the build's cost at 10^6
-lights; so does a node that no candidate divides (the middle when all codes are equal). Layout: preorder, so the left child of node i is i + 1 and a subtree of
+side of two or more lights that share one normal. A node's sphere is as wide as its brightest light
+reaches, so bright lights in subtrees of their own keep the dim lights' spheres small (fewer nodes
+per walk: docs/slc.md); the two faces of a blade sign, 1 cm apart, go to subtrees of their own.
+Larger trees split at the highest Morton bit that differs in the range (a spatial median, as in an
+LBVH), the build's cost at 10^6 lights; so does a node that no candidate divides (the middle when
+all codes are equal). Layout: preorder, so the left child of node i is i + 1 and a subtree of
 n leaves has 2n - 1 nodes (a node of leaf range [lo, hi) is node 2 lo + its number of left turns);
 ``skip[i]`` is the node after i's subtree, which makes the walk stackless:
 ``node = inside ? node + 1 : skip[node]``. Leaves hold one light and are tested with the exact
@@ -219,9 +220,9 @@ def cost_splits(p, reach, rt, counts, normal=None):
     a side's sphere radius at the median range (h: half its box's diagonal, rho: its largest reach;
     sqrt(2) r_t is r at xi = 1/2) times its lights; ties go to the first. With ``normal`` (each
     one-sided light's unit normal, NaN for any other), a side of two or more lights that share one
-    normal costs FACING_SHARE of that (the walk culls it where they all face away: ``enters``), and one more
-    candidate puts the lights of the segment's first normal class (axis and sign of the largest
-    component) apart from the rest. -> (right mask, valid per segment: False where no candidate
+    normal costs FACING_SHARE of that (the walk can cull it where they all face away: ``enters``),
+    and one more candidate puts the lights of the segment's first normal class (axis and sign of the
+    largest component) apart from the rest, where that gives such a side. -> (right mask, valid per segment: False where no candidate
     leaves both sides non-empty)."""
     off = np.cumsum(counts) - counts
     seg = np.repeat(np.arange(len(counts)), counts)
@@ -420,9 +421,9 @@ class SphereTree:
         reach = _aligned((M, 1))
         self._fit(reach, np.zeros((len(centers), 1), np.float32))
         record[:M][inner, 3] = reach[inner, 0]
-        # A node of one normal tests its lights' orientation with R = 2 G (``facing``, ``enters``):
-        # the scaled test's chord then starts at 2 G, which still holds every scaled light sphere.
-        #: Inner nodes whose lights share one normal (their record keeps it: ``_static``).
+        # The inner nodes whose lights share one normal (``_static``) test it with R = 2 G (``facing``,
+        # ``enters``); the scaled test's chord then starts at 2 G, which still holds every scaled
+        # light sphere below.
         self._facing = np.flatnonzero(inner & (record[:M, 7].view(np.uint32) >= ONE_SIDED))
         self.facing_nodes = len(self._facing)
         record[self._facing, 3] *= 2
