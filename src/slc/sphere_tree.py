@@ -723,7 +723,8 @@ class SphereTree:
         every range 0 (record word 3). That holds every scaled light sphere below it: the largest
         |c_N - c_i| + R_i + s r_i over them is convex in s and at most G at s = 0 and r_N at s = 1,
         so it stays below the chord; the 2^-22 r_N covers the float32 rounding of s r and of the
-        chord. At s = 1 the test is the unscaled one, bit for bit."""
+        chord (a node of one normal holds 2 G there: a longer chord, as safe). At s = 1 the test is
+        the unscaled one, bit for bit."""
         c, g = mi.Point3f(record[0], record[1], record[2]), record[3]
         r = dr.gather(mi.Float, self.node_radius, copy_entry(node, self.copies, copy))
         d2 = dr.squared_norm(x - c)
