@@ -556,22 +556,18 @@ def test_nodes_of_one_normal_cull_and_equal_brute_force(monkeypatch):
     r = ranges.random_range(r_t, ranges.draw_xi(len(c), 0, 0)).astype(np.float32)
     s = _scales(len(x), rng)
     for scale in (None, s):
-        got, visited = tree_survivors(tree, x, c, b, r, scale=scale)
+        got, _ = tree_survivors(tree, x, c, b, r, scale=scale)
         assert np.array_equal(got, brute_survivors(x, c, b, r, nrm, cone, scale))
+    _, visited = tree_survivors(tree, x, c, b, r)
+    tree.set_facing(False)
+    _, plain = tree_survivors(tree, x, c, b, r)
+    tree.set_facing(True)
+    assert visited.mean() < 0.8 * plain.mean()
     rec = np.array(tree.node_record).reshape(-1, 8)
     word = rec.view(np.uint32)
-    facing = (word[:, 7] & INNER != 0) & (word[:, 7] >= ONE_SIDED)
-    off = rec.copy()
-    off.view(np.uint32)[facing, 7] &= ~np.uint32(ONE_SIDED)
-    real = tree.node_record
-    tree.node_record = mi.Float(off.ravel())
-    monkeypatch.setattr(tree, "refit", lambda *a, **k: None)  # keep this record through the walk
-    _, plain = tree_survivors(tree, x, c, b, r)
-    tree.node_record = real
-    _, visited = tree_survivors(tree, x, c, b, r)
-    assert visited.mean() < 0.8 * plain.mean()
     tight = rec.copy()
-    tight[facing, 3] = 0.0
+    tight[(word[:, 7] & INNER != 0) & (word[:, 7] >= ONE_SIDED), 3] = 0.0
+    monkeypatch.setattr(tree, "refit", lambda *a, **k: None)  # keep this record through the walk
     tree.node_record = mi.Float(tight.ravel())
     got, _ = tree_survivors(tree, x, c, b, r)
     assert not np.array_equal(got, brute_survivors(x, c, b, r, nrm, cone))

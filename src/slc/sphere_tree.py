@@ -375,11 +375,7 @@ class SphereTree:
         #: Each of ``lights``' rank in the Morton order of their centres (``morton_ranks`` of them).
         self.morton_rank = _ranks(order)
         sorted_lights = lights[order]
-        normal = None  # each one-sided light's normal as its leaf holds it (float32), NaN for any other
-        if normals is not None:
-            normal = np.where((np.asarray(cone_angles, np.float64) < math.pi)[:, None],
-                              np.asarray(normals, np.float32).astype(np.float64), np.nan)
-        split = self._splitter(centers, radii, ranges, sorted_lights, codes, normal)
+        split = self._splitter(centers, radii, ranges, sorted_lights, codes, normals, cone_angles)
         M = 2 * n - 1
         light = np.full(M, NO_LIGHT, np.uint32)
         skip = np.zeros(M, np.uint32)
@@ -449,7 +445,7 @@ class SphereTree:
         self.node_record = mi.Float(rec.ravel())
 
     @staticmethod
-    def _splitter(centers, radii, ranges, order, codes, normal=None):
+    def _splitter(centers, radii, ranges, order, codes, normals=None, cone_angles=None):
         """-> split(starts, counts): the left sizes of the segments [start, start + count) of
         ``order`` (the lights, each segment sorted by ``codes``), reordered in place. Up to
         COST_SPLIT_LIGHTS lights, ``cost_splits`` (each side keeps its Morton order; the Morton
@@ -461,7 +457,10 @@ class SphereTree:
         rt = None if ranges is None else np.asarray(ranges, np.float64)[order]
         if rt is not None:
             reach += math.sqrt(2) * rt
-        nrm = None if normal is None else normal[order]
+        nrm = None  # each one-sided light's normal as its leaf holds it (float32), NaN for any other
+        if normals is not None:
+            nrm = np.where((np.asarray(cone_angles, np.float64)[order] < math.pi)[:, None],
+                           np.asarray(normals, np.float32)[order].astype(np.float64), np.nan)
         arrays = [a for a in (order, codes, p, reach, rt, nrm) if a is not None]
 
         def split(starts, counts):
