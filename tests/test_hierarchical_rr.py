@@ -204,18 +204,21 @@ def test_rotated_sets_are_uniform_each_and_a_lattice_per_light():
     assert np.allclose(np.diff(np.sort(w, axis=0), axis=0), 1 / M, atol=1e-12)
 
 
-def test_set_ranges_are_each_sets_range_from_survival(monkeypatch):
-    """``set_ranges`` (all sets of a chunk of lights at once) gives bit for bit set m's
-    range_from_survival(r_t, rotate_set(v, m)), across chunk boundaries, huge ranges clamped."""
-    monkeypatch.setattr(ranges, "_SET_CHUNK", 1000)
-    n, M = 2500, 16
+@pytest.mark.parametrize("sets", [1, 10, 16])
+def test_set_ranges_are_each_sets_range_from_survival(sets):
+    """``set_ranges`` (Dr.Jit, every set of every light in one kernel) gives bit for bit numpy's
+    range_from_survival(r_t, rotate_set(v, m)) for each set m, huge ranges clamped, for a number of
+    sets whose 1/sets is not exact (10); the Dr.Jit rotate_set is numpy's."""
+    n = 2500
     v = ranges.one_minus_xi(n, 5, 3)
     v[:3] = [1e-300, 1.0, 2.0 ** -52]
     r_t = np.random.default_rng(2).uniform(0.01, 5.0, n)
-    got = ranges.set_ranges(r_t, v, M)
-    want = np.stack([ranges.range_from_survival(r_t, ranges.rotate_set(v, m, M)).astype(np.float32)
-                     for m in range(M)], axis=1)
-    assert got.dtype == np.float32 and np.array_equal(got, want)
+    got = np.array(ranges.set_ranges(r_t, v, sets)).reshape(n, sets)
+    want = np.stack([ranges.range_from_survival(r_t, ranges.rotate_set(v, m, sets)).astype(np.float32)
+                     for m in range(sets)], axis=1)
+    assert got.dtype == np.float32 and np.array_equal(got, want) and got[0].max() == np.finfo(np.float32).max
+    m = np.arange(n) % sets
+    assert np.array_equal(np.array(ranges.rotate_set(mi.Float64(v), mi.UInt32(m), sets)), ranges.rotate_set(v, m, sets))
 
 
 def test_rqmc_xi_is_uniform_each_pass_and_stratified_over_passes():
@@ -272,8 +275,8 @@ def test_xi_draws_in_an_order_are_one_minus_xi_in_that_order():
         draws = ranges.XiDraws(n, 7, mode, order)
         for p in (0, 1, 2, 33, 123_457):
             want = ranges.one_minus_xi(n, 7, p, mode)
-            assert np.array_equal(draws(p).view(np.uint64), want[order].view(np.uint64)), (mode, p)
-            assert not np.array_equal(ranges.XiDraws(n, 8, mode, order)(p), draws(p))
+            assert np.array_equal(np.array(draws(p)).view(np.uint64), want[order].view(np.uint64)), (mode, p)
+            assert not np.array_equal(np.array(ranges.XiDraws(n, 8, mode, order)(p)), np.array(draws(p)))
     phi = ranges.phases(7, np.arange(n))
     for p in (1, 2, 5):
         mod = 1.0 - np.mod(phi + math.fmod(p * ranges.GOLDEN, 1.0), 1.0)

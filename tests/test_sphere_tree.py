@@ -130,35 +130,52 @@ def test_refit_in_leaf_order_equals_refit_by_light_index():
     assert not np.array_equal(np.array(tree.node_radius), by_index)
 
 
-def test_refit_split_over_threads_equals_one_thread(monkeypatch):
-    """A refit whose steps are split over 3 threads (every step, here) gives bit for bit the radii
-    of the one-thread refit, ranges near float32's largest value included; the parts did run on
-    the pool's threads (else the comparison would be the one-thread refit with itself)."""
-    import threading
+def reference_refit(tree, ranges, apart_lanes=()):
+    """The refit in numpy, step by step from the tree's steps: every radius r_N = max over its
+    front of (r_d + reach), NaN skipped (np.fmax), times (1 + _REL), plus pad, in float32."""
+    M, copies = tree.num_nodes, tree.copies
+    radius = np.zeros((M, copies), np.float32)
+    r = np.array(ranges, np.float32).reshape(-1, copies).copy()
+    r.reshape(-1)[list(apart_lanes)] = np.nan
+    radius[np.array(tree._leaf_index)] = r
+    with np.errstate(over="ignore", invalid="ignore"):
+        for ids, fronts, reaches, pad in tree._steps:
+            top = np.full((dr.width(ids), copies), np.nan, np.float32)
+            for f, g in zip(fronts, reaches):
+                top = np.fmax(top, radius[np.array(f)] + np.array(g)[:, None])
+            radius[np.array(ids)] = top * np.float32(1 + sphere_tree._REL) + np.array(pad)[:, None]
+    return radius
 
-    from slc import sphere_tree
+
+@pytest.mark.parametrize("copies", [1, 3, 16])
+def test_refit_equals_a_numpy_reference(copies):
+    """The Dr.Jit refit (one kernel per step) gives bit for bit the radii of the same steps in numpy
+    with np.fmax, for 1, 3 and 16 copies, ranges near float32's largest value (inf above them), lights
+    kept apart (NaN, skipped: a node above them still holds its other lights) and a node whose
+    lights are all apart (NaN); the caller's ranges are left as they were."""
     rng = np.random.default_rng(13)
-    n, copies = 3000, 2
+    n = 3000
     c, bounds = rng.uniform(-5, 5, (n, 3)), rng.uniform(0, 0.2, n)
+    tree = SphereTree(c, copies=copies, radii=bounds, apart_slots=8)
     r = rng.uniform(0.01, 2.0, (n, copies)).astype(np.float32)
-    r[:5] = np.finfo(np.float32).max
-    tree = SphereTree(c, copies=copies, radii=bounds)
-    monkeypatch.setattr(sphere_tree, "_WORKERS", 1)
+    r[tree.leaf_lights[:5]] = np.finfo(np.float32).max
+    ordered = np.ascontiguousarray(r[tree.leaf_lights])
+    par = tree.np_parent[tree._leaf_nodes]
+    i = int(np.flatnonzero(par[:-1] == par[1:])[3])  # leaves i and i + 1: the two children of one node
+    apart = np.zeros_like(ordered, bool)
+    apart[[i, i + 1, 40], :] = True
+    kept = np.array(tree.node_radius)
+    given = mi.Float(ordered.ravel())
+    tree.refit(given, leaf_order=True, apart=mi.Bool(apart.ravel()))
+    got = np.array(tree.node_radius).reshape(-1, copies)[:tree.num_nodes]
+    want = reference_refit(tree, ordered, np.flatnonzero(apart))
+    assert np.isinf(got).any() and np.isnan(got).any() and not np.isnan(got[0]).any()
+    assert np.array_equal(got.view(np.uint32), want.view(np.uint32))
+    assert np.array_equal(np.array(given), ordered.ravel()) and not np.array_equal(kept, np.array(tree.node_radius))
+    tree.node_radius = dr.full(mi.Float, np.nan, dr.width(tree.node_radius))  # a refit overwrites every node
     tree.refit(r)
-    one = np.array(tree.node_radius).copy()
-    threads, step = set(), sphere_tree._refit_nodes
-
-    def recorded(*args):
-        threads.add(threading.current_thread().name)
-        step(*args)
-
-    monkeypatch.setattr(sphere_tree, "_refit_nodes", recorded)
-    monkeypatch.setattr(sphere_tree, "_WORKERS", 3)
-    monkeypatch.setattr(sphere_tree, "_SPLIT", 1)
-    tree._radius[:] = np.nan
-    tree.refit(r)
-    assert np.isinf(one).any() and np.array_equal(np.array(tree.node_radius), one)
-    assert threads and all(t.startswith("slc-refit") for t in threads)
+    got = np.array(tree.node_radius).reshape(-1, copies)[:tree.num_nodes]
+    assert np.array_equal(got.view(np.uint32), reference_refit(tree, ordered).view(np.uint32))
 
 
 def test_random_lights_equal_brute_force():
@@ -443,10 +460,12 @@ def test_build_equals_a_node_by_node_reference(seed, cost, monkeypatch):
     assert np.array_equal(np.stack([tree.np_light, tree.np_skip, tree.np_parent, tree.np_depth], 1), topo)
     assert np.array_equal(np.array(tree.node_record).reshape(-1, 8).view(np.uint32), static.view(np.uint32))
     got = {}
-    for ids, front, reach, pad in tree._levels:  # a front of w < 2^SKIP leaves stands for itself repeated
+    for step in tree._steps:  # a front of w < 2^SKIP leaves stands for itself repeated
+        ids, front, reach, pad = np.array(step[0]), np.stack([np.array(f) for f in step[1]]), \
+            np.stack([np.array(r) for r in step[2]]), np.array(step[3])
         for k, i in enumerate(ids):
             rep = len(refit[int(i)][0]) // len(front)
-            got[int(i)] = (np.tile(front[:, k], rep).tolist(), np.tile(reach[:, k, 0], rep).tolist(), float(pad[k, 0]))
+            got[int(i)] = (np.tile(front[:, k], rep).tolist(), np.tile(reach[:, k], rep).tolist(), float(pad[k]))
     assert got == {i: (f, [float(v) for v in r], float(p)) for i, (f, r, p) in refit.items()}
 
 

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from slc.backend import dr
+from slc.backend import dr, mi, upload
 
 #: Largest error one VPL may add, in display units (the paper's epsilon_max): the default of
 #: ``slc vpl``. The talk used 0.0005; 0.00025 keeps SLC's error within 1.5x no culling's in both
@@ -90,7 +90,7 @@ def one_minus_xi(num_lights, seed, pass_index, mode="independent", strata=None):
       over N passes each light's xi fill [0, 1) like a rank-1 lattice, so its survival count at any
       x stays within a few of N p_i(x).
     """
-    return XiDraws(num_lights, seed, mode, strata=strata)(pass_index)
+    return np.array(XiDraws(num_lights, seed, mode, strata=strata)(pass_index))
 
 
 def half(strata):
@@ -117,8 +117,8 @@ def phases(seed, strata):
 
 class XiDraws:
     """``one_minus_xi`` of every pass of one render (``seed``), for the lights ``order`` in that
-    order (None: all, by index): the same values, ``one_minus_xi(...)[order]``; ``strata``: rqmc's
-    rank of every light, by index (None: its index).
+    order (None: all, by index), as Dr.Jit float64: the same values, ``one_minus_xi(...)[order]``;
+    ``strata``: rqmc's rank of every light, by index (None: its index).
 
     A render's passes share rqmc's phases phi, so they are drawn (and put in ``order``) once; the
     sphere tree takes its ranges in leaf order, which makes its refit read and write memory in
@@ -130,20 +130,19 @@ class XiDraws:
         self.num_lights, self.seed, self.mode, self.order = int(num_lights), int(seed), mode, order
         if mode == "rqmc":
             phi = phases(self.seed, np.arange(self.num_lights) if strata is None else strata)
-            self.phase = phi if order is None else phi[order]
+            self.phase = upload(mi.Float64, phi if order is None else phi[order])
 
     def __call__(self, pass_index):
         if self.mode == "independent":
             u = np.random.default_rng([self.seed & 0xFFFFFFFF, int(pass_index), 64]).random(self.num_lights)
-            return 1.0 - (u if self.order is None else u[self.order])  # u in [0, 1) -> v in (0, 1]
-        # Any fixed shift of phi keeps each xi uniform; pass * g mod 1 is that shift here. u = phi + shift
-        # is below 2, so its fraction is u or u - 1 (exact), and 1 - frac is 1 - u, or (1 - u) + 1 =
-        # 2 - u, both exact for u in [1, 2): np.mod's value bit for bit, in place, in a third of its time.
-        v = self.phase + math.fmod(int(pass_index) * GOLDEN, 1.0)
-        wrapped = v >= 1.0
-        np.subtract(1.0, v, out=v)
-        np.add(v, 1.0, out=v, where=wrapped)
-        return v
+            return upload(mi.Float64, 1.0 - (u if self.order is None else u[self.order]))  # u in [0, 1) -> v in (0, 1]
+        # Any fixed shift of phi keeps each xi uniform; pass * g mod 1 is that shift here (opaque: a new
+        # literal would compile a new kernel every pass). u = phi + shift is below 2, so its fraction is
+        # u or u - 1 (exact), and 1 - frac is 1 - u, or (1 - u) + 1 = 2 - u, both exact for u in [1, 2):
+        # np.mod's value bit for bit.
+        v = self.phase + dr.opaque(mi.Float64, math.fmod(int(pass_index) * GOLDEN, 1.0))
+        w = 1.0 - v
+        return dr.select(v >= 1.0, w + 1.0, w)
 
 
 def rotate_sets(v, sets):
@@ -162,35 +161,37 @@ def rotate_sets(v, sets):
 
 def rotate_set(v, m, sets):
     """Set m of ``rotate_sets``: v - m/sets wrapped into (0, 1] (one set at a time: no (sets, n) array;
-    an array m broadcast against v gives those sets at once, as ``set_ranges`` uses it)."""
-    w = np.asarray(v, np.float64) - m / int(sets)
-    return np.where(w > 0, w, w + 1.0)
-
-
-#: Lights whose sets ``set_ranges`` computes at once: bounds its float64 temporaries (16 sets: ~8 MB each).
-_SET_CHUNK = 1 << 16
+    an array m of the shape of v gives each its own set, as ``set_ranges`` uses it). numpy or Dr.Jit
+    float64 v; Dr.Jit divides by an opaque ``sets``, since it turns a division by a literal into a
+    multiplication by its reciprocal (not m/sets bit for bit)."""
+    if _lib(v) is np:
+        w = np.asarray(v, np.float64) - np.asarray(m) / int(sets)
+        return np.where(w > 0, w, w + 1.0)
+    w = v - mi.Float64(m) / dr.opaque(mi.Float64, int(sets))
+    return dr.select(w > 0, w, w + 1.0)
 
 
 def set_ranges(r_t, v, sets):
-    """float32 (n, sets) random ranges of every light in every set of ``rotate_sets`` (light-major:
-    light i's sets side by side, as the sphere tree's copies), the same values as
-    ``range_from_survival(r_t, rotate_set(v, m, sets))`` for each set m, computed for all sets of
-    ``_SET_CHUNK`` lights at a time (a numpy call per set took most of a pass's refit time at a
-    few thousand lights; no float64 (n, sets) temporary at 10^6 lights)."""
+    """Dr.Jit float32 (n * sets) random ranges of every light in every set of ``rotate_sets``
+    (light-major: light i's sets side by side, as the sphere tree's copies), the same values as
+    ``range_from_survival(r_t, rotate_set(v, m, sets))`` for each set m, in one kernel (numpy's took
+    most of a pass's refit time at a few thousand lights, and 8-22 ms a pass at 10^5-10^6). ``r_t``
+    and ``v`` (float64, numpy or Dr.Jit) per light."""
     sets = int(sets)
-    r_t, v = np.asarray(r_t, np.float64), np.asarray(v, np.float64)
-    out = np.empty((len(v), sets), np.float32)
-    every = np.arange(sets)
-    for a in range(0, len(v), _SET_CHUNK):
-        w = rotate_set(v[a:a + _SET_CHUNK, None], every, sets)  # every set m of these lights at once
-        out[a:a + _SET_CHUNK] = range_from_survival(r_t[a:a + _SET_CHUNK, None], w)
-    return out
+    r_t, v = (a if isinstance(a, mi.Float64) else upload(mi.Float64, np.asarray(a, np.float64)) for a in (r_t, v))
+    lane = dr.arange(mi.UInt32, dr.width(v) * sets)
+    i, m = (lane, 0) if sets == 1 else (lane // sets, lane % sets)
+    return mi.Float(range_from_survival(dr.gather(mi.Float64, r_t, i), rotate_set(dr.gather(mi.Float64, v, i), m, sets)))
 
 
 def range_from_survival(r_t, v):
     """r = r_t / sqrt(v), v = 1 - xi in (0, 1], in float64, clamped to float32's largest value
-    (the walk compares in float32; a clamped range still contains every finite point)."""
-    return np.minimum(np.asarray(r_t, np.float64) / np.sqrt(np.asarray(v, np.float64)), _FLOAT32_MAX)
+    (the walk compares in float32; a clamped range still contains every finite point); numpy or
+    Dr.Jit."""
+    if _lib(v) is np:
+        r_t, v = np.asarray(r_t, np.float64), np.asarray(v, np.float64)
+    lib = _lib(v)
+    return lib.minimum(r_t / lib.sqrt(v), _FLOAT32_MAX)
 
 
 #: Lights the tolerance pilot sums over at most (``calibrate_tolerance``): more than every built-in scene has.

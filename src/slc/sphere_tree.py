@@ -69,13 +69,11 @@ test: the random-range test of this module (``walk``) or the per-point roulette 
 ``hierarchical_rr``.
 """
 import math
-import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from slc.backend import dr, mi, records
+from slc.backend import dr, mi, records, upload
 
 NO_LIGHT = 0xFFFFFFFF
 #: A record's last word: a leaf's light index, or with INNER an inner node's skip (below INNER either
@@ -104,21 +102,6 @@ COST_SPLIT_LIGHTS = 1 << 15
 FACING_SHARE = 0.5
 #: Nodes whose refit reaches are computed at once: bounds the build's float64 temporaries (~6 MB).
 _CHUNK = 1 << 15
-#: A refit step of at least this many radii (nodes x copies) is split over ``_WORKERS`` threads: numpy
-#: releases the GIL in its gathers and arithmetic, and the renderer is idle while the tree refits
-#: (2 cores, the ``room``: at 10^6 lights and 1 set the range draw and refit 0.77x the time, a pass
-#: 0.88x; at 10^5 lights and 10 sets 0.88x and 0.97x).
-_SPLIT, _WORKERS = 1 << 15, min(4, os.cpu_count() or 1)
-_pool = None
-
-
-def _forget_pool():
-    """A forked child has none of its parent's pool threads: it starts its own."""
-    global _pool
-    _pool = None
-
-
-os.register_at_fork(after_in_child=_forget_pool)
 
 
 def _spread(v):
@@ -339,16 +322,24 @@ def _up32(v):
     return np.where(v < 2.0 ** -126, f + np.float32(2.0 ** -126), f) if np.any(v < 2.0 ** -126) else f
 
 
-def _refit_nodes(radius, ids, front, reach, pad):
-    """One refit step for nodes ``ids`` (``SphereTree.refit``): r = max over their descendants
-    ``front`` of (r_d + reach), inflated, written in place."""
-    with np.errstate(over="ignore"):  # ranges near float32's largest value: inf, which holds every point
-        grown = np.take(radius, front, axis=0)  # (descendant, node, copy)
-        grown += reach
-        top = np.fmax.reduce(grown, axis=0)  # NaN (a light apart, or every light below it) is skipped
-        top *= np.float32(1 + _REL)
-        top += pad
-        radius[ids] = top
+def _refit_step(radius, step, copies):
+    """One refit step into ``radius`` (Dr.Jit, entry j * copies + m), in place: for the step's nodes
+    ``ids`` and every copy m, r = max over their descendants ``fronts`` of (r_d + reach), inflated
+    (``SphereTree.refit``). A NaN r_d (a light apart, or every light below it) is skipped, as
+    ``np.fmax`` skips it; the maximum of NaNs alone stays NaN. One kernel computes the radii and
+    one writes them (a step's nodes never read each other, and a scatter into the array its own
+    kernel gathers from would copy the array first)."""
+    ids, fronts, reaches, pad = step
+    lane = dr.arange(mi.UInt32, dr.width(ids) * copies)
+    j, m = (lane, 0) if copies == 1 else (lane // copies, lane % copies)
+    top = dr.full(mi.Float, math.nan, dr.width(lane))
+    for front, reach in zip(fronts, reaches):
+        v = dr.gather(mi.Float, radius, dr.gather(mi.UInt32, front, j) * copies + m) + dr.gather(mi.Float, reach, j)
+        top = dr.select(dr.isnan(top) | (v > top), v, top)
+    top = top * np.float32(1 + _REL) + dr.gather(mi.Float, pad, j)
+    del v  # its gather of ``radius``, unevaluated, would make the scatter copy the whole array
+    dr.eval(top)
+    dr.scatter(radius, top, dr.gather(mi.UInt32, ids, j) * copies + m)
 
 
 class SphereTree:
@@ -409,14 +400,15 @@ class SphereTree:
         self.copies, self.apart_slots = int(copies), int(apart_slots)
         record = self._static(centers, radii, normals, cone_angles, levels, self.copies * self.apart_slots)
         self._leaf_nodes = np.nonzero(light != NO_LIGHT)[0].astype(np.int32)
+        self._leaf_index = mi.UInt32(self._leaf_nodes.astype(np.uint32))
         #: The light of every leaf, in preorder: the order of ``refit``'s ranges with ``leaf_order``.
         self.leaf_lights = light[light != NO_LIGHT].astype(np.int32)
         # An inner node's word 3: G_N, its radius with every range 0 (its lights' bounding spheres
         # alone), for the scaled test (``enters``).
         inner = light == NO_LIGHT
-        reach = _aligned((M, 1))
-        self._fit(reach, np.zeros((len(centers), 1), np.float32))
-        record[:M][inner, 3] = reach[inner, 0]
+        reach = dr.zeros(mi.Float, M)
+        self._fit(reach, dr.zeros(mi.Float, n), 1)
+        record[:M][inner, 3] = np.array(reach)[inner]
         # The inner nodes whose lights share one normal (``_static``) test it with R = 2 G (``facing``,
         # ``enters``); the scaled test's chord then starts at 2 G, which still holds every scaled
         # light sphere below.
@@ -426,8 +418,8 @@ class SphereTree:
         del reach, inner
         self._record = record  # (M + copies x apart_slots, 8): the rows past M are this pass's apart lights
         self.node_record = mi.Float(record.ravel())
-        self._radius = _aligned((len(record), self.copies))  # refit in place, on the CPU
-        self.node_radius = mi.Float(self._radius.ravel())
+        #: Every node's radius per copy (entry j * copies + m), refit in place every pass (``refit``).
+        self.node_radius = dr.zeros(mi.Float, len(record) * self.copies)
         self.apart_count = dr.zeros(mi.UInt32, self.copies)
         self.build_seconds = time.perf_counter() - t0
 
@@ -555,7 +547,9 @@ class SphereTree:
                 if here.any():
                     groups.setdefault((j // SKIP, t), []).append(
                         self._refit_step(node, inner[here], fronts[t][:, here], center, g_leaf))
-        self._levels = []
+        #: The refit's steps, deepest first: (ids, fronts, reaches, pad) as Dr.Jit arrays, a front and
+        #: its reaches one array per descendant (``_refit_step``).
+        self._steps = []
         for _, parts in sorted(groups.items()):  # deepest first; the nodes of one step side by side
             ids, front, reach, pad = zip(*parts)
             ids, front, reach, pad = (np.concatenate(ids), np.concatenate(front, axis=1),
@@ -563,7 +557,9 @@ class SphereTree:
             # In preorder, so that the step reads its descendants and writes its nodes in one sweep of
             # memory each (at 10^6 lights level order made the refit 3x as long: cache misses).
             o = np.argsort(ids, kind="stable")  # a few sorted runs (one per depth): a merge
-            self._levels.append((ids[o], front[:, o], reach[:, o], pad[o]))
+            self._steps.append((mi.UInt32(ids[o]), tuple(mi.UInt32(f) for f in front[:, o]),
+                                tuple(mi.Float(r) for r in reach[:, o, 0]), mi.Float(pad[o, 0])))
+            del ids, front, reach, pad
         del groups, left, right, g_leaf
         rec[:, :3] = center
         del center
@@ -593,44 +589,55 @@ class SphereTree:
 
     @property
     def levels(self):
-        return len(self._levels)
+        return len(self._steps)
 
     def refit(self, ranges, leaf_order=False, apart=None):
-        """Node radii from the lights' ranges (numpy float32 (lights, copies): light i's copies side
-        by side; with ``leaf_order`` the rows of ``leaf_lights``, in that order), bottom-up: a
-        leaf's radius is its light's range r, a parent's r_N = max over its descendants ``SKIP``
-        levels down of (D + b + r) inflated (module docstring), every copy at once. In numpy: a
-        node's copies are one 64-byte row, and row gathers are plain copies, where a Dr.Jit kernel
-        spent ~1 us per node on 8 gathers of 16-float packets; one gather of a level's whole front
-        took 0.8x the time of one per descendant (10^6 lights).
+        """Node radii from the lights' ranges, bottom-up: a leaf's radius is its light's range r, a
+        parent's r_N = max over its descendants ``SKIP`` levels down of (D + b + r) inflated (module
+        docstring), every copy at once, one Dr.Jit kernel per step (``_refit_step``). ``ranges``:
+        light i's copies side by side, as numpy (lights, copies) or Dr.Jit (lights * copies); by
+        light index, or with ``leaf_order`` the rows of ``leaf_lights`` in that order (how the
+        sampler draws them: numpy's ranges only may come by light index).
 
         ``apart`` (bool, the shape and order of ``ranges``; trees with ``apart_slots``): (light, copy)
-        pairs kept out of the tree this pass, at most ``apart_slots`` per copy (the rest stay in):
-        their leaf radius is NaN (no test passes it, and the refit's maximum skips it), and a copy of
-        their leaf after the tree's nodes is what the walk of that copy tests for them (``traverse``).
-        A light whose range is far above its usual one widens every node above it."""
-        if not leaf_order:
-            ranges, apart = ranges[self.leaf_lights], None if apart is None else apart[self.leaf_lights]
-        ranks = copies = None
-        count = np.zeros(self.copies, np.int64)
-        if apart is not None and self.apart_slots:
-            ranks, copies = np.nonzero(apart)
+        pairs kept out of the tree this pass, at most ``apart_slots`` per copy (the first in leaf
+        order; the rest stay in): their leaf radius is NaN (no test passes it, and the refit's maximum
+        skips it), and a copy of their leaf after the tree's nodes is what the walk of that copy tests
+        for them (``traverse``). A light whose range is far above its usual one widens every node
+        above it."""
+        lanes = None
+        if isinstance(ranges, np.ndarray):
+            ranges = np.asarray(ranges, np.float32).reshape(self.num_lights, self.copies)
+            if not leaf_order:
+                ranges, apart = ranges[self.leaf_lights], None if apart is None else apart[self.leaf_lights]
+            ranges = upload(mi.Float, ranges.ravel())
+            if apart is not None:
+                lanes = np.flatnonzero(np.asarray(apart).ravel())
+        elif not leaf_order:
+            raise ValueError("Dr.Jit ranges come in leaf order")
+        elif apart is not None:
+            dr.eval(ranges, apart)  # in one kernel (the mask alone would compute the ranges twice)
+            lanes = np.sort(np.array(dr.compress(apart)))  # the few apart (leaf, copy) pairs
+        count, rows = np.zeros(self.copies, np.int64), None
+        if lanes is not None and len(lanes) and self.apart_slots:
+            ranks, copies = lanes // self.copies, lanes % self.copies
             order = np.argsort(copies, kind="stable")
-            ranks, copies = ranks[order], copies[order]
+            ranks, copies, lanes = ranks[order], copies[order], lanes[order]
             count = np.bincount(copies, minlength=self.copies)
             slot = segment_positions(np.zeros_like(count), count)  # each pair's place among its copy's
             keep = slot < self.apart_slots
-            ranks, copies, slot = ranks[keep], copies[keep], slot[keep]
+            ranks, copies, slot, lanes = ranks[keep], copies[keep], slot[keep], lanes[keep]
             count = np.minimum(count, self.apart_slots)
-        self._fit(self._radius, ranges, leaf_order=True, apart=(ranks, copies))
-        rows = None
-        if ranks is not None and len(ranks):
             rows = self.num_nodes + copies * self.apart_slots + slot
+            at = mi.UInt32(lanes.astype(np.uint32))
+            dr.scatter(self.node_radius, dr.gather(mi.Float, ranges, at),
+                       mi.UInt32((rows * self.copies + copies).astype(np.uint32)))
+            ranges = mi.Float(ranges)  # the caller's stay as they are
+            dr.scatter(ranges, math.nan, at)
             self._record[rows] = self._record[self._leaf_nodes[ranks]]
-            self._radius[rows, copies] = ranges[ranks, copies]
-        # The kernels read these arrays: on the CPU they map the numpy memory (no copy), on a GPU they
-        # are this pass's upload (of the node records, only the apart lights' rows).
-        self.node_radius = mi.Float(self._radius.ravel())
+        self._fit(self.node_radius, ranges, self.copies)
+        # The kernels read the records: on the CPU they map the numpy memory (no copy), on a GPU the
+        # apart lights' rows are this pass's upload.
         self.apart_count = mi.UInt32(count.astype(np.uint32))
         if not mi.variant().startswith("cuda"):
             self.node_record = mi.Float(self._record.ravel())
@@ -638,25 +645,15 @@ class SphereTree:
             at = (rows[:, None] * 8 + np.arange(8)).ravel().astype(np.uint32)
             dr.scatter(self.node_record, mi.Float(self._record[rows].ravel()), mi.UInt32(at))
 
-    def _fit(self, radius, ranges, leaf_order=False, apart=(None, None)):
-        """``refit``'s bottom-up pass into ``radius`` (M, copies), in place, the ``apart`` (ranks,
-        copies) leaves NaN; a large step's nodes in ``_WORKERS`` parts at once (a step's nodes never
-        read each other)."""
-        global _pool
-        radius[self._leaf_nodes] = ranges if leaf_order else ranges[self.leaf_lights]
-        if apart[0] is not None:
-            radius[self._leaf_nodes[apart[0]], apart[1]] = np.nan
-        for step in self._levels:
-            n = len(step[0])
-            if n * radius.shape[1] < _SPLIT or _WORKERS == 1:
-                _refit_nodes(radius, *step)
-                continue
-            _pool = _pool or ThreadPoolExecutor(_WORKERS, thread_name_prefix="slc-refit")
-            ids, front, reach, pad = step
-            cut = np.linspace(0, n, _WORKERS + 1).astype(int)
-            parts = [(ids[a:b], front[:, a:b], reach[:, a:b], pad[a:b]) for a, b in zip(cut[:-1], cut[1:])]
-            for f in [_pool.submit(_refit_nodes, radius, *part) for part in parts]:
-                f.result()
+    def _fit(self, radius, ranges, copies):
+        """``refit``'s bottom-up pass into ``radius`` (Dr.Jit, ``copies`` per node), in place, from
+        ``ranges`` in leaf order (NaN for a light kept apart)."""
+        lane = dr.arange(mi.UInt32, dr.width(ranges))
+        leaf = dr.gather(mi.UInt32, self._leaf_index, lane if copies == 1 else lane // copies)
+        dr.scatter(radius, ranges, leaf * copies + (0 if copies == 1 else lane % copies))
+        for step in self._steps:
+            _refit_step(radius, step, copies)
+        dr.eval(radius)
 
     def spheres(self, copy=0):
         """(centre, radius) per node as numpy (M, 4) float64 for copy ``copy``: a leaf's radius is

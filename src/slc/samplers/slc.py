@@ -273,9 +273,10 @@ class SLCSampler(LightSampler):
         self.range = None
         # The tree takes its ranges in leaf order (``ranges.XiDraws``); brute force by light index.
         self.order = None if self.tree is None else self.tree.leaf_lights
-        self.rt_ordered = self.np_rt if self.order is None else self.np_rt[self.order]
+        rt = self.np_rt if self.order is None else self.np_rt[self.order]
+        self.rt_ordered = upload(mi.Float64, rt)
         q = max(APART_MIN_Q, math.sqrt(len(self.np_live) / APART_LIGHTS))
-        self.apart_above = (q * self.rt_ordered).astype(np.float32)[:, None]
+        self.apart_above = upload(mi.Float, (q * rt).astype(np.float32))
         self.draws = None
         self.begin_pass(0, 0)
         #: Whether the tree's nodes of one normal test it (``_choose_facing``), and the nodes per walk
@@ -314,9 +315,11 @@ class SLCSampler(LightSampler):
             self.draws = ranges.XiDraws(len(self.np_rt), seed, self.xi, self.order, self.rank)
         rng = ranges.set_ranges(self.rt_ordered, self.draws(pass_index), self.sets)  # light-major, as the tree's copies
         if self.tree is not None:  # the tree keeps the ranges in its leaves
-            self.tree.refit(rng, leaf_order=True, apart=rng > self.apart_above)
+            lane = dr.arange(mi.UInt32, dr.width(rng))
+            above = self.apart_above if self.sets == 1 else dr.gather(mi.Float, self.apart_above, lane // self.sets)
+            self.tree.refit(rng, leaf_order=True, apart=rng > above)
         else:
-            self.range = upload(mi.Float, rng)
+            self.range = rng
 
     # -- the estimator pieces -------------------------------------------------------------------
     def scale(self, throughput):
