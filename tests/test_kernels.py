@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from slc import integrators  # noqa: F401 - registers slc_path
@@ -75,5 +76,29 @@ def test_vpl_frames_compile_nothing_after_the_first(xi, culling):
         assert render._compiled_kernels() == 0
         dr.eval(dr.arange(mi.Float, 64) + float(int.from_bytes(os.urandom(3), "little")))  # new IR
         assert render._compiled_kernels() >= 1
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+def test_refits_compile_nothing_after_the_first():
+    """The sampler's per-pass draw and refit (Dr.Jit kernels), lights kept apart included, whose
+    number and places change every pass: the passes after the first two compile no kernel (the
+    counter: ``test_recompilation_is_detected``)."""
+    from slc import samplers
+    scene = scenes.load("tiny", (16, 16))
+    ls = samplers.make("slc", LightSet(scene), scene=scene, sets=3)
+    assert ls.tree is not None and ls.tree.apart_slots
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        render._compiled_kernels()
+        counts = []
+        for p in range(1, 9):
+            ls.begin_pass(5, p)
+            dr.eval(ls.tree.node_radius)
+            counts.append(int(np.array(ls.tree.apart_count).sum()))
+            if p == 2:
+                render._compiled_kernels()
+        assert render._compiled_kernels() == 0
+        assert len(set(counts)) > 1 and max(counts) > 0, counts  # the apart lights did change
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)

@@ -3,8 +3,8 @@
 Light i's sphere in a pass has centre c_i and radius R_i + r_i (bounding radius plus random
 range). The shading points of a path tracer are not on screen, so culling is a tree query: find
 every light whose sphere contains x. The ranges change every pass, so the topology is built once
-(on the CPU, from the centres alone) and the node radii are refit every pass, bottom-up, one
-Dr.Jit kernel per tree level.
+(on the CPU, from the centres alone) and the node radii are refit every pass, bottom-up, in
+Dr.Jit kernels: one per step of SKIP depths (``refit``).
 
 Topology: lights sorted by Morton code and split top-down, all nodes of one depth at once (numpy),
 each side keeping its Morton order. Trees of up to COST_SPLIT_LIGHTS lights take, per node, the
@@ -400,7 +400,7 @@ class SphereTree:
         self.copies, self.apart_slots = int(copies), int(apart_slots)
         record = self._static(centers, radii, normals, cone_angles, levels, self.copies * self.apart_slots)
         self._leaf_nodes = np.nonzero(light != NO_LIGHT)[0].astype(np.int32)
-        self._leaf_index = mi.UInt32(self._leaf_nodes.astype(np.uint32))
+        self._leaf_index = upload(mi.UInt32, self._leaf_nodes.astype(np.uint32))
         #: The light of every leaf, in preorder: the order of ``refit``'s ranges with ``leaf_order``.
         self.leaf_lights = light[light != NO_LIGHT].astype(np.int32)
         # An inner node's word 3: G_N, its radius with every range 0 (its lights' bounding spheres
@@ -557,8 +557,10 @@ class SphereTree:
             # In preorder, so that the step reads its descendants and writes its nodes in one sweep of
             # memory each (at 10^6 lights level order made the refit 3x as long: cache misses).
             o = np.argsort(ids, kind="stable")  # a few sorted runs (one per depth): a merge
-            self._steps.append((mi.UInt32(ids[o]), tuple(mi.UInt32(f) for f in front[:, o]),
-                                tuple(mi.Float(r) for r in reach[:, o, 0]), mi.Float(pad[o, 0])))
+            # (aligned: a kernel is compiled for the alignment of the numpy memory it maps)
+            u32 = lambda a: upload(mi.UInt32, a.astype(np.uint32))  # noqa: E731
+            self._steps.append((u32(ids[o]), tuple(u32(f) for f in front[:, o]),
+                                tuple(upload(mi.Float, r) for r in reach[:, o, 0]), upload(mi.Float, pad[o, 0])))
             del ids, front, reach, pad
         del groups, left, right, g_leaf
         rec[:, :3] = center
@@ -629,12 +631,17 @@ class SphereTree:
             ranks, copies, slot, lanes = ranks[keep], copies[keep], slot[keep], lanes[keep]
             count = np.minimum(count, self.apart_slots)
             rows = self.num_nodes + copies * self.apart_slots + slot
-            at = mi.UInt32(lanes.astype(np.uint32))
-            dr.scatter(self.node_radius, dr.gather(mi.Float, ranges, at),
-                       mi.UInt32((rows * self.copies + copies).astype(np.uint32)))
-            ranges = mi.Float(ranges)  # the caller's stay as they are
-            dr.scatter(ranges, math.nan, at)
             self._record[rows] = self._record[self._leaf_nodes[ranks]]
+            # Each kept pair's lane and apart entry, in arrays of one size every pass, aligned (a kernel
+            # is compiled for the alignment of the memory it maps), the count opaque.
+            size = self.copies * self.apart_slots
+            at, to = np.zeros((2, size), np.uint32)
+            at[:len(lanes)], to[:len(lanes)] = lanes, rows * self.copies + copies
+            at, to = upload(mi.UInt32, at), upload(mi.UInt32, to)
+            kept = dr.arange(mi.UInt32, size) < dr.opaque(mi.UInt32, len(lanes))
+            dr.scatter(self.node_radius, dr.gather(mi.Float, ranges, at, kept), to, kept)
+            ranges = mi.Float(ranges)  # the caller's stay as they are
+            dr.scatter(ranges, math.nan, at, kept)
         self._fit(self.node_radius, ranges, self.copies)
         # The kernels read the records: on the CPU they map the numpy memory (no copy), on a GPU the
         # apart lights' rows are this pass's upload.
