@@ -406,8 +406,9 @@ class SphereTree:
         # An inner node's word 3: G_N, its radius with every range 0 (its lights' bounding spheres
         # alone), for the scaled test (``enters``).
         inner = light == NO_LIGHT
-        reach = dr.zeros(mi.Float, M)
-        self._fit(reach, dr.zeros(mi.Float, n), 1)
+        reach = dr.zeros(mi.Float, M)  # every range 0
+        dr.make_opaque(reach)  # in memory, as a pass's radii are: the same step kernels
+        self._fit(reach, 1)
         record[:M][inner, 3] = np.array(reach)[inner]
         # The inner nodes whose lights share one normal (``_static``) test it with R = 2 G (``facing``,
         # ``enters``); the scaled test's chord then starts at 2 G, which still holds every scaled
@@ -527,10 +528,11 @@ class SphereTree:
         for inner, a, b in steps:
             left[inner], right[inner] = np.arange(a.start, a.stop, 2), np.arange(b.start, b.stop, 2)
         g_leaf = np.where(leaf, rec[:, 3], 0.0)  # b: R_i below a leaf, 0 below an inner node
-        # Refit steps, bottom-up. SKIP consecutive depths make one step: a node refits from inner
-        # descendants SKIP depths down (in an earlier step) or from leaves (final from the start), so
-        # nodes of those depths never read each other. One step per (SKIP depths, steps down): with
-        # a step per depth, numpy's cost per call made most of a pass's refit at a few thousand lights.
+        # Refit steps, bottom-up. A node whose front is all leaves less than SKIP depths down reads only
+        # leaves (final from the start): all of them, at any depth, refit first, one step per front
+        # width. Then SKIP consecutive depths make one step: their nodes refit from descendants SKIP
+        # depths down (in an earlier step), so they never read each other. Each step is two kernel
+        # launches (``_refit_step``): fewer, larger steps cost less.
         groups = {}
         for j, (inner, _, _) in enumerate(steps):  # each node's descendants SKIP levels down (or leaves above them)
             fronts = [inner[None, :]]  # (descendant, node) after 0, 1, ... SKIP steps down
@@ -545,7 +547,7 @@ class SphereTree:
             for t in range(1, SKIP + 1):
                 here = steps_down == t
                 if here.any():
-                    groups.setdefault((j // SKIP, t), []).append(
+                    groups.setdefault((-1 if t < SKIP else j // SKIP, t), []).append(
                         self._refit_step(node, inner[here], fronts[t][:, here], center, g_leaf))
         #: The refit's steps, deepest first: (ids, fronts, reaches, pad) as Dr.Jit arrays, a front and
         #: its reaches one array per descendant (``_refit_step``).
@@ -617,32 +619,39 @@ class SphereTree:
                 lanes = np.flatnonzero(np.asarray(apart).ravel())
         elif not leaf_order:
             raise ValueError("Dr.Jit ranges come in leaf order")
-        elif apart is not None:
-            dr.eval(ranges, apart)  # in one kernel (the mask alone would compute the ranges twice)
+        # A leaf's radius is its light's range (with the mask of lights apart: one kernel).
+        c = self.copies
+        lane = dr.arange(mi.UInt32, dr.width(ranges))
+        dr.scatter(self.node_radius, ranges, dr.gather(mi.UInt32, self._leaf_index, lane if c == 1 else lane // c) * c
+                   + (0 if c == 1 else lane % c))
+        if lanes is None and apart is not None:
+            dr.eval(self.node_radius, apart)
             lanes = np.sort(np.array(dr.compress(apart)))  # the few apart (leaf, copy) pairs
-        count, rows = np.zeros(self.copies, np.int64), None
+        count, rows = np.zeros(c, np.int64), None
         if lanes is not None and len(lanes) and self.apart_slots:
-            ranks, copies = lanes // self.copies, lanes % self.copies
+            ranks, copies = lanes // c, lanes % c
             order = np.argsort(copies, kind="stable")
-            ranks, copies, lanes = ranks[order], copies[order], lanes[order]
-            count = np.bincount(copies, minlength=self.copies)
+            ranks, copies = ranks[order], copies[order]
+            count = np.bincount(copies, minlength=c)
             slot = segment_positions(np.zeros_like(count), count)  # each pair's place among its copy's
             keep = slot < self.apart_slots
-            ranks, copies, slot, lanes = ranks[keep], copies[keep], slot[keep], lanes[keep]
+            ranks, copies, slot = ranks[keep], copies[keep], slot[keep]
             count = np.minimum(count, self.apart_slots)
             rows = self.num_nodes + copies * self.apart_slots + slot
             self._record[rows] = self._record[self._leaf_nodes[ranks]]
-            # Each kept pair's lane and apart entry, in arrays of one size every pass, aligned (a kernel
-            # is compiled for the alignment of the memory it maps), the count opaque.
-            size = self.copies * self.apart_slots
+            # Each kept pair's leaf entry and apart entry, in arrays of one size every pass, aligned (a
+            # kernel is compiled for the alignment of the memory it maps), the count opaque: the apart
+            # entry takes the leaf's range, and the leaf NaN.
+            size = c * self.apart_slots
             at, to = np.zeros((2, size), np.uint32)
-            at[:len(lanes)], to[:len(lanes)] = lanes, rows * self.copies + copies
+            at[:len(rows)], to[:len(rows)] = self._leaf_nodes[ranks] * c + copies, rows * c + copies
             at, to = upload(mi.UInt32, at), upload(mi.UInt32, to)
-            kept = dr.arange(mi.UInt32, size) < dr.opaque(mi.UInt32, len(lanes))
-            dr.scatter(self.node_radius, dr.gather(mi.Float, ranges, at, kept), to, kept)
-            ranges = mi.Float(ranges)  # the caller's stay as they are
-            dr.scatter(ranges, math.nan, at, kept)
-        self._fit(self.node_radius, ranges, self.copies)
+            kept = dr.arange(mi.UInt32, size) < dr.opaque(mi.UInt32, len(rows))
+            moved = dr.gather(mi.Float, self.node_radius, at, kept)
+            dr.eval(moved)
+            dr.scatter(self.node_radius, moved, to, kept)
+            dr.scatter(self.node_radius, math.nan, at, kept)
+        self._fit(self.node_radius, c)
         # The kernels read the records: on the CPU they map the numpy memory (no copy), on a GPU the
         # apart lights' rows are this pass's upload.
         self.apart_count = mi.UInt32(count.astype(np.uint32))
@@ -652,12 +661,8 @@ class SphereTree:
             at = (rows[:, None] * 8 + np.arange(8)).ravel().astype(np.uint32)
             dr.scatter(self.node_record, mi.Float(self._record[rows].ravel()), mi.UInt32(at))
 
-    def _fit(self, radius, ranges, copies):
-        """``refit``'s bottom-up pass into ``radius`` (Dr.Jit, ``copies`` per node), in place, from
-        ``ranges`` in leaf order (NaN for a light kept apart)."""
-        lane = dr.arange(mi.UInt32, dr.width(ranges))
-        leaf = dr.gather(mi.UInt32, self._leaf_index, lane if copies == 1 else lane // copies)
-        dr.scatter(radius, ranges, leaf * copies + (0 if copies == 1 else lane % copies))
+    def _fit(self, radius, copies):
+        """``refit``'s steps into ``radius`` (Dr.Jit, ``copies`` per node, its leaves set), in place."""
         for step in self._steps:
             _refit_step(radius, step, copies)
         dr.eval(radius)
