@@ -2,8 +2,10 @@
 
 Each (code, scene) pair lives in a worker process of its own, running the code of ``--old-src`` or
 ``--new-src`` (``src`` folders of git worktrees), and the driver asks the workers for one pass at a
-time, round robin over every (code, scene, sampler): load on a shared machine then moves all of them
-alike, where two runs one after the other drift by tens of percent. The first two passes of each
+time (``--batch``: that many back to back), round robin over every (code, scene, sampler): load on a
+shared machine then moves all of them alike, where two runs one after the other drift by tens of
+percent. With dozens of workers, a single pass after each wait for all the others runs in a process
+whose caches and threads went cold; a batch of passes runs as a render's do. The first two passes of each
 compile and are left out; the figure is the median ms per pass and the ratio new / old per scene and
 sampler. Each worker also keeps the variance of one pass's pixel value over all its passes (per pixel
 and channel, averaged over the image; both codes render passes of the same seeds), so a row has
@@ -37,14 +39,16 @@ def worker(scene, res, depth, specs):
     sums = {spec: [0.0, 0.0, 0] for spec in integ}
     print("READY", flush=True)
     for line in sys.stdin:
-        spec, index = line.split()
-        t0 = time.perf_counter()
-        img = render_pass(job.scene, integ[spec], 1, int(index), 1)
-        dr.sync_thread()
-        ms = 1000 * (time.perf_counter() - t0)
-        img = np.asarray(img, np.float64)[..., :3]
-        acc = sums[spec]
-        acc[0], acc[1], acc[2] = acc[0] + img, acc[1] + img * img, acc[2] + 1
+        spec, first, count = line.split()
+        ms = []
+        for index in range(int(first), int(first) + int(count)):  # back to back, as a render's passes
+            t0 = time.perf_counter()
+            img = render_pass(job.scene, integ[spec], 1, index, 1)
+            dr.sync_thread()
+            ms.append(1000 * (time.perf_counter() - t0))
+            img = np.asarray(img, np.float64)[..., :3]
+            acc = sums[spec]
+            acc[0], acc[1], acc[2] = acc[0] + img, acc[1] + img * img, acc[2] + 1
         print(json.dumps({"ms": ms}), flush=True)
     print(json.dumps({spec: metrics.pass_variance(s1, s2, n) for spec, (s1, s2, n) in sums.items()}), flush=True)
 
@@ -60,19 +64,19 @@ def start(args, src):
     return p, line[5:].strip()
 
 
-def round_robin(procs, samplers, rounds):
-    """Ask each worker (``procs``: (code, scene) -> process) for one pass per sampler in turn, for
-    rounds + 2 rounds; -> ({(code, scene, sampler): its replies, the two compiling rounds left out},
-    {(code, scene, sampler): pixel variance over all its passes})."""
+def round_robin(procs, samplers, rounds, batch=1):
+    """Ask each worker (``procs``: (code, scene) -> process) for ``batch`` passes per sampler in turn,
+    for rounds + 2 rounds; -> ({(code, scene, sampler): its pass times, the two compiling rounds left
+    out}, {(code, scene, sampler): pixel variance over all its passes})."""
     replies = {(c, sc, s): [] for (c, sc) in procs for s in samplers}
     for r in range(rounds + 2):
         for (c, sc, s) in replies:
             p = procs[c, sc]
-            p.stdin.write(f"{s} {r}\n")
+            p.stdin.write(f"{s} {r * batch} {batch}\n")
             p.stdin.flush()
             reply = json.loads(p.stdout.readline())
             if r >= 2:
-                replies[c, sc, s].append(reply)
+                replies[c, sc, s].extend(reply["ms"])
         print(f"round {r + 1}/{rounds + 2}", file=sys.stderr, flush=True)
     variance = {}
     for (c, sc), p in procs.items():
@@ -90,7 +94,11 @@ def main():
     ap.add_argument("--samplers", nargs="+", default=["slc"], help="sampler specs, NAME[:opt=val,...] (default: slc)")
     ap.add_argument("--res", default="160x90", help="WxH (default: 160x90)")
     ap.add_argument("--max-depth", type=int, default=3, help="path vertices (default: 3)")
-    ap.add_argument("--rounds", type=int, default=12, help="timed passes per (code, scene, sampler), after 2 (default: 12)")
+    ap.add_argument("--rounds", type=int, default=12, help="timed rounds per (code, scene, sampler), after 2 (default: 12)")
+    ap.add_argument("--batch", type=int, default=1,
+                    help="passes per round, back to back in one worker as a render's are (default: 1; with many "
+                         "workers, one pass after each wait for the others measures a process whose caches and "
+                         "threads went cold)")
     ap.add_argument("--out", help="JSON file")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -103,8 +111,7 @@ def main():
     procs = {(code, scene): start([__file__, "--worker", scene, "--res", a.res, "--max-depth", str(a.max_depth),
                                    "--samplers", *a.samplers], src)[0]
              for code, src in codes.items() for scene in a.scenes}
-    replies, variance = round_robin(procs, a.samplers, a.rounds)
-    ms = {key: [x["ms"] for x in v] for key, v in replies.items()}
+    ms, variance = round_robin(procs, a.samplers, a.rounds, a.batch)
     rows = []
     for sc in a.scenes:
         for s in a.samplers:
@@ -120,7 +127,7 @@ def main():
             print(f"{sc:16s} {s:10s} old {old:7.1f} ms  new {new:7.1f} ms  new/old {new / old:5.3f}  "
                   f"variance {var_ratio:5.3f}  rmse@1s {rows[-1]['rmse_at_1s_new_over_old']:5.3f}")
     out = {"old_src": a.old_src, "new_src": a.new_src, "res": list(res), "max_depth": a.max_depth,
-           "rounds": a.rounds, "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+           "rounds": a.rounds, "batch": a.batch, "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "date": time.strftime("%Y-%m-%d %H:%M"), "load_average": os.getloadavg()[0], "results": rows}
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     with open(a.out, "w") as f:
