@@ -4,7 +4,7 @@ Light i's sphere in a pass has centre c_i and radius R_i + r_i (bounding radius 
 range). The shading points of a path tracer are not on screen, so culling is a tree query: find
 every light whose sphere contains x. The ranges change every pass, so the topology is built once
 (on the CPU, from the centres alone) and the node radii are refit every pass, bottom-up, in
-Dr.Jit kernels: one per step of SKIP depths (``refit``).
+Dr.Jit kernels, two per step of SKIP depths (``refit``).
 
 Topology: lights sorted by Morton code and split top-down, all nodes of one depth at once (numpy),
 each side keeping its Morton order. Trees of up to COST_SPLIT_LIGHTS lights take, per node, the
@@ -598,7 +598,7 @@ class SphereTree:
     def refit(self, ranges, leaf_order=False, apart=None):
         """Node radii from the lights' ranges, bottom-up: a leaf's radius is its light's range r, a
         parent's r_N = max over its descendants ``SKIP`` levels down of (D + b + r) inflated (module
-        docstring), every copy at once, one Dr.Jit kernel per step (``_refit_step``). ``ranges``:
+        docstring), every copy at once, in Dr.Jit kernels (two per step: ``_refit_step``). ``ranges``:
         light i's copies side by side, as numpy (lights, copies) or Dr.Jit (lights * copies); by
         light index, or with ``leaf_order`` the rows of ``leaf_lights`` in that order (how the
         sampler draws them: numpy's ranges only may come by light index).
@@ -654,7 +654,7 @@ class SphereTree:
         self._fit(self.node_radius, c)
         # The kernels read the records: on the CPU they map the numpy memory (no copy), on a GPU the
         # apart lights' rows are this pass's upload.
-        self.apart_count = mi.UInt32(count.astype(np.uint32))
+        self.apart_count = upload(mi.UInt32, count.astype(np.uint32))
         if not mi.variant().startswith("cuda"):
             self.node_record = mi.Float(self._record.ravel())
         elif rows is not None:
