@@ -285,6 +285,13 @@ def copy_entry(i, copies, copy):
     return i if copy is None else dr.fma(i, copies, copy)
 
 
+def copy_lanes(n, copies):
+    """One lane per entry of a ``copies``-fold array of ``n`` rows (lane = its entry): (row, copy)
+    per lane, copy None with one copy (``copy_entry``'s)."""
+    lane = dr.arange(mi.UInt32, n * copies)
+    return (lane, None) if copies == 1 else (lane // copies, lane % copies)
+
+
 def light_records(centers, bounds):
     """The lights' (centre, bounding radius R) records (one packet gather): the sampler's
     survival probability and the naive walk read them."""
@@ -330,16 +337,15 @@ def _refit_step(radius, step, copies):
     one writes them (a step's nodes never read each other, and a scatter into the array its own
     kernel gathers from would copy the array first)."""
     ids, fronts, reaches, pad = step
-    lane = dr.arange(mi.UInt32, dr.width(ids) * copies)
-    j, m = (lane, 0) if copies == 1 else (lane // copies, lane % copies)
-    top = dr.full(mi.Float, math.nan, dr.width(lane))
+    j, m = copy_lanes(dr.width(ids), copies)
+    top = dr.full(mi.Float, math.nan, dr.width(j))
     for front, reach in zip(fronts, reaches):
-        v = dr.gather(mi.Float, radius, dr.gather(mi.UInt32, front, j) * copies + m) + dr.gather(mi.Float, reach, j)
+        v = dr.gather(mi.Float, radius, copy_entry(dr.gather(mi.UInt32, front, j), copies, m)) + dr.gather(mi.Float, reach, j)
         top = dr.select(dr.isnan(top) | (v > top), v, top)
     top = top * np.float32(1 + _REL) + dr.gather(mi.Float, pad, j)
     del v  # its gather of ``radius``, unevaluated, would make the scatter copy the whole array
     dr.eval(top)
-    dr.scatter(radius, top, dr.gather(mi.UInt32, ids, j) * copies + m)
+    dr.scatter(radius, top, copy_entry(dr.gather(mi.UInt32, ids, j), copies, m))
 
 
 class SphereTree:
@@ -621,9 +627,8 @@ class SphereTree:
             raise ValueError("Dr.Jit ranges come in leaf order")
         # A leaf's radius is its light's range (with the mask of lights apart: one kernel).
         c = self.copies
-        lane = dr.arange(mi.UInt32, dr.width(ranges))
-        dr.scatter(self.node_radius, ranges, dr.gather(mi.UInt32, self._leaf_index, lane if c == 1 else lane // c) * c
-                   + (0 if c == 1 else lane % c))
+        leaf, m = copy_lanes(self.num_lights, c)
+        dr.scatter(self.node_radius, ranges, copy_entry(dr.gather(mi.UInt32, self._leaf_index, leaf), c, m))
         if lanes is None and apart is not None:
             dr.eval(self.node_radius, apart)
             lanes = np.sort(np.array(dr.compress(apart)))  # the few apart (leaf, copy) pairs

@@ -57,7 +57,7 @@ from slc.draws import Counter
 from slc.hierarchical_rr import HierarchicalRR
 from slc.light_bounds import BoundsTable, light_bounds
 from slc.samplers.base import LIGHT_SAMPLES, LightChoice, LightSampler, Option
-from slc.sphere_tree import SphereTree, copy_entry, facing, in_range, light_records, lights_x, morton_ranks, sphere
+from slc.sphere_tree import SphereTree, copy_entry, copy_lanes, facing, in_range, light_records, lights_x, morton_ranks, sphere
 
 #: Chosen by measurement on the scene zoo (benchmarks/slc_equal_time.py, docs/slc.md "Options and defaults").
 DEFAULT_K = 6
@@ -315,8 +315,8 @@ class SLCSampler(LightSampler):
             self.draws = ranges.XiDraws(len(self.np_rt), seed, self.xi, self.order, self.rank)
         rng = ranges.set_ranges(self.rt_ordered, self.draws(pass_index), self.sets)  # light-major, as the tree's copies
         if self.tree is not None:  # the tree keeps the ranges in its leaves
-            lane = dr.arange(mi.UInt32, dr.width(rng))
-            above = self.apart_above if self.sets == 1 else dr.gather(mi.Float, self.apart_above, lane // self.sets)
+            light, m = copy_lanes(dr.width(self.apart_above), self.sets)
+            above = self.apart_above if m is None else dr.gather(mi.Float, self.apart_above, light)
             self.tree.refit(rng, leaf_order=True, apart=rng > above)
         else:
             self.range = rng
