@@ -55,6 +55,7 @@ CASES = {
     "sets_tree": {"k": 2, "xi": "independent", "sets": 4},
     "sets_naive": {"culling": "naive", "k": 2, "xi": "independent", "sets": 4},
     "rqmc_sets": {"k": 2, "xi": "rqmc", "sets": 4},
+    "sets_per_8_lanes": {"k": 2, "xi": "rqmc", "sets": 4, "set_lanes": 8},
     "hierarchical_naive": {"culling": "naive", "k": 4, "xi": "hierarchical"},
     "hierarchical_tree": {"k": 4, "xi": "hierarchical"},
     "hierarchical_k1": {"k": 1, "xi": "hierarchical"},
@@ -92,6 +93,7 @@ INDIRECT = {
     "scaled_naive": {"k": 2, "xi": "independent", "culling": "naive"},
     "scaled_weighted": {"reservoir": "weighted", "xi": "independent"},
     "scaled_rqmc_sets": {"k": 2, "xi": "rqmc", "sets": 4},
+    "scaled_sets_per_8_lanes": {"k": 2, "xi": "rqmc", "sets": 4, "set_lanes": 8},
 }
 
 
@@ -454,3 +456,40 @@ def test_node_orientation_test_is_kept_where_it_removes_nodes():
         assert stats["facing_nodes"] > 0 and stats["facing_test"] is keep, name
         ratio = stats["facing_visits_with"] / stats["facing_visits_without"]
         assert (ratio <= 0.75) is keep and (ratio < 0.6 if keep else ratio > 0.95), (name, ratio)
+
+
+@pytest.mark.parametrize("lanes", [1, 8])
+def test_sets_are_drawn_per_packet_of_lanes_uniformly_and_anew_per_draw(tiny, lanes):
+    """``pick_copy``: the ``set_lanes`` lanes of a block share one set at a draw; over blocks and
+    passes each set comes up 1/sets of the time (within z SE of the multinomial count); a draw at
+    another vertex, or in another pass, agrees with it 1/sets of the time; within a block of 8, the
+    lanes of one pixel (the sampler's sample count of consecutive lanes) take consecutive sets."""
+    from stattest import z_for
+    scene, lights = tiny
+    ls = samplers.make("slc", lights, tolerance=0.05, sets=16, set_lanes=lanes)
+    S, W, passes = ls.sets, lanes, 40
+    width = 1024 * W
+    one = mi.load_dict({"type": "independent", "sample_count": 1})
+    counts, same_vertex, same_pass, prev = np.zeros(S), 0, 0, None
+    for p in range(passes):
+        ls.begin_pass(9, p)
+        c0, c1 = (np.array(ls.pick_copy(one, width, mi.UInt32(v))).reshape(-1, W) for v in (0, 1))
+        assert np.all(c0 == c0[:, :1]) and np.all(c1 == c1[:, :1]) and c0.max() < S
+        counts += np.bincount(c0[:, 0], minlength=S)
+        same_vertex += int(np.sum(c0[:, 0] == c1[:, 0]))
+        same_pass += 0 if prev is None else int(np.sum(c0[:, 0] == prev))
+        prev = c0[:, 0]
+    n = passes * width // W
+    z = z_for(S + 2)
+    assert np.all(np.abs(counts - n / S) <= z * np.sqrt(n / S * (1 - 1 / S))), counts
+    for same, m in ((same_vertex, n), (same_pass, n - width // W)):
+        assert abs(same - m / S) <= z * np.sqrt(m / S * (1 - 1 / S)), (same, m / S)
+    if lanes == 1:
+        return
+    three = mi.load_dict({"type": "independent", "sample_count": 3})
+    c = np.array(ls.pick_copy(three, width, mi.UInt32(0)))
+    first = np.arange(0, width - 2, 3)
+    whole = first // W == (first + 2) // W  # pixels whose three lanes lie in one packet
+    assert whole.sum() > width // 6
+    for j in (1, 2):
+        assert np.array_equal(c[first[whole] + j], (c[first[whole]] + j) % S)

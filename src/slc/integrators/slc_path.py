@@ -204,14 +204,16 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
         w_mis = dr.select(ds.delta, 1.0, power_heuristic(ds.pdf, pf))
         return dr.select(ok, f * w * w_mis, 0.0)
 
-    def _nee(self, scene, sampler, si, bsdf, beta, active):
+    def _nee(self, scene, sampler, si, bsdf, beta, depth, active):
         """-> (next-event estimate at si, the light sampler's ``drawn`` for the BSDF side's mass);
-        ``beta``, the path's throughput at si, goes to the light sampler (slc scales its ranges)."""
+        ``beta``, the path's throughput at si, and ``depth``, its vertex index, go to the light
+        sampler (slc scales its ranges by one and shares a xi set among neighbouring lanes per the other)."""
         result, drawn = mi.Spectrum(0.0), ()
         if self.light_sampler is not None:
             result, drawn = self.light_sampler.estimate(
                 si.p, si.sh_frame.n, sampler, active,
-                lambda choices, smp, one_ray: self._connect(scene, si, bsdf, choices, smp, one_ray, active), beta)
+                lambda choices, smp, one_ray: self._connect(scene, si, bsdf, choices, smp, one_ray, active), beta,
+                depth)
         for i in self.lights.infinite_emitters:
             result += self._infinite_nee(scene, scene.emitters()[i], si, bsdf, sampler, active)
         if self.lights.num_directional:
@@ -288,7 +290,7 @@ class SlcPathIntegrator(mi.SamplingIntegrator):
             active_next = active & si.is_valid() & (depth + 1 < self.max_depth)
             bsdf = si.bsdf(ray)
             smooth = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-            nee, drawn = self._nee(scene, sampler, si, bsdf, beta, smooth)
+            nee, drawn = self._nee(scene, sampler, si, bsdf, beta, depth, smooth)
             result += beta * nee
 
             # ------------------------ BSDF sampling ------------------------

@@ -104,14 +104,14 @@ class AutoSampler(LightSampler):
     def sample(self, x, n, sampler, active):
         return self._current().sample(x, n, sampler, active)
 
-    def draw(self, x, n, sampler, active, throughput=None):
-        return self._current().draw(x, n, sampler, active, throughput)
+    def draw(self, x, n, sampler, active, throughput=None, vertex=None):
+        return self._current().draw(x, n, sampler, active, throughput, vertex)
 
     def undrawn(self):
         return self._current().undrawn()
 
-    def estimate(self, x, n, sampler, active, connect, throughput=None):
-        return self._current().estimate(x, n, sampler, active, connect, throughput)
+    def estimate(self, x, n, sampler, active, connect, throughput=None, vertex=None):
+        return self._current().estimate(x, n, sampler, active, connect, throughput, vertex)
 
     def mass(self, x, n, index, active, drawn=()):
         return self._current().mass(x, n, index, active, drawn)

@@ -93,10 +93,13 @@ class LightSampler:
         raise NotImplementedError
 
     def draw(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool,
-             throughput: Optional[mi.Spectrum] = None) -> tuple[list[LightChoice], tuple]:
+             throughput: Optional[mi.Spectrum] = None, vertex: Optional[mi.UInt32] = None
+             ) -> tuple[list[LightChoice], tuple]:
         """``sample``'s choices and what ``mass`` needs of this draw at a BSDF-sampled hit from x
         (its ``drawn``): nothing, for samplers whose mass depends on x and the light alone.
-        ``throughput``: the path's throughput at x (slc scales its ranges by it); others ignore it."""
+        ``throughput``: the path's throughput at x (slc scales its ranges by it); ``vertex``: this
+        draw's index along the path, the same in every lane of one call (None: 0; slc lets
+        neighbouring lanes share a random choice per draw). Others ignore both."""
         return self.sample(x, n, sampler, active), ()
 
     def undrawn(self) -> tuple:
@@ -104,16 +107,19 @@ class LightSampler:
         return ()
 
     def estimate(self, x: mi.Point3f, n: mi.Normal3f, sampler: mi.Sampler, active: mi.Bool,
-                 connect: Connect, throughput: Optional[mi.Spectrum] = None) -> tuple[mi.Spectrum, tuple]:
+                 connect: Connect, throughput: Optional[mi.Spectrum] = None,
+                 vertex: Optional[mi.UInt32] = None) -> tuple[mi.Spectrum, tuple]:
         """Next-event estimate: the mean over ``light_samples`` independent draws of ``connect``'s
         contribution of each draw's choices, and the last draw's ``drawn`` (every draw has the same
-        distribution, so any one serves the BSDF side's mass).
+        distribution, so any one serves the BSDF side's mass). ``vertex``: the path vertex's index
+        (``draw``'s draws are numbered on from it, N per vertex).
 
         Samplers that connect to a number of lights not known in advance override this.
         """
         total, N, drawn = mi.Spectrum(0.0), self.light_samples, ()
-        for _ in range(N):
-            choices, drawn = self.draw(x, n, sampler, active, throughput)
+        for j in range(N):
+            index = (j if vertex is None else vertex * N + j) if N > 1 else vertex
+            choices, drawn = self.draw(x, n, sampler, active, throughput, index)
             if N > 1:
                 choices = [LightChoice(c.index, c.weight / N, c.mass, c.active) for c in choices]
             total += connect(choices, sampler, self.one_ray)

@@ -11,7 +11,7 @@ from slc.samplers.base import LightChoice, LightSampler
 class ExhaustiveSampler(LightSampler):
     name = "exhaustive"
 
-    def estimate(self, x, n, sampler, active, connect, throughput=None):
+    def estimate(self, x, n, sampler, active, connect, throughput=None, vertex=None):
         N = self.lights.num_lights
         power = self.lights.power
 

@@ -28,8 +28,9 @@ contribution (``slc_path._connect``). How survival is decided (``xi``):
   similar p about m p survive, not a binomial number of them.
 * ``sets`` > 1 (either of the two above): the pass's draw is rotated into that many xi sets,
   xi_i,m = frac(xi_i + m / sets) (``ranges.rotate_sets``), one tree copy refit per set, and each
-  shading point walks a set of its own uniform choice: every set is an unbiased pass, points share
-  a decision only within a set, and a light's survivals over the sets are stratified.
+  shading point walks a set chosen independently of every set's xi (``pick_copy``): every set is an
+  unbiased pass, points share a decision only within a set, and a light's survivals over the sets
+  are stratified.
 * ``hierarchical``: per-point roulette down a static tree (``hierarchical_rr``, TOG 2019): no
   decision is shared between points, but lights of one subtree survive together;
 * ``poisson``: per-point roulette down the same tree in which every light survives independently
@@ -94,6 +95,11 @@ APART_LIGHTS, APART_MIN_Q, APART_SLOTS = 8, 2.0, 32
 #: node's test costs more, so fewer nodes must pay for it (on the zoo's alleys of blade signs a walk
 #: visited 0.53x the nodes and a pass took 0.8x the time, on façades 0.87x and 1.02-1.05x).
 FACING_KEEP, FACING_POINTS = 0.75, 1024
+#: Consecutive lanes that use one xi set at a draw (``set_lanes``, ``pick_copy``): 1, a set per pixel
+#: sample. 8, a packet of Dr.Jit's LLVM backend on AVX2, walks the same nodes in every lane of a packet
+#: (a pass 0.88-0.97x the time on the zoo) but correlates neighbouring pixels' noise along rows, which
+#: OIDN then leaves in the image (denoised RMSE 1.07-1.24x; docs/slc.md).
+SET_LANES = 1
 
 
 def pilot_points(scene, count=PILOT_POINTS):
@@ -146,6 +152,11 @@ OPTIONS = (
            f"so that points share fewer decisions (one tree copy is refit per set, so memory and refit time grow "
            f"with sets x lights); auto: {DEFAULT_SETS} for those two (fewer above {SET_BUDGET // DEFAULT_SETS} lights: "
            f"sets x lights <= {SET_BUDGET}), 1 for the per-point modes"),
+    Option("set_lanes", A.positive_int, SET_LANES,
+           "consecutive lanes (pixels along a row at one sample per pixel) that use one xi set at a draw, independent "
+           "and rqmc with more than one set: 1, a set per pixel sample; 8 (a CPU packet) walks the same tree nodes "
+           "in neighbouring lanes, so a pass is cheaper, but their noise is correlated along rows (streaks, which "
+           "a denoiser leaves in the image); the per-pixel variance is the same", experimental=True),
     Option("culling", str, "tree",
            "how survivors are found: tree (a walk of the bounding-sphere tree) or naive (every light tested; "
            "the tree's reference)", ("tree", "naive"), experimental=True),
@@ -185,7 +196,7 @@ class SLCSampler(LightSampler):
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
                  target="distance", pilot=None, calibrated=None, sets="auto", light_samples=1, shadow_rays="all",
-                 range_scale=DEFAULT_RANGE_SCALE, range_shape="cosine"):
+                 range_scale=DEFAULT_RANGE_SCALE, range_shape="cosine", set_lanes=SET_LANES):
         super().__init__(lights, light_samples)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -239,7 +250,7 @@ class SLCSampler(LightSampler):
         self.live = mi.UInt32(self.np_live)
         self.target = target
         self.cones = BoundsTable(light_bounds(lights) if bounds is None else bounds) if target == "cone" else None
-        self.culling, self.xi, self.sets = culling, xi, int(sets)
+        self.culling, self.xi, self.sets, self.set_lanes = culling, xi, int(sets), int(set_lanes)
         self.spheres = light_records(lights.center, lights.radius)  # (centre, R) per light: one packet gather
         self.tree = self.hrr = self.facing = None
         if culling == "tree" and not self.every:
@@ -311,6 +322,9 @@ class SLCSampler(LightSampler):
         connecting every light."""
         if self.xi in PER_POINT or self.every:
             return
+        # The sets' choice (``pick_copy``): a stream of its own, independent of every xi.
+        key = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(pass_index), 0x5E75]).integers(1 << 32)
+        self.set_key = dr.opaque(mi.UInt32, int(key))
         if self.draws is None or self.draws.seed != int(seed):
             self.draws = ranges.XiDraws(len(self.np_rt), seed, self.xi, self.order, self.rank)
         rng = ranges.set_ranges(self.rt_ordered, self.draws(pass_index), self.sets)  # light-major, as the tree's copies
@@ -359,11 +373,19 @@ class SLCSampler(LightSampler):
             w = dr.gather(mi.Float, lights.intensity, index, active) / d2 / p
         return dr.select(p > 0, w, 0.0)
 
-    def pick_copy(self, sampler, active):
-        """This point's xi set, by its own uniform (None with one set)."""
+    def pick_copy(self, sampler, width, vertex=None):
+        """Each of ``width`` lanes' xi set (None with one set): one set, uniform, per ``set_lanes``
+        consecutive lanes and draw, hashed from the pass's key and ``vertex`` (``draw``'s), and the
+        ``sampler.sample_count()`` lanes of one pixel on consecutive sets from there. A set is
+        chosen independently of every set's xi, so each lane's estimate stays unbiased; lanes of one
+        packet walk one set's radii and so mostly the same nodes (docs/slc.md)."""
         if self.sets == 1:
             return None
-        return dr.minimum(mi.UInt32(sampler.next_1d(active) * self.sets), self.sets - 1)
+        lane = dr.arange(mi.UInt32, width)
+        u = mi.sample_tea_float32(lane // self.set_lanes, self.set_key + (0 if vertex is None else vertex))
+        first = dr.minimum(mi.UInt32(u * self.sets), self.sets - 1)
+        samples = max(1, int(sampler.sample_count()))
+        return first if samples == 1 else (first + lane % samples) % self.sets
 
     def survivors(self, x, sampler, active, n=None, copy=None, scale=None):
         """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited);
@@ -387,7 +409,7 @@ class SLCSampler(LightSampler):
 
         state = res.initial() + ((sampler,) if per_point else ())
         if copy is None:
-            copy = self.pick_copy(sampler, active)
+            copy = self.pick_copy(sampler, dr.width(x))
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
@@ -438,7 +460,7 @@ class SLCSampler(LightSampler):
         return dr.minimum(1.0, self.res.k / (other + 1.0))
 
     # -- the sampler interface ------------------------------------------------------------------
-    def draw(self, x, n, sampler, active, throughput=None):
+    def draw(self, x, n, sampler, active, throughput=None, vertex=None):
         """With the uniform reservoir and shared xi, a kept light's mass is N p_i ``_keep`` and ``drawn``
         is (|S|, half 1's survivors) for the BSDF side; otherwise the mass is N p_i. p_i uses the
         ranges scaled by the path ``throughput`` at x (``scale``), and ``drawn`` keeps that scale."""
@@ -446,7 +468,7 @@ class SLCSampler(LightSampler):
             one, m = dr.select(active, 1.0, 0.0), mi.Float(self.light_samples)
             return [LightChoice(dr.full(mi.UInt32, int(i), dr.width(active)), one, m, active)
                     for i in self.np_live], ()
-        copy, scale = self.pick_copy(sampler, active), self.scale(throughput)
+        copy, scale = self.pick_copy(sampler, max(dr.width(x), dr.width(active)), vertex), self.scale(throughput)
         state, _ = self.survivors(x, sampler, active, n, copy, scale)
         out = []
         for light, c, ok in self.res.kept(state):
@@ -488,7 +510,7 @@ class SLCSampler(LightSampler):
              "slots": self.slots, "target": self.target, "shadow_rays": "one" if self.one_ray else "all",
              "range_scale": "throughput" if self.scaled else "none",
              "range_shape": "cosine" if self.cosine else "sphere",
-             "xi": self.xi, "sets": self.sets, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
+             "xi": self.xi, "sets": self.sets, "set_lanes": self.set_lanes, "tolerance": self.tolerance, "tolerance_rule": self.tolerance_rule,
              "mean_threshold_range": float(self.np_rt[self.np_live].mean())}
         if self.tolerance_rule == "auto":
             s.update(pilot_points=self.pilot_size, target_survivors=self.target_survivors)
