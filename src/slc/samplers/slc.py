@@ -97,8 +97,8 @@ APART_LIGHTS, APART_MIN_Q, APART_SLOTS = 8, 2.0, 32
 FACING_KEEP, FACING_POINTS = 0.75, 1024
 #: Consecutive lanes that use one xi set at a draw (``set_lanes``, ``pick_copy``): 1, a set per pixel
 #: sample. 8, a packet of Dr.Jit's LLVM backend on AVX2, walks the same nodes in every lane of a packet
-#: (a pass 0.88-0.97x the time on the zoo) but correlates neighbouring pixels' noise along rows, which
-#: OIDN then leaves in the image (denoised RMSE 1.07-1.24x; docs/slc.md).
+#: (a pass 0.88-0.96x the time on the zoo) but correlates neighbouring pixels' noise along rows, which
+#: OIDN then leaves in the image (denoised RMSE 1.07-1.33x; docs/slc.md).
 SET_LANES = 1
 
 
@@ -375,17 +375,18 @@ class SLCSampler(LightSampler):
 
     def pick_copy(self, sampler, width, vertex=None):
         """Each of ``width`` lanes' xi set (None with one set): one set, uniform, per ``set_lanes``
-        consecutive lanes and draw, hashed from the pass's key and ``vertex`` (``draw``'s), and the
-        ``sampler.sample_count()`` lanes of one pixel on consecutive sets from there. A set is
-        chosen independently of every set's xi, so each lane's estimate stays unbiased; lanes of one
-        packet walk one set's radii and so mostly the same nodes (docs/slc.md)."""
+        consecutive lanes and draw, hashed from the pass's key and ``vertex`` (``draw``'s); in a block
+        of several lanes, the ``sampler.sample_count()`` consecutive lanes of one pixel (Mitsuba's
+        wavefront of a pass) take consecutive sets from the block's. A set is chosen independently of
+        every set's xi, so each lane's estimate stays unbiased; the lanes of a packet that share a set
+        walk its radii and so mostly the same nodes (docs/slc.md)."""
         if self.sets == 1:
             return None
         lane = dr.arange(mi.UInt32, width)
         u = mi.sample_tea_float32(lane // self.set_lanes, self.set_key + (0 if vertex is None else vertex))
         first = dr.minimum(mi.UInt32(u * self.sets), self.sets - 1)
         samples = max(1, int(sampler.sample_count()))
-        return first if samples == 1 else (first + lane % samples) % self.sets
+        return first if samples == 1 or self.set_lanes == 1 else (first + lane % samples) % self.sets
 
     def survivors(self, x, sampler, active, n=None, copy=None, scale=None):
         """Walk (tree or every light) and fill the reservoir -> (reservoir state, nodes visited);
