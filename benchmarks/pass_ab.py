@@ -25,7 +25,7 @@ import sys
 import time
 
 
-def worker(scene, res, depth, specs):
+def worker(scene, res, depth, specs, seed=1):
     """Serve passes of one scene: reads 'SPEC INDEX' lines, answers each with its ms; at the end of
     its input, one line: each spec's pixel variance over the passes it rendered."""
     import numpy as np
@@ -43,7 +43,7 @@ def worker(scene, res, depth, specs):
         ms = []
         for index in range(int(first), int(first) + int(count)):  # back to back, as a render's passes
             t0 = time.perf_counter()
-            img = render_pass(job.scene, integ[spec], 1, index, 1)
+            img = render_pass(job.scene, integ[spec], seed, index, 1)
             dr.sync_thread()
             ms.append(1000 * (time.perf_counter() - t0))
             img = np.asarray(img, np.float64)[..., :3]
@@ -99,17 +99,21 @@ def main():
                     help="passes per round, back to back in one worker as a render's are (default: 1; with many "
                          "workers, one pass after each wait for the others measures a process whose caches and "
                          "threads went cold)")
+    ap.add_argument("--seed", type=int, default=1,
+                    help="render seed of every pass (default: 1; both codes render the same seeds, so on a "
+                         "heavy-tailed scene their variances move together from run to run: another seed is "
+                         "another sample)")
     ap.add_argument("--out", help="JSON file")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     a = ap.parse_args()
     res = tuple(map(int, a.res.split("x")))
     if a.worker:
-        return worker(a.worker, res, a.max_depth, a.samplers)
+        return worker(a.worker, res, a.max_depth, a.samplers, a.seed)
     if not (a.old_src and a.new_src and a.scenes and a.out):
         ap.error("--old-src, --new-src, --scenes and --out are required")
     codes = {"old": os.path.abspath(a.old_src), "new": os.path.abspath(a.new_src)}
     procs = {(code, scene): start([__file__, "--worker", scene, "--res", a.res, "--max-depth", str(a.max_depth),
-                                   "--samplers", *a.samplers], src)[0]
+                                   "--seed", str(a.seed), "--samplers", *a.samplers], src)[0]
              for code, src in codes.items() for scene in a.scenes}
     ms, variance = round_robin(procs, a.samplers, a.rounds, a.batch)
     rows = []
@@ -127,7 +131,7 @@ def main():
             print(f"{sc:16s} {s:10s} old {old:7.1f} ms  new {new:7.1f} ms  new/old {new / old:5.3f}  "
                   f"variance {var_ratio:5.3f}  rmse@1s {rows[-1]['rmse_at_1s_new_over_old']:5.3f}")
     out = {"old_src": a.old_src, "new_src": a.new_src, "res": list(res), "max_depth": a.max_depth,
-           "rounds": a.rounds, "batch": a.batch, "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+           "rounds": a.rounds, "batch": a.batch, "seed": a.seed, "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "date": time.strftime("%Y-%m-%d %H:%M"), "load_average": os.getloadavg()[0], "results": rows}
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     with open(a.out, "w") as f:
