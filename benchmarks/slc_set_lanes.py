@@ -42,11 +42,8 @@ def neighbour_correlation(job, lanes, passes, block):
 
 
 def write_figure(path, rows, zoom=3):
-    """Rows of (noisy | denoised) images, each pixel ``zoom`` x ``zoom``."""
-    from slc.backend import mi
-    img = np.concatenate(rows, axis=0).repeat(zoom, 0).repeat(zoom, 1)
-    fileio.ensure_writable_dir(path)
-    mi.Bitmap(np.ascontiguousarray(img), pixel_format=mi.Bitmap.PixelFormat.RGB).write(path)
+    """Rows of (noisy | denoised) linear images, each pixel ``zoom`` x ``zoom``, as a PNG."""
+    fileio.write_png(path, np.concatenate(rows, axis=0).repeat(zoom, 0).repeat(zoom, 1))
 
 
 def main():
@@ -84,7 +81,7 @@ def main():
                 noisy.append(metrics.rmse(mean[..., :3], ref))
                 denoised.append(metrics.rmse(clean, ref))
                 if seed == 0 and scene == names[0]:
-                    figure.append(np.concatenate([fileio.tonemap(mean[..., :3]), fileio.tonemap(clean)], axis=1))
+                    figure.append(np.concatenate([mean[..., :3], clean], axis=1))
             row = {"scene": scene, "set_lanes": n, "correlation_within_block": inside,
                    "correlation_across_blocks": across, "rmse": float(np.mean(noisy)),
                    "rmse_denoised": float(np.mean(denoised)), "rmse_each": noisy, "rmse_denoised_each": denoised,

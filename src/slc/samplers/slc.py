@@ -410,7 +410,7 @@ class SLCSampler(LightSampler):
 
         state = res.initial() + ((sampler,) if per_point else ())
         if copy is None:
-            copy = self.pick_copy(sampler, dr.width(x))
+            copy = self.pick_copy(sampler, max(dr.width(x), dr.width(active)))
         if self.hrr is not None:
             state, visited = self.hrr.walk(x, visit, state, active)
         elif self.tree is not None:
