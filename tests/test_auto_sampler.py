@@ -33,11 +33,12 @@ def test_choice_is_least_rmse_at_1s(job):
 def test_image_is_the_chosen_samplers_and_pilot_is_reported(job):
     acc, integ = job.render("auto", spp=3, progress=False)
     stats = integ.light_sampler.stats()
-    assert set(stats["pilot"]) == {"uniform", "power", "bvh", "slc"}
+    assert set(stats["pilot"]) == {"uniform", "power", "bvh", "slc", "slc-sphere"}
     assert all(m["passes"] == render.PILOT_PASSES and m["pixel_variance"] > 0 for m in stats["pilot"].values())
     best = min(stats["pilot"], key=lambda n: stats["pilot"][n]["rmse_at_1s"])
     assert stats["chosen"] == acc.chosen == best and acc.passes == 3
-    alone, _ = job.render(best, spp=3, progress=False)
+    name, own = samplers.auto.resolve(best)  # a candidate may be a sampler with options (slc-sphere)
+    alone = render.render_passes(job.scene, job.integrator(name, **own), job.config.seed, range(3))
     assert np.array_equal(acc.total, alone.total)
 
 
@@ -87,6 +88,23 @@ def test_candidates_option(job):
         Job(JobConfig("tiny", res=(8, 8), options={"candidates": "exhaustive"})).integrator("auto")
 
 
+def test_slc_with_the_spheres_ranges_is_measured_where_it_differs(job):
+    """slc-sphere (slc with --range-shape sphere) is a default candidate only where it renders otherwise
+    than slc: some one-sided light whose range holds its emission cosine, and no --range-shape given."""
+    auto = samplers.make("auto", job.lights, scene=job.scene)
+    assert list(auto.candidates) == ["uniform", "power", "bvh", "slc", "slc-sphere"]
+    assert auto.candidates["slc"].cosine and not auto.candidates["slc-sphere"].cosine
+    assert auto.candidates["slc-sphere"].stats()["range_shape"] == "sphere"
+    for given in ("cosine", "sphere"):
+        assert "slc-sphere" not in samplers.make("auto", job.lights, scene=job.scene, range_shape=given).candidates
+    spots = Job(JobConfig("zoo-garage-0", res=(16, 9), max_depth=2))  # spot and point lights: no cosine
+    assert list(samplers.make("auto", spots.lights, scene=spots.scene).candidates) == ["uniform", "power", "bvh", "slc"]
+    named = samplers.make("auto", spots.lights, scene=spots.scene, candidates="bvh,slc-sphere")
+    assert list(named.candidates) == ["bvh", "slc-sphere"]  # named: measured even where it equals slc
+    assert samplers.auto.resolve("slc-sphere") == ("slc", {"range_shape": "sphere"})
+    assert samplers.auto.resolve("bvh") == ("bvh", {})
+
+
 def test_one_light_takes_uniform_without_a_pilot():
     """With one light every candidate draws it at every vertex; uniform's draw is the cheapest, so
     auto takes it and runs no pilot (unless uniform is not a candidate)."""
@@ -104,9 +122,9 @@ def test_plain_mitsuba_render_runs_the_pilot_first(job):
     from slc.backend import mi
     integ = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": "auto", "hide_emitters": True})
     img = np.array(mi.render(job.scene, integrator=integ, spp=2, seed=5))
-    chosen = integ.light_sampler.chosen
-    assert set(integ.light_sampler.measured) == {"uniform", "power", "bvh", "slc"}
-    alone = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": chosen, "hide_emitters": True})
+    name, own = samplers.auto.resolve(integ.light_sampler.chosen)
+    assert set(integ.light_sampler.measured) == {"uniform", "power", "bvh", "slc", "slc-sphere"}
+    alone = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": name, "hide_emitters": True, **own})
     assert np.array_equal(img, np.array(mi.render(job.scene, integrator=alone, spp=2, seed=5)))
 
 

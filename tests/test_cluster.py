@@ -195,3 +195,18 @@ def test_scene_files_render_as_in_one_process(tmp_path, make, two_workers):
     two, _ = session.Job(config, two_workers).render("slc", spp=6, progress=False)
     assert len(two.workers) == 2 and one.total.max() > 0
     np.testing.assert_array_equal(one.total, two.total, err_msg="workers differ from one process")
+
+
+def test_workers_render_autos_choice_with_its_options():
+    """auto's choice may be a sampler with options (slc-sphere: slc with the sphere's ranges): the
+    workers render exactly that sampler's passes."""
+    config = session.JobConfig("tiny", res=(8, 8), max_depth=2, seed=3, options={"candidates": "slc-sphere"})
+    with cluster.Cluster(workers=1) as c:
+        j = session.Job(config, cluster=c)
+        acc, _ = j.render("auto", spp=4, progress=False)
+    assert acc.chosen == "slc-sphere"
+    alone = session.Job(session.JobConfig("tiny", res=(8, 8), max_depth=2, seed=3, options={"range_shape": "sphere"}))
+    single, _ = alone.render("slc", spp=4, progress=False)
+    cosine, _ = job().render("slc", spp=4, progress=False)
+    np.testing.assert_allclose(acc.total, single.total, rtol=1e-12, atol=0)
+    assert not np.allclose(acc.total, cosine.total)  # the options reached the workers

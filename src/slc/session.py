@@ -158,7 +158,10 @@ class Job:
             if stop["stop"] is not None:
                 acc.interrupted = stop["stop"]
                 return acc, integ
-            name = acc.chosen or sampler_name  # auto: the workers render its choice
+            name = sampler_name
+            if acc.chosen:  # auto: the workers render its choice (a candidate may be a sampler with options)
+                name, own = samplers.auto.resolve(acc.chosen)
+                config = replace(config, options={**config.options, **own})
             spec = cluster.job_spec(Job, config, name, checkpoint.fingerprint(config, name, self.size))
             acc = self.cluster.render(spec, config.spp_per_pass, spp=spp, progress=progress, acc=acc,
                                       seconds=None if seconds is None else max(seconds - spent, 0.0), **kw)

@@ -27,8 +27,22 @@ from slc.samplers.power import PowerSampler
 from slc.samplers.slc import SLCSampler
 from slc.samplers.uniform import UniformSampler
 
-#: The samplers ``auto`` chooses among (``--candidates``), each with its default options but those given.
-CANDIDATES = {"uniform": UniformSampler, "power": PowerSampler, "bvh": BVHSampler, "slc": SLCSampler}
+#: The samplers ``auto`` chooses among (``--candidates``): name -> (sampler class, the options that make
+#: it this candidate), each with its defaults for the rest but the options given. ``slc-sphere`` is slc
+#: with the sphere's ranges (the paper's): the emission cosine in the ranges wins on the median scene
+#: but loses where one-sided lights face every way (string lights: docs/slc.md), so auto measures both.
+CANDIDATES = {"uniform": (UniformSampler, {}), "power": (PowerSampler, {}), "bvh": (BVHSampler, {}),
+              "slc": (SLCSampler, {}), "slc-sphere": (SLCSampler, {"range_shape": "sphere"})}
+
+
+def resolve(name):
+    """Candidate ``name`` as a sampler to build -> (registered sampler name, its options): how the
+    workers of a cluster render auto's choice."""
+    cls, own = CANDIDATES[name]
+    return cls.name, dict(own)
+
+
+DEFAULT_CANDIDATES = ",".join(CANDIDATES)
 
 
 def parse_candidates(text):
@@ -50,18 +64,21 @@ def candidate_names(text):
 class AutoSampler(LightSampler):
     name = "auto"
     OPTIONS = SLCSampler.OPTIONS + BVHSampler.OPTIONS + (
-        Option("candidates", candidate_names, ",".join(CANDIDATES),
-               "the samplers whose pilot passes auto measures (comma-separated)"),)
+        Option("candidates", candidate_names, DEFAULT_CANDIDATES,
+               "the samplers whose pilot passes auto measures (comma-separated; slc-sphere: slc with "
+               "--range-shape sphere, measured by default only where that renders otherwise than slc)"),)
     TAKES_SCENE = True
     chooses = True
 
-    def __init__(self, lights, scene=None, candidates=",".join(CANDIDATES), **options):
+    def __init__(self, lights, scene=None, candidates=DEFAULT_CANDIDATES, **options):
         super().__init__(lights)
         self.candidates = {}
         for name in parse_candidates(candidates):
-            cls = CANDIDATES[name]
+            cls, variant = CANDIDATES[name]
+            if candidates == DEFAULT_CANDIDATES and not self._measures(name, options):
+                continue
             own = {o.name for o in cls.OPTIONS}
-            kw = {k: v for k, v in options.items() if k in own}
+            kw = {**variant, **{k: v for k, v in options.items() if k in own}}
             self.candidates[name] = cls(lights, scene=scene, **kw) if cls.TAKES_SCENE else cls(lights, **kw)
         self.inner, self.chosen, self.measured, self.pilot_seconds = None, None, {}, 0.0
         if len(self.candidates) == 1:  # nothing to measure
@@ -70,6 +87,14 @@ class AutoSampler(LightSampler):
             # One light: every candidate connects to it at every vertex (slc with a probability of at
             # most 1), so they differ only in what a draw costs, and uniform's costs least.
             self.decide("uniform")
+
+    def _measures(self, name, options):
+        """Whether the default candidates measure ``name`` here: slc-sphere only where it renders
+        otherwise than slc, i.e. where no ``--range-shape`` was given (it would hold for both) and some
+        light's range holds its emission cosine (``SLCSampler.cosine``)."""
+        if name != "slc-sphere":
+            return True
+        return "range_shape" not in options and self.candidates["slc"].cosine
 
     def use(self, name):
         """Render the next passes with candidate ``name`` (the pilot's turn, or the choice)."""

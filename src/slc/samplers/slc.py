@@ -241,7 +241,10 @@ class SLCSampler(LightSampler):
         # Shared-xi modes skip lights that face away from x (an exact zero: sphere_tree) and scale each
         # one-sided light's range by its emission cosine (``sphere_tree.in_cone``).
         bounds = None if xi in PER_POINT else light_bounds(lights)
-        self.cosine = bounds is not None and range_shape == "cosine"
+        #: Whether some light's range holds its emission cosine: ``range_shape`` cosine, a live one-sided
+        #: light, and ranges in use (not every light connected).
+        self.cosine = (bounds is not None and range_shape == "cosine" and not self.every
+                       and bool(np.any(bounds.theta_o[self.np_live] < np.pi)))
         # ``calibrated``: calibrated_ranges' result for these options and pilot, when the caller has it.
         self.tolerance, self.np_rt = calibrated or calibrated_ranges(lights, tolerance, exposure, pilot,
                                                                      target_survivors,
