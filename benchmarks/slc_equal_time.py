@@ -1,4 +1,4 @@
-"""The equal-time instrument of issue #11: light samplers compared on one scene in one process.
+"""The equal-time instrument: light samplers compared on one scene in one process.
 
 Per (scene, max depth) and per sampler spec ``name[:opt=val,...]`` (``slc:k=1,tolerance=0.1``; the
 options are the sampler's keyword arguments, numbers converted), after ``WARMUP`` untimed passes
@@ -22,7 +22,7 @@ cached under ``benchmarks/results/refs/`` (EXR + JSON, not committed) by scene, 
 and spp. Emitters are hidden from the camera: the pixel-coverage noise of small visible lights is
 the same for every light sampler.
 
-    python benchmarks/slc_equal_time.py                          # the #11 baseline (writes JSON + .md)
+    python benchmarks/slc_equal_time.py                          # the built-ins (writes JSON + .md)
     python benchmarks/slc_equal_time.py --samplers uniform bvh slc slc:k=1 --scenes city@2 dim-room
     python benchmarks/slc_equal_time.py --quick                  # smoke run, to out/
 

@@ -1,4 +1,4 @@
-"""Are a sampler's per-pass pixel values heavy-tailed? (issue #11: building-5k's equal-time error
+"""Are a sampler's per-pass pixel values heavy-tailed? (building-5k's equal-time error
 was once above what slc's per-pass variance predicts.)
 
 Per sampler spec, ``--passes`` independent passes of one scene; per pixel and channel the

@@ -27,6 +27,8 @@ def test_choice_is_least_rmse_at_1s(job):
                 "slc": {"pixel_variance": 0.1, "pass_seconds": 0.4}}        # 0.2
     assert auto.choose(measured) == "bvh"
     assert auto.stats()["chosen"] == "bvh" and auto.slots == auto.candidates["bvh"].slots
+    assert [n for n, c in auto.candidates.items() if c is not None] == ["bvh"]  # the others let go
+    assert auto.stats()["candidates"] == ["uniform", "power", "bvh", "slc", "slc-sphere"]
     assert np.isclose(auto.stats()["pilot"]["power"]["rmse_at_1s"], 0.3)
 
 

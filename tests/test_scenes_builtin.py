@@ -1,4 +1,4 @@
-"""The built-in scenes of issue #11: ``city`` (thousands of small lamps and windows over a street
+"""The built-in scenes made to be hard for culling: ``city`` (thousands of small lamps and windows over a street
 grid), ``street`` (as many, spread out and widely visible: the hard case for culling) and
 ``dim-room`` (one 1 m^2 ceiling quad in a closed 4 x 4 m room): they load with the stated light
 counts and extent, their emitters face the side they should light, and they are deterministic."""
@@ -110,7 +110,7 @@ def test_dim_room_one_quad_facing_down():
 
 def test_dim_room_closed_and_dim():
     """Rays from inside in every direction hit a wall within the room's diagonal (closed), and
-    the image is as dark as issue #11's room (mean 0.01-0.03 at max depth 5, emitters hidden)."""
+    the image is as dark as the dim room it models (mean 0.01-0.03 at max depth 5, emitters hidden)."""
     sc, _ = loaded("dim-room")
     d = np.random.default_rng(0).normal(size=(2000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)

@@ -230,7 +230,7 @@ def _far_lights(offset, n=400, seed=6):
 @pytest.mark.parametrize("offset", [1e3, 1e4])
 def test_far_coordinates_small_radii_equal_brute_force(offset):
     """Coordinates of 10^3-10^4 with radii of 10^-3: the merged centres' float32 rounding grows
-    with |c|, and the margin must cover it (issue #12 item 6)."""
+    with |c|, and the margin must cover it."""
     c, b, r_t, x = _far_lights(offset)
     assert check(c, b, r_t, passes=1, x=x) > 0
 

@@ -111,11 +111,13 @@ class AutoSampler(LightSampler):
         return self.chosen
 
     def decide(self, name):
-        """Take ``name`` for good (``choose``'s result, or a resumed render's recorded choice)."""
+        """Take ``name`` for good (``choose``'s result, or a resumed render's recorded choice); the
+        other candidates are let go (at 10^6 lights their trees and tables hold hundreds of MB)."""
         if name not in self.candidates:
             raise ValueError(f"auto has no candidate {name!r}; it has {', '.join(self.candidates)}")
         self.chosen = name
         self.use(name)
+        self.candidates = {n: s if n == name else None for n, s in self.candidates.items()}
 
     def _current(self):
         if self.inner is None:

@@ -1,6 +1,6 @@
 """``street``: a night street whose many small lights are spread out AND widely visible.
 
-The hard case for light culling, modelled on the "night street" of issue #11 (there the light BVH
+The hard case for light culling, modelled on a user's night street (there the light BVH
 was only 1.35x better than uniform sampling at equal time): unlike ``city``'s tall canyons, which
 hide all but the lights of one's own street, the buildings here are low (2-4 floors) along a wide
 avenue, and most of the light comes from the hundreds of lit windows on the avenue's facades, seen
