@@ -199,14 +199,18 @@ def test_scene_files_render_as_in_one_process(tmp_path, make, two_workers):
 
 def test_workers_render_autos_choice_with_its_options():
     """auto's choice may be a sampler with options (slc-sphere: slc with the sphere's ranges): the
-    workers render exactly that sampler's passes."""
-    config = session.JobConfig("tiny", res=(8, 8), max_depth=2, seed=3, options={"candidates": "slc-sphere"})
+    workers render exactly that sampler's passes, with the options given overriding the candidate's
+    (as auto's own candidate does)."""
+    def config(**options):
+        return session.JobConfig("tiny", res=(8, 8), max_depth=2, seed=3, options=options)
+
     with cluster.Cluster(workers=1) as c:
-        j = session.Job(config, cluster=c)
-        acc, _ = j.render("auto", spp=4, progress=False)
-    assert acc.chosen == "slc-sphere"
-    alone = session.Job(session.JobConfig("tiny", res=(8, 8), max_depth=2, seed=3, options={"range_shape": "sphere"}))
-    single, _ = alone.render("slc", spp=4, progress=False)
-    cosine, _ = job().render("slc", spp=4, progress=False)
-    np.testing.assert_allclose(acc.total, single.total, rtol=1e-12, atol=0)
-    assert not np.allclose(acc.total, cosine.total)  # the options reached the workers
+        acc, _ = session.Job(config(candidates="slc-sphere"), cluster=c).render("auto", spp=4, progress=False)
+        given, _ = session.Job(config(candidates="slc-sphere", range_shape="cosine"), cluster=c).render(
+            "auto", spp=4, progress=False)
+    assert acc.chosen == given.chosen == "slc-sphere"
+    sphere, _ = session.Job(config(range_shape="sphere")).render("slc", spp=4, progress=False)
+    cosine, _ = session.Job(config()).render("slc", spp=4, progress=False)
+    np.testing.assert_allclose(acc.total, sphere.total, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(given.total, cosine.total, rtol=1e-12, atol=0)
+    assert not np.allclose(sphere.total, cosine.total)  # the two shapes render differently here
