@@ -101,6 +101,9 @@ def test_slc_with_the_spheres_ranges_is_measured_where_it_differs(job):
         assert "slc-sphere" not in samplers.make("auto", job.lights, scene=job.scene, range_shape=given).candidates
     spots = Job(JobConfig("zoo-garage-0", res=(16, 9), max_depth=2))  # spot and point lights: no cosine
     assert list(samplers.make("auto", spots.lights, scene=spots.scene).candidates) == ["uniform", "power", "bvh", "slc"]
+    dark = Job(JobConfig("zoo-dark-0", res=(16, 9), max_depth=2))  # two triangles, both connected: no ranges
+    assert not samplers.make("slc", dark.lights, scene=dark.scene).cosine
+    assert "slc-sphere" not in samplers.make("auto", dark.lights, scene=dark.scene).candidates
     named = samplers.make("auto", spots.lights, scene=spots.scene, candidates="bvh,slc-sphere")
     assert list(named.candidates) == ["bvh", "slc-sphere"]  # named: measured even where it equals slc
     assert samplers.auto.resolve("slc-sphere") == ("slc", {"range_shape": "sphere"})
