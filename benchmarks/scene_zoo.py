@@ -31,6 +31,7 @@ from tqdm import tqdm
 from slc import fileio, render
 from slc.backend import dr, mi
 from slc.errors import InputError
+from slc.experiments import Spec
 from slc.scenes import zoo
 from slc.samplers import auto as auto_candidates
 from slc.session import Job
@@ -42,11 +43,7 @@ equal_time = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(equal_time)
 
 BASELINES = ("uniform", "power", "bvh")
-SAMPLERS = BASELINES + ("slc", "slc-sphere")
-#: The round robin's spec of each of auto's candidates (``samplers.auto.CANDIDATES``): its name, or
-#: the sampler with the options that make it that candidate.
-SPECS = {name: name if not own else f"{sampler}:" + ",".join(f"{k}={v}" for k, v in own.items())
-         for name, (sampler, own) in ((n, auto_candidates.resolve(n)) for n in SAMPLERS)}
+SAMPLERS = BASELINES + ("slc", "slc-sphere")  # auto's candidates (``samplers.auto.CANDIDATES``), by name
 OUT = os.path.join("benchmarks", "results", "scene_zoo.json")
 
 
@@ -133,15 +130,12 @@ def main(argv=None):
     for scene, _ in todo:
         equal_time.check_scene(scene)
     fileio.check_writable(a.out)
-    specs = [equal_time.parse_spec(SPECS[s]) for s in SAMPLERS]
+    specs = [Spec(s, *auto_candidates.resolve(s)) for s in SAMPLERS]  # each result named by its candidate
     head = {"res": list(res), "seconds_per_sampler": a.seconds, "min_passes": a.passes, "auto_seconds": a.auto_seconds,
             "hide_emitters": True, "variant": mi.variant(), "threads": dr.thread_count(), "samplers": list(SAMPLERS)}
     rows = []
     for scene, depth in tqdm(todo, desc="scenes", unit="scene"):
         row = equal_time.measure_scene(scene, depth, specs, res, a.seconds, a.passes, 0, progress=False)
-        name = {v: k for k, v in SPECS.items()}
-        for r in row["results"]:
-            r["sampler"] = name[r["sampler"]]
         by = {r["sampler"]: r for r in row["results"]}
         row["results"].append(measure_auto(scene, depth, res, a.auto_seconds, by))
         row["summary"] = summarize(row)

@@ -159,10 +159,9 @@ class Job:
                 acc.interrupted = stop["stop"]
                 return acc, integ
             name = sampler_name
-            if acc.chosen:  # auto: the workers render its choice (a candidate may be a sampler with options,
-                name, own = samplers.auto.resolve(acc.chosen)  # which the given ones override, as in auto)
-                config = replace(config, options={**config.options,
-                                                  **{k: v for k, v in own.items() if config.options.get(k) is None}})
+            if acc.chosen:  # auto: the workers render its choice (a candidate may be a sampler with options)
+                name, options = samplers.auto.resolve(acc.chosen, config.options)
+                config = replace(config, options=options)
             spec = cluster.job_spec(Job, config, name, checkpoint.fingerprint(config, name, self.size))
             acc = self.cluster.render(spec, config.spp_per_pass, spp=spp, progress=progress, acc=acc,
                                       seconds=None if seconds is None else max(seconds - spent, 0.0), **kw)

@@ -35,11 +35,12 @@ CANDIDATES = {"uniform": (UniformSampler, {}), "power": (PowerSampler, {}), "bvh
               "slc": (SLCSampler, {}), "slc-sphere": (SLCSampler, {"range_shape": "sphere"})}
 
 
-def resolve(name):
-    """Candidate ``name`` as a sampler to build -> (registered sampler name, its options): how the
-    workers of a cluster render auto's choice."""
+def resolve(name, given=None):
+    """Candidate ``name`` as a sampler to build -> (registered sampler name, its options): the
+    candidate's own, overridden by the ``given`` ones that are set (not None). How auto builds its
+    candidates and how the workers of a cluster render auto's choice."""
     cls, own = CANDIDATES[name]
-    return cls.name, dict(own)
+    return cls.name, {**own, **{k: v for k, v in (given or {}).items() if v is not None}}
 
 
 DEFAULT_CANDIDATES = ",".join(CANDIDATES)
@@ -74,11 +75,11 @@ class AutoSampler(LightSampler):
         super().__init__(lights)
         self.candidates = {}
         for name in parse_candidates(candidates):
-            cls, variant = CANDIDATES[name]
             if candidates == DEFAULT_CANDIDATES and not self._measures(name, options):
                 continue
+            cls = CANDIDATES[name][0]
             own = {o.name for o in cls.OPTIONS}
-            kw = {**variant, **{k: v for k, v in options.items() if k in own}}
+            kw = {k: v for k, v in resolve(name, options)[1].items() if k in own}
             self.candidates[name] = cls(lights, scene=scene, **kw) if cls.TAKES_SCENE else cls(lights, **kw)
         self.inner, self.chosen, self.measured, self.pilot_seconds = None, None, {}, 0.0
         if len(self.candidates) == 1:  # nothing to measure
