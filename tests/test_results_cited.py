@@ -29,3 +29,13 @@ def test_every_cited_result_file_exists():
             if not os.path.exists(os.path.join(RESULTS, name)):
                 missing.append(f"{os.path.relpath(path, ROOT)}: {name}")
     assert not missing, f"cited results that do not exist: {missing}"
+
+
+def test_no_document_repeats_a_section():
+    """A heading appears once per document: an edit that pasted a document into itself (two Install
+    sections, two results tables with different figures) reads as a contradiction."""
+    repeated = []
+    for path, text in documents().items():
+        heads = [line for line in text.splitlines() if re.match(r"#{1,6} ", line)]
+        repeated += [f"{os.path.relpath(path, ROOT)}: {h}" for h in sorted(set(heads)) if heads.count(h) > 1]
+    assert not repeated, f"headings that appear twice: {repeated}"
