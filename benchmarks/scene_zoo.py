@@ -1,7 +1,7 @@
 """Every light sampler on the scene collection (``slc.scenes.zoo``): the table defaults are chosen on.
 
-Per scene, ``slc_equal_time.measure_scene`` measures uniform, power, bvh, slc and slc-sphere (slc with
-``--range-shape sphere``, auto's fifth candidate where some light is one-sided) round robin
+Per scene, ``slc_equal_time.measure_scene`` measures uniform, power, bvh, slc and slc-cosine (slc with
+``--range-shape cosine``, auto's fifth candidate where some light is one-sided) round robin
 (rmse@1s = sqrt(variance of one pass x seconds per pass), no reference needed: every sampler is
 unbiased). ``auto``'s pilot is then run as ``slc render --time T`` runs it (``render.choose`` with
 T = --auto-seconds): it measures the candidates, keeps some of their passes in the image (weights w_t
@@ -43,7 +43,7 @@ equal_time = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(equal_time)
 
 BASELINES = ("uniform", "power", "bvh")
-SAMPLERS = BASELINES + ("slc", "slc-sphere")  # auto's candidates (``samplers.auto.CANDIDATES``), by name
+SAMPLERS = BASELINES + ("slc", "slc-cosine")  # auto's candidates (``samplers.auto.CANDIDATES``), by name
 OUT = os.path.join("benchmarks", "results", "scene_zoo.json")
 
 

@@ -28,18 +28,18 @@ def test_choice_is_least_rmse_at_1s(job):
     assert auto.choose(measured) == "bvh"
     assert auto.stats()["chosen"] == "bvh" and auto.slots == auto.candidates["bvh"].slots
     assert [n for n, c in auto.candidates.items() if c is not None] == ["bvh"]  # the others let go
-    assert auto.stats()["candidates"] == ["uniform", "power", "bvh", "slc", "slc-sphere"]
+    assert auto.stats()["candidates"] == ["uniform", "power", "bvh", "slc", "slc-cosine"]
     assert np.isclose(auto.stats()["pilot"]["power"]["rmse_at_1s"], 0.3)
 
 
 def test_image_is_the_chosen_samplers_and_pilot_is_reported(job):
     acc, integ = job.render("auto", spp=3, progress=False)
     stats = integ.light_sampler.stats()
-    assert set(stats["pilot"]) == {"uniform", "power", "bvh", "slc", "slc-sphere"}
+    assert set(stats["pilot"]) == {"uniform", "power", "bvh", "slc", "slc-cosine"}
     assert all(m["passes"] == render.PILOT_PASSES and m["pixel_variance"] > 0 for m in stats["pilot"].values())
     best = min(stats["pilot"], key=lambda n: stats["pilot"][n]["rmse_at_1s"])
     assert stats["chosen"] == acc.chosen == best and acc.passes == 3
-    name, own = samplers.auto.resolve(best)  # a candidate may be a sampler with options (slc-sphere)
+    name, own = samplers.auto.resolve(best)  # a candidate may be a sampler with options (slc-cosine)
     alone = render.render_passes(job.scene, job.integrator(name, **own), job.config.seed, range(3))
     assert np.array_equal(acc.total, alone.total)
 
@@ -90,23 +90,25 @@ def test_candidates_option(job):
         Job(JobConfig("tiny", res=(8, 8), options={"candidates": "exhaustive"})).integrator("auto")
 
 
-def test_slc_with_the_spheres_ranges_is_measured_where_it_differs(job):
-    """slc-sphere (slc with --range-shape sphere) is a default candidate only where it renders otherwise
-    than slc: some one-sided light whose range holds its emission cosine, and no --range-shape given."""
+def test_slc_with_the_cosine_in_its_ranges_is_measured_where_it_differs(job):
+    """slc-cosine (slc with --range-shape cosine) is a default candidate only where it renders otherwise
+    than slc: some live one-sided light, ranges in use, and no --range-shape given."""
     auto = samplers.make("auto", job.lights, scene=job.scene)
-    assert list(auto.candidates) == ["uniform", "power", "bvh", "slc", "slc-sphere"]
-    assert auto.candidates["slc"].cosine and not auto.candidates["slc-sphere"].cosine
-    assert auto.candidates["slc-sphere"].stats()["range_shape"] == "sphere"
+    assert list(auto.candidates) == ["uniform", "power", "bvh", "slc", "slc-cosine"]
+    assert auto.candidates["slc-cosine"].cosine and not auto.candidates["slc"].cosine
+    assert auto.candidates["slc"].one_sided and auto.candidates["slc"].stats()["range_shape"] == "sphere"
+    assert auto.candidates["slc-cosine"].stats()["range_shape"] == "cosine"
     for given in ("cosine", "sphere"):
-        assert "slc-sphere" not in samplers.make("auto", job.lights, scene=job.scene, range_shape=given).candidates
+        assert "slc-cosine" not in samplers.make("auto", job.lights, scene=job.scene, range_shape=given).candidates
     spots = Job(JobConfig("zoo-garage-0", res=(16, 9), max_depth=2))  # spot and point lights: no cosine
     assert list(samplers.make("auto", spots.lights, scene=spots.scene).candidates) == ["uniform", "power", "bvh", "slc"]
     dark = Job(JobConfig("zoo-dark-0", res=(16, 9), max_depth=2))  # two triangles, both connected: no ranges
-    assert not samplers.make("slc", dark.lights, scene=dark.scene).cosine
-    assert "slc-sphere" not in samplers.make("auto", dark.lights, scene=dark.scene).candidates
-    named = samplers.make("auto", spots.lights, scene=spots.scene, candidates="bvh,slc-sphere")
-    assert list(named.candidates) == ["bvh", "slc-sphere"]  # named: measured even where it equals slc
-    assert samplers.auto.resolve("slc-sphere") == ("slc", {"range_shape": "sphere"})
+    assert not samplers.make("slc", dark.lights, scene=dark.scene, range_shape="cosine").cosine
+    assert "slc-cosine" not in samplers.make("auto", dark.lights, scene=dark.scene).candidates
+    named = samplers.make("auto", spots.lights, scene=spots.scene, candidates="bvh,slc-cosine")
+    assert list(named.candidates) == ["bvh", "slc-cosine"]  # named: measured even where it equals slc
+    assert samplers.auto.resolve("slc-cosine") == ("slc", {"range_shape": "cosine"})
+    assert samplers.auto.resolve("slc-cosine", {"range_shape": "sphere", "k": None}) == ("slc", {"range_shape": "sphere"})
     assert samplers.auto.resolve("bvh") == ("bvh", {})
 
 
@@ -128,7 +130,7 @@ def test_plain_mitsuba_render_runs_the_pilot_first(job):
     integ = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": "auto", "hide_emitters": True})
     img = np.array(mi.render(job.scene, integrator=integ, spp=2, seed=5))
     name, own = samplers.auto.resolve(integ.light_sampler.chosen)
-    assert set(integ.light_sampler.measured) == {"uniform", "power", "bvh", "slc", "slc-sphere"}
+    assert set(integ.light_sampler.measured) == {"uniform", "power", "bvh", "slc", "slc-cosine"}
     alone = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": name, "hide_emitters": True, **own})
     assert np.array_equal(img, np.array(mi.render(job.scene, integrator=alone, spp=2, seed=5)))
 

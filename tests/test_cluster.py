@@ -198,19 +198,19 @@ def test_scene_files_render_as_in_one_process(tmp_path, make, two_workers):
 
 
 def test_workers_render_autos_choice_with_its_options():
-    """auto's choice may be a sampler with options (slc-sphere: slc with the sphere's ranges): the
-    workers render exactly that sampler's passes, with the options given overriding the candidate's
-    (as auto's own candidate does)."""
+    """auto's choice may be a sampler with options (slc-cosine: slc with the emission cosine in its
+    ranges): the workers render exactly that sampler's passes, with the options given overriding the
+    candidate's (as auto's own candidate does)."""
     def config(**options):
         return session.JobConfig("tiny", res=(8, 8), max_depth=2, seed=3, options=options)
 
     with cluster.Cluster(workers=1) as c:
-        acc, _ = session.Job(config(candidates="slc-sphere"), cluster=c).render("auto", spp=4, progress=False)
-        given, _ = session.Job(config(candidates="slc-sphere", range_shape="cosine"), cluster=c).render(
+        acc, _ = session.Job(config(candidates="slc-cosine"), cluster=c).render("auto", spp=4, progress=False)
+        given, _ = session.Job(config(candidates="slc-cosine", range_shape="sphere"), cluster=c).render(
             "auto", spp=4, progress=False)
-    assert acc.chosen == given.chosen == "slc-sphere"
-    sphere, _ = session.Job(config(range_shape="sphere")).render("slc", spp=4, progress=False)
-    cosine, _ = session.Job(config()).render("slc", spp=4, progress=False)
-    np.testing.assert_allclose(acc.total, sphere.total, rtol=1e-12, atol=0)
-    np.testing.assert_allclose(given.total, cosine.total, rtol=1e-12, atol=0)
+    assert acc.chosen == given.chosen == "slc-cosine"
+    cosine, _ = session.Job(config(range_shape="cosine")).render("slc", spp=4, progress=False)
+    sphere, _ = session.Job(config()).render("slc", spp=4, progress=False)
+    np.testing.assert_allclose(acc.total, cosine.total, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(given.total, sphere.total, rtol=1e-12, atol=0)
     assert not np.allclose(sphere.total, cosine.total)  # the two shapes render differently here

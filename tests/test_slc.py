@@ -46,8 +46,8 @@ def exhaustive(tiny):
 CASES = {
     "naive": {"culling": "naive", "k": 4, "xi": "independent"},
     "tree": {"culling": "tree", "k": 4, "xi": "independent"},
-    "sphere_tree": {"culling": "tree", "k": 4, "xi": "independent", "range_shape": "sphere"},
-    "sphere_naive": {"culling": "naive", "k": 2, "xi": "rqmc", "sets": 4, "range_shape": "sphere"},
+    "cosine_tree": {"culling": "tree", "k": 4, "xi": "independent", "range_shape": "cosine"},
+    "cosine_naive": {"culling": "naive", "k": 2, "xi": "rqmc", "sets": 4, "range_shape": "cosine"},
     "reservoir_k1": {"k": 1, "xi": "independent"},
     "reservoir_k2": {"k": 2, "xi": "independent"},
     "weighted": {"reservoir": "weighted", "xi": "independent"},
@@ -218,7 +218,7 @@ def test_survival_probability(tiny):
     s = n . (x - c) + R + mu for the box's one-sided ceiling lights (their emission cosine bound):
     check against numpy; the per-point modes keep the sphere's p = min(1, r_t^2 / d^2)."""
     scene, lights = tiny
-    ls = samplers.make("slc", lights, tolerance=0.05)
+    ls = samplers.make("slc", lights, tolerance=0.05, range_shape="cosine")
     rng = np.random.default_rng(6)
     x = rng.uniform([0, 0, 0], [1, 1.3, 1], (2000, 3))  # some above the ceiling lights: behind them
     idx = rng.integers(0, lights.num_lights, 2000)

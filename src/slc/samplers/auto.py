@@ -28,11 +28,11 @@ from slc.samplers.slc import SLCSampler
 from slc.samplers.uniform import UniformSampler
 
 #: The samplers ``auto`` chooses among (``--candidates``): name -> (sampler class, the options that make
-#: it this candidate), each with its defaults for the rest but the options given. ``slc-sphere`` is slc
-#: with the sphere's ranges (the paper's): the emission cosine in the ranges wins on the median scene
-#: but loses where one-sided lights face every way (string lights: docs/slc.md), so auto measures both.
+#: it this candidate), each with its defaults for the rest but the options given. ``slc-cosine`` is slc
+#: with the emission cosine in its ranges: it wins on façades of windows and loses where one-sided lights
+#: face every way (string lights), and the two tie on the median scene (docs/slc.md), so auto measures both.
 CANDIDATES = {"uniform": (UniformSampler, {}), "power": (PowerSampler, {}), "bvh": (BVHSampler, {}),
-              "slc": (SLCSampler, {}), "slc-sphere": (SLCSampler, {"range_shape": "sphere"})}
+              "slc": (SLCSampler, {}), "slc-cosine": (SLCSampler, {"range_shape": "cosine"})}
 
 
 def resolve(name, given=None):
@@ -66,8 +66,8 @@ class AutoSampler(LightSampler):
     name = "auto"
     OPTIONS = SLCSampler.OPTIONS + BVHSampler.OPTIONS + (
         Option("candidates", candidate_names, DEFAULT_CANDIDATES,
-               "the samplers whose pilot passes auto measures (comma-separated; slc-sphere: slc with "
-               "--range-shape sphere, measured by default only where that renders otherwise than slc)"),)
+               "the samplers whose pilot passes auto measures (comma-separated; slc-cosine: slc with "
+               "--range-shape cosine, measured by default only where that renders otherwise than slc)"),)
     TAKES_SCENE = True
     chooses = True
 
@@ -90,12 +90,12 @@ class AutoSampler(LightSampler):
             self.decide("uniform")
 
     def _measures(self, name, options):
-        """Whether the default candidates measure ``name`` here: slc-sphere only where it renders
-        otherwise than slc, i.e. where no ``--range-shape`` was given (it would hold for both) and some
-        light's range holds its emission cosine (``SLCSampler.cosine``)."""
-        if name != "slc-sphere":
+        """Whether the default candidates measure ``name`` here: slc-cosine only where it renders
+        otherwise than slc, i.e. where no ``--range-shape`` was given (it would hold for both) and the
+        shapes differ (``SLCSampler.one_sided``: a live one-sided light, ranges in use)."""
+        if name != "slc-cosine":
             return True
-        return "range_shape" not in options and self.candidates["slc"].cosine
+        return "range_shape" not in options and self.candidates["slc"].one_sided
 
     def use(self, name):
         """Render the next passes with candidate ``name`` (the pilot's turn, or the choice)."""

@@ -1,8 +1,9 @@
 """Stochastic light culling (Tokuyoshi & Harada 2016) as a light sampler for path tracing.
 
 Light i *survives* at x with probability p_i(x) = min(1, r_t,i^2 c_i(x) / d_i^2), d_i = max(|x - c_i| -
-R_i, 0), c_i(x) = min(1, max(n_i . (x - c_i) + R_i, 0) / d_i) the bound on a one-sided light's
-emission cosine towards x (1 for any other light and in the per-point modes; ``sphere_tree.in_cone``);
+R_i, 0), c_i(x) = 1, or with ``range_shape='cosine'`` min(1, max(n_i . (x - c_i) + R_i, 0) / d_i), the
+bound on a one-sided light's emission cosine towards x (1 for any other light and in the per-point modes;
+``sphere_tree.in_cone``); a one-sided light that faces away from x never survives (an exact zero);
 survivors S are offered to a reservoir, and the next-event estimate is
 
     sum_{j kept}  c_j / p_j(x) * w_L f(x, y_j) L G / q(y_j),
@@ -79,10 +80,13 @@ AUTO_TARGET = 6.0
 PILOT_POINTS, FALLBACK_TOLERANCE = 512, 1.0
 #: Targets of the choice among survivors (module docstring).
 TARGETS = ("distance", "cone")
-#: A one-sided light's survival region (``range_shape``): its range times the square root of its emission
-#: cosine bound (``cosine``, ``sphere_tree.in_cone``) or the sphere of its range, only the lights behind
-#: the point culled (``sphere``, the paper's); docs/slc.md "The emission cosine in the ranges".
-RANGE_SHAPES = ("cosine", "sphere")
+#: A one-sided light's survival region (``range_shape``): the sphere of its range, only the lights behind
+#: the point culled (``sphere``, the paper's), or its range times the square root of its emission cosine
+#: bound (``cosine``, ``sphere_tree.in_cone``). On the scene zoo the two tie on the median scene and the
+#: sphere's worst scene is 1.02x the light BVH's rmse@1s where the cosine's is 1.24x (string lights),
+#: docs/slc.md "The emission cosine in the ranges"; ``auto`` measures both.
+RANGE_SHAPES = ("sphere", "cosine")
+DEFAULT_RANGE_SHAPE = "sphere"
 #: How a path vertex scales the ranges (``range_scale``: ``throughput`` or ``none``; docs/slc.md).
 RANGE_SCALES = ("throughput", "none")
 DEFAULT_RANGE_SCALE = "throughput"
@@ -174,11 +178,12 @@ OPTIONS = (
            "the pixel at every bounce (camera first hits keep their ranges; later vertices keep fewer lights and "
            "walk fewer nodes; not with no more lights than --target-survivors); none: every vertex uses the ranges "
            "of a first hit", RANGE_SCALES),
-    Option("range_shape", str, "cosine",
-           "where a one-sided (triangle) light survives, independent and rqmc: cosine: within its random range "
-           "times the square root of the bound on its emission cosine towards the point, so that lights seen "
-           "edge-on survive less often (the auto tolerance counts survivors the same way); sphere: within the "
-           "sphere of its range, only lights behind the point culled (the paper's)", RANGE_SHAPES),
+    Option("range_shape", str, DEFAULT_RANGE_SHAPE,
+           "where a one-sided (triangle) light survives, independent and rqmc: sphere: within the sphere of its "
+           "range, only lights behind the point culled (the paper's); cosine: within its random range times the "
+           "square root of the bound on its emission cosine towards the point, so that lights seen edge-on survive "
+           "less often (the auto tolerance counts survivors the same way; better on facades of windows, worse on "
+           "string lights: docs/slc.md)", RANGE_SHAPES),
     Option("shadow_rays", str, "all",
            "shadow rays per draw: all (one per kept light) or one (to one kept light, picked in proportion to its "
            "unshadowed contribution and weighted by their sum over its own: resampled importance sampling)",
@@ -196,7 +201,7 @@ class SLCSampler(LightSampler):
     def __init__(self, lights, k=DEFAULT_K, tolerance=DEFAULT_TOLERANCE, exposure=1.0,
                  culling="tree", reservoir="uniform", xi=DEFAULT_XI, scene=None, target_survivors=AUTO_TARGET,
                  target="distance", pilot=None, calibrated=None, sets="auto", light_samples=1, shadow_rays="all",
-                 range_scale=DEFAULT_RANGE_SCALE, range_shape="cosine", set_lanes=SET_LANES):
+                 range_scale=DEFAULT_RANGE_SCALE, range_shape=DEFAULT_RANGE_SHAPE, set_lanes=SET_LANES):
         super().__init__(lights, light_samples)
         if k <= 0:
             raise ValueError(f"k must be a positive integer, got {k}")
@@ -238,13 +243,13 @@ class SLCSampler(LightSampler):
         if tolerance == "auto":
             pilot = pilot_points(scene) if pilot is None and scene is not None else pilot
             self.pilot_size = 0 if pilot is None else len(pilot)
-        # Shared-xi modes skip lights that face away from x (an exact zero: sphere_tree) and scale each
-        # one-sided light's range by its emission cosine (``sphere_tree.in_cone``).
+        # Shared-xi modes skip lights that face away from x (an exact zero: sphere_tree) and, with the
+        # cosine shape, scale each one-sided light's range by its emission cosine (``sphere_tree.in_cone``).
         bounds = None if xi in PER_POINT else light_bounds(lights)
-        #: Whether some light's range holds its emission cosine: ``range_shape`` cosine, a live one-sided
-        #: light, and ranges in use (not every light connected).
-        self.cosine = (bounds is not None and range_shape == "cosine" and not self.every
-                       and bool(np.any(bounds.theta_o[self.np_live] < np.pi)))
+        #: Whether the two range shapes render differently here: a live one-sided light, and ranges in
+        #: use (shared xi, not every light connected); and whether the ranges hold the emission cosine.
+        self.one_sided = bounds is not None and not self.every and bool(np.any(bounds.theta_o[self.np_live] < np.pi))
+        self.cosine = self.one_sided and range_shape == "cosine"
         # ``calibrated``: calibrated_ranges' result for these options and pilot, when the caller has it.
         self.tolerance, self.np_rt = calibrated or calibrated_ranges(lights, tolerance, exposure, pilot,
                                                                      target_survivors,
