@@ -148,8 +148,9 @@ def test_weighted_target_zero_for_a_contributing_light_fails(tiny, exhaustive, m
 
 
 def test_cone_target_culls_only_lights_that_cannot_reach(tiny):
-    """Both targets are 0 behind a one-sided triangle (where it cannot emit; for ``distance`` its
-    survival probability is 0 there) and > 0 in front of it."""
+    """Both targets are 0 behind a one-sided triangle (where it cannot emit; for ``distance`` with the
+    cosine in the ranges its survival probability is 0 there) and > 0 in front of it. (With the sphere's
+    ranges p is that of the sphere, and the leaf test culls a light that faces away.)"""
     scene, lights = tiny
     j = int(np.argmax(lights.np_area))
     c, nrm, R = lights.np_center[j], lights.np_normal[j], lights.np_radius[j]
@@ -163,7 +164,7 @@ def test_cone_target_culls_only_lights_that_cannot_reach(tiny):
     xp = mi.Point3f(*(mi.Float(x[:, i].astype(np.float32)) for i in range(3)))
     dist = mi.Float(np.linalg.norm(x - c, axis=1).astype(np.float32))
     idx, n = mi.UInt32(np.full(len(x), j, np.uint32)), mi.Normal3f(0, 1, 0)
-    w = {t: np.array(samplers.make("slc", lights, tolerance=0.05, reservoir="weighted", target=t)
+    w = {t: np.array(samplers.make("slc", lights, tolerance=0.05, reservoir="weighted", target=t, range_shape="cosine")
                      ._target(xp, n, idx, dist, mi.Bool(True))) for t in ("cone", "distance")}
     for t in ("cone", "distance"):
         assert np.all(w[t][front > 0] > 0) and np.all(w[t][front < 0] == 0), t
@@ -447,15 +448,16 @@ def test_mass_is_independent_of_the_lights_own_survival(tiny):
 
 def test_node_orientation_test_is_kept_where_it_removes_nodes():
     """The sampler keeps the tree's node test of one normal on an alley of blade signs, where its
-    pilot walk visits about half the nodes, and not in an office of ceiling panels, where it visits
-    as many (``SLCSampler._choose_facing``)."""
+    pilot walk visits about half the nodes with the cosine in the ranges (0.7 of them with the sphere's,
+    whose nodes are culled only where every light below faces away), and not in an office of ceiling
+    panels, where it visits as many (``SLCSampler._choose_facing``)."""
     for name, keep in (("zoo-signs-0", True), ("zoo-office-0", False)):
         scene = scenes.load(name, res=(64, 36))
-        ls = slc_sampler.SLCSampler(LightSet(scene), scene=scene)
-        stats = ls.stats()
-        assert stats["facing_nodes"] > 0 and stats["facing_test"] is keep, name
-        ratio = stats["facing_visits_with"] / stats["facing_visits_without"]
-        assert (ratio <= 0.75) is keep and (ratio < 0.6 if keep else ratio > 0.95), (name, ratio)
+        for shape, most in (("cosine", 0.6), ("sphere", slc_sampler.FACING_KEEP)):
+            stats = slc_sampler.SLCSampler(LightSet(scene), scene=scene, range_shape=shape).stats()
+            assert stats["facing_nodes"] > 0 and stats["facing_test"] is keep, (name, shape)
+            ratio = stats["facing_visits_with"] / stats["facing_visits_without"]
+            assert (ratio <= slc_sampler.FACING_KEEP) is keep and (ratio < most if keep else ratio > 0.95), (name, shape, ratio)
 
 
 @pytest.mark.parametrize("lanes", [1, 8])
