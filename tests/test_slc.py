@@ -352,8 +352,9 @@ def test_auto_tolerance_from_the_camera_is_reported(tiny):
     assert samplers.make("slc", lights).stats()["tolerance"] == slc_sampler.FALLBACK_TOLERANCE
 
 
-@pytest.mark.parametrize("opts", [{}, {"sets": 4}, {"target": "cone"}, {"sets": 4, "scaled": True}, {"xi": "rqmc"}],
-                         ids=["one_set", "sets", "cone", "sets_scaled", "rqmc"])
+@pytest.mark.parametrize("opts", [{}, {"sets": 4}, {"target": "cone"}, {"sets": 4, "scaled": True}, {"xi": "rqmc"},
+                                  {"xi": "rqmc", "sets": 4, "range_shape": "cosine"}],
+                         ids=["one_set", "sets", "cone", "sets_scaled", "rqmc", "cosine"])
 def test_mass_counts_are_the_walks_survivors(tiny, opts):
     """The MIS mass reads two counts of the draw at x, |S| and the survivors of half 1: the tree's walk
     and brute force (``culling='naive'``, the same ranges) count the same, point by point, with the

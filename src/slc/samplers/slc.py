@@ -96,8 +96,8 @@ DEFAULT_RANGE_SCALE = "throughput"
 APART_LIGHTS, APART_MIN_Q, APART_SLOTS = 8, 2.0, 32
 #: The tree's nodes of one normal test it (``sphere_tree``) where a walk at the first hits of up to
 #: FACING_POINTS pilot points visits at most FACING_KEEP of the nodes it visits without the test: a
-#: node's test costs more, so fewer nodes must pay for it (on the zoo's alleys of blade signs a walk
-#: visited 0.53x the nodes and a pass took 0.8x the time, on façades 0.87x and 1.02-1.05x).
+#: node's test costs more, so fewer nodes must pay for it (with the cosine's ranges, on the zoo's alleys of
+#: blade signs a walk visited 0.53x the nodes and a pass took 0.8x the time, on façades 0.87x and 1.02-1.05x).
 FACING_KEEP, FACING_POINTS = 0.75, 1024
 #: Consecutive lanes that use one xi set at a draw (``set_lanes``, ``pick_copy``): 1, a set per pixel
 #: sample. 8, a packet of Dr.Jit's LLVM backend on AVX2, walks the same nodes in every lane of a packet
