@@ -1,7 +1,8 @@
 """Every light sampler on the scene collection (``slc.scenes.zoo``): the table defaults are chosen on.
 
-Per scene, ``slc_equal_time.measure_scene`` measures uniform, power, bvh, slc and slc-cosine (slc with
-``--range-shape cosine``, auto's fifth candidate where some light is one-sided) round robin
+Per scene, ``slc_equal_time.measure_scene`` measures auto's candidates round robin: uniform, power,
+bvh, bvh-k (the light BVH with as many light samples per vertex as slc's k), slc and slc-cosine (slc
+with ``--range-shape cosine``, measured by auto where some light is one-sided)
 (rmse@1s = sqrt(variance of one pass x seconds per pass), no reference needed: every sampler is
 unbiased). ``auto``'s pilot is then run as ``slc render --time T`` runs it (``render.choose`` with
 T = --auto-seconds): it measures the candidates, keeps some of their passes in the image (weights w_t
@@ -14,7 +15,7 @@ W = sum w_t, M = (T - P) / t_chosen the passes of the choice in the time the pil
 candidates of (its pilot passes x its median pass time): the pilot's whole time, without the kernel
 compilation that the round robin's warm-up passes leave out of the other samplers' figures too. Its
 rmse@1s is sqrt(Var T); with no pilot pass in the image that is rmse@1s(chosen) / sqrt(1 - P / T).
-Per scene every sampler's ratio to the best of uniform / power / bvh is printed, then the median and
+Per scene every sampler's ratio to the best of uniform / power / bvh / bvh-k is printed, then the median and
 the worst case over scenes.
 
     python benchmarks/scene_zoo.py                      # 2 seeds of every kind -> benchmarks/results/scene_zoo.json
@@ -42,7 +43,7 @@ _spec = importlib.util.spec_from_file_location("slc_equal_time", os.path.join(_h
 equal_time = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(equal_time)
 
-BASELINES = ("uniform", "power", "bvh")
+BASELINES = ("uniform", "power", "bvh", "bvh-k")
 SAMPLERS = BASELINES + ("slc", "slc-cosine")  # auto's candidates (``samplers.auto.CANDIDATES``), by name
 OUT = os.path.join("benchmarks", "results", "scene_zoo.json")
 
@@ -72,7 +73,7 @@ def measure_auto(scene: str, depth: int, res: tuple, seconds: float, rows: dict)
 
 
 def summarize(row: dict) -> dict:
-    """Each sampler's rmse@1s over the best baseline's and over the best of all four, for one scene."""
+    """Each sampler's rmse@1s over the best baseline's and over the best of all, for one scene."""
     r = {x["sampler"]: x["rmse_at_1s"] for x in row["results"]}
     best_base = min(r[b] for b in BASELINES)
     best_all = min(r[s] for s in SAMPLERS)

@@ -28,14 +28,14 @@ def test_choice_is_least_rmse_at_1s(job):
     assert auto.choose(measured) == "bvh"
     assert auto.stats()["chosen"] == "bvh" and auto.slots == auto.candidates["bvh"].slots
     assert [n for n, c in auto.candidates.items() if c is not None] == ["bvh"]  # the others let go
-    assert auto.stats()["candidates"] == ["uniform", "power", "bvh", "slc", "slc-cosine"]
+    assert auto.stats()["candidates"] == ["uniform", "power", "bvh", "bvh-k", "slc", "slc-cosine"]
     assert np.isclose(auto.stats()["pilot"]["power"]["rmse_at_1s"], 0.3)
 
 
 def test_image_is_the_chosen_samplers_and_pilot_is_reported(job):
     acc, integ = job.render("auto", spp=3, progress=False)
     stats = integ.light_sampler.stats()
-    assert set(stats["pilot"]) == {"uniform", "power", "bvh", "slc", "slc-cosine"}
+    assert set(stats["pilot"]) == {"uniform", "power", "bvh", "bvh-k", "slc", "slc-cosine"}
     assert all(m["passes"] == render.PILOT_PASSES and m["pixel_variance"] > 0 for m in stats["pilot"].values())
     best = min(stats["pilot"], key=lambda n: stats["pilot"][n]["rmse_at_1s"])
     assert stats["chosen"] == acc.chosen == best and acc.passes == 3
@@ -94,14 +94,14 @@ def test_slc_with_the_cosine_in_its_ranges_is_measured_where_it_differs(job):
     """slc-cosine (slc with --range-shape cosine) is a default candidate only where it renders otherwise
     than slc: some live one-sided light, ranges in use, and no --range-shape given."""
     auto = samplers.make("auto", job.lights, scene=job.scene)
-    assert list(auto.candidates) == ["uniform", "power", "bvh", "slc", "slc-cosine"]
+    assert list(auto.candidates) == ["uniform", "power", "bvh", "bvh-k", "slc", "slc-cosine"]
     assert auto.candidates["slc-cosine"].cosine and not auto.candidates["slc"].cosine
     assert auto.candidates["slc"].one_sided and auto.candidates["slc"].stats()["range_shape"] == "sphere"
     assert auto.candidates["slc-cosine"].stats()["range_shape"] == "cosine"
     for given in ("cosine", "sphere"):
         assert "slc-cosine" not in samplers.make("auto", job.lights, scene=job.scene, range_shape=given).candidates
     spots = Job(JobConfig("zoo-garage-0", res=(16, 9), max_depth=2))  # spot and point lights: no cosine
-    assert list(samplers.make("auto", spots.lights, scene=spots.scene).candidates) == ["uniform", "power", "bvh", "slc"]
+    assert list(samplers.make("auto", spots.lights, scene=spots.scene).candidates) == ["uniform", "power", "bvh", "bvh-k", "slc"]
     dark = Job(JobConfig("zoo-dark-0", res=(16, 9), max_depth=2))  # two triangles, both connected: no ranges
     assert not samplers.make("slc", dark.lights, scene=dark.scene, range_shape="cosine").cosine
     assert "slc-cosine" not in samplers.make("auto", dark.lights, scene=dark.scene).candidates
@@ -110,6 +110,21 @@ def test_slc_with_the_cosine_in_its_ranges_is_measured_where_it_differs(job):
     assert samplers.auto.resolve("slc-cosine") == ("slc", {"range_shape": "cosine"})
     assert samplers.auto.resolve("slc-cosine", {"range_shape": "sphere", "k": None}) == ("slc", {"range_shape": "sphere"})
     assert samplers.auto.resolve("bvh") == ("bvh", {})
+
+
+def test_bvh_with_as_many_light_samples_as_slc_keeps_lights(job):
+    """bvh-k is the light BVH with slc's k light samples per vertex (a given --k too), measured by
+    default unless --light-samples is given (it would hold for both BVHs) or k is 1 (it is bvh)."""
+    auto = samplers.make("auto", job.lights, scene=job.scene)
+    k = auto.candidates["slc"].res.k
+    assert k > 1 and auto.candidates["bvh-k"].light_samples == k and auto.candidates["bvh"].light_samples == 1
+    assert samplers.make("auto", job.lights, scene=job.scene, k=3).candidates["bvh-k"].light_samples == 3
+    for given in ({"light_samples": 2}, {"k": 1}):
+        assert "bvh-k" not in samplers.make("auto", job.lights, scene=job.scene, **given).candidates
+    assert samplers.make("auto", job.lights, scene=job.scene, candidates="bvh-k", k=1).candidates["bvh-k"].light_samples == 1
+    assert samplers.auto.resolve("bvh-k") == ("bvh", {"light_samples": k})
+    assert samplers.auto.resolve("bvh-k", {"k": 4, "light_samples": None}) == ("bvh", {"light_samples": 4, "k": 4})
+    assert samplers.auto.resolve("bvh-k", {"k": 4, "light_samples": 2}) == ("bvh", {"light_samples": 2, "k": 4})
 
 
 def test_one_light_takes_uniform_without_a_pilot():
@@ -130,7 +145,7 @@ def test_plain_mitsuba_render_runs_the_pilot_first(job):
     integ = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": "auto", "hide_emitters": True})
     img = np.array(mi.render(job.scene, integrator=integ, spp=2, seed=5))
     name, own = samplers.auto.resolve(integ.light_sampler.chosen)
-    assert set(integ.light_sampler.measured) == {"uniform", "power", "bvh", "slc", "slc-cosine"}
+    assert set(integ.light_sampler.measured) == {"uniform", "power", "bvh", "bvh-k", "slc", "slc-cosine"}
     alone = mi.load_dict({"type": "slc_path", "max_depth": 3, "light_sampler": name, "hide_emitters": True, **own})
     assert np.array_equal(img, np.array(mi.render(job.scene, integrator=alone, spp=2, seed=5)))
 

@@ -199,8 +199,9 @@ def test_scene_files_render_as_in_one_process(tmp_path, make, two_workers):
 
 def test_workers_render_autos_choice_with_its_options():
     """auto's choice may be a sampler with options (slc-cosine: slc with the emission cosine in its
-    ranges): the workers render exactly that sampler's passes, with the options given overriding the
-    candidate's (as auto's own candidate does)."""
+    ranges; bvh-k: the BVH with slc's k light samples): the workers render exactly that sampler's
+    passes, with the options given overriding (or, for bvh-k's light samples, setting) the candidate's,
+    as auto's own candidate does."""
     def config(**options):
         return session.JobConfig("tiny", res=(8, 8), max_depth=2, seed=3, options=options)
 
@@ -208,7 +209,10 @@ def test_workers_render_autos_choice_with_its_options():
         acc, _ = session.Job(config(candidates="slc-cosine"), cluster=c).render("auto", spp=4, progress=False)
         given, _ = session.Job(config(candidates="slc-cosine", range_shape="sphere"), cluster=c).render(
             "auto", spp=4, progress=False)
-    assert acc.chosen == given.chosen == "slc-cosine"
+        bvh_k, _ = session.Job(config(candidates="bvh-k", k=3), cluster=c).render("auto", spp=4, progress=False)
+    assert acc.chosen == given.chosen == "slc-cosine" and bvh_k.chosen == "bvh-k"
+    three, _ = session.Job(config(light_samples=3)).render("bvh", spp=4, progress=False)
+    np.testing.assert_allclose(bvh_k.total, three.total, rtol=1e-12, atol=0)
     cosine, _ = session.Job(config(range_shape="cosine")).render("slc", spp=4, progress=False)
     sphere, _ = session.Job(config()).render("slc", spp=4, progress=False)
     np.testing.assert_allclose(acc.total, cosine.total, rtol=1e-12, atol=0)

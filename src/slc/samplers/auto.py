@@ -24,23 +24,33 @@ from slc import metrics
 from slc.samplers.base import LightSampler, Option
 from slc.samplers.bvh import BVHSampler
 from slc.samplers.power import PowerSampler
-from slc.samplers.slc import SLCSampler
+from slc.samplers.slc import DEFAULT_K, SLCSampler
 from slc.samplers.uniform import UniformSampler
 
 #: The samplers ``auto`` chooses among (``--candidates``): name -> (sampler class, the options that make
-#: it this candidate), each with its defaults for the rest but the options given. ``slc-cosine`` is slc
+#: it this candidate), each with its defaults for the rest but the options given. ``bvh-k`` is the light
+#: BVH with as many light samples per vertex as slc keeps lights (its k): the same number of shadow rays
+#: per vertex, which on most zoo scenes beats the BVH's one (docs/zoo.md). ``slc-cosine`` is slc
 #: with the emission cosine in its ranges: it wins on façades of windows and loses where one-sided lights
 #: face every way (string lights), and the two tie on the median scene (docs/slc.md), so auto measures both.
 CANDIDATES = {"uniform": (UniformSampler, {}), "power": (PowerSampler, {}), "bvh": (BVHSampler, {}),
+              "bvh-k": (BVHSampler, {"light_samples": DEFAULT_K}),
               "slc": (SLCSampler, {}), "slc-cosine": (SLCSampler, {"range_shape": "cosine"})}
+
+#: Options of a candidate that take the value of another option where that one is given: bvh-k's
+#: light samples follow slc's ``--k``.
+FOLLOWS = {"bvh-k": {"light_samples": "k"}}
 
 
 def resolve(name, given=None):
     """Candidate ``name`` as a sampler to build -> (registered sampler name, its options): the
-    candidate's own, overridden by the ``given`` ones that are set (not None). How auto builds its
-    candidates and how the workers of a cluster render auto's choice."""
+    candidate's own (``FOLLOWS`` the given options they follow), overridden by the ``given`` ones that
+    are set (not None). How auto builds its candidates and how the workers of a cluster render auto's
+    choice."""
     cls, own = CANDIDATES[name]
-    return cls.name, {**own, **{k: v for k, v in (given or {}).items() if v is not None}}
+    given = {k: v for k, v in (given or {}).items() if v is not None}
+    own = {**own, **{o: given[f] for o, f in FOLLOWS.get(name, {}).items() if f in given}}
+    return cls.name, {**own, **given}
 
 
 DEFAULT_CANDIDATES = ",".join(CANDIDATES)
@@ -66,7 +76,8 @@ class AutoSampler(LightSampler):
     name = "auto"
     OPTIONS = SLCSampler.OPTIONS + BVHSampler.OPTIONS + (
         Option("candidates", candidate_names, DEFAULT_CANDIDATES,
-               "the samplers whose pilot passes auto measures (comma-separated; slc-cosine: slc with "
+               "the samplers whose pilot passes auto measures (comma-separated; bvh-k: bvh with --light-samples "
+               "equal to slc's --k, measured by default unless --light-samples is given; slc-cosine: slc with "
                "--range-shape cosine, measured by default only where that renders otherwise than slc)"),)
     TAKES_SCENE = True
     chooses = True
@@ -90,12 +101,15 @@ class AutoSampler(LightSampler):
             self.decide("uniform")
 
     def _measures(self, name, options):
-        """Whether the default candidates measure ``name`` here: slc-cosine only where it renders
-        otherwise than slc, i.e. where no ``--range-shape`` was given (it would hold for both) and the
-        shapes differ (``SLCSampler.one_sided``: a live one-sided light, ranges in use)."""
-        if name != "slc-cosine":
-            return True
-        return "range_shape" not in options and self.candidates["slc"].one_sided
+        """Whether the default candidates measure ``name`` here: bvh-k only where no
+        ``--light-samples`` was given (it would hold for both BVHs) and it draws more than one; slc-cosine
+        only where it renders otherwise than slc, i.e. where no ``--range-shape`` was given (it would hold
+        for both) and the shapes differ (``SLCSampler.one_sided``: a live one-sided light, ranges in use)."""
+        if name == "bvh-k":
+            return options.get("light_samples") is None and resolve(name, options)[1]["light_samples"] > 1
+        if name == "slc-cosine":
+            return options.get("range_shape") is None and self.candidates["slc"].one_sided
+        return True
 
     def use(self, name):
         """Render the next passes with candidate ``name`` (the pilot's turn, or the choice)."""
