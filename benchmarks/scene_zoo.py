@@ -48,10 +48,11 @@ SAMPLERS = BASELINES + ("slc", "slc-cosine")  # auto's candidates (``samplers.au
 OUT = os.path.join("benchmarks", "results", "scene_zoo.json")
 
 
-def measure_auto(scene: str, depth: int, res: tuple, seconds: float, rows: dict) -> dict:
-    """``auto``'s choice for a ``seconds`` budget, as ``slc render --time`` makes it; its rmse@1s from
-    its choice's round-robin figure and the share of the budget its pilot takes (the module docstring)."""
-    job = Job(equal_time.experiments.job_config(scene, res, depth))
+def measure_auto(scene: str, depth: int, res: tuple, seconds: float, rows: dict, seed: int = 0) -> dict:
+    """``auto``'s choice for a ``seconds`` budget, as ``slc render --time --seed SEED`` makes it; its
+    rmse@1s from its choice's round-robin figure and the share of the budget its pilot takes (the
+    module docstring)."""
+    job = Job(equal_time.experiments.job_config(scene, res, depth, seed=seed))
     integ = job.integrator("auto")
     with render.graceful_stop() as stop:
         render.choose(job.scene, integ, job.config.seed, 1, seconds, render.Accumulation(), False, stop)
