@@ -1,7 +1,8 @@
 """``auto``: the light sampler that measures best on this scene, chosen by pilot passes.
 
 Which sampler wins depends on the scene (docs/auto.md: on the scene zoo stochastic light culling
-has 0.13x to 1.09x the light BVH's error at equal time, and uniform sampling wins with one light),
+has 0.16x to 0.98x the light BVH's error at equal time and up to 1.06x that of the BVH with six light
+samples per vertex, and uniform sampling wins with one light),
 and a model of the variance cannot see visibility, materials or the pass cost. So ``auto`` measures: before the
 render, every candidate c renders a few pilot passes (``slc.render.choose``), and
 
