@@ -83,8 +83,9 @@ TARGETS = ("distance", "cone")
 #: A one-sided light's survival region (``range_shape``): the sphere of its range, only the lights behind
 #: the point culled (``sphere``, the paper's), or its range times the square root of its emission cosine
 #: bound (``cosine``, ``sphere_tree.in_cone``). On the scene zoo the two tie on the median scene and the
-#: sphere's worst scene is the better one in every run (1.00-1.08x the best baseline's rmse@1s against
-#: 1.06-1.24x, string lights), docs/slc.md "The emission cosine in the ranges"; ``auto`` measures both.
+#: sphere's worst scene is never more than 1 % worse than the cosine's (1.00-1.08x the best baseline's
+#: rmse@1s against 1.01-2.19x, string lights), docs/slc.md "The emission cosine in the ranges"; ``auto``
+#: measures both.
 RANGE_SHAPES = ("sphere", "cosine")
 DEFAULT_RANGE_SHAPE = "sphere"
 #: How a path vertex scales the ranges (``range_scale``: ``throughput`` or ``none``; docs/slc.md).
