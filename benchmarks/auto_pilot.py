@@ -35,7 +35,7 @@ def main(argv=None):
     ap.add_argument("--settings", nargs="+", default=[f"{render.MAX_PILOT_PASSES}:{render.PILOT_SHARE}"],
                     help="pilot settings CAP:SHARE, each measured: most pilot passes per candidate and the "
                          "share of the budget its passes may waste (default: %(default)s)")
-    ap.add_argument("--repeats", type=int, default=2, help="pilots per scene and cap (default: %(default)s)")
+    ap.add_argument("--repeats", type=int, default=2, help="pilots per scene and setting (default: %(default)s)")
     ap.add_argument("--auto-seconds", type=float, default=None,
                     help="the --time budget the pilot plans for (default: the zoo run's)")
     ap.add_argument("--out", required=True, help="JSON path")
@@ -68,8 +68,8 @@ def main(argv=None):
                 render.MAX_PILOT_PASSES, render.PILOT_SHARE = settings[s]
                 got = zoo_run.measure_auto(name, row["max_depth"], res, seconds, by, seed=1 + rep)
                 runs[s].append({"chosen": got["chosen"], "vs_best": got["rmse_at_1s"] / best,
-                                       "pilot_seconds": got["pilot_seconds"], "pilot_share": got["pilot_share"],
-                                       "passes": {n: m["passes"] for n, m in got["pilot"].items()}})
+                                "pilot_seconds": got["pilot_seconds"], "pilot_share": got["pilot_share"],
+                                "passes": {n: m["passes"] for n, m in got["pilot"].items()}})
         out["scenes"].append({"scene": name, "runs": runs})
         fileio.write_json(a.out, out)
         tqdm.write(f"{name}: " + "  ".join(f"{c}: " + ", ".join(f"{r['vs_best']:.2f} ({r['chosen']})" for r in v)

@@ -31,7 +31,7 @@ from slc.samplers.uniform import UniformSampler
 #: The samplers ``auto`` chooses among (``--candidates``): name -> (sampler class, the options that make
 #: it this candidate), each with its defaults for the rest but the options given. ``bvh-k`` is the light
 #: BVH with as many light samples per vertex as slc keeps lights (its k): the same number of shadow rays
-#: per vertex, which on most zoo scenes beats the BVH's one (docs/zoo.md). ``slc-cosine`` is slc
+#: per vertex, which on most zoo scenes beats the BVH's one (docs/auto.md). ``slc-cosine`` is slc
 #: with the emission cosine in its ranges: it wins on façades of windows and loses where one-sided lights
 #: face every way (string lights), and the two tie on the median scene (docs/slc.md), so auto measures both.
 CANDIDATES = {"uniform": (UniformSampler, {}), "power": (PowerSampler, {}), "bvh": (BVHSampler, {}),
